@@ -1,0 +1,27 @@
+"""mcal — uncertainty of accelerometer multi-position calibration on tilted turntables.
+
+Python API::
+
+    import mcal
+    campaign = mcal.load_config("configs/demo.yaml")
+    result = mcal.run(campaign)
+    result.samples      # pandas DataFrame (DESIGN §3 columns), None if output.samples is false
+    result.summary      # dict, the content of summary.json
+"""
+
+__version__ = "0.1.0"
+
+from .config import Campaign, load_config  # noqa: E402
+from .errors import ConfigError, InputError, McalError  # noqa: E402
+from .workflow import CampaignResult, run  # noqa: E402
+
+__all__ = [
+    "Campaign",
+    "CampaignResult",
+    "ConfigError",
+    "InputError",
+    "McalError",
+    "__version__",
+    "load_config",
+    "run",
+]

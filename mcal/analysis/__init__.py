@@ -1,0 +1,1 @@
+"""Analysis on top of the engine: acceptance against tolerances, summaries, inference."""

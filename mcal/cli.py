@@ -1,0 +1,206 @@
+"""The ``mcal`` command line.
+
+This is the one place that turns :class:`~mcal.errors.McalError` into a one-line message and
+exit status 1 (the traceback only with ``--debug``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import McalError
+
+
+class Progress:
+    """A progress bar on stderr, shown only on a terminal and only after ``delay`` seconds."""
+
+    def __init__(self, label: str, delay: float = 1.0, stream=None):
+        self.label = label
+        self.delay = delay
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.shown = False
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        if elapsed < self.delay and done < total:
+            return
+        if not self.shown and done >= total and elapsed < self.delay:
+            return
+        self.shown = True
+        frac = done / total if total else 1.0
+        bar = "#" * int(30 * frac)
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        self.stream.write(
+            f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {done:,}/{total:,}  "
+            f"{elapsed:6.1f} s, {eta:5.1f} s left "
+        )
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _cmd_run(args) -> int:
+    from .config import load_config
+    from .io.results import write_results
+    from .workflow import run
+
+    campaign = load_config(args.config).with_overrides(
+        samples=args.samples, seed=args.seed, output_dir=args.output
+    )
+    result = run(campaign, progress=Progress(f"mcal run {campaign.name}"))
+    out = campaign.output_dir
+    extra = None
+    if not args.no_report:
+        from .report import campaign_report_writer
+
+        extra = campaign_report_writer(result)
+    paths = write_results(result, out, extra=extra)
+    if extra is not None:
+        paths.append(out / "report.pdf")
+    _print_run(result, paths)
+    return 0
+
+
+def _print_run(result, paths) -> None:
+    s = result.summary
+    print(f"{s['name']}: {s['samples']:,} calibrations"
+          + (f" × {len(s['results'])} sweep values" if s["sweep"] else "")
+          + f", seed {s['seed']}, {s['run_info']['elapsed_s']:.2f} s")
+    for entry in s["results"]:
+        pa = entry["pass_all"]
+        head = f"  tilt {entry['sweep_value']:g}: " if entry["sweep_value"] is not None else "  "
+        lim = f" (limited by {pa['limiting']})" if pa["limiting"] else " (no tolerances set)"
+        print(f"{head}pass rate {pa['rate']:.4f} ± {pa['se']:.4f}{lim}")
+    print("wrote:")
+    for p in paths:
+        print(f"  {p}")
+
+
+def _cmd_validate(args) -> int:
+    from .config import load_config
+
+    campaign = load_config(args.config)
+    sys.stdout.write(campaign.resolved_yaml())
+    print(f"# {args.config}: valid; scheme {campaign.scheme.name} with "
+          f"{campaign.scheme.n_positions} positions; config SHA-256 {campaign.sha256}")
+    return 0
+
+
+def _cmd_schemes(args) -> int:
+    import numpy as np
+
+    from .physics.schemes import SCHEMES, build_scheme
+
+    for name, info in SCHEMES.items():
+        s = build_scheme(name)
+        print(f"{name}: {s.n_positions} positions — {info.description}")
+        for k, (code, u) in enumerate(zip(s.codes, s.U, strict=True), 1):
+            f = " ".join(f"{int(v):+d}" if v else " 0" for v in np.round(u))
+            print(f"  {k:2d}  {code}  u = [{f}] g")
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from .paper.xu2019 import reproduce_table1, format_comparison
+
+    rep = reproduce_table1()
+    print(format_comparison(rep))
+    if args.output:
+        from .report import write_reproduction_report
+
+        path = write_reproduction_report(rep, args.output)
+        print(f"wrote:\n  {path}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench import format_bench, run_bench
+
+    res = run_bench(samples=args.samples, naive_samples=args.naive_samples)
+    if args.json:
+        import json
+
+        print(json.dumps(res))
+    else:
+        print(format_bench(res))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .report import rebuild_campaign_report
+
+    path = rebuild_campaign_report(args.dir)
+    print(f"wrote:\n  {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="mcal",
+        description="Uncertainty of accelerometer multi-position calibration on tilted "
+        "turntables.",
+    )
+    p.add_argument("--version", action="version", version=f"mcal {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run a campaign: summary.json, samples.parquet, report.pdf")
+    r.add_argument("config", help="campaign YAML file")
+    r.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    r.add_argument("--samples", type=int, metavar="N", help="override monte_carlo.samples")
+    r.add_argument("--seed", type=int, metavar="S", help="override seed")
+    r.add_argument("--no-report", action="store_true", help="do not build report.pdf")
+    r.set_defaults(func=_cmd_run)
+
+    v = sub.add_parser("validate", help="check a config and print it resolved")
+    v.add_argument("config")
+    v.set_defaults(func=_cmd_validate)
+
+    s = sub.add_parser("schemes", help="list the named schemes with their positions")
+    s.set_defaults(func=_cmd_schemes)
+
+    rp = sub.add_parser("reproduce", help="reproduce the seed paper's Table 1")
+    rp.add_argument("paper", choices=["xu2019"])
+    rp.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.pdf")
+    rp.set_defaults(func=_cmd_reproduce)
+
+    b = sub.add_parser("bench", help="engine speed against a naive loop and the RNG bound")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--samples", type=int, default=2_000_000, help="engine calibrations")
+    b.add_argument("--naive-samples", type=int, default=20_000, help="naive-loop calibrations")
+    b.set_defaults(func=_cmd_bench)
+
+    rep = sub.add_parser("report", help="rebuild DIR/report.pdf from saved results")
+    rep.add_argument("dir")
+    rep.set_defaults(func=_cmd_report)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except McalError as e:
+        if args.debug:
+            raise
+        print(f"mcal: error: {e}", file=sys.stderr)
+        return 1
+    except BrokenPipeError:  # e.g. `mcal schemes | head`
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("mcal: interrupted; no output was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

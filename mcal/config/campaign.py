@@ -1,0 +1,287 @@
+"""A validated campaign: the config, resolved to what the engine and analysis need.
+
+``load_config`` reads YAML (or takes a mapping), validates the schema, then checks meaning:
+the scheme (codes, handedness, rank), tolerances against nominals, the sweep against the tilt
+section, and the memory the run would need. Every problem is a one-line :class:`ConfigError`.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import ValidationError
+
+from ..analysis.acceptance import Tolerance, expand, limits
+from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
+from ..engine.simulate import Noise, SimulationModel, Tilt
+from ..errors import ConfigError, SchemeError
+from ..physics.coefficients import COEFFICIENTS, GROUPS
+from ..physics.schemes import Scheme, build_scheme
+from .loading import read_yaml, schema_error
+from .schema import CampaignSpec
+
+ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
+#: Bytes per sample of the kept per-sample table (3 + 36 float64 + 13 bool), and the factor
+#: for the copy pandas makes when the chunks are joined and written.
+SAMPLE_BYTES = (3 + 36) * 8 + 13
+JOIN_FACTOR = 2.5
+#: Working memory per sample of a chunk (per-position outputs and temporaries), generous.
+CHUNK_BYTES_PER_SAMPLE = 4096
+
+
+def to_distribution(spec, scale: float = 1.0) -> Distribution:
+    """Engine distribution from a config value (number or ``{dist: ...}``), times ``scale``."""
+    if spec is None:
+        return Fixed(0.0)
+    if isinstance(spec, int | float):
+        return Fixed(float(spec) * scale)
+    params = spec.model_dump(exclude={"dist"})
+    return DISTRIBUTIONS[spec.dist](**params).scaled(scale)
+
+
+def _available_memory() -> int:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.1f} GB"
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated campaign config (frozen). Build it with :func:`load_config`.
+
+    Attributes
+    ----------
+    spec : CampaignSpec
+        The validated config.
+    source : str
+        The file it came from, or ``'<mapping>'``.
+    source_sha256 : str
+        SHA-256 of the file's bytes (of the canonical YAML for a mapping).
+    """
+
+    spec: CampaignSpec
+    source: str = "<mapping>"
+    source_sha256: str = ""
+    overrides: dict = field(default_factory=dict)
+
+    # --- identity ------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def resolved(self) -> dict[str, Any]:
+        """The config with every default filled in (what the run uses)."""
+        data = self.spec.model_dump(mode="json", exclude_none=True)
+        data["output"]["dir"] = str(self.output_dir)
+        return data
+
+    def resolved_yaml(self) -> str:
+        return yaml.safe_dump(self.resolved(), sort_keys=False, allow_unicode=True)
+
+    @property
+    def sha256(self) -> str:
+        """SHA-256 of the resolved config (canonical JSON): what the numbers depend on."""
+        canon = json.dumps(self.resolved(), sort_keys=True, ensure_ascii=False)
+        return hashlib.sha256(canon.encode()).hexdigest()
+
+    @property
+    def output_dir(self) -> Path:
+        return Path(self.spec.output.dir or f"reports/{self.spec.name}")
+
+    def with_overrides(
+        self, samples: int | None = None, seed: int | None = None, output_dir: str | None = None
+    ) -> Campaign:
+        """A copy with command-line overrides applied and validated again."""
+        data = self.spec.model_dump()
+        over = dict(self.overrides)
+        if samples is not None:
+            data["monte_carlo"]["samples"] = samples
+            over["samples"] = samples
+        if seed is not None:
+            data["seed"] = seed
+            over["seed"] = seed
+        if output_dir is not None:
+            data["output"]["dir"] = str(output_dir)
+            over["output_dir"] = str(output_dir)
+        return _validated(data, self.source, self.source_sha256, over)
+
+    # --- resolution for the engine -------------------------------------------------------
+
+    @cached_property
+    def scheme(self) -> Scheme:
+        return build_scheme(self.spec.scheme)
+
+    @property
+    def form(self) -> str:
+        return self.spec.unit.form
+
+    @cached_property
+    def nominal(self) -> np.ndarray:
+        u = self.spec.unit
+        E = u.E
+        return np.array([*u.k0, *u.k1, E.xy, E.xz, E.yx, E.yz, E.zx, E.zy], dtype=float)
+
+    @cached_property
+    def tolerances(self) -> dict[str, Tolerance]:
+        raw = {k: Tolerance("abs" if v.abs is not None else "rel", v.abs or v.rel)
+               for k, v in self.spec.tolerances.items()}  # fmt: skip
+        return expand(raw)
+
+    @cached_property
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return limits(self.nominal, self.tolerances)
+
+    @cached_property
+    def spread(self) -> tuple:
+        spread = self.spec.unit.spread
+        out: list[Distribution | None] = [None] * 12
+        for group, names in GROUPS.items():
+            if group in spread:
+                for n in names:
+                    out[COEFFICIENTS.index(n)] = to_distribution(spread[group])
+        for n, d in spread.items():
+            if n in COEFFICIENTS:
+                out[COEFFICIENTS.index(n)] = to_distribution(d)
+        return tuple(out)
+
+    @property
+    def sweep_values(self) -> list[float | None]:
+        return self.spec.sweep.values if self.spec.sweep else [None]
+
+    def tilt(self, sweep_value: float | None = None) -> Tilt:
+        """The engine's tilt [rad] for one sweep value (or the plain config)."""
+        t = self.spec.tilt
+        k = ANGLE_UNITS[t.unit]
+        equal, alpha, beta, gamma = t.equal, t.alpha, t.beta, t.gamma
+        if sweep_value is not None:
+            angle = self.spec.sweep.angle
+            if angle == "equal":
+                equal = sweep_value
+            else:
+                alpha, beta, gamma = (sweep_value if a == angle else v
+                                      for a, v in zip(("alpha", "beta", "gamma"),
+                                                      (alpha, beta, gamma), strict=True))
+        if equal is not None:
+            d = to_distribution(equal, k)
+            return Tilt(t.convention, d, d, d, equal=True)
+        return Tilt(t.convention, *(to_distribution(a, k) for a in (alpha, beta, gamma)))
+
+    def simulation_model(self, sweep_value: float | None = None) -> SimulationModel:
+        lower, upper = self.limits
+        n = self.spec.noise
+        return SimulationModel(
+            scheme=self.scheme,
+            tilt=self.tilt(sweep_value),
+            form=self.form,
+            nominal=self.nominal,
+            spread=self.spread,
+            noise=Noise(n.white, n.quantization, n.bias_drift),
+            lower=lower,
+            upper=upper,
+            path=self.spec.monte_carlo.path,
+        )
+
+    # --- meaning checks ------------------------------------------------------------------
+
+    def check(self, available: int | None = None) -> None:
+        """Checks that need more than the schema; raises :class:`ConfigError`."""
+        try:
+            self.scheme
+        except SchemeError as e:
+            raise ConfigError(f"config error in {self.source}: scheme: {e}") from None
+        try:
+            self.limits
+        except ConfigError as e:
+            raise ConfigError(f"config error in {self.source}: {e}") from None
+        sweep, tilt = self.spec.sweep, self.spec.tilt
+        if sweep is not None:
+            separate = [a for a in ("alpha", "beta", "gamma") if getattr(tilt, a) is not None]
+            if sweep.angle == "equal" and separate:
+                raise ConfigError(
+                    f"config error in {self.source}: sweep.tilt sets α = β = γ but tilt gives "
+                    f"{', '.join(separate)}; name the swept angle "
+                    "(sweep: {tilt: {angle: alpha, values: [...]}}) or use tilt.equal"
+                )
+            if sweep.angle != "equal" and tilt.equal is not None:
+                raise ConfigError(
+                    f"config error in {self.source}: sweep.tilt.angle = {sweep.angle} but tilt "
+                    "gives equal (α = β = γ); sweep the angle 'equal' or give alpha/beta/gamma"
+                )
+        self._check_memory(available if available is not None else _available_memory())
+
+    def _check_memory(self, available: int) -> None:
+        mc = self.spec.monte_carlo
+        runs = len(self.sweep_values)
+        chunk_need = min(mc.chunk, mc.samples) * CHUNK_BYTES_PER_SAMPLE
+        if chunk_need > 0.5 * available:
+            raise ConfigError(
+                f"config error in {self.source}: monte_carlo.chunk = {mc.chunk}: a chunk needs "
+                f"about {_gb(chunk_need)} but {_gb(available)} is available; use a chunk of at "
+                f"most {int(0.5 * available / CHUNK_BYTES_PER_SAMPLE)}"
+            )
+        if self.spec.output.samples:
+            need = mc.samples * runs * SAMPLE_BYTES * JOIN_FACTOR
+            if need > 0.8 * available:
+                most = int(0.8 * available / (SAMPLE_BYTES * JOIN_FACTOR * runs))
+                raise ConfigError(
+                    f"config error in {self.source}: monte_carlo.samples = {mc.samples}"
+                    + (f" × {runs} sweep values" if runs > 1 else "")
+                    + f": keeping the per-sample table needs about {_gb(need)} but "
+                    f"{_gb(available)} is available; set output.samples: false (summary only, "
+                    f"memory stays flat) or use at most {most} samples"
+                )
+
+
+def _validated(data: dict, source: str, sha: str, overrides: dict | None = None) -> Campaign:
+    try:
+        spec = CampaignSpec.model_validate(data)
+    except ValidationError as e:
+        raise schema_error(source, e) from None
+    campaign = Campaign(spec=spec, source=source, source_sha256=sha, overrides=overrides or {})
+    campaign.check()
+    return campaign
+
+
+def load_config(path_or_mapping: str | os.PathLike | dict) -> Campaign:
+    """Load and validate a campaign config.
+
+    Parameters
+    ----------
+    path_or_mapping : str, PathLike or dict
+        A YAML file, or the same content as a mapping.
+
+    Returns
+    -------
+    Campaign
+
+    Raises
+    ------
+    ConfigError
+        With a one-line message naming the key path, the bad value and what is allowed.
+    """
+    if isinstance(path_or_mapping, dict):
+        data = copy.deepcopy(path_or_mapping)
+        text = yaml.safe_dump(data, sort_keys=True, allow_unicode=True)
+        return _validated(data, "<mapping>", hashlib.sha256(text.encode()).hexdigest())
+    data, text = read_yaml(path_or_mapping)
+    sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    return _validated(data, str(path_or_mapping), sha)

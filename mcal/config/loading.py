@@ -1,0 +1,152 @@
+"""YAML loading and the one-line messages for schema errors."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from ..errors import ConfigError
+from .schema import UNION_TAGS
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e-5`` (no dot) as a float, as engineers write it."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def read_yaml(path: str | Path) -> tuple[Any, str]:
+    """Parse a YAML file with ``safe_load`` semantics; returns (data, text)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    text = p.read_text(encoding="utf-8")
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{path}: the config must be a mapping of keys (name, unit, scheme, tilt, ...), "
+            f"not {type(data).__name__}"
+        )
+    return data, text
+
+
+# Union fields whose branches pydantic reports separately: one message for the field instead.
+_UNION_HINTS = {
+    "scheme": "expected a scheme name or a list of position codes",
+    "sweep.tilt": "expected a list of tilt values or a mapping {angle, values}",
+}
+_DIST_HINT = (
+    "expected a number or a distribution mapping with dist: fixed | normal | uniform | "
+    "truncnormal"
+)
+_TYPE_WORDS = {
+    "float_type": "expected a number",
+    "int_type": "expected an integer",
+    "int_from_float": "expected an integer",
+    "string_type": "expected a text string",
+    "bool_type": "expected true or false",
+    "list_type": "expected a list",
+    "dict_type": "expected a mapping of keys",
+    "model_type": "expected a mapping of keys",
+    "finite_number": "must be a finite number (not NaN or infinite)",
+    "missing": "missing required key",
+}
+
+
+def _path(loc: tuple) -> list:
+    parts = []
+    for item in loc:
+        if isinstance(item, str) and (item in UNION_TAGS or "[" in item or item[:1].isupper()
+                                      or item in ("str", "int", "float", "bool")):
+            continue
+        parts.append(item)
+    return parts
+
+
+def format_path(parts: list) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "(top level)"
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, float) and value != value:
+        return "nan"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def describe_error(err: dict) -> str:
+    """One human sentence for one pydantic error dict."""
+    kind, ctx = err["type"], err.get("ctx") or {}
+    parts = _path(err["loc"])
+    if kind == "unknown_key":
+        parts = parts + [ctx["key"]]
+        return f"{format_path(parts)}: unknown key; allowed here: {ctx['allowed']}"
+    path = format_path(parts)
+    if kind == "missing":
+        return f"{path}: missing required key"
+    if kind == "union_tag_invalid":
+        return (
+            f"{path}: unknown distribution {ctx.get('tag')!r}; allowed: fixed, normal, uniform, "
+            "truncnormal"
+        )
+    hint = _UNION_HINTS.get(path)
+    if hint and kind in ("string_type", "list_type", "dict_type", "model_type"):
+        msg = hint
+    elif kind == "union_tag_not_found" or (
+        kind == "float_type" and "number" in err["loc"] and not isinstance(err["input"], bool)
+    ):
+        msg = _DIST_HINT
+    elif kind in _TYPE_WORDS:
+        msg = _TYPE_WORDS[kind]
+    elif kind in ("greater_than_equal", "greater_than", "less_than", "less_than_equal"):
+        sign = {"greater_than_equal": ">=", "greater_than": ">", "less_than": "<",
+                "less_than_equal": "<="}[kind]  # fmt: skip
+        bound = next(iter(ctx.values()))
+        msg = f"must be {sign} {bound:g}"
+    elif kind == "literal_error":
+        msg = f"allowed: {ctx.get('expected')}"
+    elif kind in ("too_short", "too_long"):
+        lo, hi = ctx.get("min_length"), ctx.get("max_length")
+        if lo is None:
+            lo = 1 if kind == "too_short" else 0
+        msg = (
+            "must have 3 entries (x, y, z)"
+            if path.endswith(("k0", "k1"))
+            else (f"must have at least {lo} entries" if kind == "too_short"
+                  else f"must have at most {hi} entries")
+        )
+    else:
+        msg = err["msg"].removeprefix("Value error, ")
+    return f"{path} = {_show(err['input'])}: {msg}"
+
+
+def schema_error(source: str, e: ValidationError) -> ConfigError:
+    """A one-line :class:`ConfigError` from a pydantic ValidationError."""
+    errors = e.errors()
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    return ConfigError(f"config error in {source}: {describe_error(errors[0])}{more}")

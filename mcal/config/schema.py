@@ -1,0 +1,281 @@
+"""The campaign config schema (pydantic 2): types, ranges, unknown keys.
+
+Every model forbids unknown keys and is strict about types (a number where a number is
+expected, no silent conversion of strings or booleans). Floats must be finite. Meaning checks
+that need more than one field (a scheme that spans the axes, a relative tolerance on a zero
+nominal, the memory a sample count needs) are made in :mod:`.campaign`.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from ..physics.coefficients import COEFFICIENTS, GROUPS
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(allow_inf_nan=False, ge=0)]
+Positive = Annotated[float, Field(allow_inf_nan=False, gt=0)]
+
+
+def _integral(v: Any) -> Any:
+    """Accept 1e6 (a float with an integral value) where an integer is expected."""
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    return v
+
+
+Count = Annotated[int, BeforeValidator(_integral), Field(ge=1)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            allowed = list(cls.model_fields)
+            for key in data:
+                if key not in cls.model_fields:
+                    raise PydanticCustomError(
+                        "unknown_key",
+                        "unknown key; allowed here: {allowed}",
+                        {"key": str(key), "allowed": ", ".join(allowed)},
+                    )
+        return data
+
+
+# --- distributions -------------------------------------------------------------------------
+
+
+class FixedSpec(_Model):
+    dist: Literal["fixed"]
+    value: Finite
+
+
+class NormalSpec(_Model):
+    dist: Literal["normal"]
+    mean: Finite = 0.0
+    sigma: NonNegative
+
+
+class UniformSpec(_Model):
+    dist: Literal["uniform"]
+    low: Finite
+    high: Finite
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.low > self.high:
+            raise PydanticCustomError(
+                "low_above_high",
+                "low = {low} is above high = {high}; low must be <= high",
+                {"low": self.low, "high": self.high},
+            )
+        return self
+
+
+class TruncNormalSpec(_Model):
+    dist: Literal["truncnormal"]
+    mean: Finite = 0.0
+    sigma: Positive
+    low: Finite
+    high: Finite
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.low < self.high:
+            raise PydanticCustomError(
+                "low_above_high",
+                "low = {low} is not below high = {high}; a truncated normal needs low < high",
+                {"low": self.low, "high": self.high},
+            )
+        return self
+
+
+DIST_SPECS = {"fixed": FixedSpec, "normal": NormalSpec, "uniform": UniformSpec,
+              "truncnormal": TruncNormalSpec}  # fmt: skip
+
+
+def _dist_tag(v: Any) -> str | None:
+    if isinstance(v, BaseModel):  # serialising a validated spec
+        return v.dist
+    if isinstance(v, int | float):
+        return "number"
+    if isinstance(v, dict):
+        return v.get("dist") if isinstance(v.get("dist"), str) else None
+    return None
+
+
+DistSpec = Annotated[
+    Annotated[Finite, Tag("number")]
+    | Annotated[FixedSpec, Tag("fixed")]
+    | Annotated[NormalSpec, Tag("normal")]
+    | Annotated[UniformSpec, Tag("uniform")]
+    | Annotated[TruncNormalSpec, Tag("truncnormal")],
+    Discriminator(_dist_tag),
+]
+#: The loc entries pydantic adds for the branches of DistSpec (stripped from error paths).
+UNION_TAGS = frozenset({"number", *DIST_SPECS})
+
+
+# --- sections ------------------------------------------------------------------------------
+
+
+class MisalignmentSpec(_Model):
+    xy: Finite = 0.0
+    xz: Finite = 0.0
+    yx: Finite = 0.0
+    yz: Finite = 0.0
+    zx: Finite = 0.0
+    zy: Finite = 0.0
+
+
+Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+_NAMES = (*GROUPS, *COEFFICIENTS)
+
+
+def _check_names(value: dict, what: str) -> dict:
+    for key in value:
+        if key not in _NAMES:
+            raise PydanticCustomError(
+                "unknown_name",
+                "unknown {what} {key!r}; use a group (k0, k1, E) or a coefficient name "
+                "(k0_x ... E_zy)",
+                {"what": what, "key": key},
+            )
+    return value
+
+
+class UnitSpec(_Model):
+    serial: str | None = None
+    form: Literal["output", "normalised"] = "output"
+    k0: Vector3 = [0.0, 0.0, 0.0]
+    k1: Vector3 = [1.0, 1.0, 1.0]
+    E: MisalignmentSpec = MisalignmentSpec()
+    spread: dict[str, DistSpec] = {}
+
+    @field_validator("k1")
+    @classmethod
+    def _k1_nonzero(cls, v):
+        if any(x == 0 for x in v):
+            raise PydanticCustomError("k1_zero", "a scale factor of 0 is not an accelerometer")
+        return v
+
+    @field_validator("spread")
+    @classmethod
+    def _spread_names(cls, v):
+        return _check_names(v, "spread entry")
+
+
+class TiltSpec(_Model):
+    convention: Literal["body", "level"] = "body"
+    unit: Literal["arcsec", "deg", "rad"] = "arcsec"
+    equal: DistSpec | None = None
+    alpha: DistSpec | None = None
+    beta: DistSpec | None = None
+    gamma: DistSpec | None = None
+
+    @model_validator(mode="after")
+    def _equal_or_angles(self):
+        if self.equal is not None and any(
+            a is not None for a in (self.alpha, self.beta, self.gamma)
+        ):
+            raise PydanticCustomError(
+                "equal_and_angles",
+                "give either equal (α = β = γ) or alpha/beta/gamma, not both",
+            )
+        return self
+
+
+class NoiseSpec(_Model):
+    white: NonNegative = 0.0
+    quantization: NonNegative = 0.0
+    bias_drift: NonNegative = 0.0
+
+
+class ToleranceSpec(_Model):
+    abs: Positive | None = None
+    rel: Positive | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.abs is None) == (self.rel is None):
+            raise PydanticCustomError(
+                "tolerance_kind", "give exactly one of abs (absolute) or rel (relative to nominal)"
+            )
+        return self
+
+
+class MonteCarloSpec(_Model):
+    samples: Count = 10000
+    chunk: Count = 8192
+    path: Literal["auto", "fast", "full"] = "auto"
+
+
+class SweepAngleSpec(_Model):
+    angle: Literal["equal", "alpha", "beta", "gamma"] = "equal"
+    values: Annotated[list[Finite], Field(min_length=1)]
+
+
+class SweepSpec(_Model):
+    tilt: Annotated[list[Finite], Field(min_length=1)] | SweepAngleSpec
+
+    @property
+    def angle(self) -> str:
+        return "equal" if isinstance(self.tilt, list) else self.tilt.angle
+
+    @property
+    def values(self) -> list[float]:
+        return list(self.tilt) if isinstance(self.tilt, list) else list(self.tilt.values)
+
+
+class OutputSpec(_Model):
+    dir: str | None = None
+    samples: bool = True
+
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+class CampaignSpec(_Model):
+    """The whole config file."""
+
+    name: str
+    description: str = ""
+    seed: Annotated[int, Field(ge=0)] = 0
+    unit: UnitSpec = UnitSpec()
+    scheme: str | Annotated[list[str], Field(min_length=1)] = "xu2019"
+    tilt: TiltSpec = TiltSpec()
+    noise: NoiseSpec = NoiseSpec()
+    tolerances: dict[str, ToleranceSpec] = {}
+    monte_carlo: MonteCarloSpec = MonteCarloSpec()
+    sweep: SweepSpec | None = None
+    output: OutputSpec = OutputSpec()
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v):
+        if not _NAME_RE.match(v):
+            raise PydanticCustomError(
+                "bad_name", "use only letters, digits, - and _ (it names files and folders)"
+            )
+        return v
+
+    @field_validator("tolerances")
+    @classmethod
+    def _tolerance_names(cls, v):
+        return _check_names(v, "tolerance")

@@ -1,0 +1,1 @@
+"""Vectorised, chunked Monte Carlo over calibrations (uses :mod:`mcal.physics`)."""

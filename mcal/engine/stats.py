@@ -1,0 +1,172 @@
+"""Summary statistics accumulated chunk by chunk, independent of the chunk size.
+
+Samples arrive in *blocks* (the engine's random-stream units). For each block the count, mean
+and sum of squared deviations are kept; they are merged at the end with the exact parallel
+formula (Chan et al. 1979), so the result does not depend on how blocks were grouped into
+chunks, and is free of the cancellation of ``E[x²] − E[x]²``.
+
+Quantiles: while fewer than :data:`PILOT` samples have been seen they are exact; beyond that a
+histogram of :data:`N_BINS` bins per column is used, its range fixed by the first PILOT samples
+(their span, widened by one span on each side) with under/overflow counted. The quantile is
+interpolated linearly within its bin, so its resolution is 3·span/N_BINS (≈ 0.002 σ for a normal
+error), far below the Monte Carlo standard error of a 2.5 % quantile at any practical sample count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PILOT = 8192
+N_BINS = 4096
+QUANTILES = (0.025, 0.5, 0.975)
+
+
+@dataclass(frozen=True)
+class ColumnStats:
+    """Statistics of ``ncol`` columns over ``n`` samples (arrays of shape ``[ncol]``)."""
+
+    n: int
+    mean: np.ndarray
+    std: np.ndarray
+    minimum: np.ndarray
+    maximum: np.ndarray
+    max_abs: np.ndarray
+    quantiles: dict[float, np.ndarray]
+    quantile_method: str
+    hist_lo: np.ndarray
+    hist_hi: np.ndarray
+    hist_counts: np.ndarray  # [ncol, N_BINS + 2]: underflow, bins, overflow
+
+
+class StreamingStats:
+    """Accumulate :class:`ColumnStats` of an ``ndarray[ncol, n]`` stream, block by block."""
+
+    def __init__(self, ncol: int):
+        self.ncol = ncol
+        self._counts: list[np.ndarray] = []
+        self._means: list[np.ndarray] = []
+        self._m2: list[np.ndarray] = []
+        self._min = np.full(ncol, np.inf)
+        self._max = np.full(ncol, -np.inf)
+        self._pilot: list[np.ndarray] = []
+        self._n_pilot = 0
+        self._hist: np.ndarray | None = None
+        self._lo = self._scale = None
+        self._offsets = (np.arange(ncol) * (N_BINS + 2))[:, None]
+
+    def update(self, x: np.ndarray, block_sizes: np.ndarray) -> None:
+        """Add samples ``x`` (ndarray[ncol, n]) made of consecutive blocks of the given sizes."""
+        starts = np.concatenate([[0], np.cumsum(block_sizes)[:-1]])
+        sums = np.add.reduceat(x, starts, axis=1)
+        means = sums / block_sizes
+        dev = x - np.repeat(means, block_sizes, axis=1)
+        np.square(dev, out=dev)
+        self._counts.append(np.asarray(block_sizes, dtype=float))
+        self._means.append(means)
+        self._m2.append(np.add.reduceat(dev, starts, axis=1))
+        np.minimum(self._min, x.min(axis=1), out=self._min)
+        np.maximum(self._max, x.max(axis=1), out=self._max)
+        self._quantile_update(x)
+
+    def _quantile_update(self, x: np.ndarray) -> None:
+        if self._hist is None:
+            take = min(PILOT - self._n_pilot, x.shape[1])
+            self._pilot.append(np.array(x[:, :take]))
+            self._n_pilot += take
+            x = x[:, take:]
+            if self._n_pilot < PILOT:
+                return
+            self._start_histogram()
+        if x.shape[1]:
+            self._bin(x)
+
+    def _start_histogram(self) -> None:
+        pilot = np.concatenate(self._pilot, axis=1)
+        lo, hi = pilot.min(axis=1), pilot.max(axis=1)
+        span = hi - lo
+        # A constant pilot still gets a usable range around its value.
+        span = np.where(span > 0, span, np.maximum(np.abs(lo), 1.0) * 1e-12)
+        self._lo = lo - span
+        self._hi = hi + span
+        self._scale = N_BINS / (self._hi - self._lo)
+        self._shift = (1.0 - self._lo * self._scale)[:, None]
+        self._hist = np.zeros(self.ncol * (N_BINS + 2), dtype=np.int64)
+        self._bin(pilot)
+
+    def _bin(self, x: np.ndarray) -> None:
+        # Shifted by one bin so that everything is >= 0 and truncation is floor:
+        # index 0 is the underflow, N_BINS + 1 the overflow.
+        idx = x * self._scale[:, None]
+        idx += self._shift
+        np.clip(idx, 0.0, N_BINS + 1, out=idx)
+        idx = idx.astype(np.intp)
+        idx += self._offsets
+        self._hist += np.bincount(idx.ravel(), minlength=self._hist.size)
+
+    def result(self) -> ColumnStats:
+        counts = np.concatenate(self._counts)[:, None]
+        means = np.concatenate(self._means, axis=1).T
+        m2 = np.concatenate(self._m2, axis=1).T
+        n = counts.sum()
+        mean = (counts * means).sum(axis=0) / n
+        m2_total = m2.sum(axis=0) + (counts * (means - mean) ** 2).sum(axis=0)
+        std = np.sqrt(m2_total / (n - 1)) if n > 1 else np.zeros(self.ncol)
+        if self._hist is None:
+            pilot = np.concatenate(self._pilot, axis=1)
+            q = np.quantile(pilot, QUANTILES, axis=1)
+            quantiles = {p: q[i] for i, p in enumerate(QUANTILES)}
+            method = "exact"
+            lo, hi = self._min.copy(), self._max.copy()
+            hist = _histogram_of(pilot, lo, hi)
+        else:
+            hist = self._hist.reshape(self.ncol, N_BINS + 2)
+            quantiles = {p: self._hist_quantile(hist, p) for p in QUANTILES}
+            method = f"histogram ({N_BINS} bins)"
+            lo, hi = self._lo, self._hi
+        return ColumnStats(
+            n=int(n),
+            mean=mean,
+            std=std,
+            minimum=self._min.copy(),
+            maximum=self._max.copy(),
+            max_abs=np.maximum(np.abs(self._min), np.abs(self._max)),
+            quantiles=quantiles,
+            quantile_method=method,
+            hist_lo=lo,
+            hist_hi=hi,
+            hist_counts=hist,
+        )
+
+    def _hist_quantile(self, hist: np.ndarray, p: float) -> np.ndarray:
+        out = np.empty(self.ncol)
+        for c in range(self.ncol):
+            h = hist[c]
+            n = h.sum()
+            target = p * n
+            cum = np.cumsum(h)
+            k = int(np.searchsorted(cum, target, side="left"))
+            if self._min[c] == self._max[c]:
+                out[c] = self._min[c]
+            elif k == 0 or k == N_BINS + 1:
+                # The quantile lies outside the histogram's range: the extreme is the bound.
+                out[c] = self._min[c] if k == 0 else self._max[c]
+            else:
+                below = cum[k - 1]
+                frac = (target - below) / h[k] if h[k] else 0.0
+                width = 1.0 / self._scale[c]
+                out[c] = self._lo[c] + (k - 1 + frac) * width
+        return np.clip(out, self._min, self._max)
+
+
+def _histogram_of(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Histogram [ncol, N_BINS + 2] of a small sample over [lo, hi] (no under/overflow)."""
+    ncol = x.shape[0]
+    out = np.zeros((ncol, N_BINS + 2), dtype=np.int64)
+    for c in range(ncol):
+        if hi[c] > lo[c]:
+            out[c, 1:-1] = np.histogram(x[c], bins=N_BINS, range=(lo[c], hi[c]))[0]
+        else:
+            out[c, 1] = x.shape[1]
+    return out

@@ -1,0 +1,101 @@
+"""Position codes: the orientation of the unit on a level table (DESIGN §2.2).
+
+A position is written as three letters from ``U D N S E W``: the level directions that body
+x, y and z point to. ``UNW`` = x up, y north, z west. The level frame is (E, N, U), so::
+
+    C_p = [x_body | y_body | z_body]   (columns in level coordinates)
+
+At rest the specific force is g·Up, so the ideal body specific force of position p is
+``u_p = C_pᵀ e_U`` [g]. Only right-handed codes (det C_p = +1) exist physically: there are 24.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..errors import SchemeError
+
+#: Unit vectors of the level frame (E, N, U).
+DIRECTIONS: dict[str, tuple[int, int, int]] = {
+    "E": (1, 0, 0),
+    "W": (-1, 0, 0),
+    "N": (0, 1, 0),
+    "S": (0, -1, 0),
+    "U": (0, 0, 1),
+    "D": (0, 0, -1),
+}
+OPPOSITE = {"E": "W", "W": "E", "N": "S", "S": "N", "U": "D", "D": "U"}
+E_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _matrix(code: str) -> np.ndarray:
+    return np.array([DIRECTIONS[c] for c in code], dtype=float).T
+
+
+def is_right_handed(code: str) -> bool:
+    """True if ``code`` is a valid right-handed position code."""
+    try:
+        return bool(np.linalg.det(_checked_matrix(code)) > 0)
+    except SchemeError:
+        return False
+
+
+def _checked_matrix(code: str) -> np.ndarray:
+    if not isinstance(code, str) or len(code) != 3 or any(c not in DIRECTIONS for c in code):
+        raise SchemeError(
+            f"position code {code!r} is not three letters from U D N S E W "
+            "(the level directions of body x, y, z, e.g. UNW)"
+        )
+    C = _matrix(code)
+    if abs(np.linalg.det(C)) < 0.5:
+        raise SchemeError(
+            f"position code {code!r} points two body axes along the same level axis; "
+            "x, y and z must point along three different axes (e.g. UNW)"
+        )
+    return C
+
+
+def right_handed_alternatives(code: str) -> list[str]:
+    """The right-handed codes one letter away from a left-handed ``code``."""
+    return [code[:k] + OPPOSITE[code[k]] + code[k + 1 :] for k in range(3)]
+
+
+def position_matrix(code: str) -> np.ndarray:
+    """C_p of a right-handed position code: columns = body x, y, z in (E, N, U) coordinates.
+
+    Raises
+    ------
+    SchemeError
+        For a malformed or left-handed code; the message names right-handed alternatives.
+    """
+    C = _checked_matrix(code.upper() if isinstance(code, str) else code)
+    if np.linalg.det(C) < 0:
+        alts = ", ".join(right_handed_alternatives(code.upper()))
+        raise SchemeError(
+            f"position code {code!r} is left-handed (x × y points opposite to z); "
+            f"right-handed codes one letter away: {alts}"
+        )
+    return C
+
+
+def specific_force(code: str) -> np.ndarray:
+    """Ideal body specific force u_p = C_pᵀ e_U of a position [g], ndarray[3]."""
+    return position_matrix(code).T @ E_UP
+
+
+def all_right_handed() -> list[str]:
+    """The 24 right-handed position codes, ordered by the up axis (+x, -x, +y, -y, +z, -z)."""
+    codes = [
+        "".join(p)
+        for p in itertools.product(DIRECTIONS, repeat=3)
+        if is_right_handed("".join(p))
+    ]
+
+    def key(code: str) -> tuple[int, int, str]:
+        u = specific_force(code)
+        axis = int(np.argmax(np.abs(u)))
+        return (axis, 0 if u[axis] > 0 else 1, code)
+
+    return sorted(codes, key=key)
