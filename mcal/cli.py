@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 from . import __version__
 from .errors import McalError
@@ -71,9 +70,11 @@ def _cmd_run(args) -> int:
 
 def _print_run(result, paths) -> None:
     s = result.summary
-    print(f"{s['name']}: {s['samples']:,} calibrations"
-          + (f" × {len(s['results'])} sweep values" if s["sweep"] else "")
-          + f", seed {s['seed']}, {s['run_info']['elapsed_s']:.2f} s")
+    print(
+        f"{s['name']}: {s['samples']:,} calibrations"
+        + (f" × {len(s['results'])} sweep values" if s["sweep"] else "")
+        + f", seed {s['seed']}, {s['run_info']['elapsed_s']:.2f} s"
+    )
     for entry in s["results"]:
         pa = entry["pass_all"]
         head = f"  tilt {entry['sweep_value']:g}: " if entry["sweep_value"] is not None else "  "
@@ -89,8 +90,10 @@ def _cmd_validate(args) -> int:
 
     campaign = load_config(args.config)
     sys.stdout.write(campaign.resolved_yaml())
-    print(f"# {args.config}: valid; scheme {campaign.scheme.name} with "
-          f"{campaign.scheme.n_positions} positions; config SHA-256 {campaign.sha256}")
+    print(
+        f"# {args.config}: valid; scheme {campaign.scheme.name} with "
+        f"{campaign.scheme.n_positions} positions; config SHA-256 {campaign.sha256}"
+    )
     return 0
 
 
@@ -109,7 +112,7 @@ def _cmd_schemes(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .paper.xu2019 import reproduce_table1, format_comparison
+    from .paper.xu2019 import format_comparison, reproduce_table1
 
     rep = reproduce_table1()
     print(format_comparison(rep))
@@ -145,8 +148,7 @@ def _cmd_report(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mcal",
-        description="Uncertainty of accelerometer multi-position calibration on tilted "
-        "turntables.",
+        description="Uncertainty of accelerometer multi-position calibration on tilted turntables.",
     )
     p.add_argument("--version", action="version", version=f"mcal {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")

@@ -93,8 +93,9 @@ def run(campaign: Campaign, progress: Callable[[int, int], None] | None = None) 
         runs.append(res)
         samples.append(_with_sweep(res.samples, value))
         previews.append(_with_sweep(res.preview, value))
-        entry = summarise_run(res, campaign.nominal, lower, upper, campaign.tolerances,
-                              campaign.form)
+        entry = summarise_run(
+            res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form
+        )
         entries.append({"sweep_value": value, **entry})
     summary = {
         "mcal_version": __version__,
@@ -112,7 +113,8 @@ def run(campaign: Campaign, progress: Callable[[int, int], None] | None = None) 
         "overrides": campaign.overrides,
         "sweep": (
             {"angle": spec.sweep.angle, "values": spec.sweep.values, "unit": spec.tilt.unit}
-            if spec.sweep else None
+            if spec.sweep
+            else None
         ),
         "results": entries,
         "run_info": {

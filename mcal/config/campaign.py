@@ -177,9 +177,10 @@ class Campaign:
             if angle == "equal":
                 equal = sweep_value
             else:
-                alpha, beta, gamma = (sweep_value if a == angle else v
-                                      for a, v in zip(("alpha", "beta", "gamma"),
-                                                      (alpha, beta, gamma), strict=True))
+                alpha, beta, gamma = (
+                    sweep_value if a == angle else v
+                    for a, v in zip(("alpha", "beta", "gamma"), (alpha, beta, gamma), strict=True)
+                )
         if equal is not None:
             d = to_distribution(equal, k)
             return Tilt(t.convention, d, d, d, equal=True)

@@ -58,8 +58,7 @@ _UNION_HINTS = {
     "sweep.tilt": "expected a list of tilt values or a mapping {angle, values}",
 }
 _DIST_HINT = (
-    "expected a number or a distribution mapping with dist: fixed | normal | uniform | "
-    "truncnormal"
+    "expected a number or a distribution mapping with dist: fixed | normal | uniform | truncnormal"
 )
 _TYPE_WORDS = {
     "float_type": "expected a number",
@@ -78,8 +77,12 @@ _TYPE_WORDS = {
 def _path(loc: tuple) -> list:
     parts = []
     for item in loc:
-        if isinstance(item, str) and (item in UNION_TAGS or "[" in item or item[:1].isupper()
-                                      or item in ("str", "int", "float", "bool")):
+        if isinstance(item, str) and (
+            item in UNION_TAGS
+            or "[" in item
+            or item[:1].isupper()
+            or item in ("str", "int", "float", "bool")
+        ):
             continue
         parts.append(item)
     return parts
@@ -137,8 +140,11 @@ def describe_error(err: dict) -> str:
         msg = (
             "must have 3 entries (x, y, z)"
             if path.endswith(("k0", "k1"))
-            else (f"must have at least {lo} entries" if kind == "too_short"
-                  else f"must have at most {hi} entries")
+            else (
+                f"must have at least {lo} entries"
+                if kind == "too_short"
+                else f"must have at most {hi} entries"
+            )
         )
     else:
         msg = err["msg"].removeprefix("Value error, ")

@@ -39,7 +39,7 @@ class Normal:
     sigma: float
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.mean + self.sigma * rng.standard_normal(n)
+        return rng.normal(self.mean, self.sigma, n)
 
     is_fixed = False
 
@@ -58,7 +58,7 @@ class Uniform:
     high: float
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.low + (self.high - self.low) * rng.random(n)
+        return rng.uniform(self.low, self.high, n)
 
     is_fixed = False
 

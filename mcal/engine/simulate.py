@@ -27,24 +27,17 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..physics.coefficients import COEFFICIENTS, E_POSITIONS, INDEX, RAD_TO_ARCSEC, convert
-from ..physics.model import CONVENTIONS
+from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
+from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
-from .distributions import Distribution, Fixed
+from .allocator import tune_allocator
+from .distributions import Distribution
 from .stats import ColumnStats, StreamingStats
 
-BLOCK = 8192
+BLOCK = 16384
 PREVIEW = 5000
 TILT_COLUMNS = ("tilt_alpha_arcsec", "tilt_beta_arcsec", "tilt_gamma_arcsec")
-
-# Row of the flattened M[4, 3] (q * 3 + accelerometer) holding each coefficient.
-_M_ROW = np.empty(12, dtype=np.intp)
-for _i in range(3):
-    _M_ROW[_i] = _i
-    _M_ROW[3 + _i] = 3 * (1 + _i) + _i
-for _name, (_i, _j) in E_POSITIONS.items():
-    _M_ROW[INDEX[_name]] = 3 * (1 + _j) + _i
 
 
 @dataclass(frozen=True)
@@ -106,19 +99,45 @@ class SimulationModel:
             return self.path
         return "full" if self.noise.quantization > 0 else "fast"
 
-    def estimate_noise_sqrt(self) -> np.ndarray | None:
-        """Square root L (L Lᵀ = Σ) of the fast path's estimate covariance, ndarray[4, 4]."""
+    def estimate_noise(self) -> EstimateNoise | None:
+        """The fast path's Gaussian estimate noise, or None if there is none.
+
+        Covariance per accelerometer of M's four rows: ``σ²(AᵀA)⁻¹ + σ_d² (HD)(HD)ᵀ``, where
+        D maps the P − 1 bias steps between consecutive positions to the bias of each
+        position (``b_p = Σ_{m<p} s_m``).
+        """
         s = self.scheme
         cov = self.noise.white**2 * s.AtA_inv
         if self.noise.bias_drift > 0:
             P = s.n_positions
-            D = np.tril(np.ones((P, P - 1)), -1)  # b_p = sum of the steps before position p
+            D = np.tril(np.ones((P, P - 1)), -1)
             HD = s.H @ D
             cov = cov + self.noise.bias_drift**2 * HD @ HD.T
-        if not np.any(cov):
-            return None
+        return EstimateNoise.from_covariance(cov) if np.any(cov) else None
+
+
+@dataclass(frozen=True)
+class EstimateNoise:
+    """Draws of M's noise: ``L z`` with ``L Lᵀ = Σ`` (ndarray[4, 4]), z standard normal."""
+
+    L: np.ndarray
+    diagonal: bool
+
+    @classmethod
+    def from_covariance(cls, cov: np.ndarray) -> EstimateNoise:
+        if np.count_nonzero(cov - np.diag(np.diag(cov))) == 0:
+            # Orthogonal designs (all the named schemes without drift) have a diagonal
+            # covariance: scaling each row is exact and cheaper than the general product.
+            return cls(np.diag(np.sqrt(np.diag(cov))), True)
         w, V = np.linalg.eigh(cov)
-        return V * np.sqrt(np.clip(w, 0.0, None))
+        return cls(V * np.sqrt(np.clip(w, 0.0, None)), False)
+
+    def add_to(self, M: np.ndarray, z: np.ndarray) -> None:
+        """``M += L z`` for M and z of shape [4, 3, n]."""
+        if self.diagonal:
+            M += np.diag(self.L)[:, None, None] * z
+        else:
+            M += np.matmul(self.L, z.reshape(4, -1)).reshape(M.shape)
 
 
 @dataclass(frozen=True)
@@ -147,100 +166,99 @@ class SimulationResult:
 
 def block_rng(seed: int, stream: int, block: int) -> np.random.Generator:
     """The generator of block ``block`` of stream ``stream`` (a sweep index)."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, block))))
+    return np.random.Generator(
+        np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, block)))
+    )
 
 
-def _draw_block(model: SimulationModel, rng: np.random.Generator, m: int, L) -> list:
-    """Random inputs of one block, always in the same order."""
-    tilt = model.tilt
-    angles = (tilt.alpha,) if tilt.equal else (tilt.alpha, tilt.beta, tilt.gamma)
-    out = [None if d.is_fixed else d.sample(rng, m) for d in angles]
-    out += [None if (d is None or d.is_fixed) else d.sample(rng, m) for d in model.spread]
+@dataclass
+class _Draws:
+    """The random inputs of one block (or of a chunk of blocks joined), None where fixed."""
+
+    angles: list  # 1 (equal) or 3 arrays [n]
+    spread: list  # 12 arrays [n]
+    z: np.ndarray | None = None  # fast path: [4, 3, n]
+    white: np.ndarray | None = None  # full path: [P, 3, n]
+    drift: np.ndarray | None = None  # full path: [P - 1, 3, n]
+
+    @classmethod
+    def join(cls, blocks: list[_Draws]) -> _Draws:
+        if len(blocks) == 1:
+            return blocks[0]
+
+        def cat(parts):
+            return None if parts[0] is None else np.concatenate(parts, axis=-1)
+
+        return cls(
+            angles=[cat(p) for p in zip(*(b.angles for b in blocks), strict=True)],
+            spread=[cat(p) for p in zip(*(b.spread for b in blocks), strict=True)],
+            z=cat([b.z for b in blocks]),
+            white=cat([b.white for b in blocks]),
+            drift=cat([b.drift for b in blocks]),
+        )
+
+
+def _angle_distributions(tilt: Tilt) -> tuple:
+    return (tilt.alpha,) if tilt.equal else (tilt.alpha, tilt.beta, tilt.gamma)
+
+
+def _draw_block(model: SimulationModel, rng: np.random.Generator, m: int, noise) -> _Draws:
+    """Random inputs of one block, always in the same order: tilt, spread, noise."""
+
+    def draw(d):
+        return None if (d is None or d.is_fixed) else d.sample(rng, m)
+
+    d = _Draws(
+        angles=[draw(a) for a in _angle_distributions(model.tilt)],
+        spread=[draw(s) for s in model.spread],
+    )
     if model.resolved_path == "fast":
-        out.append(None if L is None else rng.standard_normal((4, 3, m)))
+        d.z = None if noise is None else rng.standard_normal((4, 3, m))
     else:
         P = model.scheme.n_positions
-        n = model.noise
-        out.append(rng.standard_normal((P, 3, m)) if n.white > 0 else None)
-        out.append(rng.standard_normal((P - 1, 3, m)) if n.bias_drift > 0 else None)
-    return out
+        if model.noise.white > 0:
+            d.white = rng.standard_normal((P, 3, m))
+        if model.noise.bias_drift > 0:
+            d.drift = rng.standard_normal((P - 1, 3, m))
+    return d
 
 
-def _join(parts: list, fixed: float | None = None):
-    if parts[0] is None:
-        return fixed
-    return np.concatenate(parts, axis=-1) if len(parts) > 1 else parts[0]
-
-
-def _chunk(model: SimulationModel, blocks: list[list], n: int, L):
-    """Tilt [3, n] rad, true [12, n|1], estimate [12, n] in the model's form."""
-    tilt = model.tilt
-    cols = list(zip(*blocks, strict=True))
-    k = 1 if tilt.equal else 3
-    dists = (tilt.alpha,) * 3 if tilt.equal else (tilt.alpha, tilt.beta, tilt.gamma)
-    ang = [_join(list(cols[min(a, k - 1)]), dists[a].value if dists[a].is_fixed else None)
-           for a in range(3)]
+def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | None):
+    """Tilt [3, n] rad, true [12, n|1] and estimate [12, n] (model's form) of one chunk."""
+    dists = _angle_distributions(model.tilt)
     angles = np.empty((3, n))
     for a in range(3):
-        angles[a] = ang[a]
-    # True coefficients in the model's form, then in output form for the physics.
-    spread_cols = cols[k : k + 12]
-    if all(c[0] is None for c in spread_cols):
-        true = (model.nominal + np.array([
-            d.value if isinstance(d, Fixed) else 0.0 for d in _spread_or_zero(model)
-        ]))[:, None]
+        k = 0 if model.tilt.equal else a
+        angles[a] = dists[k].value if d.angles[k] is None else d.angles[k]
+    # True coefficients in the model's form ([12, 1] when nothing is drawn).
+    offsets = [s.value if (s is not None and s.is_fixed) else 0.0 for s in model.spread]
+    if all(x is None for x in d.spread):
+        true = (model.nominal + np.array(offsets))[:, None]
     else:
         true = np.empty((12, n))
-        for c, (d, parts) in enumerate(zip(_spread_or_zero(model), spread_cols, strict=True)):
-            true[c] = model.nominal[c] + (_join(list(parts)) if parts[0] is not None else d.value)
+        for c, x in enumerate(d.spread):
+            true[c] = model.nominal[c] + (offsets[c] if x is None else x)
     c_out = convert(true, model.form, "output")
 
     R = rotation_soa(angles[0], angles[1], angles[2])
-    conv = CONVENTIONS[tilt.convention]
-    s = model.scheme
+    conv = CONVENTIONS[model.tilt.convention]
     if model.resolved_path == "fast":
-        F = conv.projection(s, R)  # [4, 3, n]
-        M = _apply_K(c_out, F)
-        M[0] += c_out[0:3]
-        z = _join(list(cols[k + 12]))
-        if z is not None:
-            M += np.tensordot(L, z, axes=(1, 0))
+        M = conv.image(c_out, model.scheme, R)  # noise-free estimates [4, 3, n]
+        if d.z is not None:
+            noise.add_to(M, d.z)
     else:
-        f = conv.forces(s, R)  # [P, 3, n]
-        u = _apply_K(c_out, f)
-        u += c_out[0:3][None]
         nz = model.noise
-        white = _join(list(cols[k + 12]))
-        if white is not None:
-            u += nz.white * white
-        drift = _join(list(cols[k + 13]))
-        if drift is not None:
-            u[1:] += nz.bias_drift * np.cumsum(drift, axis=0)
+        u = apply_response(c_out, conv.forces(model.scheme, R))  # [P, 3, n]
+        u += c_out[0:3][None]
+        if d.white is not None:
+            u += nz.white * d.white
+        if d.drift is not None:
+            u[1:] += nz.bias_drift * np.cumsum(d.drift, axis=0)
         if nz.quantization > 0:
             u = nz.quantization * np.rint(u / nz.quantization)
-        M = np.tensordot(s.H, u, axes=(1, 0))
-    est_out = M.reshape(12, n)[_M_ROW]
-    est = convert(est_out, "output", model.form)
+        M = np.tensordot(model.scheme.H, u, axes=(1, 0))
+    est = convert(coefficients_from_M(M), "output", model.form)
     return angles, true, est
-
-
-def _spread_or_zero(model):
-    return [Fixed(0.0) if d is None else d for d in model.spread]
-
-
-def _apply_K(c_out: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """``out[q, i] = Σ_j K[i, j] F[q, j]`` for K of c_out ([12, 1] or [12, n]); F[Q, 3, n]."""
-    K = np.empty((3, 3) + c_out.shape[1:])
-    for i in range(3):
-        K[i, i] = c_out[3 + i]
-    for name, (i, j) in E_POSITIONS.items():
-        K[i, j] = c_out[INDEX[name]]
-    if K.shape[2] == 1:
-        return np.moveaxis(np.tensordot(K[:, :, 0], F, axes=(1, 1)), 0, 1).copy()
-    out = F[:, 0:1] * K[None, :, 0]
-    out += F[:, 1:2] * K[None, :, 1]
-    out += F[:, 2:3] * K[None, :, 2]
-    return out
 
 
 def simulate(
@@ -248,7 +266,7 @@ def simulate(
     n: int,
     seed: int,
     stream: int = 0,
-    chunk: int = 65536,
+    chunk: int = BLOCK,
     keep_samples: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> SimulationResult:
@@ -274,7 +292,8 @@ def simulate(
     -------
     SimulationResult
     """
-    L = model.estimate_noise_sqrt() if model.resolved_path == "fast" else None
+    tune_allocator()
+    noise = model.estimate_noise() if model.resolved_path == "fast" else None
     per_chunk = max(1, chunk // BLOCK)
     n_blocks = -(-n // BLOCK)
     err_stats = StreamingStats(12)
@@ -284,12 +303,14 @@ def simulate(
     for b0 in range(0, n_blocks, per_chunk):
         last = min(b0 + per_chunk, n_blocks)
         sizes = np.array([min(BLOCK, n - b * BLOCK) for b in range(b0, last)])
-        blocks = [
-            _draw_block(model, block_rng(seed, stream, b0 + i), int(m), L)
-            for i, m in enumerate(sizes)
-        ]
+        draws = _Draws.join(
+            [
+                _draw_block(model, block_rng(seed, stream, b0 + i), int(m), noise)
+                for i, m in enumerate(sizes)
+            ]
+        )
         m = int(sizes.sum())
-        angles, true, est = _chunk(model, blocks, m, L)
+        angles, true, est = _chunk(model, draws, m, noise)
         err = est - true
         err_stats.update(err, sizes)
         passed, p_all = counts.update(model, true, est)

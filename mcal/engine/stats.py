@@ -58,19 +58,24 @@ class StreamingStats:
 
     def update(self, x: np.ndarray, block_sizes: np.ndarray) -> None:
         """Add samples ``x`` (ndarray[ncol, n]) made of consecutive blocks of the given sizes."""
-        starts = np.concatenate([[0], np.cumsum(block_sizes)[:-1]])
-        sums = np.add.reduceat(x, starts, axis=1)
-        means = sums / block_sizes
-        dev = x - np.repeat(means, block_sizes, axis=1)
+        # reduceat sums each block on its own, in the same order whatever else is in the
+        # chunk: the per-block numbers do not depend on the chunking.
+        sizes = np.asarray(block_sizes)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        means = np.add.reduceat(x, starts, axis=1) / sizes
+        # One block: broadcasting gives the same deviations as repeat, without the copy.
+        dev = x - (means if len(sizes) == 1 else np.repeat(means, sizes, axis=1))
         np.square(dev, out=dev)
-        self._counts.append(np.asarray(block_sizes, dtype=float))
+        m2 = np.add.reduceat(dev, starts, axis=1)
+        self._counts.append(sizes.astype(float))
         self._means.append(means)
-        self._m2.append(np.add.reduceat(dev, starts, axis=1))
-        np.minimum(self._min, x.min(axis=1), out=self._min)
-        np.maximum(self._max, x.max(axis=1), out=self._max)
-        self._quantile_update(x)
+        self._m2.append(m2)
+        lo, hi = x.min(axis=1), x.max(axis=1)
+        np.minimum(self._min, lo, out=self._min)
+        np.maximum(self._max, hi, out=self._max)
+        self._quantile_update(x, lo, hi)
 
-    def _quantile_update(self, x: np.ndarray) -> None:
+    def _quantile_update(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         if self._hist is None:
             take = min(PILOT - self._n_pilot, x.shape[1])
             self._pilot.append(np.array(x[:, :take]))
@@ -80,7 +85,7 @@ class StreamingStats:
                 return
             self._start_histogram()
         if x.shape[1]:
-            self._bin(x)
+            self._bin(x, inside=bool(np.all(lo >= self._lo) and np.all(hi < self._hi)))
 
     def _start_histogram(self) -> None:
         pilot = np.concatenate(self._pilot, axis=1)
@@ -91,19 +96,22 @@ class StreamingStats:
         self._lo = lo - span
         self._hi = hi + span
         self._scale = N_BINS / (self._hi - self._lo)
-        self._shift = (1.0 - self._lo * self._scale)[:, None]
+        self._shift = (1.0 - self._lo * self._scale)[:, None] + self._offsets
+        self._first = self._offsets.astype(float)
+        self._last = self._first + N_BINS + 1
         self._hist = np.zeros(self.ncol * (N_BINS + 2), dtype=np.int64)
         self._bin(pilot)
 
-    def _bin(self, x: np.ndarray) -> None:
-        # Shifted by one bin so that everything is >= 0 and truncation is floor:
-        # index 0 is the underflow, N_BINS + 1 the overflow.
+    def _bin(self, x: np.ndarray, inside: bool = False) -> None:
+        """Add x to the histogram. ``inside``: every value is known to lie in the range."""
+        # Index = column offset + 1 + floor((x − lo) · scale), computed as x·scale + shift;
+        # everything is >= its column's offset so truncation is floor. Slot 0 of a column is
+        # its underflow, slot N_BINS + 1 its overflow.
         idx = x * self._scale[:, None]
         idx += self._shift
-        np.clip(idx, 0.0, N_BINS + 1, out=idx)
-        idx = idx.astype(np.intp)
-        idx += self._offsets
-        self._hist += np.bincount(idx.ravel(), minlength=self._hist.size)
+        if not inside:
+            np.clip(idx, self._first, self._last, out=idx)
+        self._hist += np.bincount(idx.astype(np.intp).ravel(), minlength=self._hist.size)
 
     def result(self) -> ColumnStats:
         counts = np.concatenate(self._counts)[:, None]

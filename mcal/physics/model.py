@@ -10,11 +10,13 @@ Two tilt conventions (DESIGN §2.4), both with R = R(α, β, γ) of :mod:`.rotat
     ``f_p = C_pᵀ Rᵀ e_U``: the horizontal gravity component of the tilt is fixed in the table
     frame, so its effect depends on the headings of the scheme.
 
-The least-squares estimate is linear in the outputs, and the outputs are linear in the
-coefficients, so the noise-free estimate is ``k̂0 = k0 + K F[0]``, ``K̂[:, l] = K F[1+l]``
-with ``F = H f`` (``ndarray[4, 3, ...]``), the least-squares image of the specific forces.
-Each convention supplies ``forces`` (per position, for the per-position path) and
-``projection`` (F computed directly, for the vectorised engine); they agree exactly.
+Estimates are held as ``M`` (``ndarray[4, 3, ...]``, paper eq. 9 for the three accelerometers
+at once): ``M[0, i] = k̂0_i`` and ``M[1 + l, i] = K̂[i, l]``. Least squares is linear in the
+outputs and the outputs are linear in the coefficients, so the noise-free ``M`` is
+``K F`` plus ``k0`` in row 0, with ``F = H f`` (``ndarray[4, 3, ...]``) the least-squares image
+of the specific forces. Each convention supplies ``forces`` (per position, for the
+per-position path) and ``image`` (the noise-free M computed directly, for the vectorised
+engine); they agree exactly (tests/test_physics.py).
 """
 
 from __future__ import annotations
@@ -24,9 +26,53 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coefficients import from_matrices, to_matrices
+from .coefficients import E_POSITIONS, INDEX, from_matrices
 from .positions import E_UP
 from .schemes import Scheme
+
+# Row of the flattened M[4, 3] (q * 3 + accelerometer) holding each coefficient.
+M_ROW = np.empty(12, dtype=np.intp)
+for _i in range(3):
+    M_ROW[_i] = _i
+    M_ROW[3 + _i] = 3 * (1 + _i) + _i
+for _name, (_i, _j) in E_POSITIONS.items():
+    M_ROW[INDEX[_name]] = 3 * (1 + _j) + _i
+
+
+def response_matrix(c: np.ndarray) -> np.ndarray:
+    """K = diag(k1) + E of output-form coefficients ``c[12, ...]`` -> ``ndarray[3, 3, ...]``."""
+    K = np.empty((3, 3) + c.shape[1:])
+    for i in range(3):
+        K[i, i] = c[3 + i]
+    for name, (i, j) in E_POSITIONS.items():
+        K[i, j] = c[INDEX[name]]
+    return K
+
+
+def apply_response(c: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """``out[q, i] = Σ_j K[i, j] F[q, j]`` for the K of ``c``.
+
+    Parameters
+    ----------
+    c : ndarray[12] or ndarray[12, n]
+        Output-form coefficients (one unit for all samples, or one per sample).
+    F : ndarray[Q, 3, n] or ndarray[Q, 3]
+        Specific forces (Q = P positions) or their least-squares image (Q = 4).
+    """
+    K = response_matrix(c)
+    if F.ndim == 2:  # no sample axis
+        return F @ K.reshape(3, 3).T
+    if K.ndim == 2 or K.shape[2] == 1:  # one K for all samples: a BLAS product
+        return np.matmul(np.ascontiguousarray(K.reshape(3, 3)), F)
+    out = F[:, 0:1] * K[None, :, 0]
+    out += F[:, 1:2] * K[None, :, 1]
+    out += F[:, 2:3] * K[None, :, 2]
+    return out
+
+
+def _bias(c: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """k0 of c, shaped to broadcast against ``ndarray[3, ...]`` of R's sample shape."""
+    return c[0:3].reshape((3,) + (1,) * (R.ndim - 2)) if c.ndim == 1 else c[0:3]
 
 
 def _body_forces(scheme: Scheme, R: np.ndarray) -> np.ndarray:
@@ -40,16 +86,21 @@ def _level_forces(scheme: Scheme, R: np.ndarray) -> np.ndarray:
     return np.einsum("plj,l...->pj...", scheme.C, w)
 
 
-def _body_projection(scheme: Scheme, R: np.ndarray) -> np.ndarray:
-    # H U = [0; I] for any full-rank scheme, so F[0] = 0 and F[1 + l, j] = R[l, j].
-    F = np.zeros((4,) + R.shape[1:])
-    F[1:] = R
-    return F
+def _body_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    # H U = [0; I] for any full-rank scheme: F[0] = 0 and F[1 + l, j] = R[l, j], so
+    # M[0] = k0 and M[1 + l] = K R[l] (K̂ = K Rᵀ).
+    M = np.empty((4, 3) + R.shape[2:])
+    M[0] = _bias(c, R)
+    M[1:] = apply_response(c, R)
+    return M
 
 
-def _level_projection(scheme: Scheme, R: np.ndarray) -> np.ndarray:
-    w = np.tensordot(E_UP, R, axes=(0, 0))
-    return np.tensordot(scheme.level_projection(), w, axes=(2, 0))
+def _level_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    w = np.tensordot(E_UP, R, axes=(0, 0))  # [3, ...]
+    F = np.tensordot(scheme.level_projection(), w, axes=(2, 0))  # [4, 3, ...]
+    M = apply_response(c, F)
+    M[0] += _bias(c, R)
+    return M
 
 
 @dataclass(frozen=True)
@@ -59,7 +110,7 @@ class Convention:
     name: str
     description: str
     forces: Callable[[Scheme, np.ndarray], np.ndarray]
-    projection: Callable[[Scheme, np.ndarray], np.ndarray]
+    image: Callable[[np.ndarray, Scheme, np.ndarray], np.ndarray]
 
 
 CONVENTIONS: dict[str, Convention] = {
@@ -67,13 +118,13 @@ CONVENTIONS: dict[str, Convention] = {
         "body",
         "f_p = Rᵀ u_p: one rotation between table and body in every position (paper eq. 17)",
         _body_forces,
-        _body_projection,
+        _body_image,
     ),
     "level": Convention(
         "level",
         "f_p = C_pᵀ Rᵀ e_U: the table base tilted from local level (α about E, β about N)",
         _level_forces,
-        _level_projection,
+        _level_image,
     ),
 }
 
@@ -111,8 +162,15 @@ def outputs(c: np.ndarray, f: np.ndarray) -> np.ndarray:
     ndarray[P, 3, ...]
         Outputs [output units]; ``[p, i]`` is accelerometer i in position p.
     """
-    k0, K = to_matrices(c)
-    return k0[None] + np.einsum("ij...,pj...->pi...", K, f)
+    c = np.asarray(c, dtype=float)
+    u = np.einsum("ij...,pj...->pi...", response_matrix(c), f)
+    u += c[0:3][None]
+    return u
+
+
+def coefficients_from_M(M: np.ndarray) -> np.ndarray:
+    """``M[4, 3, ...]`` -> coefficient vector ``c[12, ...]`` (see the module docstring)."""
+    return M.reshape((12,) + M.shape[2:])[M_ROW]
 
 
 def lsq_estimate(scheme: Scheme, u: np.ndarray) -> np.ndarray:
@@ -128,27 +186,31 @@ def lsq_estimate(scheme: Scheme, u: np.ndarray) -> np.ndarray:
     ndarray[12, ...]
         Output-form estimates.
     """
-    M = np.tensordot(scheme.H, u, axes=(1, 0))  # [4, 3(accelerometer), ...]
-    return from_matrices(M[0], np.swapaxes(M[1:], 0, 1))
-
-
-def projected_estimate(c: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Noise-free estimate from the least-squares image F of the specific forces.
-
-    ``k̂0 = k0 + K F[0]``, ``K̂[:, l] = K F[1 + l]``.
-
-    Parameters
-    ----------
-    c : ndarray[12, ...]
-        Output-form true coefficients.
-    F : ndarray[4, 3, ...]
-        ``H f`` (see the module docstring).
-    """
-    k0, K = to_matrices(c)
-    KF = np.einsum("ij...,qj...->qi...", K, F)  # [4, 3, ...]
-    return from_matrices(k0 + KF[0], np.swapaxes(KF[1:], 0, 1))
+    return coefficients_from_M(np.tensordot(scheme.H, u, axes=(1, 0)))
 
 
 def noise_free_estimate(c: np.ndarray, scheme: Scheme, R: np.ndarray, convention: str):
-    """Estimated coefficients of a noise-free calibration under tilt R, ndarray[12, ...]."""
-    return projected_estimate(c, CONVENTIONS[convention].projection(scheme, R))
+    """Estimated coefficients of a noise-free calibration under tilt R, ndarray[12, ...].
+
+    Parameters
+    ----------
+    c : ndarray[12] or ndarray[12, n]
+        Output-form true coefficients.
+    R : ndarray[3, 3] or ndarray[3, 3, n]
+    """
+    c = np.asarray(c, dtype=float)
+    return coefficients_from_M(CONVENTIONS[convention].image(c, scheme, R))
+
+
+__all__ = [
+    "CONVENTIONS",
+    "Convention",
+    "apply_response",
+    "coefficients_from_M",
+    "from_matrices",
+    "lsq_estimate",
+    "noise_free_estimate",
+    "outputs",
+    "response_matrix",
+    "specific_forces",
+]

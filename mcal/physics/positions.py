@@ -88,9 +88,7 @@ def specific_force(code: str) -> np.ndarray:
 def all_right_handed() -> list[str]:
     """The 24 right-handed position codes, ordered by the up axis (+x, -x, +y, -y, +z, -z)."""
     codes = [
-        "".join(p)
-        for p in itertools.product(DIRECTIONS, repeat=3)
-        if is_right_handed("".join(p))
+        "".join(p) for p in itertools.product(DIRECTIONS, repeat=3) if is_right_handed("".join(p))
     ]
 
     def key(code: str) -> tuple[int, int, str]:

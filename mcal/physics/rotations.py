@@ -54,17 +54,24 @@ def rotation_soa(alpha, beta, gamma) -> np.ndarray:
     cc, sc = np.cos(gamma), np.sin(gamma)
     shape = np.broadcast_shapes(np.shape(ca), np.shape(cb), np.shape(cc))
     R = np.empty((3, 3) + shape)
+    # Written into R in place: the engine calls this on every chunk.
     sa_sb = sa * sb
     ca_sb = ca * sb
-    R[0, 0] = cb * cc
-    R[0, 1] = -cb * sc
+    np.multiply(cb, cc, out=R[0, 0, ...])
+    np.multiply(cb, sc, out=R[0, 1, ...])
+    np.negative(R[0, 1, ...], out=R[0, 1, ...])
     R[0, 2] = sb
-    R[1, 0] = sa_sb * cc + ca * sc
-    R[1, 1] = -sa_sb * sc + ca * cc
-    R[1, 2] = -sa * cb
-    R[2, 0] = -ca_sb * cc + sa * sc
-    R[2, 1] = ca_sb * sc + sa * cc
-    R[2, 2] = ca * cb
+    np.multiply(sa_sb, cc, out=R[1, 0, ...])
+    R[1, 0] += ca * sc
+    np.multiply(ca, cc, out=R[1, 1, ...])
+    R[1, 1] -= sa_sb * sc
+    np.multiply(sa, cb, out=R[1, 2, ...])
+    np.negative(R[1, 2, ...], out=R[1, 2, ...])
+    np.multiply(sa, sc, out=R[2, 0, ...])
+    R[2, 0] -= ca_sb * cc
+    np.multiply(sa, cc, out=R[2, 1, ...])
+    R[2, 1] += ca_sb * sc
+    np.multiply(ca, cb, out=R[2, 2, ...])
     return R
 
 

@@ -1,0 +1,1 @@
+../mcal/paper/data/xu2019-table1.yaml

@@ -1,0 +1,1 @@
+"""Reproductions of published results (the seed paper, Xu et al. 2019)."""

@@ -1,0 +1,267 @@
+"""Engine: the vectorised, chunked Monte Carlo against plain loops and closed forms.
+
+Tolerances: exact identities to 1e-12; Monte Carlo comparisons to 4 standard errors (a false
+alarm rate of 6e-5 per comparison); the standard error of a sample variance s² is
+s² √(2/(n−1)) for normal data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mcal
+from mcal.engine.distributions import Fixed, Normal, TruncNormal, Uniform
+from mcal.engine.simulate import BLOCK, Noise, SimulationModel, Tilt, simulate
+from mcal.engine.stats import PILOT, StreamingStats
+from mcal.physics.coefficients import COEFFICIENTS, convert
+from mcal.physics.model import lsq_estimate, outputs, specific_forces
+from mcal.physics.rotations import rotation_soa
+from mcal.physics.schemes import SCHEMES, build_scheme
+
+from .conftest import base_config
+
+ARCSEC = np.pi / 648000
+NOMINAL = np.array([1e-3, -2e-3, 5e-4, 1.0, 1.01, 0.99, 2e-5, -1e-5, 1.5e-5, 5e-6, -2e-5, 1e-5])
+
+
+def model(
+    noise=Noise(),
+    scheme="xu2019",
+    convention="body",
+    path="auto",
+    spread=(None,) * 12,
+    form="output",
+    tilt=None,
+):
+    tilt = tilt or Tilt(
+        convention,
+        Normal(0, 20 * ARCSEC),
+        Uniform(-30 * ARCSEC, 30 * ARCSEC),
+        Normal(0, 5 * ARCSEC),
+    )
+    tol = np.array([1e-4] * 3 + [5e-5] * 3 + [6e-5] * 6)
+    return SimulationModel(
+        build_scheme(scheme),
+        tilt,
+        form,
+        NOMINAL,
+        spread,
+        noise,
+        np.r_[NOMINAL[:6] - tol[:6], -tol[6:]],
+        np.r_[NOMINAL[:6] + tol[:6], tol[6:]],
+        path,
+    )
+
+
+def naive_estimates(samples, m: SimulationModel) -> np.ndarray:
+    """A plain loop: one calibration at a time from the sample table's tilt and truth,
+    per-position outputs and numpy.linalg.lstsq (paper eq. 8-9). Returns [n, 12]."""
+    s = m.scheme
+    out = np.empty((len(samples), 12))
+    for r, row in enumerate(samples.itertuples(index=False)):
+        d = row._asdict()
+        ang = [d[f"tilt_{a}_arcsec"] * ARCSEC for a in ("alpha", "beta", "gamma")]
+        true = np.array([d[f"true_{c}"] for c in COEFFICIENTS])
+        c_out = convert(true, m.form, "output")
+        R = rotation_soa(*ang)
+        u = outputs(c_out, specific_forces(s, R, m.tilt.convention))  # [P, 3]
+        M, *_ = np.linalg.lstsq(s.A, u, rcond=None)
+        est_out = lsq_estimate(s, u)
+        np.testing.assert_allclose(
+            M[1:].T,
+            np.array(
+                [
+                    [est_out[3], est_out[6], est_out[7]],
+                    [est_out[8], est_out[4], est_out[9]],
+                    [est_out[10], est_out[11], est_out[5]],
+                ]
+            ),
+            atol=1e-13,
+        )
+        out[r] = convert(est_out, "output", m.form)
+    return out
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_vectorised_engine_matches_a_per_calibration_loop_on_random_configs(case):
+    """Random scheme, convention, form, tilt and spread; noise-free so that every sample can
+    be recomputed exactly by the loop (to 1e-12)."""
+    rng = np.random.default_rng(100 + case)
+    scheme = list(SCHEMES)[case % len(SCHEMES)]
+    convention = ("body", "level")[case % 2]
+    form = ("output", "normalised")[(case // 2) % 2]
+    dists = [
+        Normal(0, rng.uniform(1, 100) * ARCSEC),
+        Uniform(-50 * ARCSEC, 80 * ARCSEC),
+        TruncNormal(0, 30 * ARCSEC, -20 * ARCSEC, 40 * ARCSEC),
+        Fixed(12 * ARCSEC),
+    ]
+    tilt = Tilt(convention, *(dists[k] for k in rng.permutation(4)[:3]))
+    spread = tuple(Normal(0, 1e-4) if rng.random() < 0.5 else None for _ in range(12))
+    m = model(scheme=scheme, convention=convention, form=form, tilt=tilt, spread=spread)
+    res = simulate(m, 300, seed=case, keep_samples=True)
+    est = res.samples[[f"est_{c}" for c in COEFFICIENTS]].to_numpy()
+    np.testing.assert_allclose(est, naive_estimates(res.samples, m), atol=1e-12, rtol=0)
+    err = res.samples[[f"err_{c}" for c in COEFFICIENTS]].to_numpy()
+    true = res.samples[[f"true_{c}" for c in COEFFICIENTS]].to_numpy()
+    np.testing.assert_array_equal(err, est - true)
+
+
+def test_fast_path_agrees_with_full_per_position_path():
+    """White noise + bias drift: the fast path draws the estimate noise with covariance
+    σ²(AᵀA)⁻¹ + σ_d²(HD)(HD)ᵀ; the full path forms 12 noisy outputs and solves eq. 9.
+    Means and standard deviations agree within 4 Monte Carlo standard errors."""
+    noise = Noise(white=2e-5, bias_drift=1e-5)
+    n = 40000
+    fast = simulate(model(noise, path="fast"), n, seed=1).errors
+    full = simulate(model(noise, path="full"), n, seed=2).errors
+    se_mean = np.hypot(fast.std, full.std) / np.sqrt(n)
+    assert np.all(np.abs(fast.mean - full.mean) < 4 * se_mean)
+    se_std = np.hypot(fast.std, full.std) / np.sqrt(2 * (n - 1))
+    assert np.all(np.abs(fast.std - full.std) < 4 * se_std)
+
+
+def test_noise_covariance_is_sigma2_AtA_inv():
+    """DESIGN §2.5 oracle: with white noise only and no tilt, the estimate errors of each
+    accelerometer have covariance σ²(AᵀA)⁻¹ (4×4: bias and the three responses). Checked on
+    the full per-position path, entry by entry within 4 standard errors."""
+    sigma, n = 3e-5, 40000
+    tilt = Tilt("body", Fixed(0), Fixed(0), Fixed(0))
+    m = model(Noise(white=sigma), scheme="twelve-90", tilt=tilt, path="full")
+    res = simulate(m, n, seed=3, keep_samples=True)
+    theory = sigma**2 * m.scheme.AtA_inv
+    for acc, names in {
+        "x": ["k0_x", "k1_x", "E_xy", "E_xz"],
+        "y": ["k0_y", "E_yx", "k1_y", "E_yz"],
+        "z": ["k0_z", "E_zx", "E_zy", "k1_z"],
+    }.items():
+        e = res.samples[[f"err_{c}" for c in names]].to_numpy()
+        cov = np.cov(e.T)
+        # SE of a covariance entry: sqrt((Σ_ii Σ_jj + Σ_ij²) / n)
+        se = np.sqrt((np.outer(np.diag(theory), np.diag(theory)) + theory**2) / n)
+        assert np.all(np.abs(cov - theory) < 4 * se), acc
+
+
+def test_quantisation_adds_sheppard_variance():
+    """Rounding to a resolution q with white noise σ ≫ q adds q²/12 per output (Sheppard), so
+    the bias std becomes sqrt((σ² + q²/12)(AᵀA)⁻¹[0,0]); within 4 standard errors."""
+    sigma, q, n = 2e-5, 3e-5, 40000
+    tilt = Tilt("body", Fixed(0), Fixed(0), Fixed(0))
+    m = model(Noise(white=sigma, quantization=q), tilt=tilt)
+    assert m.resolved_path == "full"
+    res = simulate(m, n, seed=4)
+    expected = np.sqrt((sigma**2 + q**2 / 12) * m.scheme.AtA_inv[0, 0])
+    assert np.all(np.abs(res.errors.std[:3] - expected) < 4 * expected / np.sqrt(2 * n))
+
+
+@pytest.mark.parametrize("path", ["fast", "full"])
+def test_same_seed_same_numbers_whatever_the_chunk(path):
+    m = model(
+        Noise(white=1e-5, bias_drift=2e-6), path=path, spread=(Normal(0, 1e-5),) * 3 + (None,) * 9
+    )
+    n = 3 * BLOCK + 123  # a partial last block
+    runs = [simulate(m, n, seed=11, chunk=c, keep_samples=True) for c in (BLOCK, 2 * BLOCK, 10**6)]
+    for r in runs[1:]:
+        for field in ("mean", "std", "minimum", "maximum", "max_abs"):
+            np.testing.assert_array_equal(getattr(r.errors, field), getattr(runs[0].errors, field))
+        for p in runs[0].errors.quantiles:
+            np.testing.assert_array_equal(r.errors.quantiles[p], runs[0].errors.quantiles[p])
+        np.testing.assert_array_equal(r.pass_count, runs[0].pass_count)
+        assert r.samples.equals(runs[0].samples)
+    other = simulate(m, n, seed=12)
+    assert not np.array_equal(other.errors.mean, runs[0].errors.mean)
+
+
+def test_streaming_statistics_match_numpy_on_the_samples():
+    """Mean and std from the block merge equal numpy's on the kept samples (to 1e-12
+    relative); the histogram quantiles are within one bin of numpy's exact quantiles."""
+    m = model(Noise(white=1e-5), spread=(Uniform(-1e-5, 1e-5),) * 12)
+    res = simulate(m, 5 * BLOCK + 7, seed=5, keep_samples=True)
+    err = res.samples[[f"err_{c}" for c in COEFFICIENTS]].to_numpy()
+    np.testing.assert_allclose(res.errors.mean, err.mean(axis=0), rtol=1e-10, atol=1e-20)
+    np.testing.assert_allclose(res.errors.std, err.std(axis=0, ddof=1), rtol=1e-12)
+    np.testing.assert_array_equal(res.errors.max_abs, np.abs(err).max(axis=0))
+    width = (res.errors.hist_hi - res.errors.hist_lo) / 4096
+    for p, q in res.errors.quantiles.items():
+        assert np.all(np.abs(q - np.quantile(err, p, axis=0)) <= width)
+    # Pass counts and the conformity table agree with the per-sample flags.
+    np.testing.assert_array_equal(
+        res.pass_count, res.samples[[f"pass_{c}" for c in COEFFICIENTS]].sum().to_numpy()
+    )
+    assert res.pass_all_count == res.samples["pass_all"].sum()
+    c = res.conformity
+    np.testing.assert_array_equal(c.good_pass + c.good_fail + c.bad_pass + c.bad_fail, res.n)
+
+
+def test_small_runs_use_exact_quantiles():
+    s = StreamingStats(2)
+    x = np.random.default_rng(0).normal(size=(2, PILOT - 1))
+    s.update(x, np.array([PILOT - 1]))
+    r = s.result()
+    assert r.quantile_method == "exact"
+    np.testing.assert_array_equal(r.quantiles[0.025], np.quantile(x, 0.025, axis=1))
+
+
+def test_equal_tilt_draws_one_angle_for_all_three():
+    tilt = Tilt(
+        "body", Normal(0, 10 * ARCSEC), Normal(0, 10 * ARCSEC), Normal(0, 10 * ARCSEC), equal=True
+    )
+    res = simulate(model(tilt=tilt), 100, seed=0, keep_samples=True)
+    s = res.samples
+    assert s["tilt_alpha_arcsec"].std() > 1
+    np.testing.assert_array_equal(s["tilt_alpha_arcsec"], s["tilt_beta_arcsec"])
+    np.testing.assert_array_equal(s["tilt_alpha_arcsec"], s["tilt_gamma_arcsec"])
+
+
+def test_distributions_sample_what_they_say():
+    rng = np.random.default_rng(9)
+    n = 200000
+    x = TruncNormal(1.0, 2.0, 0.0, 3.0).sample(rng, n)
+    assert x.min() >= 0 and x.max() <= 3
+    # Mean of N(1, 2) truncated to [0, 3]: μ + σ(φ(a) − φ(b))/(Φ(b) − Φ(a)), a=−0.5, b=1.
+    from scipy.stats import truncnorm
+
+    assert x.mean() == pytest.approx(
+        truncnorm(-0.5, 1.0, loc=1, scale=2).mean(), abs=4 * 0.9 / n**0.5
+    )
+    u = Uniform(-2, 5).sample(rng, n)
+    assert u.min() >= -2 and u.max() <= 5
+    assert u.mean() == pytest.approx(1.5, abs=4 * 7 / np.sqrt(12 * n))
+    assert Normal(3, 0.5).sample(rng, n).std() == pytest.approx(0.5, rel=4 / np.sqrt(2 * n))
+
+
+def test_api_result_has_the_design_columns():
+    result = mcal.run(mcal.load_config(base_config()))
+    cols = list(result.samples.columns)
+    assert cols[:3] == ["tilt_alpha_arcsec", "tilt_beta_arcsec", "tilt_gamma_arcsec"]
+    for c in COEFFICIENTS:
+        for kind in ("true", "est", "err", "pass"):
+            assert f"{kind}_{c}" in cols
+    assert cols[-1] == "pass_all"
+    assert result.samples["pass_all"].dtype == bool
+    assert len(result.samples) == 2000
+
+
+def test_samples_off_keeps_no_table_and_same_summary():
+    on = mcal.run(mcal.load_config(base_config()))
+    off_cfg = base_config()
+    off_cfg["output"] = {"samples": False}
+    off = mcal.run(mcal.load_config(off_cfg))
+    assert off.samples is None
+    assert on.summary["results"] == off.summary["results"]
+
+
+def test_sweep_gives_one_entry_per_value_in_order():
+    cfg = base_config(
+        tilt={"convention": "body", "equal": 0}, sweep={"tilt": [100, 1, 10]}, noise={"white": 0.0}
+    )
+    cfg["monte_carlo"] = {"samples": 3}
+    result = mcal.run(mcal.load_config(cfg))
+    entries = result.summary["results"]
+    assert [e["sweep_value"] for e in entries] == [100, 1, 10]
+    assert result.samples["sweep_value"].tolist() == [100] * 3 + [1] * 3 + [10] * 3
+    np.testing.assert_allclose(result.samples["tilt_beta_arcsec"], result.samples["sweep_value"])
+    # Larger tilt, larger misalignment error (first order in θ).
+    e = [abs(x["coefficients"]["E_xy"]["mean_err"]) for x in entries]
+    assert e[1] < e[2] < e[0]
