@@ -1,15 +1,21 @@
-# The bundled demo campaign: a navigation-grade triad on a turntable levelled to about
-# 10 arcsec, 12-position calibration with per-position white noise, checked against
-# typical acceptance tolerances.
+# The bundled demo campaign: a navigation-grade accelerometer triad (pulse output, about
+# 1000 pulses/s per g) calibrated in 12 positions with 180° heading pairs on a turntable
+# levelled to about ±10″. The units of a production lot scatter around nominal (spread), so
+# some are truly out of tolerance: the summary gives the pass rate and how often a good unit
+# is rejected (false reject) or a bad one accepted (false accept).
 name: demo
-description: Demo campaign — turntable levelled to ±10″ (1σ 5″), 12 positions, white noise
+description: Demo lot — 12 positions (180° pairs), table levelled to σ = 5″, pulse noise, lot spread
 seed: 1
 unit:
-  serial: SN-0001
-  form: normalised
-  k0: [2.0e-4, -1.5e-4, 1.0e-4]         # K0 [g]
-  k1: [1000.0, 1000.0, 1000.0]          # output per g (pulses/s per g)
+  serial: LOT-2026-12
+  form: normalised                       # K0 in g, E in rad
+  k0: [2.0e-4, -1.5e-4, 1.0e-4]          # K0 [g]
+  k1: [1000.0, 1000.0, 1000.0]           # pulses/s per g
   E: {xy: 2.0e-5, xz: -1.0e-5, yx: 1.5e-5, yz: 0.5e-5, zx: -2.0e-5, zy: 1.0e-5}   # rad
+  spread:                                # true − nominal across the lot
+    k0: {dist: normal, sigma: 2.0e-5}    # g
+    k1: {dist: normal, sigma: 0.02}      # pulses/s per g (20 ppm)
+    E: {dist: normal, sigma: 1.0e-5}     # rad (about 2″)
 scheme: twelve-180
 tilt:
   convention: level
@@ -18,10 +24,11 @@ tilt:
   beta: {dist: normal, mean: 0, sigma: 5}
   gamma: {dist: uniform, low: -60, high: 60}
 noise:
-  white: 0.02                            # output units per position
+  white: 0.01                            # pulses per position (accumulated output)
+  quantization: 0.001                    # output resolution
 tolerances:
-  k0: {abs: 1.0e-5}                      # g
-  k1: {rel: 5.0e-5}
+  k0: {abs: 5.0e-5}                      # g (50 µg)
+  k1: {rel: 5.0e-5}                      # 50 ppm of nominal
   E: {abs: 4.0e-5}                       # rad (about 8″)
 monte_carlo:
   samples: 100000

@@ -131,7 +131,8 @@ def format_bench(r: dict) -> str:
         [
             f"mcal bench ({r['config']})",
             f"  engine     {r['engine_per_s']:>12,.0f} calibrations/s  ({r['samples']:,} samples)",
-            f"  naive loop {r['naive_per_s']:>12,.0f} calibrations/s  ({r['naive_samples']:,} samples)",
+            f"  naive loop {r['naive_per_s']:>12,.0f} calibrations/s  "
+            f"({r['naive_samples']:,} samples)",
             f"  RNG bound  {r['rng_bound_per_s']:>12,.0f} calibrations/s",
             f"  engine / naive     = {r['ratio_naive']:8.1f}   (target >= 50)",
             f"  engine / RNG bound = {r['ratio_rng_bound']:8.2f}   (target >= 0.5)",

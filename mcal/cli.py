@@ -52,7 +52,10 @@ def _cmd_run(args) -> int:
     from .workflow import run
 
     campaign = load_config(args.config).with_overrides(
-        samples=args.samples, seed=args.seed, output_dir=args.output
+        samples=args.samples,
+        seed=args.seed,
+        output_dir=args.output,
+        keep_samples=False if args.no_samples else None,
     )
     result = run(campaign, progress=Progress(f"mcal run {campaign.name}"))
     out = campaign.output_dir
@@ -160,6 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--samples", type=int, metavar="N", help="override monte_carlo.samples")
     r.add_argument("--seed", type=int, metavar="S", help="override seed")
     r.add_argument("--no-report", action="store_true", help="do not build report.pdf")
+    r.add_argument(
+        "--no-samples",
+        action="store_true",
+        help="keep no per-sample table (output.samples: false; memory stays flat)",
+    )
     r.set_defaults(func=_cmd_run)
 
     v = sub.add_parser("validate", help="check a config and print it resolved")

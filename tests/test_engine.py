@@ -13,7 +13,7 @@ import pytest
 import mcal
 from mcal.engine.distributions import Fixed, Normal, TruncNormal, Uniform
 from mcal.engine.simulate import BLOCK, Noise, SimulationModel, Tilt, simulate
-from mcal.engine.stats import PILOT, StreamingStats
+from mcal.engine.stats import N_BINS, PILOT, StreamingStats
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.model import lsq_estimate, outputs, specific_forces
 from mcal.physics.rotations import rotation_soa
@@ -182,7 +182,7 @@ def test_streaming_statistics_match_numpy_on_the_samples():
     np.testing.assert_allclose(res.errors.mean, err.mean(axis=0), rtol=1e-10, atol=1e-20)
     np.testing.assert_allclose(res.errors.std, err.std(axis=0, ddof=1), rtol=1e-12)
     np.testing.assert_array_equal(res.errors.max_abs, np.abs(err).max(axis=0))
-    width = (res.errors.hist_hi - res.errors.hist_lo) / 4096
+    width = (res.errors.hist_hi - res.errors.hist_lo) / N_BINS
     for p, q in res.errors.quantiles.items():
         assert np.all(np.abs(q - np.quantile(err, p, axis=0)) <= width)
     # Pass counts and the conformity table agree with the per-sample flags.

@@ -108,11 +108,18 @@ class Campaign:
         return Path(self.spec.output.dir or f"reports/{self.spec.name}")
 
     def with_overrides(
-        self, samples: int | None = None, seed: int | None = None, output_dir: str | None = None
+        self,
+        samples: int | None = None,
+        seed: int | None = None,
+        output_dir: str | None = None,
+        keep_samples: bool | None = None,
     ) -> Campaign:
         """A copy with command-line overrides applied and validated again."""
         data = self.spec.model_dump()
         over = dict(self.overrides)
+        if keep_samples is not None:
+            data["output"]["samples"] = keep_samples
+            over["keep_samples"] = keep_samples
         if samples is not None:
             data["monte_carlo"]["samples"] = samples
             over["samples"] = samples
@@ -206,11 +213,11 @@ class Campaign:
     def check(self, available: int | None = None) -> None:
         """Checks that need more than the schema; raises :class:`ConfigError`."""
         try:
-            self.scheme
+            _ = self.scheme  # builds and checks it (codes, handedness, rank)
         except SchemeError as e:
             raise ConfigError(f"config error in {self.source}: scheme: {e}") from None
         try:
-            self.limits
+            _ = self.limits  # relative tolerances need nonzero nominals
         except ConfigError as e:
             raise ConfigError(f"config error in {self.source}: {e}") from None
         sweep, tilt = self.spec.sweep, self.spec.tilt

@@ -74,14 +74,19 @@ _TYPE_WORDS = {
 }
 
 
+_CLASS_NAME = re.compile(r"^[A-Z][A-Za-z]*Spec$")
+_SCALARS = ("str", "int", "float", "bool")
+# Errors that only say "this branch of a union has another type": less telling than a
+# constraint error from the branch that matched the type.
+_BRANCH_TYPE_ERRORS = {"string_type", "list_type", "dict_type", "model_type", "float_type",
+                       "int_type", "union_tag_not_found"}  # fmt: skip
+
+
 def _path(loc: tuple) -> list:
     parts = []
     for item in loc:
         if isinstance(item, str) and (
-            item in UNION_TAGS
-            or "[" in item
-            or item[:1].isupper()
-            or item in ("str", "int", "float", "bool")
+            item in UNION_TAGS or "[" in item or _CLASS_NAME.match(item) or item in _SCALARS
         ):
             continue
         parts.append(item)
@@ -154,5 +159,12 @@ def describe_error(err: dict) -> str:
 def schema_error(source: str, e: ValidationError) -> ConfigError:
     """A one-line :class:`ConfigError` from a pydantic ValidationError."""
     errors = e.errors()
-    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-    return ConfigError(f"config error in {source}: {describe_error(errors[0])}{more}")
+    first = errors[0]
+    root = _path(first["loc"])[:1]
+    same_field = [x for x in errors if _path(x["loc"])[:1] == root]
+    specific = [x for x in same_field if x["type"] not in _BRANCH_TYPE_ERRORS]
+    if len(same_field) > 1 and specific:
+        first = specific[0]
+    others = len(errors) - len(same_field)
+    more = f" (and {others} more)" if others else ""
+    return ConfigError(f"config error in {source}: {describe_error(first)}{more}")

@@ -135,7 +135,8 @@ class EstimateNoise:
     def add_to(self, M: np.ndarray, z: np.ndarray) -> None:
         """``M += L z`` for M and z of shape [4, 3, n]."""
         if self.diagonal:
-            M += np.diag(self.L)[:, None, None] * z
+            z *= np.diag(self.L)[:, None, None]  # z is this chunk's own draw
+            M += z
         else:
             M += np.matmul(self.L, z.reshape(4, -1)).reshape(M.shape)
 

@@ -8,8 +8,9 @@ chunks, and is free of the cancellation of ``E[x²] − E[x]²``.
 Quantiles: while fewer than :data:`PILOT` samples have been seen they are exact; beyond that a
 histogram of :data:`N_BINS` bins per column is used, its range fixed by the first PILOT samples
 (their span, widened by one span on each side) with under/overflow counted. The quantile is
-interpolated linearly within its bin, so its resolution is 3·span/N_BINS (≈ 0.002 σ for a normal
-error), far below the Monte Carlo standard error of a 2.5 % quantile at any practical sample count.
+interpolated linearly within its bin; the bin width is 3·span/N_BINS (≈ 0.011 σ for a normal
+error) and the interpolation error within a bin is second order in it (≈ 1e-4 σ), below the
+Monte Carlo standard error of a 2.5 % quantile (0.0009 σ at 10⁷ samples).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 PILOT = 8192
-N_BINS = 4096
+N_BINS = 2048
 QUANTILES = (0.025, 0.5, 0.975)
 
 

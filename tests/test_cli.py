@@ -1,0 +1,147 @@
+"""The command line against the Python API: same numbers, the files DESIGN §3 names."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+import yaml
+
+import mcal
+from mcal.cli import main
+from mcal.physics.schemes import SCHEMES
+
+from .conftest import base_config
+
+
+def strip_run_info(summary: dict) -> dict:
+    s = dict(summary)
+    s.pop("run_info")
+    s.pop("source")
+    s.pop("overrides")
+    return s
+
+
+@pytest.fixture
+def config_file(tmp_path):
+    cfg = base_config(sweep={"tilt": [5, 50]}, tilt={"convention": "level", "equal": 0})
+    cfg["scheme"] = "twelve-180"
+    cfg["output"]["dir"] = str(tmp_path / "out")
+    p = tmp_path / "campaign.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def test_cli_run_writes_summary_and_samples_matching_the_api(config_file, tmp_path, capsys):
+    assert main(["run", str(config_file), "--no-report"]) == 0
+    out = capsys.readouterr().out
+    assert "pass rate" in out and "summary.json" in out
+    folder = tmp_path / "out"
+    summary = json.loads((folder / "summary.json").read_text())
+    samples = pd.read_parquet(folder / "samples.parquet")
+    api = mcal.run(mcal.load_config(config_file))
+    assert strip_run_info(summary) == strip_run_info(json.loads(json.dumps(api.summary)))
+    pd.testing.assert_frame_equal(samples, api.samples)
+    assert summary["sweep"] == {"angle": "equal", "values": [5.0, 50.0], "unit": "arcsec"}
+    # No temporary files are left behind.
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "config.yaml",
+        "preview.parquet",
+        "samples.parquet",
+        "summary.json",
+    ]
+
+
+def test_cli_overrides_samples_seed_and_output(config_file, tmp_path):
+    other = tmp_path / "other"
+    assert (
+        main(
+            [
+                "run",
+                str(config_file),
+                "-o",
+                str(other),
+                "--samples",
+                "300",
+                "--seed",
+                "5",
+                "--no-report",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((other / "summary.json").read_text())
+    assert summary["samples"] == 300 and summary["seed"] == 5
+    assert summary["overrides"] == {"samples": 300, "seed": 5, "output_dir": str(other)}
+    api = mcal.run(mcal.load_config(config_file).with_overrides(samples=300, seed=5))
+    assert summary["results"] == json.loads(json.dumps(api.summary["results"]))
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_bad_override_is_a_one_line_error(config_file, capsys):
+    assert main(["run", str(config_file), "--samples", "0", "--no-report"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("mcal: error:") and "monte_carlo.samples = 0" in err
+    assert "\n" not in err
+
+
+def test_cli_schemes_lists_every_named_scheme_with_positions(capsys):
+    assert main(["schemes"]) == 0
+    out = capsys.readouterr().out
+    for name, info in SCHEMES.items():
+        assert f"{name}: {len(info.codes)} positions" in out
+    assert "UNW  u = [+1  0  0] g" in out
+
+
+def test_cli_reproduce_prints_six_columns_and_deviations(capsys):
+    assert main(["reproduce", "xu2019"]) == 0
+    out = capsys.readouterr().out
+    for col in ("Δk0_x", "Δk1_x", "Δk0_y", "Δk1_y", "Δk0_z", "Δk1_z"):
+        assert col in out
+    assert "max|dev|" in out and "E_xz relative error 32 %" in out
+
+
+def test_cli_bench_json_has_the_contract_keys():
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mcal",
+            "bench",
+            "--json",
+            "--samples",
+            "20000",
+            "--naive-samples",
+            "200",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    data = json.loads(r.stdout)
+    for key in (
+        "engine_per_s",
+        "naive_per_s",
+        "rng_bound_per_s",
+        "ratio_naive",
+        "ratio_rng_bound",
+        "peak_rss_mb",
+    ):
+        assert data[key] > 0
+    assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
+
+
+def test_naive_loop_and_engine_agree_statistically():
+    """The bench's naive reference computes the same physics: error std per coefficient
+    within 4 standard errors (normal data: s/√(2n))."""
+    from mcal.bench import bench_model, naive_loop
+    from mcal.engine.simulate import simulate
+
+    m = bench_model()
+    n = 3000
+    naive = naive_loop(m, n, seed=1).std(axis=0, ddof=1)
+    engine = simulate(m, 200000, seed=2).errors.std
+    assert all(abs(naive - engine) < 4 * engine / (2 * n) ** 0.5)
