@@ -6,7 +6,23 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 MCAL   := $(BIN)/mcal
 
-.PHONY: demo test test-slow bench lint clean
+.PHONY: demo test test-slow bench lint clean fonts readme-figure
+
+# System libraries the PDF reports need, installed where they are missing (Debian/apt, root):
+# DejaVu Sans (Latin, Greek), WenQuanYi Micro Hei (Chinese), HarfBuzz-subset (fast font
+# subsetting in WeasyPrint). Without root or apt, a warning says what to install.
+fonts:
+	@missing=""; \
+	fc-list 2>/dev/null | grep -q "DejaVu Sans" || missing="$$missing fonts-dejavu-core"; \
+	fc-list :lang=zh family 2>/dev/null | grep -q . || missing="$$missing fonts-wqy-microhei"; \
+	ldconfig -p 2>/dev/null | grep -q libharfbuzz-subset || missing="$$missing libharfbuzz-subset0"; \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "installing for the PDF reports:$$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	else \
+	  echo "warning: the PDF reports need:$$missing (apt-get install$$missing)"; \
+	fi
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,13 +33,20 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@
 
-demo: $(VENV)/.installed
-	$(MCAL) run configs/demo.yaml --no-report
-	$(MCAL) reproduce xu2019
+demo: $(VENV)/.installed fonts
+	$(MCAL) run configs/demo.yaml
+	$(MCAL) reproduce xu2019 -o reports/xu2019
 	@echo
-	@echo "Outputs: reports/demo (campaign), reports/xu2019 (paper reproduction)"
+	@echo "Outputs:"
+	@echo "  reports/demo/report.pdf     campaign report (summary.json, samples.parquet beside it)"
+	@echo "  reports/xu2019/report.pdf   reproduction of the seed paper's Table 1"
 
-test: $(VENV)/.installed
+# A page of the demo report as a PNG for the README (needs pdftoppm from poppler-utils).
+readme-figure: demo
+	pdftoppm -r 70 -png -f 1 -l 1 reports/demo/report.pdf docs/campaign-report-page
+	pdftoppm -r 70 -png -f 3 -l 3 reports/demo/report.pdf docs/campaign-report-page
+
+test: $(VENV)/.installed fonts
 	$(BIN)/python -m pytest
 
 test-slow: $(VENV)/.installed

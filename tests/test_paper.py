@@ -17,12 +17,12 @@ from mcal.paper.xu2019 import (
     K1_COLUMNS,
     PRINTED_PRECISION,
     data_path,
+    errata_residuals,
     fit_misalignments,
     load_table1,
     reproduce_table1,
 )
 from mcal.physics.coefficients import AXES
-from mcal.physics.rotations import rotation_matrix
 
 
 @pytest.fixture(scope="module")
@@ -93,18 +93,9 @@ def test_configs_folder_points_to_the_bundled_config():
 def test_printed_element_31_of_eq16_cannot_fit_the_z_column():
     """DESIGN §2.3: with the printed (3,1) element the z scale-factor column cannot be fitted
     to better than 1e-7; the correct product fits it to the printed precision."""
-    t = load_table1()
-    th = t["tilt_arcsec"].to_numpy() * np.pi / 648000
-    R = rotation_matrix(th, th, th)
-    printed_31 = np.sin(th) * np.cos(th) ** 2 + np.sin(th) ** 2  # +sinβcosαcosγ + sinα sinγ
-    y = t["rel_err_k1_z"].to_numpy() - (R[:, 2, 2] - 1)
-    for col20, bound in (
-        (R[:, 2, 0], lambda r: r < PRINTED_PRECISION),
-        (printed_31, lambda r: r > 1e-7),
-    ):
-        X = np.column_stack([col20, R[:, 2, 1]])
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-        assert bound(np.abs(X @ coef - y).max())
+    r = errata_residuals()
+    assert r["correct"] < PRINTED_PRECISION
+    assert r["printed"] > 1e-7
 
 
 def test_claim_32_percent_at_1p5_arcsec(rep):

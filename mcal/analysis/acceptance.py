@@ -27,7 +27,7 @@ class Tolerance:
     value: float
 
     def describe(self, unit: str) -> str:
-        return f"±{self.value:g} {unit}" if self.kind == "abs" else f"±{self.value:g} × |nominal|"
+        return f"±{self.value:g} {unit}" if self.kind == "abs" else f"±{self.value:g}·|nominal|"
 
 
 def expand(per_name: dict[str, Tolerance]) -> dict[str, Tolerance]:

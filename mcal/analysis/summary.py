@@ -36,6 +36,31 @@ def _rate(k: int, n: int) -> dict:
     return out
 
 
+def display_histogram(stats, i: int, target_bins: int = 60) -> dict:
+    """A coarse histogram of column i for plots: the occupied part of the fine histogram,
+    merged into about ``target_bins`` bins. Keys: lo, hi, counts, underflow, overflow."""
+    h = stats.hist_counts[i]
+    inner = h[1:-1]
+    nz = np.nonzero(inner)[0]
+    width = (stats.hist_hi[i] - stats.hist_lo[i]) / len(inner)
+    if len(nz) == 0:
+        return {"lo": float(stats.minimum[i]), "hi": float(stats.maximum[i]), "counts": [],
+                "underflow": int(h[0]), "overflow": int(h[-1])}  # fmt: skip
+    a, b = int(nz[0]), int(nz[-1]) + 1
+    group = max(1, math.ceil((b - a) / target_bins))
+    n_groups = math.ceil((b - a) / group)
+    padded = np.zeros(n_groups * group, dtype=np.int64)
+    padded[: b - a] = inner[a:b]
+    lo = stats.hist_lo[i] + a * width
+    return {
+        "lo": float(lo),
+        "hi": float(lo + n_groups * group * width),
+        "counts": padded.reshape(n_groups, group).sum(axis=1).tolist(),
+        "underflow": int(h[0]),
+        "overflow": int(h[-1]),
+    }
+
+
 def _conformity(res: SimulationResult, i: int) -> dict:
     c = res.conformity
     good = int(c.good_pass[i] + c.good_fail[i])
@@ -86,6 +111,7 @@ def summarise_run(
             "checked": tol is not None,
             "pass": _rate(int(res.pass_count[i]), n),
             "conformity": _conformity(res, i),
+            "histogram": display_histogram(s, i),
         }
         coefficients[name] = entry
     checked = [c for c in COEFFICIENTS if coefficients[c]["checked"]]

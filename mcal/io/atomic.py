@@ -35,10 +35,10 @@ def atomic_outputs(folder: str | Path) -> Iterator[Callable[[str], Path]]:
 
     try:
         yield temp
+        for name, p in pending.items():
+            os.chmod(p, 0o644)
+            os.replace(p, folder / name)
     except BaseException:
         for p in pending.values():
-            p.unlink(missing_ok=True)
+            p.unlink(missing_ok=True)  # the ones already renamed are gone from here
         raise
-    for name, p in pending.items():
-        os.chmod(p, 0o644)
-        os.replace(p, folder / name)

@@ -183,6 +183,22 @@ def _causes(exact: np.ndarray, fit: DisplayFit, printed: np.ndarray) -> list[str
     return out
 
 
+def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
+    """Largest residual of the best z scale-factor fit with the correct element (3,1) of
+    R = Rx Ry Rz and with the element as printed in the paper's eq. 16 (DESIGN §2.3)."""
+    t = load_table1() if table is None else table
+    th = t["tilt_arcsec"].to_numpy() * ARCSEC
+    R = _rotations(t["tilt_arcsec"].to_numpy())
+    printed = np.sin(th) * np.cos(th) ** 2 + np.sin(th) ** 2  # +sinβ cosα cosγ + sinα sinγ
+    y = t[K1_COLUMNS[2]].to_numpy() - (R[:, 2, 2] - 1.0)
+    out = {}
+    for name, col in (("correct", R[:, 2, 0]), ("printed", printed)):
+        X = np.column_stack([col, R[:, 2, 1]])
+        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+        out[name] = float(np.abs(X @ coef - y).max())
+    return out
+
+
 def claim_checks(fits: dict[str, MisalignmentFit]) -> dict[str, dict]:
     """Check the text's two claims with the fitted misalignments (k1 = 1)."""
     K = np.eye(3)

@@ -1,0 +1,274 @@
+"""The campaign report: built from saved results only (summary.json, preview.parquet and the
+resolved config), so ``mcal run`` and ``mcal report DIR`` produce it the same way."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from ..physics.coefficients import AXES, COEFFICIENTS, GROUPS, RAD_TO_ARCSEC, UNITS, convert
+from ..physics.positions import specific_force
+from . import format as fmt
+from . import plots
+from .render import issued_now, png_data_url, render, svg_data_url
+
+TITLE = "Calibration uncertainty campaign report"
+#: Sweeps with at most this many values also get the per-value detail tables and figures.
+DETAIL_SWEEP_LIMIT = 4
+
+
+@dataclass(frozen=True)
+class CampaignReport:
+    """What the campaign report is made of (frozen)."""
+
+    summary: dict
+    preview: pd.DataFrame = field(repr=False)
+    config_yaml: str = field(repr=False)
+    issued: str = ""
+
+    @property
+    def config(self) -> dict:
+        return yaml.safe_load(self.config_yaml)
+
+
+def describe_value(v, unit: str) -> str:
+    """A config value (number or distribution mapping) in words."""
+    if v is None:
+        return "0"
+    if isinstance(v, int | float):
+        return f"{fmt.sig(v, 6)} {unit} (fixed)"
+    d = v["dist"]
+    if d == "fixed":
+        return f"{fmt.sig(v['value'], 6)} {unit} (fixed)"
+    if d == "normal":
+        return f"normal, mean {fmt.sig(v['mean'], 6)}, σ {fmt.sig(v['sigma'], 6)} {unit}"
+    if d == "uniform":
+        return f"uniform on [{fmt.sig(v['low'], 6)}, {fmt.sig(v['high'], 6)}] {unit}"
+    return (f"truncated normal, mean {fmt.sig(v['mean'], 6)}, σ {fmt.sig(v['sigma'], 6)}, "
+            f"on [{fmt.sig(v['low'], 6)}, {fmt.sig(v['high'], 6)}] {unit}")  # fmt: skip
+
+
+def _nominal_rows(cfg: dict) -> list[dict]:
+    u = cfg["unit"]
+    E = u.get("E", {})
+    nominal = np.array([*u["k0"], *u["k1"], *(E.get(k, 0.0) for k in
+                        ("xy", "xz", "yx", "yz", "zx", "zy"))], dtype=float)  # fmt: skip
+    out_form = convert(nominal, u["form"], "output")
+    norm_form = convert(nominal, u["form"], "normalised")
+    rows = []
+    for i, name in enumerate(COEFFICIENTS):
+        g = name.split("_")[0]
+        rows.append(
+            {
+                "name": name,
+                "output": f"{fmt.sig(out_form[i], 8)} {UNITS['output'][g]}",
+                "normalised": f"{fmt.sig(norm_form[i], 8)} {UNITS['normalised'][g]}",
+                "arcsec": f"{fmt.sig(norm_form[i] * RAD_TO_ARCSEC, 6)}″" if g == "E" else "",
+            }
+        )
+    return rows
+
+
+def _scheme_rows(codes: list[str]) -> list[dict]:
+    rows = []
+    for k, code in enumerate(codes, 1):
+        u = specific_force(code)
+        rows.append(
+            {
+                "k": k,
+                "code": code,
+                "force": ", ".join(f"{int(round(x)):+d}" if round(x) else "0" for x in u),
+            }
+        )
+    return rows
+
+
+def _coefficient_rows(entry: dict) -> list[dict]:
+    rows = []
+    n = entry["samples"]
+    for name in COEFFICIENTS:
+        c = entry["coefficients"][name]
+        std = c["std_err"]
+        qse = fmt.quantile_se(std, n)
+        p = c["pass"]
+        rows.append(
+            {
+                "name": name,
+                "unit": c["unit"],
+                "mean": fmt.mc(c["mean_err"], c["mean_err_se"]),
+                "std": fmt.mc(std, std / math.sqrt(2 * max(n - 1, 1))),
+                "ci": f"[{fmt.mc(c['ci95'][0], qse)}, {fmt.mc(c['ci95'][1], qse)}]",
+                "max_abs": fmt.sig(c["max_abs_err"], 3),
+                "tolerance": c["tolerance"] or "not checked",
+                "pass": fmt.percent(p["rate"], p["se"]) if c["checked"] else "—",
+                "pass_se": fmt.percent(p["se"]) if c["checked"] and p["se"] else "",
+                "false_reject": _rate_text(c["conformity"]["false_reject_rate"], c["checked"]),
+                "false_accept": _rate_text(c["conformity"]["false_accept_rate"], c["checked"]),
+            }
+        )
+    return rows
+
+
+def _rate_text(r, checked: bool) -> str:
+    if not checked:
+        return "—"
+    return "n/a" if r is None else fmt.percent(r)
+
+
+def _run_context(entry: dict, preview: pd.DataFrame, unit_of: dict, figures: bool) -> dict:
+    pa = entry["pass_all"]
+    ctx = {
+        "sweep_value": entry["sweep_value"],
+        "rows": _coefficient_rows(entry),
+        "pass_all": fmt.percent(pa["rate"], pa["se"]),
+        "pass_all_raw": pa["rate"],
+        "limiting": pa["limiting"],
+        "conformity": entry["conformity_all"],
+        "false_reject": _rate_text(entry["conformity_all"]["false_reject_rate"], True),
+        "false_accept": _rate_text(entry["conformity_all"]["false_accept_rate"], True),
+        "p_good": fmt.percent(entry["conformity_all"]["p_true_within"]),
+        "quantile_method": entry["quantile_method"],
+        "path": entry["path"],
+        "samples": entry["samples"],
+        "hist_svg": None,
+        "scatter_svg": None,
+    }
+    if figures:
+        ctx["hist_svg"] = svg_data_url(plots.error_histograms(entry["coefficients"], unit_of))
+        if len(preview):
+            ctx["scatter_svg"] = png_data_url(plots.errors_vs_tilt(preview, unit_of))
+    return ctx
+
+
+def _sweep_context(summary: dict, unit_of: dict) -> dict:
+    entries = summary["results"]
+    values = [e["sweep_value"] for e in entries]
+
+    def rel(e, n):
+        v = e["coefficients"][n]["rel_mean_err"]
+        return v if v is not None else float("nan")
+
+    def est(e, n):
+        c = e["coefficients"][n]
+        return c["nominal"] + c["mean_err"]
+
+    rows = []
+    for e in entries:
+        co = e["coefficients"]
+        rows.append(
+            {
+                "value": fmt.sig(e["sweep_value"], 6),
+                "rel": [
+                    fmt.sig(rel(e, n), 4) if co[n]["rel_mean_err"] is not None else "—"
+                    for n in (*GROUPS["k0"], *GROUPS["k1"])
+                ],
+                "E": [fmt.sig(est(e, n), 5) for n in GROUPS["E"]],
+                "pass_all": fmt.percent(e["pass_all"]["rate"], e["pass_all"]["se"]),
+            }
+        )
+    e_limit = entries[0]["coefficients"]["E_xy"]["upper"]
+    unit = summary["sweep"]["unit"]
+    angle = summary["sweep"]["angle"]
+    xlabel = f"{'α = β = γ' if angle == 'equal' else angle} [{unit}]"
+    return {
+        "values": values,
+        "angle": angle,
+        "unit": unit,
+        "rows": rows,
+        "bias_svg": svg_data_url(plots.sweep_curves(
+            values, plots.axis_series(entries, rel, GROUPS["k0"]),
+            "|relative error| of the bias", "Bias against tilt (cf. paper Fig. 5)",
+            xlabel=xlabel)),
+        "k1_svg": svg_data_url(plots.sweep_curves(
+            values, plots.axis_series(entries, rel, GROUPS["k1"]),
+            "|relative error| of the scale factor", "Scale factor against tilt (cf. paper Fig. 6)",
+            xlabel=xlabel)),
+        "E_svg": svg_data_url(plots.sweep_curves(
+            values, plots.axis_series(entries, est, GROUPS["E"]),
+            f"|calibrated misalignment| [{unit_of['E_xy']}]",
+            "Misalignment against tilt (cf. paper Fig. 7)", limit=e_limit, xlabel=xlabel)),
+    }  # fmt: skip
+
+
+def context(rep: CampaignReport) -> dict:
+    """Everything the campaign template shows."""
+    s = rep.summary
+    cfg = rep.config
+    form = s["form"]
+    unit_of = {n: UNITS[form][n.split("_")[0]] for n in COEFFICIENTS}
+    tilt = cfg["tilt"]
+    tu = tilt.get("unit", "arcsec")
+    angles = ({"α = β = γ": describe_value(tilt.get("equal"), tu)} if "equal" in tilt else
+              {a: describe_value(tilt.get(k), tu) for a, k in
+               (("α", "alpha"), ("β", "beta"), ("γ", "gamma"))})  # fmt: skip
+    if s["sweep"]:
+        angles = {("α = β = γ" if s["sweep"]["angle"] == "equal" else s["sweep"]["angle"]):
+                  f"swept over {len(s['sweep']['values'])} fixed values "
+                  f"({', '.join(fmt.sig(v, 4) for v in s['sweep']['values'])}) {tu}",
+                  **({} if s["sweep"]["angle"] == "equal" else {
+                      k: v for k, v in angles.items()})}  # fmt: skip
+    noise = cfg["noise"]
+    tol_rows = []
+    for name in COEFFICIENTS:
+        c = s["results"][0]["coefficients"][name]
+        if c["checked"]:
+            tol_rows.append({"name": name, "rule": c["tolerance"],
+                             "lower": fmt.sig(c["lower"], 8), "upper": fmt.sig(c["upper"], 8),
+                             "unit": c["unit"]})  # fmt: skip
+    sweep = s["sweep"]
+    detail = (not sweep) or len(s["results"]) <= DETAIL_SWEEP_LIMIT
+    runs = []
+    if detail:
+        for e in s["results"]:
+            pv = rep.preview
+            if sweep:
+                pv = pv[pv["sweep_value"] == e["sweep_value"]]
+            runs.append(_run_context(e, pv, unit_of, figures=True))
+    overall = min(s["results"], key=lambda e: e["pass_all"]["rate"])
+    spread = cfg["unit"].get("spread") or {}
+    return {
+        "title": TITLE,
+        "s": s,
+        "serial": s.get("serial") or "",
+        "issued": rep.issued or issued_now(),
+        "sha": s["config_sha256"],
+        "form": form,
+        "nominal_rows": _nominal_rows(cfg),
+        "spread_rows": [
+            {"name": k, "text": describe_value(v, UNITS[form][k.split("_")[0]])}
+            for k, v in spread.items()
+        ],  # fmt: skip
+        "scheme_rows": _scheme_rows(s["scheme"]["codes"]),
+        "scheme_name": s["scheme"]["name"],
+        "convention": tilt.get("convention", "body"),
+        "angles": angles,
+        "noise": noise,
+        "tol_rows": tol_rows,
+        "runs": runs,
+        "detail": detail,
+        "sweep": _sweep_context(s, unit_of) if sweep else None,
+        "worst": {
+            "value": overall["sweep_value"],
+            "rate": fmt.percent(overall["pass_all"]["rate"], overall["pass_all"]["se"]),
+            "limiting": overall["pass_all"]["limiting"],
+        },  # fmt: skip
+        "config_yaml": rep.config_yaml,
+        "axes": AXES,
+    }
+
+
+def render_campaign(rep: CampaignReport) -> str:
+    """The campaign report as an HTML string."""
+    return render("campaign.html", **context(rep))
+
+
+def from_folder(folder: str | Path) -> CampaignReport:
+    from ..io.results import read_results
+
+    summary, preview, config_yaml = read_results(folder)
+    return CampaignReport(summary=summary, preview=preview, config_yaml=config_yaml)

@@ -1,0 +1,75 @@
+"""Number formatting for reports: as many digits as the Monte Carlo error supports.
+
+JCGM 101:2008 §7.9 gives a result's numerical tolerance from its standard error; here a value
+with standard error u is shown to the decimal of u's second significant digit (so its last
+digit is uncertain by at most a few units). Values without a standard error (exact or
+deterministic) are shown with six significant digits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _sig(x: float, digits: int) -> str:
+    if x == 0:
+        return "0"
+    e = math.floor(math.log10(abs(x)))
+    if -3 <= e < 5:
+        decimals = max(0, digits - 1 - e)
+        return f"{x:.{decimals}f}"
+    return f"{x:.{digits - 1}e}"
+
+
+def mc(value: float | None, se: float | None) -> str:
+    """``value`` rounded to the digits its Monte Carlo standard error ``se`` supports."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    if not se or not math.isfinite(se) or se <= 0:
+        return _sig(value, 6)
+    step_exp = math.floor(math.log10(se)) - 1  # the decimal of se's second digit
+    q = 10.0**step_exp
+    v = round(value / q) * q
+    if v == 0:
+        return f"0 (±{se:.1e})"
+    if 1e-3 <= abs(v) < 1e6:
+        return f"{v:.{max(0, -step_exp)}f}"
+    e = math.floor(math.log10(abs(v)))
+    return f"{v:.{max(0, e - step_exp)}e}"
+
+
+def decimals_of(text: str) -> int:
+    """Number of decimals shown in a fixed-point string (0 for scientific or integers)."""
+    if "e" in text or "." not in text:
+        return 0
+    return len(text.split(".")[1])
+
+
+def sig(value: float | None, digits: int = 4) -> str:
+    """``digits`` significant digits, trailing zeros dropped (for inputs and exact values)."""
+    if value is None:
+        return "—"
+    value = float(value)
+    if not math.isfinite(value):
+        return "∞" if value > 0 else "−∞"
+    return f"{value:.{digits}g}"
+
+
+def percent(p: float | None, se: float | None = None) -> str:
+    """A probability as a percentage with the digits its standard error supports."""
+    if p is None:
+        return "—"
+    if se:
+        return mc(100 * p, 100 * se) + " %"
+    return f"{100 * p:.2f} %"
+
+
+def quantile_se(std: float, n: int, p: float = 0.025) -> float:
+    """Approximate standard error of a p-quantile of a normal error: √(p(1−p)/n) / φ(z_p)."""
+    from scipy.stats import norm
+
+    if n <= 0 or std <= 0:
+        return 0.0
+    return float(np.sqrt(p * (1 - p) / n) / norm.pdf(norm.ppf(p)) * std)

@@ -1,0 +1,242 @@
+"""Report figures (matplotlib, Agg backend) as deterministic SVG strings.
+
+Text is drawn as paths (``svg.fonttype = 'path'``), so the figures need no font at display
+time, and the SVG carries no date and a fixed hash salt: the same data gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..physics.coefficients import AXES, COEFFICIENTS  # noqa: E402
+
+_STYLE = {
+    "svg.fonttype": "path",
+    "svg.hashsalt": "mcal",
+    "font.size": 8,
+    "axes.titlesize": 8,
+    "axes.labelsize": 8,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "legend.fontsize": 7,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.linewidth": 1.2,
+}
+LIMIT_COLOUR = "#c0392b"
+BAR_COLOUR = "#2e6da4"
+AXIS_STYLES = {"x": ("#1f77b4", "o", "-"), "y": ("#2ca02c", "s", "--"), "z": ("#d62728", "^", ":")}
+
+
+def to_png(fig, dpi: int = 200) -> bytes:
+    """PNG bytes of a figure (for dense scatter plots); no timestamp in the metadata."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def to_svg(fig) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "mcal"},
+                bbox_inches="tight")  # fmt: skip
+    plt.close(fig)
+    text = buf.getvalue()
+    return text[text.index("<svg") :]
+
+
+def _figure(w: float, h: float):
+    with plt.rc_context(_STYLE):
+        return plt.figure(figsize=(w, h))
+
+
+def error_histograms(coefficients: dict, unit_of: dict) -> str:
+    """4×3 grid: the error distribution of each coefficient with its tolerance limits.
+
+    ``coefficients`` is summary.json's per-coefficient dict (histogram, lower, upper,
+    nominal); limits are drawn on the error axis (limit − nominal, or limit for E).
+    """
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(4, 3, figsize=(7.0, 7.6))
+        for ax, name in zip(axes.ravel(), COEFFICIENTS, strict=True):
+            c = coefficients[name]
+            h = c["histogram"]
+            counts = np.asarray(h["counts"], dtype=float)
+            if len(counts) and h["hi"] > h["lo"]:
+                edges = np.linspace(h["lo"], h["hi"], len(counts) + 1)
+                ax.stairs(counts, edges, fill=True, color=BAR_COLOUR, alpha=0.8)
+            else:
+                ax.axvline(c["mean_err"], color=BAR_COLOUR, lw=2)
+            # Limits on the estimate, shown as error = limit − true (nominal here).
+            centre = c["nominal"]
+            for limit in (c["lower"], c["upper"]):
+                if limit is not None:
+                    ax.axvline(limit - centre, color=LIMIT_COLOUR, ls="--", lw=1)
+            ax.set_title(f"{name} [{unit_of[name]}]")
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+            ax.set_yticks([])
+        fig.supxlabel("error (estimate − true); dashed: tolerance limits")
+        fig.tight_layout()
+        return to_svg(fig)
+
+
+def errors_vs_tilt(preview, unit_of: dict) -> bytes:
+    """4×3 grid: each coefficient's error against the tilt magnitude (preview samples), as a
+    200 dpi PNG (thousands of points would make a slow vector figure)."""
+    a = np.radians(preview["tilt_alpha_arcsec"].to_numpy() / 3600)
+    b = np.radians(preview["tilt_beta_arcsec"].to_numpy() / 3600)
+    mag = np.degrees(np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)),
+                                np.cos(a) * np.cos(b))) * 3600  # fmt: skip
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(4, 3, figsize=(7.0, 7.6), sharex=True)
+        for ax, name in zip(axes.ravel(), COEFFICIENTS, strict=True):
+            ax.plot(mag, preview[f"err_{name}"].to_numpy(), ".", ms=1.5, alpha=0.4,
+                    color=BAR_COLOUR, rasterized=False)  # fmt: skip
+            ax.set_title(f"{name} [{unit_of[name]}]")
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+        fig.supxlabel("tilt magnitude arccos(cos α cos β) [arcsec]")
+        fig.supylabel("error (estimate − true)")
+        fig.tight_layout()
+        return to_png(fig)
+
+
+def sweep_curves(
+    values: Sequence[float],
+    series: dict,
+    ylabel: str,
+    title: str,
+    limit: float | None = None,
+    xlabel: str = "tilt [arcsec]",
+) -> str:
+    """Curves on log axes against the swept tilt (the paper's Figs. 5-7).
+
+    ``series`` maps a label ('x', 'y', 'z' or a name) to values; their absolute values are
+    plotted (zeros are left out on the log axis).
+    """
+    x = np.asarray(values, dtype=float)
+    with plt.rc_context(_STYLE):
+        fig = plt.figure(figsize=(6.6, 3.0))
+        ax = fig.add_subplot()
+        plotted = False
+        for k, (label, y) in enumerate(series.items()):
+            y = np.abs(np.asarray(y, dtype=float))
+            colour, marker, ls = AXIS_STYLES.get(label[-1:], (f"C{k}", "o", "-"))
+            keep = (y > 0) & (x > 0)
+            plotted |= bool(keep.any())
+            ax.plot(x[keep], y[keep], marker=marker, ms=3, ls=ls, color=colour, label=label)
+        if limit is not None:
+            ax.axhline(limit, color=LIMIT_COLOUR, ls="--", lw=1, label=f"limit {limit:g}")
+        ax.set_xscale("log")
+        if plotted or limit is not None:
+            ax.set_yscale("log")
+        else:
+            ax.text(0.5, 0.5, "every value is exactly 0", transform=ax.transAxes,
+                    ha="center", va="center")  # fmt: skip
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(ncol=3, loc="best")
+        fig.tight_layout()
+        return to_svg(fig)
+
+
+def paper_vs_mcal(
+    x, paper: dict, mcal: dict, ylabel: str, title: str, limit: float | None = None
+) -> str:
+    """Log-log curves: mcal's values as lines, the paper's printed values as markers."""
+    x = np.asarray(x, dtype=float)
+    with plt.rc_context(_STYLE):
+        fig = plt.figure(figsize=(6.6, 3.1))
+        ax = fig.add_subplot()
+        for label, y in mcal.items():
+            y = np.abs(np.asarray(y, dtype=float))
+            colour, marker, ls = AXIS_STYLES[label[-1]]
+            keep = y > 0
+            ax.plot(x[keep], y[keep], ls=ls, color=colour, label=f"mcal {label}")
+        for label, y in paper.items():
+            y = np.abs(np.asarray(y, dtype=float))
+            colour, marker, ls = AXIS_STYLES[label[-1]]
+            keep = y > 0
+            ax.plot(x[keep], y[keep], marker=marker, ls="none", ms=4, mfc="none", color=colour,
+                    label=f"paper {label}")  # fmt: skip
+        if limit is not None:
+            ax.axhline(limit, color=LIMIT_COLOUR, ls="--", lw=1, label=f"limit {limit:g}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("tilt α = β = γ [arcsec]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(ncol=3, fontsize=6)
+        fig.tight_layout()
+        return to_svg(fig)
+
+
+def axis_series(entries: list, key, names: Sequence[str]) -> dict:
+    """{name: [key(entry, name) for each sweep entry]} for a set of coefficient names."""
+    return {n: [key(e, n) for e in entries] for n in names}
+
+
+def corner(
+    samples: np.ndarray,
+    labels: Sequence[str],
+    levels: Sequence[float] = (0.5, 0.9),
+    truths: Sequence[float] | None = None,
+    spec: float | None = None,
+) -> str:
+    """A corner plot of posterior samples (ndarray[n, d]) with explicit credible levels.
+
+    The 2-D panels show contours enclosing ``levels`` of the posterior mass (computed from a
+    histogram, highest-density first); the diagonal shows the marginal histograms.
+    """
+    samples = np.asarray(samples, dtype=float)
+    d = samples.shape[1]
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(d, d, figsize=(2.2 * d, 2.2 * d), squeeze=False)
+        for i in range(d):
+            for j in range(d):
+                ax = axes[i, j]
+                if j > i:
+                    ax.set_visible(False)
+                    continue
+                if i == j:
+                    ax.hist(samples[:, i], bins=40, color=BAR_COLOUR, histtype="stepfilled",
+                            alpha=0.8)  # fmt: skip
+                    ax.set_yticks([])
+                    if spec is not None:
+                        for s in (-spec, spec):
+                            ax.axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
+                else:
+                    _contours(ax, samples[:, j], samples[:, i], levels)
+                if truths is not None:
+                    ax.axvline(truths[j], color="k", lw=0.8)
+                if i == d - 1:
+                    ax.set_xlabel(labels[j])
+                if j == 0 and i > 0:
+                    ax.set_ylabel(labels[i])
+        fig.tight_layout()
+        return to_svg(fig)
+
+
+def _contours(ax, x, y, levels):
+    H, xe, ye = np.histogram2d(x, y, bins=40)
+    order = np.sort(H.ravel())[::-1]
+    cum = np.cumsum(order) / order.sum()
+    thresholds = sorted({float(order[min(np.searchsorted(cum, lv), len(order) - 1)])
+                         for lv in levels})  # fmt: skip
+    xc, yc = 0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1])
+    ax.plot(x[:: max(1, len(x) // 2000)], y[:: max(1, len(y) // 2000)], ".", ms=1,
+            color="#999999", alpha=0.3)  # fmt: skip
+    if len(thresholds) and H.max() > 0:
+        ax.contour(xc, yc, H.T, levels=[t for t in thresholds if t > 0] + [H.max() + 1],
+                   colors=[BAR_COLOUR], linewidths=1)  # fmt: skip
+
+
+def named(label_axes: str) -> list[str]:
+    return [f"{label_axes}_{a}" for a in AXES]

@@ -1,0 +1,48 @@
+"""jinja2 rendering of the reports to HTML strings (no PDF engine needed).
+
+Templates ship as package data (``mcal/report/templates``) and are rendered with
+``autoescape=True``: a serial or a description holding markup comes out as text.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import functools
+
+import jinja2
+
+from .. import __version__
+from . import format as fmt
+
+
+@functools.cache
+def environment() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("mcal.report", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.filters.update(mc=fmt.mc, sig=fmt.sig, pct=fmt.percent)
+    env.globals.update(version=__version__)
+    return env
+
+
+def svg_data_url(svg: str) -> str:
+    """An SVG string as a data URL for <img src> (offline, no file to manage)."""
+    return "data:image/svg+xml;base64," + base64.b64encode(svg.encode("utf-8")).decode("ascii")
+
+
+def png_data_url(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def issued_now() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def render(template: str, **context) -> str:
+    """Render ``template`` (a file in the templates folder) with ``context``."""
+    return environment().get_template(template).render(**context)
