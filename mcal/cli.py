@@ -140,6 +140,44 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_infer(args) -> int:
+    from .config import load_config
+    from .io.verdicts import write_inference
+    from .workflow import infer
+
+    campaign = load_config(args.config).with_overrides(output_dir=args.output)
+    result = infer(campaign, args.measured, args.raw)
+    pdfs = None
+    if not args.no_report:
+        from .report.acceptance import render_acceptance
+        from .report.pdf import pdf_bytes
+
+        pdfs = {}
+        for v in result.verdicts:
+            acc = v.acceptance
+            pdfs[v.serial] = pdf_bytes(
+                render_acceptance(
+                    acc.__class__(**{**acc.__dict__, "measured_source": str(args.measured)})
+                )
+            )
+    paths = write_inference(result, campaign.output_dir, pdfs)
+    print(
+        f"{campaign.name}: {len(result.verdicts)} unit(s) from {args.measured}, "
+        f"{result.summary['run_info']['elapsed_s']:.1f} s"
+    )
+    for serial, r in result.summary["units"].items():
+        print(
+            f"  {serial}: {r['verdict']}  (P(turntable) = {r['p_turntable']:.3f}, "
+            f"P(unit) = {r['p_unit']:.3f}"
+            + (f"; failed: {', '.join(r['failed'])}" if r["failed"] else "")
+            + ")"
+        )
+    print("wrote:")
+    for p in paths:
+        print(f"  {p}")
+    return 0
+
+
 def _cmd_report(args) -> int:
     from .report import rebuild_campaign_report
 
@@ -187,6 +225,23 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--samples", type=int, default=2_000_000, help="engine calibrations")
     b.add_argument("--naive-samples", type=int, default=20_000, help="naive-loop calibrations")
     b.set_defaults(func=_cmd_bench)
+
+    inf = sub.add_parser("infer", help="attribute tolerance failures: turntable or unit")
+    inf.add_argument("config", help="campaign YAML file (its inference section)")
+    inf.add_argument(
+        "--measured",
+        required=True,
+        metavar="FILE",
+        help="CSV: unit, k0_x ... E_zy in the config's unit.form",
+    )
+    inf.add_argument(
+        "--raw",
+        metavar="FILE",
+        help="optional CSV of per-position outputs: unit, position, out_x, out_y, out_z",
+    )
+    inf.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    inf.add_argument("--no-report", action="store_true", help="do not build acceptance PDFs")
+    inf.set_defaults(func=_cmd_infer)
 
     rep = sub.add_parser("report", help="rebuild DIR/report.pdf from saved results")
     rep.add_argument("dir")

@@ -129,3 +129,69 @@ def run(campaign: Campaign, progress: Callable[[int, int], None] | None = None) 
         preview=pd.concat(previews, ignore_index=True),
         summary=summary,
     )
+
+
+@dataclass(frozen=True)
+class InferenceResult:
+    """The result of :func:`infer` (frozen).
+
+    Attributes
+    ----------
+    campaign : Campaign
+    verdicts : list[UnitVerdict]
+        One per measured unit, in the file's order.
+    summary : dict
+        The content of verdict.json.
+    """
+
+    campaign: Campaign
+    verdicts: list = field(repr=False)
+    summary: dict = field(repr=False)
+
+
+def infer(campaign: Campaign, measured: str, raw: str | None = None) -> InferenceResult:
+    """Bayesian attribution for every unit of a measured-coefficients file.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        From :func:`mcal.load_config`; its ``inference`` section and noise model are used.
+    measured : str
+        CSV with ``unit`` and k0_x … E_zy in the config's ``unit.form``.
+    raw : str, optional
+        CSV of per-position outputs (``unit, position, out_x, out_y, out_z``).
+    """
+    from .analysis.attribution import UnitData, attribute
+    from .io.measured import read_measured, read_raw
+
+    settings = campaign.inference_settings()
+    rows = read_measured(measured, campaign.form, settings.reference, settings.changed_sigma)
+    raws = read_raw(raw, [r[0] for r in rows], campaign.scheme.n_positions) if raw else {}
+    units = [UnitData(serial, values, raws.get(serial)) for serial, values, _ in rows]
+    t0 = time.perf_counter()
+    verdicts = attribute(units, campaign, settings)
+    spec = campaign.spec
+    summary = {
+        "mcal_version": __version__,
+        "name": spec.name,
+        "config_sha256": campaign.sha256,
+        "measured": str(measured),
+        "raw": str(raw) if raw else None,
+        "form": campaign.form,
+        "scheme": campaign.scheme.name,
+        "convention": spec.tilt.convention,
+        "settings": {
+            "turntable_spec_arcsec": settings.spec_arcsec,
+            "prior_odds_turntable": settings.prior_odds,
+            "threshold": settings.threshold,
+            "credible": settings.credible,
+            "method": settings.method,
+            "shared_tilt": settings.shared_tilt,
+        },
+        "units": {v.serial: v.record for v in verdicts},
+        "run_info": {
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "elapsed_s": round(time.perf_counter() - t0, 3),
+        },
+    }
+    return InferenceResult(campaign=campaign, verdicts=verdicts, summary=summary)

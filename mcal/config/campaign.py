@@ -208,6 +208,86 @@ class Campaign:
             path=self.spec.monte_carlo.path,
         )
 
+    # --- inference -----------------------------------------------------------------------
+
+    def _per_coefficient(self, mapping: dict, default: np.ndarray) -> np.ndarray:
+        out = np.array(default, dtype=float)
+        for group, names in GROUPS.items():
+            if group in mapping:
+                for n in names:
+                    out[COEFFICIENTS.index(n)] = mapping[group]
+        for n, v in mapping.items():
+            if n in COEFFICIENTS:
+                out[COEFFICIENTS.index(n)] = v
+        return out
+
+    def inference_settings(self):
+        """The ``inference`` section resolved (config form; angles in arcsec)."""
+        from ..analysis.attribution import InferenceSettings
+        from ..analysis.inference import TiltPrior
+
+        inf = self.spec.inference
+        ref = self.nominal.copy()
+        r = inf.reference
+        if r.k0 is not None:
+            ref[0:3] = r.k0
+        if r.k1 is not None:
+            ref[3:6] = r.k1
+        if r.E is not None:
+            E = r.E
+            ref[6:12] = [E.xy, E.xz, E.yx, E.yz, E.zx, E.zy]
+        ref_sigma = self._per_coefficient(inf.reference_sigma, np.full(12, np.nan))
+        if np.isnan(ref_sigma).any():
+            missing = [n for n, v in zip(COEFFICIENTS, ref_sigma, strict=True) if np.isnan(v)]
+            raise ConfigError(
+                f"config error in {self.source}: inference.reference_sigma has no value for "
+                f"{', '.join(missing)}; give one per group (k0, k1, E) or per coefficient"
+            )
+        lower, upper = self.limits
+        half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
+        default_changed = np.where(np.isfinite(half), 10.0 * half, 100.0 * ref_sigma)
+        changed = self._per_coefficient(inf.changed_sigma or {}, default_changed)
+        to_arcsec = ANGLE_UNITS[self.spec.tilt.unit] / ANGLE_UNITS["arcsec"]
+        tp = inf.tilt_prior
+        default = {"dist": "uniform", "low": -7200.0, "high": 7200.0}
+        if hasattr(tp, "alpha"):
+            specs = [getattr(tp, a) for a in ("alpha", "beta", "gamma")]
+            angles = tuple(
+                to_distribution(d, to_arcsec) if d is not None
+                else DISTRIBUTIONS["uniform"](low=default["low"], high=default["high"])
+                for d in specs
+            )  # fmt: skip
+        else:
+            d = to_distribution(tp, to_arcsec)
+            angles = (d, d, d)
+        method = inf.method
+        if method == "auto":
+            method = "full" if inf.spread_shape == "uniform" else "closed-form"
+        if inf.spread_shape == "uniform" and method == "closed-form":
+            raise ConfigError(
+                f"config error in {self.source}: inference.method = closed-form needs "
+                "Gaussian coefficient priors; spread_shape: uniform needs method full (or auto)"
+            )
+        return InferenceSettings(
+            form=self.form,
+            reference=ref,
+            reference_sigma=ref_sigma,
+            changed_sigma=changed,
+            tilt_prior=TiltPrior(angles),
+            spec_arcsec=float(inf.turntable_spec * to_arcsec),
+            prior_odds=float(inf.prior_odds_turntable),
+            threshold=float(inf.threshold),
+            credible=float(inf.credible),
+            walkers=int(inf.walkers),
+            steps=int(inf.steps),
+            max_steps=int(inf.max_steps),
+            shared_tilt=bool(inf.shared_tilt),
+            shape=inf.spread_shape,
+            method=method,
+            importance_samples=int(inf.importance_samples),
+            seed=int(self.spec.seed),
+        )
+
     # --- meaning checks ------------------------------------------------------------------
 
     def check(self, available: int | None = None) -> None:

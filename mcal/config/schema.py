@@ -248,6 +248,73 @@ class OutputSpec(_Model):
     samples: bool = True
 
 
+class ReferenceSpec(_Model):
+    k0: Vector3 | None = None
+    k1: Vector3 | None = None
+    E: MisalignmentSpec | None = None
+
+
+class TiltPriorAnglesSpec(_Model):
+    alpha: DistSpec | None = None
+    beta: DistSpec | None = None
+    gamma: DistSpec | None = None
+
+
+class InferenceSpec(_Model):
+    """Bayesian attribution settings (``mcal infer``)."""
+
+    reference: ReferenceSpec = ReferenceSpec()
+    reference_sigma: dict[str, Positive] = {"k0": 1.0e-5, "k1": 1.0e-5, "E": 1.0e-5}
+    changed_sigma: dict[str, Positive] | None = None
+    tilt_prior: DistSpec | TiltPriorAnglesSpec = UniformSpec(dist="uniform", low=-7200, high=7200)
+    turntable_spec: Positive = 10.0
+    prior_odds_turntable: Positive = 1.0
+    threshold: Annotated[float, Field(allow_inf_nan=False, gt=0.5, lt=1.0)] = 0.95
+    credible: Annotated[float, Field(allow_inf_nan=False, gt=0.0, lt=1.0)] = 0.9
+    walkers: Annotated[int, BeforeValidator(_integral), Field(ge=8)] = 32
+    steps: Annotated[int, BeforeValidator(_integral), Field(ge=500)] = 2000
+    max_steps: Annotated[int, BeforeValidator(_integral), Field(ge=500)] = 20000
+    shared_tilt: bool = False
+    spread_shape: Literal["normal", "uniform"] = "normal"
+    method: Literal["auto", "closed-form", "full"] = "auto"
+    importance_samples: Annotated[int, BeforeValidator(_integral), Field(ge=1000)] = 20000
+
+    @field_validator("reference_sigma", "changed_sigma")
+    @classmethod
+    def _sigma_names(cls, v):
+        return v if v is None else _check_names(v, "sigma entry")
+
+    @field_validator("tilt_prior")
+    @classmethod
+    def _prior_kinds(cls, v):
+        dists = [v] if not isinstance(v, TiltPriorAnglesSpec) else [v.alpha, v.beta, v.gamma]
+        for d in dists:
+            if d is not None and not isinstance(d, UniformSpec | NormalSpec):
+                raise PydanticCustomError(
+                    "tilt_prior_kind",
+                    "a tilt prior must be a uniform or normal distribution (a proper prior)",
+                )
+            if isinstance(d, NormalSpec) and d.sigma == 0:
+                raise PydanticCustomError("tilt_prior_kind", "a normal tilt prior needs sigma > 0")
+            if isinstance(d, UniformSpec) and d.low == d.high:
+                raise PydanticCustomError(
+                    "tilt_prior_kind", "a uniform tilt prior needs low < high"
+                )
+        return v
+
+    @model_validator(mode="after")
+    def _steps(self):
+        if self.max_steps < self.steps:
+            raise PydanticCustomError(
+                "max_steps",
+                "max_steps = {m} is below steps = {s}",
+                {"m": self.max_steps, "s": self.steps},
+            )
+        if self.walkers % 2:
+            raise PydanticCustomError("walkers_odd", "walkers must be even (emcee's ensemble)")
+        return self
+
+
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
@@ -265,6 +332,7 @@ class CampaignSpec(_Model):
     monte_carlo: MonteCarloSpec = MonteCarloSpec()
     sweep: SweepSpec | None = None
     output: OutputSpec = OutputSpec()
+    inference: InferenceSpec = InferenceSpec()
 
     @field_validator("name")
     @classmethod

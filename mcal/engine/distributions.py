@@ -49,6 +49,17 @@ class Normal:
     def describe(self) -> str:
         return f"normal(mean {self.mean:g}, sigma {self.sigma:g})"
 
+    def logpdf(self, x):
+        return -0.5 * ((x - self.mean) / self.sigma) ** 2 - np.log(self.sigma * np.sqrt(2 * np.pi))
+
+    @property
+    def std(self) -> float:
+        return self.sigma
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        return (-np.inf, np.inf)
+
 
 @dataclass(frozen=True)
 class Uniform:
@@ -68,6 +79,18 @@ class Uniform:
 
     def describe(self) -> str:
         return f"uniform({self.low:g}, {self.high:g})"
+
+    def logpdf(self, x):
+        inside = (x >= self.low) & (x <= self.high)
+        return np.where(inside, -np.log(self.high - self.low), -np.inf)
+
+    @property
+    def std(self) -> float:
+        return (self.high - self.low) / np.sqrt(12.0)
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        return (self.low, self.high)
 
 
 @dataclass(frozen=True)

@@ -100,19 +100,8 @@ class SimulationModel:
         return "full" if self.noise.quantization > 0 else "fast"
 
     def estimate_noise(self) -> EstimateNoise | None:
-        """The fast path's Gaussian estimate noise, or None if there is none.
-
-        Covariance per accelerometer of M's four rows: ``σ²(AᵀA)⁻¹ + σ_d² (HD)(HD)ᵀ``, where
-        D maps the P − 1 bias steps between consecutive positions to the bias of each
-        position (``b_p = Σ_{m<p} s_m``).
-        """
-        s = self.scheme
-        cov = self.noise.white**2 * s.AtA_inv
-        if self.noise.bias_drift > 0:
-            P = s.n_positions
-            D = np.tril(np.ones((P, P - 1)), -1)
-            HD = s.H @ D
-            cov = cov + self.noise.bias_drift**2 * HD @ HD.T
+        """The fast path's Gaussian estimate noise (Scheme.estimate_covariance), or None."""
+        cov = self.scheme.estimate_covariance(self.noise.white, self.noise.bias_drift)
         return EstimateNoise.from_covariance(cov) if np.any(cov) else None
 
 

@@ -15,8 +15,8 @@ at once): ``M[0, i] = k̂0_i`` and ``M[1 + l, i] = K̂[i, l]``. Least squares is
 outputs and the outputs are linear in the coefficients, so the noise-free ``M`` is
 ``K F`` plus ``k0`` in row 0, with ``F = H f`` (``ndarray[4, 3, ...]``) the least-squares image
 of the specific forces. Each convention supplies ``forces`` (per position, for the
-per-position path) and ``image`` (the noise-free M computed directly, for the vectorised
-engine); they agree exactly (tests/test_physics.py).
+per-position path), ``projection`` (F itself, computed directly) and ``image`` (the noise-free
+M, for the vectorised engine); they agree exactly (tests/test_physics.py).
 """
 
 from __future__ import annotations
@@ -86,6 +86,19 @@ def _level_forces(scheme: Scheme, R: np.ndarray) -> np.ndarray:
     return np.einsum("plj,l...->pj...", scheme.C, w)
 
 
+def _body_projection(scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    # H U = [0; I] for any full-rank scheme: F[0] = 0 and F[1 + l, j] = R[l, j].
+    F = np.empty((4,) + R.shape[1:])
+    F[0] = 0.0
+    F[1:] = R
+    return F
+
+
+def _level_projection(scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    w = np.tensordot(E_UP, R, axes=(0, 0))  # w = Rᵀ e_U, [3, ...]
+    return np.tensordot(scheme.level_projection(), w, axes=(2, 0))  # [4, 3, ...]
+
+
 def _body_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
     # H U = [0; I] for any full-rank scheme: F[0] = 0 and F[1 + l, j] = R[l, j], so
     # M[0] = k0 and M[1 + l] = K R[l] (K̂ = K Rᵀ).
@@ -96,9 +109,7 @@ def _body_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
 
 
 def _level_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
-    w = np.tensordot(E_UP, R, axes=(0, 0))  # [3, ...]
-    F = np.tensordot(scheme.level_projection(), w, axes=(2, 0))  # [4, 3, ...]
-    M = apply_response(c, F)
+    M = apply_response(c, _level_projection(scheme, R))
     M[0] += _bias(c, R)
     return M
 
@@ -110,6 +121,7 @@ class Convention:
     name: str
     description: str
     forces: Callable[[Scheme, np.ndarray], np.ndarray]
+    projection: Callable[[Scheme, np.ndarray], np.ndarray]
     image: Callable[[np.ndarray, Scheme, np.ndarray], np.ndarray]
 
 
@@ -118,12 +130,14 @@ CONVENTIONS: dict[str, Convention] = {
         "body",
         "f_p = Rᵀ u_p: one rotation between table and body in every position (paper eq. 17)",
         _body_forces,
+        _body_projection,
         _body_image,
     ),
     "level": Convention(
         "level",
         "f_p = C_pᵀ Rᵀ e_U: the table base tilted from local level (α about E, β about N)",
         _level_forces,
+        _level_projection,
         _level_image,
     ),
 }

@@ -108,6 +108,29 @@ class Scheme:
     def n_positions(self) -> int:
         return len(self.codes)
 
+    def estimate_covariance(self, white: float, bias_drift: float = 0.0) -> np.ndarray:
+        """Covariance of one accelerometer's estimates M[:, i] (bias and the three responses).
+
+        White noise σ on every position's output gives σ²(AᵀA)⁻¹; a random bias step of std
+        σ_d between consecutive positions (b_p = Σ_{m<p} s_m, i.e. b = D s) adds
+        σ_d² (HD)(HD)ᵀ (DESIGN §2.5). ndarray[4, 4] in output units².
+        """
+        cov = white**2 * self.AtA_inv
+        if bias_drift > 0:
+            P = self.n_positions
+            HD = self.H @ np.tril(np.ones((P, P - 1)), -1)
+            cov = cov + bias_drift**2 * HD @ HD.T
+        return cov
+
+    def output_covariance(self, white: float, bias_drift: float = 0.0) -> np.ndarray:
+        """Covariance of one accelerometer's P per-position outputs, ndarray[P, P]."""
+        P = self.n_positions
+        cov = white**2 * np.eye(P)
+        if bias_drift > 0:
+            D = np.tril(np.ones((P, P - 1)), -1)
+            cov = cov + bias_drift**2 * D @ D.T
+        return cov
+
     def level_projection(self) -> np.ndarray:
         """T[q, j, l] = Σ_p H[q, p] C_p[l, j], ndarray[4, 3, 3].
 

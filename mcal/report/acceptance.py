@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..analysis.verdict import AcceptanceResult, decision_rule
 from . import format as fmt
 from . import plots
-from .render import issued_now, render, svg_data_url
+from .render import issued_now, png_data_url, render
 
 TITLE = "Accelerometer acceptance report"
 
@@ -34,7 +34,7 @@ def context(acc: AcceptanceResult) -> dict:
         })  # fmt: skip
     corner = None
     if acc.posterior is not None and len(acc.posterior):
-        corner = svg_data_url(plots.corner(acc.posterior, acc.posterior_labels,
+        corner = png_data_url(plots.corner(acc.posterior, acc.posterior_labels,
                                            levels=(0.5, acc.credible),
                                            spec=acc.turntable_spec_arcsec))  # fmt: skip
     return {

@@ -10,6 +10,7 @@ import io
 from collections.abc import Sequence
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -209,8 +210,10 @@ def corner(
                     ax.hist(samples[:, i], bins=40, color=BAR_COLOUR, histtype="stepfilled",
                             alpha=0.8)  # fmt: skip
                     ax.set_yticks([])
-                    if spec is not None:
-                        for s in (-spec, spec):
+                    lo, hi = samples[:, i].min(), samples[:, i].max()
+                    span = hi - lo
+                    for s in () if spec is None else (-spec, spec):
+                        if lo - span <= s <= hi + span:  # only where it does not hide the data
                             ax.axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
                 else:
                     _contours(ax, samples[:, j], samples[:, i], levels)
@@ -220,8 +223,11 @@ def corner(
                     ax.set_xlabel(labels[j])
                 if j == 0 and i > 0:
                     ax.set_ylabel(labels[i])
+                ax.ticklabel_format(useOffset=False, style="plain")
+                ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+                ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
         fig.tight_layout()
-        return to_svg(fig)
+        return to_png(fig)
 
 
 def _contours(ax, x, y, levels):

@@ -1,0 +1,499 @@
+"""Attribution: is a unit's tolerance failure the turntable's or the unit's? (DESIGN §2.7)
+
+Two explanations of one unit's measurement are compared:
+
+turntable
+    the unit is healthy — true coefficients ~ N(reference, reference_sigma²) — and the tilt is
+    unknown (``tilt_prior``, wide);
+unit
+    the table is within its levelling spec (each angle uniform on ±turntable_spec) and the
+    unit's coefficients have changed — true coefficients ~ N(reference, changed_sigma²).
+
+Each explanation's evidence Z (the coefficients integrated out in closed form, the tilt by
+importance sampling from its emcee posterior) gives P(turntable | data) =
+O Z_T / (O Z_T + Z_U) with the prior odds O. With ``shared_tilt`` several units measured on
+the same table share one tilt; each unit is then healthy with prior probability O/(1 + O) or
+changed, and P(turntable | data) for a unit is its posterior probability of being healthy
+(a mixture model over the units, sampled with the one shared tilt).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..engine.distributions import Uniform
+from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
+from . import sampling
+from .inference import (
+    ANGLES,
+    ARCSEC,
+    Hypothesis,
+    Observation,
+    TiltDesign,
+    TiltPrior,
+    coefficient_observation,
+    coefficients_from_full,
+    conditional,
+    from_blocks,
+    full_log_posterior,
+    gauss_newton_start,
+    log_marginal,
+    raw_observation,
+)
+from .verdict import AcceptanceResult, AngleInterval, CoefficientCheck
+
+#: A tilt angle is reported as constrained by the data when its posterior standard deviation
+#: is below this fraction of its prior's.
+IDENTIFIABLE_RATIO = 0.5
+#: Posterior samples used for the corrected coefficients (thinned from the chain).
+CORRECTED_SAMPLES = 4000
+
+
+@dataclass(frozen=True)
+class InferenceSettings:
+    """The config's ``inference`` section resolved to numbers (config form, arcsec)."""
+
+    form: str
+    reference: np.ndarray  # [12]
+    reference_sigma: np.ndarray  # [12]
+    changed_sigma: np.ndarray  # [12]
+    tilt_prior: TiltPrior
+    spec_arcsec: float
+    prior_odds: float
+    threshold: float
+    credible: float
+    walkers: int
+    steps: int
+    max_steps: int
+    shared_tilt: bool
+    shape: str  # 'normal' or 'uniform'
+    method: str  # 'closed-form' or 'full'
+    importance_samples: int
+    seed: int
+
+    def hypotheses(self) -> tuple[Hypothesis, Hypothesis]:
+        spec = Uniform(-self.spec_arcsec, self.spec_arcsec)
+        turntable = Hypothesis("turntable", self.tilt_prior, self.reference,
+                               self.reference_sigma, self.form)  # fmt: skip
+        unit = Hypothesis("unit", TiltPrior((spec, spec, spec)), self.reference,
+                          self.changed_sigma, self.form)  # fmt: skip
+        return turntable, unit
+
+
+@dataclass(frozen=True)
+class UnitData:
+    """One unit's measurement: coefficients in the config's form, optional raw outputs."""
+
+    serial: str
+    measured: np.ndarray  # [12]
+    raw: np.ndarray | None = None  # [P, 3] outputs per position
+
+
+@dataclass(frozen=True)
+class HypothesisFit:
+    name: str
+    chain: sampling.Chain
+    evidence: sampling.Evidence | None
+    coefficients: np.ndarray  # [n, 12] posterior draws of the true coefficients, config form
+
+
+@dataclass(frozen=True)
+class UnitVerdict:
+    """Everything inferred about one unit."""
+
+    serial: str
+    record: dict  # verdict.json entry
+    acceptance: AcceptanceResult
+    posterior: pd.DataFrame  # tilt samples per explanation
+
+
+# --- building blocks ---------------------------------------------------------------------
+
+
+def observation(unit: UnitData, campaign) -> Observation:
+    if unit.raw is not None:
+        return raw_observation(unit.raw, campaign.scheme, campaign.simulation_model().noise)
+    return coefficient_observation(unit.measured, campaign.form, campaign.scheme,
+                                   campaign.simulation_model().noise)  # fmt: skip
+
+
+def design_for(unit: UnitData, campaign) -> TiltDesign:
+    kind = "raw" if unit.raw is not None else "coefficients"
+    return TiltDesign(campaign.scheme, campaign.spec.tilt.convention, kind)
+
+
+def _clip_to(theta: np.ndarray, prior: TiltPrior) -> np.ndarray:
+    out = theta.copy()
+    for k, (lo, hi) in enumerate(prior.bounds):
+        span = hi - lo if np.isfinite(hi - lo) else 0.0
+        out[k] = np.clip(out[k], lo + 1e-6 * span, hi - 1e-6 * span) if span else out[k]
+    return out
+
+
+def _closed_form_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation,
+                     s: InferenceSettings, seed: int) -> HypothesisFit:  # fmt: skip
+    lp = hyp.log_posterior(design, obs)
+    prior = hyp.prior
+    gn = gauss_newton_start(design, obs, prior)
+    starts = [np.zeros(3), _clip_to(gn, hyp.tilt)]
+    cap = hyp.tilt.std
+    x0 = sampling.find_map(lp, starts, cap * 1e-3)
+    scale = sampling.local_scale(lp, x0, cap)
+    chain = sampling.sample(lp, x0, scale, s.walkers, s.steps, s.max_steps, seed)
+    evidence = sampling.log_evidence(lp, chain.samples, s.importance_samples, seed + 1,
+                                     floor=1e-3 * scale)  # fmt: skip
+    coefficients = _coefficient_draws(hyp, design, obs, chain.samples, s.form, seed + 2)
+    return HypothesisFit(hyp.name, chain, evidence, coefficients)
+
+
+def _coefficient_draws(hyp, design, obs, theta, form, seed) -> np.ndarray:
+    """True coefficients [n, 12] (config form) drawn from p(c | θ, y) for posterior θ."""
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(theta), size=min(CORRECTED_SAMPLES, len(theta)), replace=False)
+    mean, cov = conditional(design(theta[idx]), obs, hyp.prior)  # [n, 3, 4], [n, 3, 4, 4]
+    L = np.linalg.cholesky(cov + 1e-30 * np.eye(4))
+    x = mean + (L @ rng.standard_normal(mean.shape + (1,)))[..., 0]
+    c_out = from_blocks(np.moveaxis(x, 0, -1))  # [12, n]
+    return convert(c_out, "output", form).T
+
+
+def _full_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings,
+              seed: int) -> HypothesisFit:  # fmt: skip
+    """The full-dimensional path: emcee over tilt and the 12 standardised coefficients."""
+    if not np.all(np.linalg.eigvalsh(obs.S) > 0):
+        from ..errors import ConfigError
+
+        raise ConfigError(
+            "inference.method: full needs measurement noise (noise.white > 0): without it the "
+            "likelihood of the coefficients is singular"
+        )
+    closed = hyp.log_posterior(design, obs)
+    gn = gauss_newton_start(design, obs, hyp.prior)
+    theta0 = sampling.find_map(closed, [np.zeros(3), _clip_to(gn, hyp.tilt)], hyp.tilt.std * 1e-3)
+    mean, _ = conditional(design(theta0[None]), obs, hyp.prior)
+    c0 = convert(from_blocks(np.moveaxis(mean, 0, -1))[:, 0], "output", hyp.form)
+    z0 = (c0 - hyp.centre) / hyp.sigma
+    if s.shape == "uniform":
+        z0 = np.clip(z0, -np.sqrt(3) * 0.99, np.sqrt(3) * 0.99)
+    lp = full_log_posterior(hyp, design, obs, s.shape)
+    x0 = np.r_[theta0, z0]
+    cap = np.r_[hyp.tilt.std, np.ones(12)]
+    scale = sampling.local_scale(lp, x0, cap)
+    walkers = max(s.walkers, 2 * 15 + 2)
+    chain = sampling.sample(lp, x0, scale, walkers + walkers % 2, s.steps, s.max_steps, seed)
+    evidence = sampling.log_evidence(lp, chain.samples, s.importance_samples, seed + 1,
+                                     floor=1e-3 * scale)  # fmt: skip
+    c_out = coefficients_from_full(chain.samples, hyp)  # [n, 12] output form
+    coefficients = convert(c_out.T, "output", hyp.form).T
+    tilt_chain = sampling.Chain(
+        samples=chain.samples[:, :3], log_prob=chain.log_prob, map_point=chain.map_point[:3],
+        tau=None if chain.tau is None else chain.tau[:3], acceptance=chain.acceptance,
+        steps=chain.steps, walkers=chain.walkers, converged=chain.converged,
+        ess=None if chain.ess is None else chain.ess[:3], notes=chain.notes,
+    )  # fmt: skip
+    return HypothesisFit(hyp.name, tilt_chain, evidence, coefficients)
+
+
+def fit(hyp, design, obs, s: InferenceSettings, seed: int) -> HypothesisFit:
+    if s.method == "full":
+        return _full_fit(hyp, design, obs, s, seed)
+    return _closed_form_fit(hyp, design, obs, s, seed)
+
+
+# --- summaries -----------------------------------------------------------------------------
+
+
+def _interval(x: np.ndarray, credible: float) -> dict:
+    lo, med, hi = np.quantile(x, [(1 - credible) / 2, 0.5, (1 + credible) / 2])
+    return {"median": float(med), "lo": float(lo), "hi": float(hi)}
+
+
+def _within(coefficients: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Fraction of draws within the limits, per coefficient and 'all' (index 12), [13]."""
+    ok = (coefficients >= lower) & (coefficients <= upper)
+    return np.append(ok.mean(axis=0), ok.all(axis=1).mean())
+
+
+def _checks(measured, campaign, lower, upper, p_within, corrected) -> tuple:
+    out = []
+    for i, name in enumerate(COEFFICIENTS):
+        checked = np.isfinite(lower[i]) or np.isfinite(upper[i])
+        tol = campaign.tolerances.get(name)
+        unit = UNITS[campaign.form][group_of(name)]
+        out.append(CoefficientCheck(
+            name=name, unit=unit, measured=float(measured[i]),
+            lower=float(lower[i]) if checked else None,
+            upper=float(upper[i]) if checked else None,
+            tolerance=tol.describe(unit) if tol else None,
+            passed=bool(lower[i] <= measured[i] <= upper[i]) if checked else None,
+            p_within=float(p_within[i]) if checked else None,
+            corrected=tuple(corrected[name].values()),
+        ))  # fmt: skip
+    return tuple(out)
+
+
+def _recommendation(verdict: str, failed: list[str], p_within_t: float, corrected: dict,
+                    identifiable: dict, p_beyond: float, s: InferenceSettings,
+                    converged: bool) -> str:  # fmt: skip
+    if verdict == "accept":
+        return "Accept the unit: every measured coefficient is within its tolerance."
+    if verdict == "suspect-turntable":
+        parts = ", ".join(
+            f"{n} = {corrected[n]['median']:.6g} [{corrected[n]['lo']:.6g}, "
+            f"{corrected[n]['hi']:.6g}]"
+            for n in failed
+        )
+        return (
+            f"Re-level the turntable and recalibrate. The failure of {', '.join(failed)} is "
+            "explained by the table's tilt; with the tilt removed the coefficients are "
+            f"{parts} ({100 * s.credible:g} % intervals), and all of them are within tolerance "
+            f"with probability {100 * p_within_t:.1f} %."
+        )
+    if verdict == "reject-unit":
+        return (
+            f"Reject the unit: {', '.join(failed)} out of tolerance and not explained by a "
+            f"tilt within the table's ±{s.spec_arcsec:g}″ levelling spec; the unit's "
+            "coefficients have changed."
+        )
+    what = []
+    if not converged:
+        what.append("the sampler did not converge (see the diagnostics): rerun with more steps")
+    what.append("re-level the table and recalibrate: if the failure persists, it is the unit")
+    if not any(identifiable.values()):
+        what.append(
+            "the coefficients carry almost no tilt information with this scheme and "
+            "convention: calibrate with a heading-diverse scheme (twelve-90, twentyfour) and "
+            "pass the raw per-position outputs (--raw) so the tilt is identified by the data"
+        )
+    else:
+        what.append("pass the raw per-position outputs (--raw) to constrain the tilt further")
+    return "Inconclusive. What would decide it: " + "; ".join(what) + "."
+
+
+def summarise(unit: UnitData, campaign, s: InferenceSettings, fits: dict,
+              p_turntable: float, p_unit: float, extra: dict | None = None) -> UnitVerdict:  # fmt: skip
+    """verdict.json entry, acceptance result and posterior table of one unit."""
+    lower, upper = campaign.limits
+    t_fit, u_fit = fits["turntable"], fits["unit"]
+    theta_t = t_fit.chain.samples
+    prior_sd = s.tilt_prior.std
+    post_sd = theta_t.std(axis=0)
+    identifiable = {a: bool(post_sd[k] < IDENTIFIABLE_RATIO * prior_sd[k])
+                    for k, a in enumerate(ANGLES)}  # fmt: skip
+    tilt = {f"{a}_arcsec": _interval(theta_t[:, k], s.credible) for k, a in enumerate(ANGLES)}
+    beyond_t = float(np.mean(np.any(np.abs(theta_t) > s.spec_arcsec, axis=1)))
+    beyond_u = float(np.mean(np.any(np.abs(u_fit.chain.samples) > s.spec_arcsec, axis=1)))
+    p_beyond = p_turntable * beyond_t + p_unit * beyond_u
+    w_t = _within(t_fit.coefficients, lower, upper)
+    w_u = _within(u_fit.coefficients, lower, upper)
+    p_within = p_turntable * w_t + p_unit * w_u
+    corrected = {n: _interval(t_fit.coefficients[:, i], s.credible)
+                 for i, n in enumerate(COEFFICIENTS)}  # fmt: skip
+    passed = (unit.measured >= lower) & (unit.measured <= upper)
+    failed = [n for n, ok in zip(COEFFICIENTS, passed, strict=True) if not ok]
+    converged = t_fit.chain.converged and u_fit.chain.converged
+    if not failed:
+        verdict = "accept"
+    elif not converged:
+        verdict = "inconclusive"
+    elif p_turntable >= s.threshold:
+        verdict = "suspect-turntable"
+    elif p_unit >= s.threshold:
+        verdict = "reject-unit"
+    else:
+        verdict = "inconclusive"
+    warnings = []
+    if verdict == "accept" and p_beyond > 0.5:
+        warnings.append(
+            f"P(|tilt| > {s.spec_arcsec:g}″) = {100 * p_beyond:.1f} %: the table is probably "
+            "out of level although the unit passes; re-level it before the next calibration."
+        )
+    for name, f in fits.items():
+        warnings += [f"{name} explanation: {n}" for n in f.chain.notes]
+    not_identified = [a for a, ok in identifiable.items() if not ok]
+    if not_identified:
+        warnings.append(
+            f"The data constrain the tilt angle(s) {', '.join(not_identified)} hardly at all "
+            "(posterior about as wide as the prior): their intervals restate the prior, not a "
+            "measurement."
+        )
+    recommendation = _recommendation(verdict, failed, float(w_t[12]), corrected, identifiable,
+                                     p_beyond, s, converged)  # fmt: skip
+    names = [f"{a}_arcsec" for a in ANGLES]
+    diagnostics = {name: f.chain.diagnostics(names) for name, f in fits.items()}
+    for name, f in fits.items():
+        if f.evidence is not None:
+            diagnostics[name]["log_evidence"] = f.evidence.log_z
+            diagnostics[name]["log_evidence_se"] = f.evidence.se
+            diagnostics[name]["importance_ess"] = round(f.evidence.ess, 1)
+    diagnostics["converged"] = bool(converged)
+    record = {
+        "verdict": verdict,
+        "p_turntable": p_turntable,
+        "p_unit": p_unit,
+        "p_within_tolerance": {
+            **{
+                n: float(p_within[i])
+                for i, n in enumerate(COEFFICIENTS)
+                if np.isfinite(lower[i]) or np.isfinite(upper[i])
+            },
+            "all": float(p_within[12]),
+        },  # fmt: skip
+        "p_tilt_beyond_spec": p_beyond,
+        "tilt": tilt,
+        "corrected": corrected,
+        "diagnostics": diagnostics,
+        "identifiable": identifiable,
+        "failed": failed,
+        "measured": {n: float(v) for n, v in zip(COEFFICIENTS, unit.measured, strict=True)},
+        "data": "raw per-position outputs" if unit.raw is not None else "coefficients",
+        "recommendation": recommendation,
+        "warnings": warnings,
+        **(extra or {}),
+    }
+    acceptance = AcceptanceResult(
+        serial=unit.serial,
+        campaign=campaign.name,
+        description=campaign.spec.description,
+        form=campaign.form,
+        convention=campaign.spec.tilt.convention,
+        scheme=campaign.scheme.name,
+        checks=_checks(unit.measured, campaign, lower, upper, p_within, corrected),
+        verdict=verdict,
+        p_turntable=p_turntable,
+        p_unit=p_unit,
+        p_tilt_beyond_spec=p_beyond,
+        p_within_all=float(p_within[12]),
+        threshold=s.threshold,
+        credible=s.credible,
+        turntable_spec_arcsec=s.spec_arcsec,
+        tilt=tuple(
+            AngleInterval(a, **tilt[f"{a}_arcsec"], identifiable=identifiable[a]) for a in ANGLES
+        ),
+        recommendation=recommendation,
+        warnings=tuple(warnings),
+        diagnostics=_flat_diagnostics(diagnostics),
+        posterior=theta_t[:: max(1, len(theta_t) // 5000)],
+        posterior_labels=("α [″]", "β [″]", "γ [″]"),
+        config_sha256=campaign.sha256,
+    )
+    frames = []
+    for name, f in fits.items():
+        df = pd.DataFrame(f.chain.samples, columns=names)
+        df.insert(0, "explanation", name)
+        frames.append(df)
+    return UnitVerdict(unit.serial, record, acceptance, pd.concat(frames, ignore_index=True))
+
+
+def _flat_diagnostics(d: dict) -> dict:
+    out = {}
+    for name, v in d.items():
+        if not isinstance(v, dict):
+            out[name] = "yes" if v is True else ("no" if v is False else v)
+            continue
+        out[f"{name}: steps × walkers"] = f"{v['steps']} × {v['walkers']}"
+        out[f"{name}: acceptance fraction"] = f"{v['acceptance_fraction']:.3f}"
+        if v["autocorrelation_time"]:
+            out[f"{name}: autocorrelation time [steps]"] = ", ".join(
+                f"{k.split('_')[0]} {t:.1f}" for k, t in v["autocorrelation_time"].items()
+            )
+            out[f"{name}: effective sample size"] = ", ".join(
+                f"{k.split('_')[0]} {e}" for k, e in v["effective_sample_size"].items()
+            )
+        if "log_evidence" in v:
+            out[f"{name}: log evidence"] = (
+                f"{v['log_evidence']:.3f} ± {v['log_evidence_se']:.3f} "
+                f"(importance ESS {v['importance_ess']:.0f})"
+            )
+        out[f"{name}: converged"] = "yes" if v["converged"] else "no"
+    return out
+
+
+def posterior_odds(log_z_t: float, log_z_u: float, prior_odds: float) -> tuple[float, float]:
+    """P(turntable | data), P(unit | data) from the two log evidences."""
+    lo = np.log(prior_odds) + log_z_t - log_z_u
+    p_t = float(1.0 / (1.0 + np.exp(-lo))) if lo > -700 else 0.0
+    return p_t, 1.0 - p_t
+
+
+# --- per unit and shared tilt ------------------------------------------------------------------
+
+
+def attribute_unit(unit: UnitData, campaign, s: InferenceSettings, seed: int) -> UnitVerdict:
+    """Both explanations for one unit, their evidences and the verdict."""
+    obs = observation(unit, campaign)
+    design = design_for(unit, campaign)
+    fits = {}
+    for k, hyp in enumerate(s.hypotheses()):
+        fits[hyp.name] = fit(hyp, design, obs, s, seed + 10 * k)
+    p_t, p_u = posterior_odds(fits["turntable"].evidence.log_z, fits["unit"].evidence.log_z,
+                              s.prior_odds)  # fmt: skip
+    se = float(np.hypot(fits["turntable"].evidence.se, fits["unit"].evidence.se))
+    return summarise(unit, campaign, s, fits, p_t, p_u,
+                     extra={"log_bayes_factor": fits["turntable"].evidence.log_z
+                            - fits["unit"].evidence.log_z, "log_bayes_factor_se": se})  # fmt: skip
+
+
+def attribute_shared(units: list[UnitData], campaign, s: InferenceSettings,
+                     seed: int) -> list[UnitVerdict]:  # fmt: skip
+    """Several units on one table: one shared tilt, each unit healthy or changed."""
+    turntable, changed = s.hypotheses()
+    rho = s.prior_odds / (1.0 + s.prior_odds)
+    data = [(observation(u, campaign), design_for(u, campaign)) for u in units]
+    p_h, p_c = turntable.prior, changed.prior
+
+    def components(theta):
+        lh = np.stack([log_marginal(d(theta), o, p_h) for o, d in data])  # [units, n]
+        lc = np.stack([log_marginal(d(theta), o, p_c) for o, d in data])
+        return np.log(rho) + lh, np.log1p(-rho) + lc
+
+    def lp(theta):
+        theta = np.atleast_2d(theta)
+        prior = s.tilt_prior.logpdf(theta)
+        out = np.full(len(theta), -np.inf)
+        ok = np.isfinite(prior)
+        if ok.any():
+            a, b = components(theta[ok])
+            out[ok] = prior[ok] + np.logaddexp(a, b).sum(axis=0)
+        return out
+
+    starts = [np.zeros(3)] + [_clip_to(gauss_newton_start(d, o, p_h), s.tilt_prior)
+                              for o, d in data]  # fmt: skip
+    cap = s.tilt_prior.std
+    x0 = sampling.find_map(lp, starts, cap * 1e-3)
+    scale = sampling.local_scale(lp, x0, cap)
+    chain = sampling.sample(lp, x0, scale, s.walkers, s.steps, s.max_steps, seed)
+    a, b = components(chain.samples)
+    healthy = 1.0 / (1.0 + np.exp(np.clip(b - a, -700, 700)))  # [units, n]
+    out = []
+    rng = np.random.default_rng(seed + 1)
+    for k, unit in enumerate(units):
+        obs, design = data[k]
+        p_t = float(healthy[k].mean())
+        w = healthy[k] / healthy[k].sum() if healthy[k].sum() > 0 else None
+        idx_h = rng.choice(len(chain.samples), size=len(chain.samples), p=w)
+        wc = 1 - healthy[k]
+        idx_c = rng.choice(len(chain.samples), size=len(chain.samples),
+                           p=wc / wc.sum() if wc.sum() > 0 else None)  # fmt: skip
+        fits = {
+            "turntable": HypothesisFit("turntable", chain, None, _coefficient_draws(
+                turntable, design, obs, chain.samples[idx_h], s.form, seed + 2 + k)),
+            "unit": HypothesisFit("unit", chain, None, _coefficient_draws(
+                changed, design, obs, chain.samples[idx_c], s.form, seed + 3 + k)),
+        }  # fmt: skip
+        out.append(summarise(unit, campaign, s, fits, p_t, 1.0 - p_t,
+                             extra={"shared_tilt": True, "units_sharing": len(units)}))  # fmt: skip
+    return out
+
+
+def attribute(units: list[UnitData], campaign, s: InferenceSettings) -> list[UnitVerdict]:
+    """Attribution for every unit, in order (reproducible: seeds derive from the config)."""
+    if s.shared_tilt and len(units) > 1:
+        return attribute_shared(units, campaign, s, s.seed)
+    return [attribute_unit(u, campaign, s, s.seed + 1000 * k) for k, u in enumerate(units)]
+
+
+__all__ = ["ARCSEC", "InferenceSettings", "UnitData", "UnitVerdict", "attribute"]

@@ -1,0 +1,255 @@
+"""Posterior sampling with emcee, convergence checks, and the evidence by importance sampling.
+
+Sampling
+    Walkers start around the maximum a posteriori point (Nelder-Mead from the best of a few
+    starting points) with a jitter from the local curvature, and move by differential
+    evolution. The chain runs in batches of 500 steps until it is longer than 50 integrated
+    autocorrelation times and the estimate has settled (changed by less than 5 % since the
+    previous check, or the chain is longer than 100 τ), from ``steps`` up to ``max_steps``. The first
+    quarter is discarded as burn-in. Acceptance fractions outside 0.2-0.5 are flagged. An error
+    of the autocorrelation estimate never stops the run: it is reported as not converged.
+
+Evidence
+    ``Z = ∫ p(y | θ) π(θ) dθ`` is estimated by importance sampling from a multivariate t
+    (4 degrees of freedom) fitted to the posterior samples — heavier tails than the posterior,
+    so the weights are bounded where the posterior is near Gaussian. Its standard error comes
+    from the weights' effective sample size: se(log Z) ≈ √((n/ESS − 1)/n). tests/test_inference
+    checks it against quadrature.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import emcee
+import numpy as np
+from scipy import optimize, stats
+from scipy.special import logsumexp
+
+BATCH = 500
+#: The autocorrelation estimate has settled when it moved by less than this fraction between
+#: two checks (500 steps apart). Its own statistical error at 50 τ is several percent, so a
+#: tighter criterion would only chase noise; past 100 τ the chain is accepted as it is.
+SETTLED = 0.05
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Posterior samples and how trustworthy they are."""
+
+    samples: np.ndarray = field(repr=False)  # [n, ndim], burn-in removed, thinned
+    log_prob: np.ndarray = field(repr=False)  # [n]
+    map_point: np.ndarray
+    tau: np.ndarray | None  # integrated autocorrelation time per parameter [steps]
+    acceptance: float
+    steps: int
+    walkers: int
+    converged: bool
+    ess: np.ndarray | None  # effective sample size per parameter
+    notes: tuple[str, ...] = ()
+
+    def diagnostics(self, names) -> dict:
+        out = {
+            "steps": self.steps,
+            "walkers": self.walkers,
+            "acceptance_fraction": round(self.acceptance, 4),
+            "converged": self.converged,
+            "autocorrelation_time": (
+                {n: round(float(t), 2) for n, t in zip(names, self.tau, strict=False)}
+                if self.tau is not None
+                else None
+            ),
+            "effective_sample_size": (
+                {n: int(e) for n, e in zip(names, self.ess, strict=False)}
+                if self.ess is not None
+                else None
+            ),
+        }
+        if self.notes:
+            out["notes"] = list(self.notes)
+        return out
+
+
+def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) -> np.ndarray:
+    """The maximum a posteriori point: Nelder-Mead from the best starting point.
+
+    ``scale`` sets the size of the initial simplex per parameter.
+    """
+    starts = [np.asarray(s, dtype=float) for s in starts]
+    values = log_prob(np.array(starts))
+    best = starts[int(np.argmax(values))]
+    if not np.isfinite(values.max()):
+        return best
+
+    def f(x):
+        v = log_prob(x[None])[0]
+        return -v if np.isfinite(v) else 1e300
+
+    x = best
+    for _ in range(3):  # restart: Nelder-Mead can stall on narrow ridges
+        simplex = np.vstack([x, x + np.diag(scale)])
+        res = optimize.minimize(f, x, method="Nelder-Mead",
+                                options={"initial_simplex": simplex, "xatol": 1e-6 * scale.min(),
+                                         "fatol": 1e-8, "maxiter": 4000})  # fmt: skip
+        if np.allclose(res.x, x, atol=1e-6 * scale.min(), rtol=0):
+            break
+        x = res.x
+        scale = np.maximum(scale * 0.1, 1e-9)
+    return x
+
+
+def local_scale(log_prob: Callable, x: np.ndarray, cap: np.ndarray) -> np.ndarray:
+    """Posterior standard deviations near x from the curvature (finite differences), capped
+    by ``cap`` (the prior's) where the posterior is flat."""
+    sd = np.array(cap, dtype=float)
+    f0 = log_prob(x[None])[0]
+    for k in range(len(x)):
+        h = cap[k] * 1e-3
+        for _ in range(12):
+            d = np.zeros_like(x)
+            d[k] = h
+            fp, fm = log_prob(np.array([x + d, x - d]))
+            curv = (fp - 2 * f0 + fm) / h**2
+            if np.isfinite(curv) and curv < 0:
+                s = 1.0 / np.sqrt(-curv)
+                if s > 3 * h or h < 1e-9 * cap[k]:
+                    sd[k] = min(s, cap[k])
+                    break
+            h /= 4.0
+    return sd
+
+
+def sample(
+    log_prob: Callable,
+    x0: np.ndarray,
+    scale: np.ndarray,
+    walkers: int,
+    steps: int,
+    max_steps: int,
+    seed: int,
+) -> Chain:
+    """Run emcee (vectorised log-probability) from around ``x0`` until converged.
+
+    Parameters
+    ----------
+    log_prob : callable ndarray[n, ndim] -> ndarray[n]
+    x0 : ndarray[ndim]
+        Starting point (the MAP).
+    scale : ndarray[ndim]
+        Posterior scale per parameter, for the initial jitter.
+    walkers, steps, max_steps : int
+        Ensemble size; minimum and maximum chain length.
+    seed : int
+    """
+    ndim = len(x0)
+    rng = np.random.default_rng(seed)
+    p0 = x0 + 0.1 * scale * rng.standard_normal((walkers, ndim))
+    bad = ~np.isfinite(log_prob(p0))
+    for _ in range(50):  # pull walkers that started outside the prior towards x0
+        if not bad.any():
+            break
+        p0[bad] = x0 + 0.5 * (p0[bad] - x0)
+        bad = ~np.isfinite(log_prob(p0))
+    p0[bad] = x0
+    # Differential-evolution moves: on these near-Gaussian posteriors the autocorrelation
+    # time is about 11 steps (stretch move: about 36), with acceptance near 0.3.
+    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True,
+                                    moves=emcee.moves.DEMove())  # fmt: skip
+    sampler.random_state = np.random.RandomState(seed % 2**32).get_state()
+    state = p0
+    notes: list[str] = []
+    tau_prev = None
+    converged = False
+    tau = None
+    done = 0
+    while done < max_steps:
+        n = min(BATCH, max_steps - done)
+        state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=True)
+        done += n
+        if done < steps:
+            continue
+        try:
+            chain = sampler.get_chain(discard=done // 4)
+            tau = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+        except Exception as e:  # noqa: BLE001 - the estimate may fail; never crash
+            notes.append(f"autocorrelation estimate failed: {e}")
+            tau = None
+            continue
+        if not np.all(np.isfinite(tau)):
+            tau = None
+            continue
+        kept = done - done // 4
+        settled = tau_prev is not None and np.all(np.abs(tau - tau_prev) < SETTLED * tau)
+        tau_prev = tau
+        if kept > 50 * tau.max() and (settled or kept > 100 * tau.max()):
+            converged = True
+            break
+    acc = float(np.mean(sampler.acceptance_fraction))
+    if not 0.2 <= acc <= 0.5:
+        notes.append(f"acceptance fraction {acc:.2f} is outside 0.2-0.5")
+    if not converged:
+        notes.append(
+            f"not converged after {done} steps (needs > 50 autocorrelation times and a settled "
+            "estimate)"
+        )
+    burn = done // 4
+    thin = max(1, int(tau.max() / 2)) if tau is not None else 1
+    flat = sampler.get_chain(discard=burn, thin=thin, flat=True)
+    flat_lp = sampler.get_log_prob(discard=burn, thin=thin, flat=True)
+    ess = (walkers * (done - burn) / tau) if tau is not None else None
+    return Chain(
+        samples=flat,
+        log_prob=flat_lp,
+        map_point=np.asarray(x0),
+        tau=tau,
+        acceptance=acc,
+        steps=done,
+        walkers=walkers,
+        converged=converged,
+        ess=ess,
+        notes=tuple(notes),
+    )
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """log Z with its standard error and the importance sampler's effective sample size."""
+
+    log_z: float
+    se: float
+    ess: float
+    n: int
+
+
+def log_evidence(log_post: Callable, samples: np.ndarray, n: int, seed: int,
+                 floor: np.ndarray | None = None) -> Evidence:  # fmt: skip
+    """Importance-sampling estimate of log ∫ exp(log_post) from posterior ``samples``.
+
+    The proposal is a multivariate t (ν = 4) with the samples' mean and covariance (``floor``
+    keeps its standard deviations from collapsing in a direction the samples do not resolve).
+    """
+    rng = np.random.default_rng(seed)
+    mean = samples.mean(axis=0)
+    cov = np.atleast_2d(np.cov(samples.T))
+    if floor is not None:
+        cov = cov + np.diag(np.asarray(floor, dtype=float) ** 2)
+    cov = cov + np.eye(len(mean)) * 1e-12 * np.trace(cov)
+    q = stats.multivariate_t(loc=mean, shape=cov, df=4)
+    x = q.rvs(size=n, random_state=rng)
+    x = np.atleast_2d(x)
+    if x.shape[0] != n:
+        x = x.reshape(n, -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        log_w = log_post(x) - q.logpdf(x)
+    finite = np.isfinite(log_w)
+    if not finite.any():
+        return Evidence(-np.inf, np.inf, 0.0, n)
+    log_w = np.where(finite, log_w, -np.inf)
+    log_z = float(logsumexp(log_w) - np.log(n))
+    w = np.exp(log_w - log_w.max())
+    ess = float(w.sum() ** 2 / (w**2).sum())
+    se = float(np.sqrt(max(n / ess - 1.0, 0.0) / n))
+    return Evidence(log_z, se, ess, n)

@@ -1,0 +1,153 @@
+"""Reading measured coefficients (and optional raw per-position outputs) for ``mcal infer``.
+
+Measured file: CSV with a ``unit`` column (serial) and one column per coefficient name
+(k0_x … E_zy) in the config's ``unit.form``; an optional ``form`` column, if present, must
+name that form. Raw file: CSV with columns ``unit, position, out_x, out_y, out_z``, one row
+per unit and position (1 … P in the scheme's order), outputs in output units.
+
+Every problem is one :class:`~mcal.errors.InputError` line naming the file, the line and the
+column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..physics.coefficients import COEFFICIENTS, convert
+
+RAW_COLUMNS = ("unit", "position", "out_x", "out_y", "out_z")
+
+
+def _rows(path: Path, what: str) -> tuple[list[str], list[tuple[int, dict]]]:
+    if not path.is_file():
+        raise InputError(f"{path}: no such {what} file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError(f"{path}: the file is empty; expected a header line and one row per unit")
+    reader = csv.reader(lines)
+    header = [h.strip() for h in next(reader)]
+    # File line numbers of the data rows (comments and blank lines skipped).
+    numbers = [k + 1 for k, ln in enumerate(text.splitlines())
+               if ln.strip() and not ln.lstrip().startswith("#")][1:]  # fmt: skip
+    rows = []
+    for number, values in zip(numbers, reader, strict=False):
+        if len(values) != len(header):
+            raise InputError(
+                f"{path}, line {number}: {len(values)} fields but the header has {len(header)}"
+            )
+        rows.append((number, dict(zip(header, (v.strip() for v in values), strict=True))))
+    if not rows:
+        raise InputError(f"{path}: no data rows after the header")
+    return header, rows
+
+
+def _number(path, line, column, text) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(
+            f"{path}, line {line}, column {column}: {text!r} is not a number"
+        ) from None
+    if not math.isfinite(v):
+        raise InputError(f"{path}, line {line}, column {column}: {text} is not a finite number")
+    return v
+
+
+def read_measured(path: str | Path, form: str, reference: np.ndarray | None = None,
+                  scale: np.ndarray | None = None) -> list[tuple[str, np.ndarray, int]]:  # fmt: skip
+    """(serial, coefficients[12] in ``form``, line) for every row.
+
+    ``reference`` and ``scale`` (per coefficient, e.g. changed_sigma) enable the check that the
+    file is not in the other form: a row that is absurd in ``form`` but plausible in the
+    other one is rejected.
+    """
+    path = Path(path)
+    header, rows = _rows(path, "measured")
+    expected = ["unit", *COEFFICIENTS]
+    missing = [c for c in expected if c not in header]
+    extra = [c for c in header if c not in expected and c != "form"]
+    if missing:
+        raise InputError(f"{path}, line 1: missing column(s) {', '.join(missing)}; expected "
+                         "unit, k0_x ... E_zy (and optionally form)")  # fmt: skip
+    if extra:
+        raise InputError(f"{path}, line 1: unknown column(s) {', '.join(extra)}; expected "
+                         "unit, k0_x ... E_zy (and optionally form)")  # fmt: skip
+    out, seen = [], {}
+    other = "output" if form == "normalised" else "normalised"
+    for line, row in rows:
+        serial = row["unit"]
+        if not serial:
+            raise InputError(f"{path}, line {line}, column unit: empty serial")
+        if serial in seen:
+            raise InputError(f"{path}, line {line}, column unit: serial {serial!r} is repeated "
+                             f"(first on line {seen[serial]})")  # fmt: skip
+        seen[serial] = line
+        if "form" in row and row["form"] not in ("", form):
+            raise InputError(
+                f"{path}, line {line}, column form: {row['form']!r} but the config's unit.form "
+                f"is {form!r}; convert the file or set unit.form: {row['form']}"
+            )
+        values = np.array([_number(path, line, c, row[c]) for c in COEFFICIENTS])
+        if reference is not None and scale is not None:
+            _check_form(path, line, values, form, other, reference, scale)
+        out.append((serial, values, line))
+    return out
+
+
+def _check_form(path, line, values, form, other, reference, scale) -> None:
+    """Reject a row that is implausible as ``form`` but plausible read as the other form."""
+    as_is = np.abs(values - reference) / scale
+    try:
+        converted = convert(values, other, form)
+    except (FloatingPointError, ZeroDivisionError):
+        return
+    as_other = np.abs(converted - reference) / scale
+    if as_is.max() > 1e3 and as_other.max() < 10:
+        k = int(np.argmax(as_is))
+        raise InputError(
+            f"{path}, line {line}, column {COEFFICIENTS[k]}: {values[k]:g} looks like the "
+            f"{other} form, but the config's unit.form is {form}; convert the file or set "
+            f"unit.form: {other}"
+        )
+
+
+def read_raw(path: str | Path, serials: list[str], n_positions: int) -> dict[str, np.ndarray]:
+    """Raw outputs per serial: ndarray[P, 3] (positions in the scheme's order)."""
+    path = Path(path)
+    header, rows = _rows(path, "raw outputs")
+    missing = [c for c in RAW_COLUMNS if c not in header]
+    extra = [c for c in header if c not in RAW_COLUMNS]
+    if missing or extra:
+        raise InputError(f"{path}, line 1: columns must be {', '.join(RAW_COLUMNS)}"
+                         + (f"; missing {', '.join(missing)}" if missing else "")
+                         + (f"; unknown {', '.join(extra)}" if extra else ""))  # fmt: skip
+    out = {s: np.full((n_positions, 3), np.nan) for s in serials}
+    for line, row in rows:
+        serial = row["unit"]
+        if serial not in out:
+            raise InputError(f"{path}, line {line}, column unit: {serial!r} is not in the "
+                             "measured file")  # fmt: skip
+        pos = _number(path, line, "position", row["position"])
+        if not pos.is_integer() or not 1 <= pos <= n_positions:
+            raise InputError(f"{path}, line {line}, column position: {row['position']!r}; "
+                             f"allowed 1 to {n_positions} (the scheme's positions)")  # fmt: skip
+        p = int(pos) - 1
+        if not np.isnan(out[serial][p]).all():
+            raise InputError(f"{path}, line {line}, column position: position {p + 1} of "
+                             f"{serial!r} is repeated")  # fmt: skip
+        out[serial][p] = [_number(path, line, c, row[c]) for c in ("out_x", "out_y", "out_z")]
+    for serial, arr in out.items():
+        gaps = [str(k + 1) for k in range(n_positions) if np.isnan(arr[k]).any()]
+        if gaps:
+            raise InputError(f"{path}: unit {serial!r} has no outputs for position(s) "
+                             f"{', '.join(gaps)}")  # fmt: skip
+    return out
