@@ -79,8 +79,9 @@ def test_html_render_holds_the_numbers_of_summary_json(campaign_dir):
     # The printed overall pass rate equals the stored one to the printed digits.
     printed = re.search(r"Pass rate, all coefficients: <b>([0-9.]+) %</b>", html).group(1)
     decimals = len(printed.split(".")[1]) if "." in printed else 0
-    assert float(printed) == pytest.approx(round(100 * entry["pass_all"]["rate"], decimals),
-                                           abs=10**-decimals / 2)  # fmt: skip
+    assert float(printed) == pytest.approx(
+        round(100 * entry["pass_all"]["rate"], decimals), abs=10**-decimals / 2
+    )
     assert decimals >= 1  # n = 2000: se ≈ 1 %, two digits of it
     for name in COEFFICIENTS:
         assert f"<td>{name}</td>" in html
@@ -131,8 +132,9 @@ def test_report_rebuilds_from_saved_results(campaign_dir, capsys):
 
 
 def test_report_on_a_folder_without_results_is_a_one_line_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "mcal", "report", str(tmp_path)],
-                       capture_output=True, text=True)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "mcal", "report", str(tmp_path)], capture_output=True, text=True
+    )
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "summary.json" in lines[0] and "mcal run" in lines[0]
@@ -175,13 +177,17 @@ def test_plots_are_deterministic():
 
 
 def test_sweep_report_has_curves_and_table(tmp_path):
-    cfg = base_config(tilt={"convention": "body", "equal": 0}, noise={"white": 0.0},
-                      sweep={"tilt": [1, 10, 100, 1000, 3000, 6000]})  # fmt: skip
+    cfg = base_config(
+        tilt={"convention": "body", "equal": 0},
+        noise={"white": 0.0},
+        sweep={"tilt": [1, 10, 100, 1000, 3000, 6000]},
+    )
     cfg["monte_carlo"] = {"samples": 2}
     cfg["output"]["dir"] = str(tmp_path)
     result = mcal.run(mcal.load_config(cfg))
-    html = render_campaign(CampaignReport(result.summary, result.preview,
-                                          result.campaign.resolved_yaml()))  # fmt: skip
+    html = render_campaign(
+        CampaignReport(result.summary, result.preview, result.campaign.resolved_yaml())
+    )
     assert "2.1 Sweep over α = β = γ [arcsec]" in html
     assert html.count("Figure S") == 3
     assert "Per-value tables and histograms are given for sweeps of at most 4 values" in html
@@ -207,33 +213,57 @@ def test_reproduction_report(tmp_path, capsys):
 
 def hand_made_acceptance(**over) -> AcceptanceResult:
     checks = tuple(
-        CoefficientCheck(name=n, unit="rad" if n.startswith("E") else "g", measured=v,
-                         lower=-0.02 if n.startswith("E") else None,
-                         upper=0.02 if n.startswith("E") else None,
-                         tolerance="±0.02 rad" if n.startswith("E") else None,
-                         passed=(abs(v) <= 0.02) if n.startswith("E") else None,
-                         p_within=0.97 if n.startswith("E") else None,
-                         corrected=(0.0033, 0.0031, 0.0035) if n.startswith("E") else None)
-        for n, v in zip(COEFFICIENTS, [1e-3] * 3 + [1.0] * 3 + [0.0253, -0.016, -0.012,
-                                                                  0.0203, 0.016, -0.016],
-                        strict=True)
-    )  # fmt: skip
+        CoefficientCheck(
+            name=n,
+            unit="rad" if n.startswith("E") else "g",
+            measured=v,
+            lower=-0.02 if n.startswith("E") else None,
+            upper=0.02 if n.startswith("E") else None,
+            tolerance="±0.02 rad" if n.startswith("E") else None,
+            passed=(abs(v) <= 0.02) if n.startswith("E") else None,
+            p_within=0.97 if n.startswith("E") else None,
+            corrected=(0.0033, 0.0031, 0.0035) if n.startswith("E") else None,
+        )
+        for n, v in zip(
+            COEFFICIENTS,
+            [1e-3] * 3 + [1.0] * 3 + [0.0253, -0.016, -0.012, 0.0203, 0.016, -0.016],
+            strict=True,
+        )
+    )
     rng = np.random.default_rng(0)
     base = dict(
-        serial="SN-4500", campaign="xu2019-attribution", description="工作示例 worked example",
-        form="normalised", convention="body", scheme="xu2019", checks=checks,
-        verdict="suspect-turntable", p_turntable=0.998, p_unit=0.002, p_tilt_beyond_spec=1.0,
-        p_within_all=0.97, threshold=0.95, credible=0.9, turntable_spec_arcsec=10.0,
-        tilt=(AngleInterval("alpha", 4500, 4490, 4510, True),
-              AngleInterval("beta", 4500, 4491, 4509, True),
-              AngleInterval("gamma", 4500, 4480, 4520, True, "weakly constrained")),
+        serial="SN-4500",
+        campaign="xu2019-attribution",
+        description="工作示例 worked example",
+        form="normalised",
+        convention="body",
+        scheme="xu2019",
+        checks=checks,
+        verdict="suspect-turntable",
+        p_turntable=0.998,
+        p_unit=0.002,
+        p_tilt_beyond_spec=1.0,
+        p_within_all=0.97,
+        threshold=0.95,
+        credible=0.9,
+        turntable_spec_arcsec=10.0,
+        tilt=(
+            AngleInterval("alpha", 4500, 4490, 4510, True),
+            AngleInterval("beta", 4500, 4491, 4509, True),
+            AngleInterval("gamma", 4500, 4480, 4520, True, "weakly constrained"),
+        ),
         recommendation="Re-level the turntable and recalibrate.",
         warnings=("hand-made result for the layout test",),
-        diagnostics={"walkers": 32, "steps": 5000, "acceptance fraction": "0.34",
-                     "converged": "yes"},
-        posterior=rng.normal(4500, 5, (3000, 3)), posterior_labels=("α [″]", "β [″]", "γ [″]"),
+        diagnostics={
+            "walkers": 32,
+            "steps": 5000,
+            "acceptance fraction": "0.34",
+            "converged": "yes",
+        },
+        posterior=rng.normal(4500, 5, (3000, 3)),
+        posterior_labels=("α [″]", "β [″]", "γ [″]"),
         config_sha256="0" * 64,
-    )  # fmt: skip
+    )
     base.update(over)
     return AcceptanceResult(**base)
 

@@ -76,10 +76,12 @@ class InferenceSettings:
 
     def hypotheses(self) -> tuple[Hypothesis, Hypothesis]:
         spec = Uniform(-self.spec_arcsec, self.spec_arcsec)
-        turntable = Hypothesis("turntable", self.tilt_prior, self.reference,
-                               self.reference_sigma, self.form)  # fmt: skip
-        unit = Hypothesis("unit", TiltPrior((spec, spec, spec)), self.reference,
-                          self.changed_sigma, self.form)  # fmt: skip
+        turntable = Hypothesis(
+            "turntable", self.tilt_prior, self.reference, self.reference_sigma, self.form
+        )
+        unit = Hypothesis(
+            "unit", TiltPrior((spec, spec, spec)), self.reference, self.changed_sigma, self.form
+        )
         return turntable, unit
 
 
@@ -116,8 +118,9 @@ class UnitVerdict:
 def observation(unit: UnitData, campaign) -> Observation:
     if unit.raw is not None:
         return raw_observation(unit.raw, campaign.scheme, campaign.simulation_model().noise)
-    return coefficient_observation(unit.measured, campaign.form, campaign.scheme,
-                                   campaign.simulation_model().noise)  # fmt: skip
+    return coefficient_observation(
+        unit.measured, campaign.form, campaign.scheme, campaign.simulation_model().noise
+    )
 
 
 def design_for(unit: UnitData, campaign) -> TiltDesign:
@@ -133,8 +136,9 @@ def _clip_to(theta: np.ndarray, prior: TiltPrior) -> np.ndarray:
     return out
 
 
-def _closed_form_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation,
-                     s: InferenceSettings, seed: int) -> HypothesisFit:  # fmt: skip
+def _closed_form_fit(
+    hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings, seed: int
+) -> HypothesisFit:
     lp = hyp.log_posterior(design, obs)
     prior = hyp.prior
     gn = gauss_newton_start(design, obs, prior)
@@ -143,8 +147,9 @@ def _closed_form_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation,
     x0 = sampling.find_map(lp, starts, cap * 1e-3)
     scale = sampling.local_scale(lp, x0, cap)
     chain = sampling.sample(lp, x0, scale, s.walkers, s.steps, s.max_steps, seed)
-    evidence = sampling.log_evidence(lp, chain.samples, s.importance_samples, seed + 1,
-                                     floor=1e-3 * scale)  # fmt: skip
+    evidence = sampling.log_evidence(
+        lp, chain.samples, s.importance_samples, seed + 1, floor=1e-3 * scale
+    )
     coefficients = _coefficient_draws(hyp, design, obs, chain.samples, s.form, seed + 2)
     return HypothesisFit(hyp.name, chain, evidence, coefficients)
 
@@ -160,8 +165,9 @@ def _coefficient_draws(hyp, design, obs, theta, form, seed) -> np.ndarray:
     return convert(c_out, "output", form).T
 
 
-def _full_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings,
-              seed: int) -> HypothesisFit:  # fmt: skip
+def _full_fit(
+    hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings, seed: int
+) -> HypothesisFit:
     """The full-dimensional path: emcee over tilt and the 12 standardised coefficients."""
     if not np.all(np.linalg.eigvalsh(obs.S) > 0):
         from ..errors import ConfigError
@@ -184,16 +190,23 @@ def _full_fit(hyp: Hypothesis, design: TiltDesign, obs: Observation, s: Inferenc
     scale = sampling.local_scale(lp, x0, cap)
     walkers = max(s.walkers, 2 * 15 + 2)
     chain = sampling.sample(lp, x0, scale, walkers + walkers % 2, s.steps, s.max_steps, seed)
-    evidence = sampling.log_evidence(lp, chain.samples, s.importance_samples, seed + 1,
-                                     floor=1e-3 * scale)  # fmt: skip
+    evidence = sampling.log_evidence(
+        lp, chain.samples, s.importance_samples, seed + 1, floor=1e-3 * scale
+    )
     c_out = coefficients_from_full(chain.samples, hyp)  # [n, 12] output form
     coefficients = convert(c_out.T, "output", hyp.form).T
     tilt_chain = sampling.Chain(
-        samples=chain.samples[:, :3], log_prob=chain.log_prob, map_point=chain.map_point[:3],
-        tau=None if chain.tau is None else chain.tau[:3], acceptance=chain.acceptance,
-        steps=chain.steps, walkers=chain.walkers, converged=chain.converged,
-        ess=None if chain.ess is None else chain.ess[:3], notes=chain.notes,
-    )  # fmt: skip
+        samples=chain.samples[:, :3],
+        log_prob=chain.log_prob,
+        map_point=chain.map_point[:3],
+        tau=None if chain.tau is None else chain.tau[:3],
+        acceptance=chain.acceptance,
+        steps=chain.steps,
+        walkers=chain.walkers,
+        converged=chain.converged,
+        ess=None if chain.ess is None else chain.ess[:3],
+        notes=chain.notes,
+    )
     return HypothesisFit(hyp.name, tilt_chain, evidence, coefficients)
 
 
@@ -223,21 +236,32 @@ def _checks(measured, campaign, lower, upper, p_within, corrected) -> tuple:
         checked = np.isfinite(lower[i]) or np.isfinite(upper[i])
         tol = campaign.tolerances.get(name)
         unit = UNITS[campaign.form][group_of(name)]
-        out.append(CoefficientCheck(
-            name=name, unit=unit, measured=float(measured[i]),
-            lower=float(lower[i]) if checked else None,
-            upper=float(upper[i]) if checked else None,
-            tolerance=tol.describe(unit) if tol else None,
-            passed=bool(lower[i] <= measured[i] <= upper[i]) if checked else None,
-            p_within=float(p_within[i]) if checked else None,
-            corrected=tuple(corrected[name].values()),
-        ))  # fmt: skip
+        out.append(
+            CoefficientCheck(
+                name=name,
+                unit=unit,
+                measured=float(measured[i]),
+                lower=float(lower[i]) if checked else None,
+                upper=float(upper[i]) if checked else None,
+                tolerance=tol.describe(unit) if tol else None,
+                passed=bool(lower[i] <= measured[i] <= upper[i]) if checked else None,
+                p_within=float(p_within[i]) if checked else None,
+                corrected=tuple(corrected[name].values()),
+            )
+        )
     return tuple(out)
 
 
-def _recommendation(verdict: str, failed: list[str], p_within_t: float, corrected: dict,
-                    identifiable: dict, p_beyond: float, s: InferenceSettings,
-                    converged: bool) -> str:  # fmt: skip
+def _recommendation(
+    verdict: str,
+    failed: list[str],
+    p_within_t: float,
+    corrected: dict,
+    identifiable: dict,
+    p_beyond: float,
+    s: InferenceSettings,
+    converged: bool,
+) -> str:
     if verdict == "accept":
         return "Accept the unit: every measured coefficient is within its tolerance."
     if verdict == "suspect-turntable":
@@ -273,16 +297,24 @@ def _recommendation(verdict: str, failed: list[str], p_within_t: float, correcte
     return "Inconclusive. What would decide it: " + "; ".join(what) + "."
 
 
-def summarise(unit: UnitData, campaign, s: InferenceSettings, fits: dict,
-              p_turntable: float, p_unit: float, extra: dict | None = None) -> UnitVerdict:  # fmt: skip
+def summarise(
+    unit: UnitData,
+    campaign,
+    s: InferenceSettings,
+    fits: dict,
+    p_turntable: float,
+    p_unit: float,
+    extra: dict | None = None,
+) -> UnitVerdict:
     """verdict.json entry, acceptance result and posterior table of one unit."""
     lower, upper = campaign.limits
     t_fit, u_fit = fits["turntable"], fits["unit"]
     theta_t = t_fit.chain.samples
     prior_sd = s.tilt_prior.std
     post_sd = theta_t.std(axis=0)
-    identifiable = {a: bool(post_sd[k] < IDENTIFIABLE_RATIO * prior_sd[k])
-                    for k, a in enumerate(ANGLES)}  # fmt: skip
+    identifiable = {
+        a: bool(post_sd[k] < IDENTIFIABLE_RATIO * prior_sd[k]) for k, a in enumerate(ANGLES)
+    }
     tilt = {f"{a}_arcsec": _interval(theta_t[:, k], s.credible) for k, a in enumerate(ANGLES)}
     beyond_t = float(np.mean(np.any(np.abs(theta_t) > s.spec_arcsec, axis=1)))
     beyond_u = float(np.mean(np.any(np.abs(u_fit.chain.samples) > s.spec_arcsec, axis=1)))
@@ -290,8 +322,9 @@ def summarise(unit: UnitData, campaign, s: InferenceSettings, fits: dict,
     w_t = _within(t_fit.coefficients, lower, upper)
     w_u = _within(u_fit.coefficients, lower, upper)
     p_within = p_turntable * w_t + p_unit * w_u
-    corrected = {n: _interval(t_fit.coefficients[:, i], s.credible)
-                 for i, n in enumerate(COEFFICIENTS)}  # fmt: skip
+    corrected = {
+        n: _interval(t_fit.coefficients[:, i], s.credible) for i, n in enumerate(COEFFICIENTS)
+    }
     passed = (unit.measured >= lower) & (unit.measured <= upper)
     failed = [n for n, ok in zip(COEFFICIENTS, passed, strict=True) if not ok]
     converged = t_fit.chain.converged and u_fit.chain.converged
@@ -320,8 +353,9 @@ def summarise(unit: UnitData, campaign, s: InferenceSettings, fits: dict,
             "(posterior about as wide as the prior): their intervals restate the prior, not a "
             "measurement."
         )
-    recommendation = _recommendation(verdict, failed, float(w_t[12]), corrected, identifiable,
-                                     p_beyond, s, converged)  # fmt: skip
+    recommendation = _recommendation(
+        verdict, failed, float(w_t[12]), corrected, identifiable, p_beyond, s, converged
+    )
     names = [f"{a}_arcsec" for a in ANGLES]
     diagnostics = {name: f.chain.diagnostics(names) for name, f in fits.items()}
     for name, f in fits.items():
@@ -341,7 +375,7 @@ def summarise(unit: UnitData, campaign, s: InferenceSettings, fits: dict,
                 if np.isfinite(lower[i]) or np.isfinite(upper[i])
             },
             "all": float(p_within[12]),
-        },  # fmt: skip
+        },
         "p_tilt_beyond_spec": p_beyond,
         "tilt": tilt,
         "corrected": corrected,
@@ -429,16 +463,27 @@ def attribute_unit(unit: UnitData, campaign, s: InferenceSettings, seed: int) ->
     fits = {}
     for k, hyp in enumerate(s.hypotheses()):
         fits[hyp.name] = fit(hyp, design, obs, s, seed + 10 * k)
-    p_t, p_u = posterior_odds(fits["turntable"].evidence.log_z, fits["unit"].evidence.log_z,
-                              s.prior_odds)  # fmt: skip
+    p_t, p_u = posterior_odds(
+        fits["turntable"].evidence.log_z, fits["unit"].evidence.log_z, s.prior_odds
+    )
     se = float(np.hypot(fits["turntable"].evidence.se, fits["unit"].evidence.se))
-    return summarise(unit, campaign, s, fits, p_t, p_u,
-                     extra={"log_bayes_factor": fits["turntable"].evidence.log_z
-                            - fits["unit"].evidence.log_z, "log_bayes_factor_se": se})  # fmt: skip
+    return summarise(
+        unit,
+        campaign,
+        s,
+        fits,
+        p_t,
+        p_u,
+        extra={
+            "log_bayes_factor": fits["turntable"].evidence.log_z - fits["unit"].evidence.log_z,
+            "log_bayes_factor_se": se,
+        },
+    )
 
 
-def attribute_shared(units: list[UnitData], campaign, s: InferenceSettings,
-                     seed: int) -> list[UnitVerdict]:  # fmt: skip
+def attribute_shared(
+    units: list[UnitData], campaign, s: InferenceSettings, seed: int
+) -> list[UnitVerdict]:
     """Several units on one table: one shared tilt, each unit healthy or changed."""
     turntable, changed = s.hypotheses()
     rho = s.prior_odds / (1.0 + s.prior_odds)
@@ -460,8 +505,9 @@ def attribute_shared(units: list[UnitData], campaign, s: InferenceSettings,
             out[ok] = prior[ok] + np.logaddexp(a, b).sum(axis=0)
         return out
 
-    starts = [np.zeros(3)] + [_clip_to(gauss_newton_start(d, o, p_h), s.tilt_prior)
-                              for o, d in data]  # fmt: skip
+    starts = [np.zeros(3)] + [
+        _clip_to(gauss_newton_start(d, o, p_h), s.tilt_prior) for o, d in data
+    ]
     cap = s.tilt_prior.std
     x0 = sampling.find_map(lp, starts, cap * 1e-3)
     scale = sampling.local_scale(lp, x0, cap)
@@ -476,16 +522,38 @@ def attribute_shared(units: list[UnitData], campaign, s: InferenceSettings,
         w = healthy[k] / healthy[k].sum() if healthy[k].sum() > 0 else None
         idx_h = rng.choice(len(chain.samples), size=len(chain.samples), p=w)
         wc = 1 - healthy[k]
-        idx_c = rng.choice(len(chain.samples), size=len(chain.samples),
-                           p=wc / wc.sum() if wc.sum() > 0 else None)  # fmt: skip
+        idx_c = rng.choice(
+            len(chain.samples), size=len(chain.samples), p=wc / wc.sum() if wc.sum() > 0 else None
+        )
         fits = {
-            "turntable": HypothesisFit("turntable", chain, None, _coefficient_draws(
-                turntable, design, obs, chain.samples[idx_h], s.form, seed + 2 + k)),
-            "unit": HypothesisFit("unit", chain, None, _coefficient_draws(
-                changed, design, obs, chain.samples[idx_c], s.form, seed + 3 + k)),
-        }  # fmt: skip
-        out.append(summarise(unit, campaign, s, fits, p_t, 1.0 - p_t,
-                             extra={"shared_tilt": True, "units_sharing": len(units)}))  # fmt: skip
+            "turntable": HypothesisFit(
+                "turntable",
+                chain,
+                None,
+                _coefficient_draws(
+                    turntable, design, obs, chain.samples[idx_h], s.form, seed + 2 + k
+                ),
+            ),
+            "unit": HypothesisFit(
+                "unit",
+                chain,
+                None,
+                _coefficient_draws(
+                    changed, design, obs, chain.samples[idx_c], s.form, seed + 3 + k
+                ),
+            ),
+        }
+        out.append(
+            summarise(
+                unit,
+                campaign,
+                s,
+                fits,
+                p_t,
+                1.0 - p_t,
+                extra={"shared_tilt": True, "units_sharing": len(units)},
+            )
+        )
     return out
 
 

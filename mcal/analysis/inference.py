@@ -68,7 +68,7 @@ def output_jacobian(c: np.ndarray, form: str) -> np.ndarray:
         return np.eye(12)
     J = np.zeros((12, 12))
     k1 = c[3:6]
-    for i, a in enumerate(AXES):
+    for i in range(3):
         J[i, i] = k1[i]  # k0 = K0 k1
         J[i, 3 + i] = c[i]
         J[3 + i, 3 + i] = 1.0

@@ -5,9 +5,10 @@ Sampling
     starting points) with a jitter from the local curvature, and move by differential
     evolution. The chain runs in batches of 500 steps until it is longer than 50 integrated
     autocorrelation times and the estimate has settled (changed by less than 5 % since the
-    previous check, or the chain is longer than 100 τ), from ``steps`` up to ``max_steps``. The first
-    quarter is discarded as burn-in. Acceptance fractions outside 0.2-0.5 are flagged. An error
-    of the autocorrelation estimate never stops the run: it is reported as not converged.
+    previous check, or the chain is longer than 100 τ), from ``steps`` up to ``max_steps``.
+    The first quarter is discarded as burn-in. Acceptance fractions outside 0.2-0.5 are
+    flagged. An error of the autocorrelation estimate never stops the run: it is reported as
+    not converged.
 
 Evidence
     ``Z = ∫ p(y | θ) π(θ) dθ`` is estimated by importance sampling from a multivariate t
@@ -90,9 +91,17 @@ def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) ->
     x = best
     for _ in range(3):  # restart: Nelder-Mead can stall on narrow ridges
         simplex = np.vstack([x, x + np.diag(scale)])
-        res = optimize.minimize(f, x, method="Nelder-Mead",
-                                options={"initial_simplex": simplex, "xatol": 1e-6 * scale.min(),
-                                         "fatol": 1e-8, "maxiter": 4000})  # fmt: skip
+        res = optimize.minimize(
+            f,
+            x,
+            method="Nelder-Mead",
+            options={
+                "initial_simplex": simplex,
+                "xatol": 1e-6 * scale.min(),
+                "fatol": 1e-8,
+                "maxiter": 4000,
+            },
+        )
         if np.allclose(res.x, x, atol=1e-6 * scale.min(), rtol=0):
             break
         x = res.x
@@ -155,8 +164,9 @@ def sample(
     p0[bad] = x0
     # Differential-evolution moves: on these near-Gaussian posteriors the autocorrelation
     # time is about 11 steps (stretch move: about 36), with acceptance near 0.3.
-    sampler = emcee.EnsembleSampler(walkers, ndim, log_prob, vectorize=True,
-                                    moves=emcee.moves.DEMove())  # fmt: skip
+    sampler = emcee.EnsembleSampler(
+        walkers, ndim, log_prob, vectorize=True, moves=emcee.moves.DEMove()
+    )
     sampler.random_state = np.random.RandomState(seed % 2**32).get_state()
     state = p0
     notes: list[str] = []
@@ -223,8 +233,9 @@ class Evidence:
     n: int
 
 
-def log_evidence(log_post: Callable, samples: np.ndarray, n: int, seed: int,
-                 floor: np.ndarray | None = None) -> Evidence:  # fmt: skip
+def log_evidence(
+    log_post: Callable, samples: np.ndarray, n: int, seed: int, floor: np.ndarray | None = None
+) -> Evidence:
     """Importance-sampling estimate of log ∫ exp(log_post) from posterior ``samples``.
 
     The proposal is a multivariate t (ν = 4) with the samples' mean and covariance (``floor``

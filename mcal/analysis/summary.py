@@ -44,8 +44,13 @@ def display_histogram(stats, i: int, target_bins: int = 60) -> dict:
     nz = np.nonzero(inner)[0]
     width = (stats.hist_hi[i] - stats.hist_lo[i]) / len(inner)
     if len(nz) == 0:
-        return {"lo": float(stats.minimum[i]), "hi": float(stats.maximum[i]), "counts": [],
-                "underflow": int(h[0]), "overflow": int(h[-1])}  # fmt: skip
+        return {
+            "lo": float(stats.minimum[i]),
+            "hi": float(stats.maximum[i]),
+            "counts": [],
+            "underflow": int(h[0]),
+            "overflow": int(h[-1]),
+        }
     a, b = int(nz[0]), int(nz[-1]) + 1
     group = max(1, math.ceil((b - a) / target_bins))
     n_groups = math.ceil((b - a) / group)

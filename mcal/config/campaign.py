@@ -149,8 +149,10 @@ class Campaign:
 
     @cached_property
     def tolerances(self) -> dict[str, Tolerance]:
-        raw = {k: Tolerance("abs" if v.abs is not None else "rel", v.abs or v.rel)
-               for k, v in self.spec.tolerances.items()}  # fmt: skip
+        raw = {
+            k: Tolerance("abs" if v.abs is not None else "rel", v.abs or v.rel)
+            for k, v in self.spec.tolerances.items()
+        }
         return expand(raw)
 
     @cached_property
@@ -253,10 +255,11 @@ class Campaign:
         if hasattr(tp, "alpha"):
             specs = [getattr(tp, a) for a in ("alpha", "beta", "gamma")]
             angles = tuple(
-                to_distribution(d, to_arcsec) if d is not None
+                to_distribution(d, to_arcsec)
+                if d is not None
                 else DISTRIBUTIONS["uniform"](low=default["low"], high=default["high"])
                 for d in specs
-            )  # fmt: skip
+            )
         else:
             d = to_distribution(tp, to_arcsec)
             angles = (d, d, d)

@@ -78,8 +78,15 @@ _CLASS_NAME = re.compile(r"^[A-Z][A-Za-z]*Spec$")
 _SCALARS = ("str", "int", "float", "bool")
 # Errors that only say "this branch of a union has another type": less telling than a
 # constraint error from the branch that matched the type.
-_BRANCH_TYPE_ERRORS = {"string_type", "list_type", "dict_type", "model_type", "float_type",
-                       "int_type", "union_tag_not_found"}  # fmt: skip
+_BRANCH_TYPE_ERRORS = {
+    "string_type",
+    "list_type",
+    "dict_type",
+    "model_type",
+    "float_type",
+    "int_type",
+    "union_tag_not_found",
+}
 
 
 def _path(loc: tuple) -> list:
@@ -132,8 +139,12 @@ def describe_error(err: dict) -> str:
     elif kind in _TYPE_WORDS:
         msg = _TYPE_WORDS[kind]
     elif kind in ("greater_than_equal", "greater_than", "less_than", "less_than_equal"):
-        sign = {"greater_than_equal": ">=", "greater_than": ">", "less_than": "<",
-                "less_than_equal": "<="}[kind]  # fmt: skip
+        sign = {
+            "greater_than_equal": ">=",
+            "greater_than": ">",
+            "less_than": "<",
+            "less_than_equal": "<=",
+        }[kind]
         bound = next(iter(ctx.values()))
         msg = f"must be {sign} {bound:g}"
     elif kind == "literal_error":

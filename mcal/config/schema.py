@@ -106,8 +106,12 @@ class TruncNormalSpec(_Model):
         return self
 
 
-DIST_SPECS = {"fixed": FixedSpec, "normal": NormalSpec, "uniform": UniformSpec,
-              "truncnormal": TruncNormalSpec}  # fmt: skip
+DIST_SPECS = {
+    "fixed": FixedSpec,
+    "normal": NormalSpec,
+    "uniform": UniformSpec,
+    "truncnormal": TruncNormalSpec,
+}
 
 
 def _dist_tag(v: Any) -> str | None:

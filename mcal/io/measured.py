@@ -36,8 +36,11 @@ def _rows(path: Path, what: str) -> tuple[list[str], list[tuple[int, dict]]]:
     reader = csv.reader(lines)
     header = [h.strip() for h in next(reader)]
     # File line numbers of the data rows (comments and blank lines skipped).
-    numbers = [k + 1 for k, ln in enumerate(text.splitlines())
-               if ln.strip() and not ln.lstrip().startswith("#")][1:]  # fmt: skip
+    numbers = [
+        k + 1
+        for k, ln in enumerate(text.splitlines())
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ][1:]
     rows = []
     for number, values in zip(numbers, reader, strict=False):
         if len(values) != len(header):
@@ -62,8 +65,12 @@ def _number(path, line, column, text) -> float:
     return v
 
 
-def read_measured(path: str | Path, form: str, reference: np.ndarray | None = None,
-                  scale: np.ndarray | None = None) -> list[tuple[str, np.ndarray, int]]:  # fmt: skip
+def read_measured(
+    path: str | Path,
+    form: str,
+    reference: np.ndarray | None = None,
+    scale: np.ndarray | None = None,
+) -> list[tuple[str, np.ndarray, int]]:
     """(serial, coefficients[12] in ``form``, line) for every row.
 
     ``reference`` and ``scale`` (per coefficient, e.g. changed_sigma) enable the check that the
@@ -76,11 +83,15 @@ def read_measured(path: str | Path, form: str, reference: np.ndarray | None = No
     missing = [c for c in expected if c not in header]
     extra = [c for c in header if c not in expected and c != "form"]
     if missing:
-        raise InputError(f"{path}, line 1: missing column(s) {', '.join(missing)}; expected "
-                         "unit, k0_x ... E_zy (and optionally form)")  # fmt: skip
+        raise InputError(
+            f"{path}, line 1: missing column(s) {', '.join(missing)}; expected "
+            "unit, k0_x ... E_zy (and optionally form)"
+        )
     if extra:
-        raise InputError(f"{path}, line 1: unknown column(s) {', '.join(extra)}; expected "
-                         "unit, k0_x ... E_zy (and optionally form)")  # fmt: skip
+        raise InputError(
+            f"{path}, line 1: unknown column(s) {', '.join(extra)}; expected "
+            "unit, k0_x ... E_zy (and optionally form)"
+        )
     out, seen = [], {}
     other = "output" if form == "normalised" else "normalised"
     for line, row in rows:
@@ -88,8 +99,10 @@ def read_measured(path: str | Path, form: str, reference: np.ndarray | None = No
         if not serial:
             raise InputError(f"{path}, line {line}, column unit: empty serial")
         if serial in seen:
-            raise InputError(f"{path}, line {line}, column unit: serial {serial!r} is repeated "
-                             f"(first on line {seen[serial]})")  # fmt: skip
+            raise InputError(
+                f"{path}, line {line}, column unit: serial {serial!r} is repeated "
+                f"(first on line {seen[serial]})"
+            )
         seen[serial] = line
         if "form" in row and row["form"] not in ("", form):
             raise InputError(
@@ -127,27 +140,34 @@ def read_raw(path: str | Path, serials: list[str], n_positions: int) -> dict[str
     missing = [c for c in RAW_COLUMNS if c not in header]
     extra = [c for c in header if c not in RAW_COLUMNS]
     if missing or extra:
-        raise InputError(f"{path}, line 1: columns must be {', '.join(RAW_COLUMNS)}"
-                         + (f"; missing {', '.join(missing)}" if missing else "")
-                         + (f"; unknown {', '.join(extra)}" if extra else ""))  # fmt: skip
+        raise InputError(
+            f"{path}, line 1: columns must be {', '.join(RAW_COLUMNS)}"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; unknown {', '.join(extra)}" if extra else "")
+        )
     out = {s: np.full((n_positions, 3), np.nan) for s in serials}
     for line, row in rows:
         serial = row["unit"]
         if serial not in out:
-            raise InputError(f"{path}, line {line}, column unit: {serial!r} is not in the "
-                             "measured file")  # fmt: skip
+            raise InputError(
+                f"{path}, line {line}, column unit: {serial!r} is not in the measured file"
+            )
         pos = _number(path, line, "position", row["position"])
         if not pos.is_integer() or not 1 <= pos <= n_positions:
-            raise InputError(f"{path}, line {line}, column position: {row['position']!r}; "
-                             f"allowed 1 to {n_positions} (the scheme's positions)")  # fmt: skip
+            raise InputError(
+                f"{path}, line {line}, column position: {row['position']!r}; "
+                f"allowed 1 to {n_positions} (the scheme's positions)"
+            )
         p = int(pos) - 1
         if not np.isnan(out[serial][p]).all():
-            raise InputError(f"{path}, line {line}, column position: position {p + 1} of "
-                             f"{serial!r} is repeated")  # fmt: skip
+            raise InputError(
+                f"{path}, line {line}, column position: position {p + 1} of {serial!r} is repeated"
+            )
         out[serial][p] = [_number(path, line, c, row[c]) for c in ("out_x", "out_y", "out_z")]
     for serial, arr in out.items():
         gaps = [str(k + 1) for k in range(n_positions) if np.isnan(arr[k]).any()]
         if gaps:
-            raise InputError(f"{path}: unit {serial!r} has no outputs for position(s) "
-                             f"{', '.join(gaps)}")  # fmt: skip
+            raise InputError(
+                f"{path}: unit {serial!r} has no outputs for position(s) {', '.join(gaps)}"
+            )
     return out

@@ -23,8 +23,10 @@ def write_inference(result, folder: str | Path, pdfs: dict[str, bytes] | None = 
     for v in result.verdicts:
         stem = file_stem(v.serial)
         if stem in stems:
-            raise InputError(f"units {stems[stem]!r} and {v.serial!r} give the same file name "
-                             f"{stem!r}; make their serials differ in letters or digits")  # fmt: skip
+            raise InputError(
+                f"units {stems[stem]!r} and {v.serial!r} give the same file name "
+                f"{stem!r}; make their serials differ in letters or digits"
+            )
         stems[stem] = v.serial
     written = []
     with atomic_outputs(folder) as temp:

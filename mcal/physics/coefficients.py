@@ -23,10 +23,19 @@ import numpy as np
 
 AXES = ("x", "y", "z")
 COEFFICIENTS: tuple[str, ...] = (
-    "k0_x", "k0_y", "k0_z",
-    "k1_x", "k1_y", "k1_z",
-    "E_xy", "E_xz", "E_yx", "E_yz", "E_zx", "E_zy",
-)  # fmt: skip
+    "k0_x",
+    "k0_y",
+    "k0_z",
+    "k1_x",
+    "k1_y",
+    "k1_z",
+    "E_xy",
+    "E_xz",
+    "E_yx",
+    "E_yz",
+    "E_zx",
+    "E_zy",
+)
 GROUPS: dict[str, tuple[str, ...]] = {
     "k0": COEFFICIENTS[0:3],
     "k1": COEFFICIENTS[3:6],

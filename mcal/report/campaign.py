@@ -49,15 +49,19 @@ def describe_value(v, unit: str) -> str:
         return f"normal, mean {fmt.sig(v['mean'], 6)}, σ {fmt.sig(v['sigma'], 6)} {unit}"
     if d == "uniform":
         return f"uniform on [{fmt.sig(v['low'], 6)}, {fmt.sig(v['high'], 6)}] {unit}"
-    return (f"truncated normal, mean {fmt.sig(v['mean'], 6)}, σ {fmt.sig(v['sigma'], 6)}, "
-            f"on [{fmt.sig(v['low'], 6)}, {fmt.sig(v['high'], 6)}] {unit}")  # fmt: skip
+    return (
+        f"truncated normal, mean {fmt.sig(v['mean'], 6)}, σ {fmt.sig(v['sigma'], 6)}, "
+        f"on [{fmt.sig(v['low'], 6)}, {fmt.sig(v['high'], 6)}] {unit}"
+    )
 
 
 def _nominal_rows(cfg: dict) -> list[dict]:
     u = cfg["unit"]
     E = u.get("E", {})
-    nominal = np.array([*u["k0"], *u["k1"], *(E.get(k, 0.0) for k in
-                        ("xy", "xz", "yx", "yz", "zx", "zy"))], dtype=float)  # fmt: skip
+    nominal = np.array(
+        [*u["k0"], *u["k1"], *(E.get(k, 0.0) for k in ("xy", "xz", "yx", "yz", "zx", "zy"))],
+        dtype=float,
+    )
     out_form = convert(nominal, u["form"], "output")
     norm_form = convert(nominal, u["form"], "normalised")
     rows = []
@@ -180,19 +184,35 @@ def _sweep_context(summary: dict, unit_of: dict) -> dict:
         "angle": angle,
         "unit": unit,
         "rows": rows,
-        "bias_svg": svg_data_url(plots.sweep_curves(
-            values, plots.axis_series(entries, rel, GROUPS["k0"]),
-            "|relative error| of the bias", "Bias against tilt (cf. paper Fig. 5)",
-            xlabel=xlabel)),
-        "k1_svg": svg_data_url(plots.sweep_curves(
-            values, plots.axis_series(entries, rel, GROUPS["k1"]),
-            "|relative error| of the scale factor", "Scale factor against tilt (cf. paper Fig. 6)",
-            xlabel=xlabel)),
-        "E_svg": svg_data_url(plots.sweep_curves(
-            values, plots.axis_series(entries, est, GROUPS["E"]),
-            f"|calibrated misalignment| [{unit_of['E_xy']}]",
-            "Misalignment against tilt (cf. paper Fig. 7)", limit=e_limit, xlabel=xlabel)),
-    }  # fmt: skip
+        "bias_svg": svg_data_url(
+            plots.sweep_curves(
+                values,
+                plots.axis_series(entries, rel, GROUPS["k0"]),
+                "|relative error| of the bias",
+                "Bias against tilt (cf. paper Fig. 5)",
+                xlabel=xlabel,
+            )
+        ),
+        "k1_svg": svg_data_url(
+            plots.sweep_curves(
+                values,
+                plots.axis_series(entries, rel, GROUPS["k1"]),
+                "|relative error| of the scale factor",
+                "Scale factor against tilt (cf. paper Fig. 6)",
+                xlabel=xlabel,
+            )
+        ),
+        "E_svg": svg_data_url(
+            plots.sweep_curves(
+                values,
+                plots.axis_series(entries, est, GROUPS["E"]),
+                f"|calibrated misalignment| [{unit_of['E_xy']}]",
+                "Misalignment against tilt (cf. paper Fig. 7)",
+                limit=e_limit,
+                xlabel=xlabel,
+            )
+        ),
+    }
 
 
 def context(rep: CampaignReport) -> dict:
@@ -203,23 +223,36 @@ def context(rep: CampaignReport) -> dict:
     unit_of = {n: UNITS[form][n.split("_")[0]] for n in COEFFICIENTS}
     tilt = cfg["tilt"]
     tu = tilt.get("unit", "arcsec")
-    angles = ({"α = β = γ": describe_value(tilt.get("equal"), tu)} if "equal" in tilt else
-              {a: describe_value(tilt.get(k), tu) for a, k in
-               (("α", "alpha"), ("β", "beta"), ("γ", "gamma"))})  # fmt: skip
+    angles = (
+        {"α = β = γ": describe_value(tilt.get("equal"), tu)}
+        if "equal" in tilt
+        else {
+            a: describe_value(tilt.get(k), tu)
+            for a, k in (("α", "alpha"), ("β", "beta"), ("γ", "gamma"))
+        }
+    )
     if s["sweep"]:
-        angles = {("α = β = γ" if s["sweep"]["angle"] == "equal" else s["sweep"]["angle"]):
-                  f"swept over {len(s['sweep']['values'])} fixed values "
-                  f"({', '.join(fmt.sig(v, 4) for v in s['sweep']['values'])}) {tu}",
-                  **({} if s["sweep"]["angle"] == "equal" else {
-                      k: v for k, v in angles.items()})}  # fmt: skip
+        angles = {
+            (
+                "α = β = γ" if s["sweep"]["angle"] == "equal" else s["sweep"]["angle"]
+            ): f"swept over {len(s['sweep']['values'])} fixed values "
+            f"({', '.join(fmt.sig(v, 4) for v in s['sweep']['values'])}) {tu}",
+            **({} if s["sweep"]["angle"] == "equal" else {k: v for k, v in angles.items()}),
+        }
     noise = cfg["noise"]
     tol_rows = []
     for name in COEFFICIENTS:
         c = s["results"][0]["coefficients"][name]
         if c["checked"]:
-            tol_rows.append({"name": name, "rule": c["tolerance"],
-                             "lower": fmt.sig(c["lower"], 8), "upper": fmt.sig(c["upper"], 8),
-                             "unit": c["unit"]})  # fmt: skip
+            tol_rows.append(
+                {
+                    "name": name,
+                    "rule": c["tolerance"],
+                    "lower": fmt.sig(c["lower"], 8),
+                    "upper": fmt.sig(c["upper"], 8),
+                    "unit": c["unit"],
+                }
+            )
     sweep = s["sweep"]
     detail = (not sweep) or len(s["results"]) <= DETAIL_SWEEP_LIMIT
     runs = []
@@ -242,7 +275,7 @@ def context(rep: CampaignReport) -> dict:
         "spread_rows": [
             {"name": k, "text": describe_value(v, UNITS[form][k.split("_")[0]])}
             for k, v in spread.items()
-        ],  # fmt: skip
+        ],
         "scheme_rows": _scheme_rows(s["scheme"]["codes"]),
         "scheme_name": s["scheme"]["name"],
         "convention": tilt.get("convention", "body"),
@@ -256,7 +289,7 @@ def context(rep: CampaignReport) -> dict:
             "value": overall["sweep_value"],
             "rate": fmt.percent(overall["pass_all"]["rate"], overall["pass_all"]["se"]),
             "limiting": overall["pass_all"]["limiting"],
-        },  # fmt: skip
+        },
         "config_yaml": rep.config_yaml,
         "axes": AXES,
     }

@@ -37,9 +37,11 @@ def pdf_bytes(html: str) -> bytes:
     from weasyprint.urls import URLFetcher
 
     if _has_cjk(html) and not cjk_font_available():
-        print("mcal: warning: no font with Chinese glyphs is installed; Chinese text in the "
-              "report will show as boxes (install fonts-noto-cjk, or run 'make fonts')",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "mcal: warning: no font with Chinese glyphs is installed; Chinese text in the "
+            "report will show as boxes (install fonts-noto-cjk, or run 'make fonts')",
+            file=sys.stderr,
+        )
     fetcher = URLFetcher(allowed_protocols={"data"}, fail_on_errors=True)
     return HTML(string=html, url_fetcher=fetcher).write_pdf()
 

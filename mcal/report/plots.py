@@ -46,8 +46,7 @@ def to_png(fig, dpi: int = 200) -> bytes:
 
 def to_svg(fig) -> str:
     buf = io.StringIO()
-    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "mcal"},
-                bbox_inches="tight")  # fmt: skip
+    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "mcal"}, bbox_inches="tight")
     plt.close(fig)
     text = buf.getvalue()
     return text[text.index("<svg") :]
@@ -93,13 +92,22 @@ def errors_vs_tilt(preview, unit_of: dict) -> bytes:
     200 dpi PNG (thousands of points would make a slow vector figure)."""
     a = np.radians(preview["tilt_alpha_arcsec"].to_numpy() / 3600)
     b = np.radians(preview["tilt_beta_arcsec"].to_numpy() / 3600)
-    mag = np.degrees(np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)),
-                                np.cos(a) * np.cos(b))) * 3600  # fmt: skip
+    mag = (
+        np.degrees(np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)), np.cos(a) * np.cos(b)))
+        * 3600
+    )
     with plt.rc_context(_STYLE):
         fig, axes = plt.subplots(4, 3, figsize=(7.0, 7.6), sharex=True)
         for ax, name in zip(axes.ravel(), COEFFICIENTS, strict=True):
-            ax.plot(mag, preview[f"err_{name}"].to_numpy(), ".", ms=1.5, alpha=0.4,
-                    color=BAR_COLOUR, rasterized=False)  # fmt: skip
+            ax.plot(
+                mag,
+                preview[f"err_{name}"].to_numpy(),
+                ".",
+                ms=1.5,
+                alpha=0.4,
+                color=BAR_COLOUR,
+                rasterized=False,
+            )
             ax.set_title(f"{name} [{unit_of[name]}]")
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
         fig.supxlabel("tilt magnitude arccos(cos α cos β) [arcsec]")
@@ -138,8 +146,14 @@ def sweep_curves(
         if plotted or limit is not None:
             ax.set_yscale("log")
         else:
-            ax.text(0.5, 0.5, "every value is exactly 0", transform=ax.transAxes,
-                    ha="center", va="center")  # fmt: skip
+            ax.text(
+                0.5,
+                0.5,
+                "every value is exactly 0",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+            )
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.set_title(title)
@@ -165,8 +179,16 @@ def paper_vs_mcal(
             y = np.abs(np.asarray(y, dtype=float))
             colour, marker, ls = AXIS_STYLES[label[-1]]
             keep = y > 0
-            ax.plot(x[keep], y[keep], marker=marker, ls="none", ms=4, mfc="none", color=colour,
-                    label=f"paper {label}")  # fmt: skip
+            ax.plot(
+                x[keep],
+                y[keep],
+                marker=marker,
+                ls="none",
+                ms=4,
+                mfc="none",
+                color=colour,
+                label=f"paper {label}",
+            )
         if limit is not None:
             ax.axhline(limit, color=LIMIT_COLOUR, ls="--", lw=1, label=f"limit {limit:g}")
         ax.set_xscale("log")
@@ -207,8 +229,9 @@ def corner(
                     ax.set_visible(False)
                     continue
                 if i == j:
-                    ax.hist(samples[:, i], bins=40, color=BAR_COLOUR, histtype="stepfilled",
-                            alpha=0.8)  # fmt: skip
+                    ax.hist(
+                        samples[:, i], bins=40, color=BAR_COLOUR, histtype="stepfilled", alpha=0.8
+                    )
                     ax.set_yticks([])
                     lo, hi = samples[:, i].min(), samples[:, i].max()
                     span = hi - lo
@@ -234,14 +257,27 @@ def _contours(ax, x, y, levels):
     H, xe, ye = np.histogram2d(x, y, bins=40)
     order = np.sort(H.ravel())[::-1]
     cum = np.cumsum(order) / order.sum()
-    thresholds = sorted({float(order[min(np.searchsorted(cum, lv), len(order) - 1)])
-                         for lv in levels})  # fmt: skip
+    thresholds = sorted(
+        {float(order[min(np.searchsorted(cum, lv), len(order) - 1)]) for lv in levels}
+    )
     xc, yc = 0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1])
-    ax.plot(x[:: max(1, len(x) // 2000)], y[:: max(1, len(y) // 2000)], ".", ms=1,
-            color="#999999", alpha=0.3)  # fmt: skip
+    ax.plot(
+        x[:: max(1, len(x) // 2000)],
+        y[:: max(1, len(y) // 2000)],
+        ".",
+        ms=1,
+        color="#999999",
+        alpha=0.3,
+    )
     if len(thresholds) and H.max() > 0:
-        ax.contour(xc, yc, H.T, levels=[t for t in thresholds if t > 0] + [H.max() + 1],
-                   colors=[BAR_COLOUR], linewidths=1)  # fmt: skip
+        ax.contour(
+            xc,
+            yc,
+            H.T,
+            levels=[t for t in thresholds if t > 0] + [H.max() + 1],
+            colors=[BAR_COLOUR],
+            linewidths=1,
+        )
 
 
 def named(label_axes: str) -> list[str]:

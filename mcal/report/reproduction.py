@@ -18,8 +18,11 @@ def _column_rows(rep, columns) -> list[dict]:
     for r in range(len(rep.table)):
         cells = []
         for c in columns:
-            cells += [f"{rep.table[c].iloc[r]:.8f}", f"{rep.mcal[c].iloc[r]:.9f}",
-                      f"{rep.deviation[c].iloc[r]:+.1e}"]  # fmt: skip
+            cells += [
+                f"{rep.table[c].iloc[r]:.8f}",
+                f"{rep.mcal[c].iloc[r]:.9f}",
+                f"{rep.deviation[c].iloc[r]:+.1e}",
+            ]
         rows.append({"tilt": fmt.sig(rep.table["tilt_arcsec"].iloc[r], 6), "cells": cells})
     return rows
 
@@ -28,19 +31,34 @@ def context(rep) -> dict:
     s = rep.summary
     tilts = rep.table["tilt_arcsec"].to_numpy()
     entries = s["results"]
-    est_E = {n: [e["coefficients"][n]["nominal"] + e["coefficients"][n]["mean_err"]
-                 for e in entries] for n in GROUPS["E"]}  # fmt: skip
+    est_E = {
+        n: [e["coefficients"][n]["nominal"] + e["coefficients"][n]["mean_err"] for e in entries]
+        for n in GROUPS["E"]
+    }
     claims = rep.claims
-    fits = [{"names": f.names, "coefs": [f"{v:+.8f}" for v in f.values],
-             "residual": f"{f.max_residual:.1e}", "condition": f"{f.condition:.0f}"}
-            for f in rep.fits.values()]  # fmt: skip
-    display = [{"axis": a, "step": f"{d.step:.6e}", "offset": f"{d.offset:.3f}",
-                "range": f"[{d.offset_range[0]:.3f}, {d.offset_range[1]:.3f}]"}
-               for a, d in rep.display.items()]  # fmt: skip
+    fits = [
+        {
+            "names": f.names,
+            "coefs": [f"{v:+.8f}" for v in f.values],
+            "residual": f"{f.max_residual:.1e}",
+            "condition": f"{f.condition:.0f}",
+        }
+        for f in rep.fits.values()
+    ]
+    display = [
+        {
+            "axis": a,
+            "step": f"{d.step:.6e}",
+            "offset": f"{d.offset:.3f}",
+            "range": f"[{d.offset_range[0]:.3f}, {d.offset_range[1]:.3f}]",
+        }
+        for a, d in rep.display.items()
+    ]
     causes = []
     for r in range(len(rep.table)):
-        causes.append({"tilt": fmt.sig(tilts[r], 6),
-                       "cells": [rep.causes[c].iloc[r] for c in K0_COLUMNS]})  # fmt: skip
+        causes.append(
+            {"tilt": fmt.sig(tilts[r], 6), "cells": [rep.causes[c].iloc[r] for c in K0_COLUMNS]}
+        )
     errata = errata_residuals()
     return {
         "title": TITLE,
@@ -61,18 +79,35 @@ def context(rep) -> dict:
         "claims": claims,
         "errata": {k: f"{v:.1e}" for k, v in errata.items()},
         "axes": AXES,
-        "fig5": svg_data_url(plots.paper_vs_mcal(
-            tilts, {f"Δk0_{a}": rep.table[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
-            {f"Δk0_{a}": rep.exact_bias[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
-            "|relative error of K0|", "Fig. 5 redrawn: bias")),
-        "fig6": svg_data_url(plots.paper_vs_mcal(
-            tilts, {f"Δk1_{a}": rep.table[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
-            {f"Δk1_{a}": rep.mcal[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
-            "|relative error of k1|", "Fig. 6 redrawn: scale factor")),
-        "fig7": svg_data_url(plots.sweep_curves(
-            tilts, est_E, "|calibrated misalignment| [rad, k1 = 1]",
-            "Fig. 7 redrawn: misalignment", limit=0.02, xlabel="tilt α = β = γ [arcsec]")),
-    }  # fmt: skip
+        "fig5": svg_data_url(
+            plots.paper_vs_mcal(
+                tilts,
+                {f"Δk0_{a}": rep.table[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
+                {f"Δk0_{a}": rep.exact_bias[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
+                "|relative error of K0|",
+                "Fig. 5 redrawn: bias",
+            )
+        ),
+        "fig6": svg_data_url(
+            plots.paper_vs_mcal(
+                tilts,
+                {f"Δk1_{a}": rep.table[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
+                {f"Δk1_{a}": rep.mcal[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
+                "|relative error of k1|",
+                "Fig. 6 redrawn: scale factor",
+            )
+        ),
+        "fig7": svg_data_url(
+            plots.sweep_curves(
+                tilts,
+                est_E,
+                "|calibrated misalignment| [rad, k1 = 1]",
+                "Fig. 7 redrawn: misalignment",
+                limit=0.02,
+                xlabel="tilt α = β = γ [arcsec]",
+            )
+        ),
+    }
 
 
 def render_reproduction(rep) -> str:
