@@ -19,6 +19,7 @@ changed, and P(turntable | data) for a unit is its posterior probability of bein
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,14 +41,19 @@ from .inference import (
     from_blocks,
     full_log_posterior,
     gauss_newton_start,
+    in_u,
     log_marginal,
     raw_observation,
 )
 from .verdict import AcceptanceResult, AngleInterval, CoefficientCheck
 
-#: A tilt angle is reported as constrained by the data when its posterior standard deviation
-#: is below this fraction of its prior's.
+#: A posterior standard deviation above this fraction of the prior's restates the prior.
 IDENTIFIABLE_RATIO = 0.5
+#: Why γ is not sampled in the level convention (printed with its interval).
+AZIMUTH_NOTE = (
+    "not sampled: in the level convention the azimuth offset γ only turns the tilt direction "
+    "in the table frame, which α and β at γ = 0 already span; the data cannot separate it"
+)
 #: Posterior samples used for the corrected coefficients (thinned from the chain).
 CORRECTED_SAMPLES = 4000
 
@@ -79,9 +85,10 @@ class InferenceSettings:
         turntable = Hypothesis(
             "turntable", self.tilt_prior, self.reference, self.reference_sigma, self.form
         )
-        unit = Hypothesis(
-            "unit", TiltPrior((spec, spec, spec)), self.reference, self.changed_sigma, self.form
-        )
+        # The unit explanation's table is within spec; an angle that is not sampled (γ in the
+        # level convention) stays fixed.
+        unit_tilt = TiltPrior(tuple(d if d.is_fixed else spec for d in self.tilt_prior.angles))
+        unit = Hypothesis("unit", unit_tilt, self.reference, self.changed_sigma, self.form)
         return turntable, unit
 
 
@@ -136,20 +143,64 @@ def _clip_to(theta: np.ndarray, prior: TiltPrior) -> np.ndarray:
     return out
 
 
+def _tilt_starts(tilt: TiltPrior, points) -> list[np.ndarray]:
+    """Starting points in u: each given θ and its sign flips (symmetric modes appear when the
+    tilt enters the data at second order, e.g. 180° pairs in the level convention)."""
+    out = []
+    for x in points:
+        x = np.asarray(x, dtype=float)
+        for signs in ((1, 1, 1), (-1, 1, 1), (1, -1, 1), (-1, -1, 1)):
+            out.append(tilt.to_u(_clip_to(x * np.array(signs), tilt))[0])
+            if not np.any(x[:2]):
+                break
+    return out
+
+
+def _sample_tilt(tilt: TiltPrior, lp_theta, starts, s: InferenceSettings, seed: int):
+    """Sample a tilt posterior in the unbounded coordinates u; returns the chain with its
+    samples mapped back to θ [arcsec], and the evidence."""
+    lp_u = in_u(tilt, lp_theta)
+    cap = tilt.u_scale()
+    modes = sampling.find_modes(lp_u, _tilt_starts(tilt, starts), cap * 1e-3)
+    scale = sampling.local_scale(lp_u, modes[0], cap)
+    chain = sampling.sample(lp_u, modes, scale, s.walkers, s.steps, s.max_steps, seed)
+
+    def prior_sample(rng, n):
+        return tilt.to_u(tilt.sample(rng, n))
+
+    def prior_logpdf(u):
+        return tilt.logpdf(tilt.to_theta(u)) + tilt.log_jacobian(u)
+
+    evidence = sampling.log_evidence(
+        lp_u,
+        chain.samples,
+        s.importance_samples,
+        seed + 1,
+        floor=1e-3 * scale,
+        prior=(prior_sample, prior_logpdf),
+    )
+    notes = chain.notes
+    if len(modes) > 1:
+        where = "; ".join(", ".join(f"{v:.0f}" for v in tilt.to_theta(m[None])[0]) for m in modes)
+        notes = notes + (
+            f"{len(modes)} tilt solutions fit about equally well (α, β, γ in ″: "
+            f"{where}); the data do not tell them apart",
+        )
+    theta_chain = dataclasses.replace(
+        chain,
+        samples=tilt.to_theta(chain.samples),
+        map_point=tilt.to_theta(modes[:1])[0],
+        notes=notes,
+    )
+    return theta_chain, evidence
+
+
 def _closed_form_fit(
     hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings, seed: int
 ) -> HypothesisFit:
     lp = hyp.log_posterior(design, obs)
-    prior = hyp.prior
-    gn = gauss_newton_start(design, obs, prior)
-    starts = [np.zeros(3), _clip_to(gn, hyp.tilt)]
-    cap = hyp.tilt.std
-    x0 = sampling.find_map(lp, starts, cap * 1e-3)
-    scale = sampling.local_scale(lp, x0, cap)
-    chain = sampling.sample(lp, x0, scale, s.walkers, s.steps, s.max_steps, seed)
-    evidence = sampling.log_evidence(
-        lp, chain.samples, s.importance_samples, seed + 1, floor=1e-3 * scale
-    )
+    gn = gauss_newton_start(design, obs, hyp.prior)
+    chain, evidence = _sample_tilt(hyp.tilt, lp, [np.zeros(3), gn], s, seed)
     coefficients = _coefficient_draws(hyp, design, obs, chain.samples, s.form, seed + 2)
     return HypothesisFit(hyp.name, chain, evidence, coefficients)
 
@@ -159,7 +210,8 @@ def _coefficient_draws(hyp, design, obs, theta, form, seed) -> np.ndarray:
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(theta), size=min(CORRECTED_SAMPLES, len(theta)), replace=False)
     mean, cov = conditional(design(theta[idx]), obs, hyp.prior)  # [n, 3, 4], [n, 3, 4, 4]
-    L = np.linalg.cholesky(cov + 1e-30 * np.eye(4))
+    w, V = np.linalg.eigh(cov)  # cov can be a hair from singular: no Cholesky
+    L = V * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
     x = mean + (L @ rng.standard_normal(mean.shape + (1,)))[..., 0]
     c_out = from_blocks(np.moveaxis(x, 0, -1))  # [12, n]
     return convert(c_out, "output", form).T
@@ -168,7 +220,7 @@ def _coefficient_draws(hyp, design, obs, theta, form, seed) -> np.ndarray:
 def _full_fit(
     hyp: Hypothesis, design: TiltDesign, obs: Observation, s: InferenceSettings, seed: int
 ) -> HypothesisFit:
-    """The full-dimensional path: emcee over tilt and the 12 standardised coefficients."""
+    """The full-dimensional path: emcee over tilt (in u) and the 12 standardised coefficients."""
     if not np.all(np.linalg.eigvalsh(obs.S) > 0):
         from ..errors import ConfigError
 
@@ -176,36 +228,40 @@ def _full_fit(
             "inference.method: full needs measurement noise (noise.white > 0): without it the "
             "likelihood of the coefficients is singular"
         )
-    closed = hyp.log_posterior(design, obs)
+    tilt = hyp.tilt
+    closed = in_u(tilt, hyp.log_posterior(design, obs))
     gn = gauss_newton_start(design, obs, hyp.prior)
-    theta0 = sampling.find_map(closed, [np.zeros(3), _clip_to(gn, hyp.tilt)], hyp.tilt.std * 1e-3)
-    mean, _ = conditional(design(theta0[None]), obs, hyp.prior)
+    starts = [tilt.to_u(_clip_to(x, tilt))[0] for x in (np.zeros(3), gn)]
+    u0 = sampling.find_map(closed, starts, tilt.u_scale() * 1e-3)
+    theta0 = tilt.to_theta(u0[None])
+    mean, _ = conditional(design(theta0), obs, hyp.prior)
     c0 = convert(from_blocks(np.moveaxis(mean, 0, -1))[:, 0], "output", hyp.form)
     z0 = (c0 - hyp.centre) / hyp.sigma
     if s.shape == "uniform":
         z0 = np.clip(z0, -np.sqrt(3) * 0.99, np.sqrt(3) * 0.99)
-    lp = full_log_posterior(hyp, design, obs, s.shape)
-    x0 = np.r_[theta0, z0]
-    cap = np.r_[hyp.tilt.std, np.ones(12)]
-    scale = sampling.local_scale(lp, x0, cap)
+    full = full_log_posterior(hyp, design, obs, s.shape)
+
+    def lp(params):
+        params = np.atleast_2d(params)
+        theta = tilt.to_theta(params[:, :3])
+        return full(np.column_stack([theta, params[:, 3:]])) + tilt.log_jacobian(params[:, :3])
+
+    x0 = np.r_[u0, z0]
+    scale = sampling.local_scale(lp, x0, np.r_[tilt.u_scale(), np.ones(12)])
     walkers = max(s.walkers, 2 * 15 + 2)
     chain = sampling.sample(lp, x0, scale, walkers + walkers % 2, s.steps, s.max_steps, seed)
     evidence = sampling.log_evidence(
         lp, chain.samples, s.importance_samples, seed + 1, floor=1e-3 * scale
     )
-    c_out = coefficients_from_full(chain.samples, hyp)  # [n, 12] output form
+    theta = tilt.to_theta(chain.samples[:, :3])
+    c_out = coefficients_from_full(np.column_stack([theta, chain.samples[:, 3:]]), hyp)
     coefficients = convert(c_out.T, "output", hyp.form).T
-    tilt_chain = sampling.Chain(
-        samples=chain.samples[:, :3],
-        log_prob=chain.log_prob,
-        map_point=chain.map_point[:3],
+    tilt_chain = dataclasses.replace(
+        chain,
+        samples=theta,
+        map_point=tilt.to_theta(u0[None])[0],
         tau=None if chain.tau is None else chain.tau[:3],
-        acceptance=chain.acceptance,
-        steps=chain.steps,
-        walkers=chain.walkers,
-        converged=chain.converged,
         ess=None if chain.ess is None else chain.ess[:3],
-        notes=chain.notes,
     )
     return HypothesisFit(hyp.name, tilt_chain, evidence, coefficients)
 
@@ -312,10 +368,15 @@ def summarise(
     theta_t = t_fit.chain.samples
     prior_sd = s.tilt_prior.std
     post_sd = theta_t.std(axis=0)
+    free = s.tilt_prior.free
+    # An angle is identifiable when the data resolve it at the scale of the question: the
+    # posterior standard deviation is within the table's levelling spec.
     identifiable = {
-        a: bool(post_sd[k] < IDENTIFIABLE_RATIO * prior_sd[k]) for k, a in enumerate(ANGLES)
+        a: bool(k in free and post_sd[k] <= s.spec_arcsec) for k, a in enumerate(ANGLES)
     }
     tilt = {f"{a}_arcsec": _interval(theta_t[:, k], s.credible) for k, a in enumerate(ANGLES)}
+    for k in sorted(set(range(3)) - set(free)):
+        tilt[f"{ANGLES[k]}_arcsec"]["note"] = AZIMUTH_NOTE
     beyond_t = float(np.mean(np.any(np.abs(theta_t) > s.spec_arcsec, axis=1)))
     beyond_u = float(np.mean(np.any(np.abs(u_fit.chain.samples) > s.spec_arcsec, axis=1)))
     p_beyond = p_turntable * beyond_t + p_unit * beyond_u
@@ -346,13 +407,29 @@ def summarise(
         )
     for name, f in fits.items():
         warnings += [f"{name} explanation: {n}" for n in f.chain.notes]
-    not_identified = [a for a, ok in identifiable.items() if not ok]
-    if not_identified:
-        warnings.append(
-            f"The data constrain the tilt angle(s) {', '.join(not_identified)} hardly at all "
-            "(posterior about as wide as the prior): their intervals restate the prior, not a "
-            "measurement."
-        )
+    for k in free:
+        lo, hi = s.tilt_prior.bounds[k]
+        span = hi - lo
+        med = np.median(theta_t[:, k])
+        if np.isfinite(span) and min(med - lo, hi - med) < 1e-3 * span:
+            warnings.append(
+                f"The turntable explanation needs more tilt in {ANGLES[k]} than its prior "
+                f"allows (bound {lo if med - lo < hi - med else hi:g}″): its tilt interval sits "
+                "on that bound and is not a measurement."
+            )
+    for k in free:
+        if identifiable[ANGLES[k]]:
+            continue
+        if post_sd[k] > IDENTIFIABLE_RATIO * prior_sd[k]:
+            what = "hardly at all (posterior about as wide as the prior): its interval restates "
+            what += "the prior, not a measurement"
+        else:
+            what = (
+                f"only to ±{post_sd[k]:.0f}″ (posterior standard deviation), coarser than "
+                f"the ±{s.spec_arcsec:g}″ levelling spec: it cannot tell a level table from "
+                "a tilted one"
+            )
+        warnings.append(f"The data constrain the tilt angle {ANGLES[k]} {what}.")
     recommendation = _recommendation(
         verdict, failed, float(w_t[12]), corrected, identifiable, p_beyond, s, converged
     )
@@ -405,13 +482,21 @@ def summarise(
         credible=s.credible,
         turntable_spec_arcsec=s.spec_arcsec,
         tilt=tuple(
-            AngleInterval(a, **tilt[f"{a}_arcsec"], identifiable=identifiable[a]) for a in ANGLES
+            AngleInterval(
+                a,
+                tilt[f"{a}_arcsec"]["median"],
+                tilt[f"{a}_arcsec"]["lo"],
+                tilt[f"{a}_arcsec"]["hi"],
+                identifiable=identifiable[a],
+                note=tilt[f"{a}_arcsec"].get("note", ""),
+            )
+            for a in ANGLES
         ),
         recommendation=recommendation,
         warnings=tuple(warnings),
         diagnostics=_flat_diagnostics(diagnostics),
-        posterior=theta_t[:: max(1, len(theta_t) // 5000)],
-        posterior_labels=("α [″]", "β [″]", "γ [″]"),
+        posterior=theta_t[:: max(1, len(theta_t) // 5000)][:, free],
+        posterior_labels=tuple(("α [″]", "β [″]", "γ [″]")[k] for k in free),
         config_sha256=campaign.sha256,
     )
     frames = []

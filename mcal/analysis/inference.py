@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import expit, logit
 
 from ..physics.coefficients import AXES, COEFFICIENTS, INDEX, convert
 from ..physics.model import CONVENTIONS
@@ -175,24 +176,94 @@ def conditional(D: np.ndarray, obs: Observation, prior: GaussianPrior):
 
 @dataclass(frozen=True)
 class TiltPrior:
-    """Independent priors on α, β, γ [arcsec] (engine Uniform or Normal distributions)."""
+    """Priors on α, β, γ [arcsec]: engine Uniform or Normal distributions, or Fixed (an angle
+    that is not sampled: γ in the level convention).
+
+    The sampler works in unbounded coordinates u over the free angles: a uniform angle on
+    [lo, hi] is ``θ = lo + (hi − lo)·s(u)`` with the logistic s, a normal one is θ = u. A
+    posterior piled against a bound (data that want more tilt than the prior allows) then has
+    a smooth exponential tail in u instead of a wall, which the ensemble can explore.
+    """
 
     angles: tuple
 
+    @property
+    def free(self) -> list[int]:
+        return [k for k, d in enumerate(self.angles) if not d.is_fixed]
+
     def logpdf(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(theta)
-        return sum(d.logpdf(theta[:, k]) for k, d in enumerate(self.angles))
+        return sum(self.angles[k].logpdf(theta[:, k]) for k in self.free)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.column_stack([d.sample(rng, n) for d in self.angles])
 
     @property
     def std(self) -> np.ndarray:
-        return np.array([d.std for d in self.angles])
+        """Prior standard deviation per angle (0 for a fixed one), [3]."""
+        return np.array([0.0 if d.is_fixed else d.std for d in self.angles])
 
     @property
     def bounds(self) -> list[tuple[float, float]]:
-        return [d.bounds for d in self.angles]
+        return [(d.value, d.value) if d.is_fixed else d.bounds for d in self.angles]
+
+    def _bounded(self, k: int) -> bool:
+        lo, hi = self.angles[k].bounds
+        return bool(np.isfinite(lo) and np.isfinite(hi))
+
+    def to_theta(self, u: np.ndarray) -> np.ndarray:
+        """u [n, free] -> θ [n, 3]."""
+        u = np.atleast_2d(u)
+        th = np.empty((len(u), 3))
+        for k, d in enumerate(self.angles):
+            if d.is_fixed:
+                th[:, k] = d.value
+        for j, k in enumerate(self.free):
+            if self._bounded(k):
+                lo, hi = self.angles[k].bounds
+                th[:, k] = lo + (hi - lo) * expit(u[:, j])
+            else:
+                th[:, k] = u[:, j]
+        return th
+
+    def to_u(self, theta: np.ndarray) -> np.ndarray:
+        """θ [n, 3] -> u [n, free]."""
+        theta = np.atleast_2d(theta)
+        u = np.empty((len(theta), len(self.free)))
+        for j, k in enumerate(self.free):
+            if self._bounded(k):
+                lo, hi = self.angles[k].bounds
+                u[:, j] = logit(np.clip((theta[:, k] - lo) / (hi - lo), 1e-12, 1 - 1e-12))
+            else:
+                u[:, j] = theta[:, k]
+        return u
+
+    def log_jacobian(self, u: np.ndarray) -> np.ndarray:
+        """log |dθ/du| summed over the free angles, [n]."""
+        u = np.atleast_2d(u)
+        out = np.zeros(len(u))
+        for j, k in enumerate(self.free):
+            if self._bounded(k):
+                lo, hi = self.angles[k].bounds
+                # log((hi − lo) s (1 − s)) = log(hi − lo) − softplus(u) − softplus(−u)
+                out += np.log(hi - lo) - np.logaddexp(0, u[:, j]) - np.logaddexp(0, -u[:, j])
+        return out
+
+    def u_scale(self) -> np.ndarray:
+        """Prior standard deviation in u (logistic: π/√3; normal: its sigma), [free]."""
+        return np.array(
+            [np.pi / np.sqrt(3) if self._bounded(k) else self.angles[k].std for k in self.free]
+        )
+
+
+def in_u(tilt: TiltPrior, log_post_theta):
+    """A log posterior over θ as one over u (with the Jacobian), vectorised."""
+
+    def f(u):
+        u = np.atleast_2d(u)
+        return log_post_theta(tilt.to_theta(u)) + tilt.log_jacobian(u)
+
+    return f
 
 
 @dataclass(frozen=True)
@@ -276,10 +347,12 @@ def full_log_posterior(hyp: Hypothesis, design: TiltDesign, obs: Observation, sh
         params = np.atleast_2d(params)
         theta, z = params[:, :3], params[:, 3:]
         lp = hyp.tilt.logpdf(theta)
+        # Normalised densities of z (the evidence needs them): N(0, I) or U(−√3, √3)^12.
         if shape == "normal":
-            lp = lp - 0.5 * (z**2).sum(axis=1)
+            lp = lp - 0.5 * (z**2).sum(axis=1) - 6.0 * _LOG2PI
         else:
-            lp = np.where(np.all(np.abs(z) <= half, axis=1), lp, -np.inf)
+            inside = np.all(np.abs(z) <= half, axis=1)
+            lp = np.where(inside, lp - 12.0 * np.log(2.0 * half), -np.inf)
         out = np.full(len(params), -np.inf)
         ok = np.isfinite(lp)
         if ok.any():

@@ -73,6 +73,27 @@ class Chain:
         return out
 
 
+def find_modes(
+    log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray, tolerance: float = 3.0
+) -> np.ndarray:
+    """Local maxima from every start (Nelder-Mead); those within ``tolerance`` of the best
+    log posterior and apart from each other by more than 10 ``scale`` are kept, best first,
+    ndarray[k, ndim]."""
+    found = []
+    for x in starts:
+        m = find_map(log_prob, [x], scale)
+        found.append((float(log_prob(m[None])[0]), m))
+    found.sort(key=lambda t: -t[0])
+    best = found[0][0]
+    modes = []
+    for value, m in found:
+        if value < best - tolerance or not np.isfinite(value):
+            continue
+        if all(np.max(np.abs(m - k) / np.maximum(scale, 1e-300)) > 10 for k in modes):
+            modes.append(m)
+    return np.array(modes)
+
+
 def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) -> np.ndarray:
     """The maximum a posteriori point: Nelder-Mead from the best starting point.
 
@@ -144,24 +165,28 @@ def sample(
     Parameters
     ----------
     log_prob : callable ndarray[n, ndim] -> ndarray[n]
-    x0 : ndarray[ndim]
-        Starting point (the MAP).
+    x0 : ndarray[ndim] or ndarray[k, ndim]
+        Starting point (the MAP), or several modes: the walkers are shared out among them, so
+        that differential-evolution moves can jump between modes.
     scale : ndarray[ndim]
         Posterior scale per parameter, for the initial jitter.
     walkers, steps, max_steps : int
         Ensemble size; minimum and maximum chain length.
     seed : int
     """
-    ndim = len(x0)
+    modes = np.atleast_2d(x0)
+    ndim = modes.shape[1]
     rng = np.random.default_rng(seed)
-    p0 = x0 + 0.1 * scale * rng.standard_normal((walkers, ndim))
+    centre = modes[np.arange(walkers) % len(modes)]
+    p0 = centre + 0.1 * scale * rng.standard_normal((walkers, ndim))
     bad = ~np.isfinite(log_prob(p0))
-    for _ in range(50):  # pull walkers that started outside the prior towards x0
+    for _ in range(50):  # pull walkers that started outside the prior towards their mode
         if not bad.any():
             break
-        p0[bad] = x0 + 0.5 * (p0[bad] - x0)
+        p0[bad] = centre[bad] + 0.5 * (p0[bad] - centre[bad])
         bad = ~np.isfinite(log_prob(p0))
-    p0[bad] = x0
+    p0[bad] = centre[bad]
+    x0 = modes[0]
     # Differential-evolution moves: on these near-Gaussian posteriors the autocorrelation
     # time is about 11 steps (stretch move: about 36), with acceptance near 0.3.
     sampler = emcee.EnsembleSampler(
@@ -234,12 +259,20 @@ class Evidence:
 
 
 def log_evidence(
-    log_post: Callable, samples: np.ndarray, n: int, seed: int, floor: np.ndarray | None = None
+    log_post: Callable,
+    samples: np.ndarray,
+    n: int,
+    seed: int,
+    floor: np.ndarray | None = None,
+    prior=None,
+    defensive: float = 0.2,
 ) -> Evidence:
     """Importance-sampling estimate of log ∫ exp(log_post) from posterior ``samples``.
 
     The proposal is a multivariate t (ν = 4) with the samples' mean and covariance (``floor``
-    keeps its standard deviations from collapsing in a direction the samples do not resolve).
+    keeps its standard deviations from collapsing in a direction the samples do not resolve),
+    mixed with the prior (weight ``defensive``) when ``prior = (sample(rng, n), logpdf)`` is
+    given: a mode the chain missed is still covered, so the estimate stays unbiased.
     """
     rng = np.random.default_rng(seed)
     mean = samples.mean(axis=0)
@@ -248,13 +281,17 @@ def log_evidence(
         cov = cov + np.diag(np.asarray(floor, dtype=float) ** 2)
     cov = cov + np.eye(len(mean)) * 1e-12 * np.trace(cov)
     q = stats.multivariate_t(loc=mean, shape=cov, df=4)
-    x = q.rvs(size=n, random_state=rng)
-    x = np.atleast_2d(x)
-    if x.shape[0] != n:
-        x = x.reshape(n, -1)
+    w_prior = defensive if prior is not None else 0.0
+    n_prior = int(round(w_prior * n))
+    x = np.atleast_2d(q.rvs(size=n - n_prior, random_state=rng)).reshape(n - n_prior, -1)
+    if n_prior:
+        x = np.vstack([x, prior[0](rng, n_prior)])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        log_w = log_post(x) - q.logpdf(x)
+        log_q = q.logpdf(x)
+        if n_prior:
+            log_q = np.logaddexp(np.log1p(-w_prior) + log_q, np.log(w_prior) + prior[1](x))
+        log_w = log_post(x) - log_q
     finite = np.isfinite(log_w)
     if not finite.any():
         return Evidence(-np.inf, np.inf, 0.0, n)

@@ -263,6 +263,9 @@ class Campaign:
         else:
             d = to_distribution(tp, to_arcsec)
             angles = (d, d, d)
+        if self.spec.tilt.convention == "level":
+            # γ only turns the tilt direction in the table frame (see analysis.attribution).
+            angles = (angles[0], angles[1], Fixed(0.0))
         method = inf.method
         if method == "auto":
             method = "full" if inf.spread_shape == "uniform" else "closed-form"

@@ -124,7 +124,7 @@ def _check_form(path, line, values, form, other, reference, scale) -> None:
     except (FloatingPointError, ZeroDivisionError):
         return
     as_other = np.abs(converted - reference) / scale
-    if as_is.max() > 1e3 and as_other.max() < 10:
+    if as_other.max() < 10 and as_is.max() > 100 * max(as_other.max(), 1.0):
         k = int(np.argmax(as_is))
         raise InputError(
             f"{path}, line {line}, column {COEFFICIENTS[k]}: {values[k]:g} looks like the "
