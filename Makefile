@@ -36,10 +36,13 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed fonts
 	$(MCAL) run configs/demo.yaml
 	$(MCAL) reproduce xu2019 -o reports/xu2019
+	$(MCAL) infer configs/xu2019-attribution.yaml --measured configs/xu2019-measured.csv
 	@echo
 	@echo "Outputs:"
 	@echo "  reports/demo/report.pdf     campaign report (summary.json, samples.parquet beside it)"
 	@echo "  reports/xu2019/report.pdf   reproduction of the seed paper's Table 1"
+	@echo "  reports/xu2019-attribution/acceptance_SN-{A,B,C}.pdf   acceptance reports"
+	@echo "      (accepted, turntable suspected, unit rejected; verdict.json beside them)"
 
 # A page of the demo report as a PNG for the README (needs pdftoppm from poppler-utils).
 readme-figure: demo

@@ -14,6 +14,11 @@ RNG bound
     calibrations (2 normal + 1 uniform tilt angles and the 12 normal estimate-noise values of
     its exact fast path), in the engine's block size. No engine can beat it.
 
+inference
+    One unit attributed end to end (both explanations sampled to convergence, their evidences,
+    the verdict): the worked example's unit at 4500″ tilt. Reported: seconds, and the smallest
+    effective sample size over the identifiable angles.
+
 Ratios are reported because single timings depend on the machine; each figure is the best of
 ``repeats`` runs, engine and bound interleaved. Peak memory is the process's peak resident set size.
 """
@@ -25,6 +30,7 @@ import resource
 import time
 
 import numpy as np
+import yaml
 
 from .engine.distributions import Normal, Uniform
 from .engine.simulate import BLOCK, Noise, SimulationModel, Tilt, block_rng, simulate
@@ -96,7 +102,41 @@ def rng_bound(n: int, seed: int = 0) -> None:
         rng.standard_normal((4, 3, m))
 
 
-def run_bench(samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5) -> dict:
+def bench_inference() -> dict:
+    """One unit attributed end to end (both explanations, evidences, verdict): unit SN-B of
+    the worked example (configs/xu2019-attribution.yaml, tilted by 4500″)."""
+    from .analysis.attribution import UnitData, attribute_unit
+    from .analysis.validation import simulate_measurement
+    from .config import load_config
+    from .paper.xu2019 import data_path
+
+    cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
+    campaign = load_config(cfg)
+    s = campaign.inference_settings()
+    measured, _ = simulate_measurement(
+        campaign, s.reference, [4500.0] * 3, np.random.default_rng(7)
+    )
+    t0 = time.perf_counter()
+    v = attribute_unit(UnitData("bench", measured), campaign, s, seed=1)
+    elapsed = time.perf_counter() - t0
+    d = v.record["diagnostics"]
+    ess = [
+        e
+        for name in ("turntable", "unit")
+        for a, e in (d[name]["effective_sample_size"] or {}).items()
+        if name == "unit" or v.record["identifiable"][a.split("_")[0]]
+    ]
+    return {
+        "inference_s": elapsed,
+        "inference_converged": bool(d["converged"]),
+        "inference_min_ess": min(ess) if ess else 0,
+        "inference_verdict": v.record["verdict"],
+    }
+
+
+def run_bench(
+    samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5, inference: bool = True
+) -> dict:
     """Measure engine, naive loop and RNG bound; returns the ``--json`` object."""
     model = bench_model()
     simulate(model, BLOCK, seed=0)  # warm up
@@ -110,7 +150,9 @@ def run_bench(samples: int = 2_000_000, naive_samples: int = 20_000, repeats: in
     naive = naive_samples / t_naive
     bound = samples / t_rng
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    extra = bench_inference() if inference else {}
     return {
+        **extra,
         "engine_per_s": engine,
         "naive_per_s": naive,
         "rng_bound_per_s": bound,
@@ -127,15 +169,19 @@ def run_bench(samples: int = 2_000_000, naive_samples: int = 20_000, repeats: in
 
 
 def format_bench(r: dict) -> str:
-    return "\n".join(
-        [
-            f"mcal bench ({r['config']})",
-            f"  engine     {r['engine_per_s']:>12,.0f} calibrations/s  ({r['samples']:,} samples)",
-            f"  naive loop {r['naive_per_s']:>12,.0f} calibrations/s  "
-            f"({r['naive_samples']:,} samples)",
-            f"  RNG bound  {r['rng_bound_per_s']:>12,.0f} calibrations/s",
-            f"  engine / naive     = {r['ratio_naive']:8.1f}   (target >= 50)",
-            f"  engine / RNG bound = {r['ratio_rng_bound']:8.2f}   (target >= 0.5)",
-            f"  peak RSS {r['peak_rss_mb']:.0f} MB   [{r['machine']}]",
-        ]
-    )
+    lines = [
+        f"mcal bench ({r['config']})",
+        f"  engine     {r['engine_per_s']:>12,.0f} calibrations/s  ({r['samples']:,} samples)",
+        f"  naive loop {r['naive_per_s']:>12,.0f} calibrations/s  ({r['naive_samples']:,} samples)",
+        f"  RNG bound  {r['rng_bound_per_s']:>12,.0f} calibrations/s",
+        f"  engine / naive     = {r['ratio_naive']:8.1f}   (target >= 50)",
+        f"  engine / RNG bound = {r['ratio_rng_bound']:8.2f}   (target >= 0.5)",
+        f"  peak RSS {r['peak_rss_mb']:.0f} MB   [{r['machine']}]",
+    ]
+    if "inference_s" in r:
+        lines.append(
+            f"  inference: one unit in {r['inference_s']:.2f} s (target < 5 s), converged "
+            f"{r['inference_converged']}, smallest ESS {r['inference_min_ess']} "
+            f"(target >= 1000), verdict {r['inference_verdict']}"
+        )
+    return "\n".join(lines)

@@ -130,7 +130,9 @@ def _cmd_reproduce(args) -> int:
 def _cmd_bench(args) -> int:
     from .bench import format_bench, run_bench
 
-    res = run_bench(samples=args.samples, naive_samples=args.naive_samples)
+    res = run_bench(
+        samples=args.samples, naive_samples=args.naive_samples, inference=not args.no_inference
+    )
     if args.json:
         import json
 
@@ -224,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--samples", type=int, default=2_000_000, help="engine calibrations")
     b.add_argument("--naive-samples", type=int, default=20_000, help="naive-loop calibrations")
+    b.add_argument("--no-inference", action="store_true", help="skip the inference entry")
     b.set_defaults(func=_cmd_bench)
 
     inf = sub.add_parser("infer", help="attribute tolerance failures: turntable or unit")

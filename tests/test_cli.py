@@ -112,6 +112,7 @@ def test_cli_bench_json_has_the_contract_keys():
             "mcal",
             "bench",
             "--json",
+            "--no-inference",
             "--samples",
             "20000",
             "--naive-samples",
@@ -132,6 +133,15 @@ def test_cli_bench_json_has_the_contract_keys():
     ):
         assert data[key] > 0
     assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
+
+
+def test_bench_inference_entry():
+    """The bench's inference entry: one unit converged, its verdict the worked example's."""
+    from mcal.bench import bench_inference
+
+    r = bench_inference()
+    assert r["inference_converged"] and r["inference_verdict"] == "suspect-turntable"
+    assert r["inference_min_ess"] >= 1000
 
 
 def test_naive_loop_and_engine_agree_statistically():

@@ -321,6 +321,7 @@ class Campaign:
                     "gives equal (α = β = γ); sweep the angle 'equal' or give alpha/beta/gamma"
                 )
         self._check_memory(available if available is not None else _available_memory())
+        self.inference_settings()  # the inference section's meaning (names, prior kinds)
 
     def _check_memory(self, available: int) -> None:
         mc = self.spec.monte_carlo
