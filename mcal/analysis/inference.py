@@ -25,6 +25,7 @@ full-dimensional path (:func:`full_log_posterior`) uses the exact transform.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.special import expit, logit
@@ -187,13 +188,35 @@ class TiltPrior:
 
     angles: tuple
 
-    @property
+    @cached_property
     def free(self) -> list[int]:
         return [k for k, d in enumerate(self.angles) if not d.is_fixed]
 
+    @cached_property
+    def _arrays(self):
+        """Per free angle: lo, hi, bounded?, normal mean, normal sigma (vectorised maths)."""
+        lo, hi, bounded, mean, sigma = [], [], [], [], []
+        for k in self.free:
+            d = self.angles[k]
+            a, b = d.bounds
+            lo.append(a)
+            hi.append(b)
+            bounded.append(bool(np.isfinite(a) and np.isfinite(b)))
+            mean.append(getattr(d, "mean", 0.0))
+            sigma.append(d.std)
+        lo, hi, mean, sigma = map(np.array, (lo, hi, mean, sigma))
+        bounded = np.array(bounded)
+        width = np.where(bounded, hi - lo, 1.0)
+        const = np.where(bounded, -np.log(width), -np.log(sigma * np.sqrt(2 * np.pi))).sum()
+        return lo, hi, bounded, mean, sigma, width, float(const)
+
     def logpdf(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(theta)
-        return sum(self.angles[k].logpdf(theta[:, k]) for k in self.free)
+        lo, hi, bounded, mean, sigma, _, const = self._arrays
+        x = theta[:, self.free]
+        inside = np.all((x >= lo) & (x <= hi) | ~bounded, axis=1)
+        quad = np.where(bounded, 0.0, ((x - mean) / sigma) ** 2).sum(axis=1)
+        return np.where(inside, const - 0.5 * quad, -np.inf)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return np.column_stack([d.sample(rng, n) for d in self.angles])
@@ -207,53 +230,37 @@ class TiltPrior:
     def bounds(self) -> list[tuple[float, float]]:
         return [(d.value, d.value) if d.is_fixed else d.bounds for d in self.angles]
 
-    def _bounded(self, k: int) -> bool:
-        lo, hi = self.angles[k].bounds
-        return bool(np.isfinite(lo) and np.isfinite(hi))
+    @cached_property
+    def _fixed_theta(self) -> np.ndarray:
+        return np.array([d.value if d.is_fixed else 0.0 for d in self.angles])
 
     def to_theta(self, u: np.ndarray) -> np.ndarray:
         """u [n, free] -> θ [n, 3]."""
         u = np.atleast_2d(u)
-        th = np.empty((len(u), 3))
-        for k, d in enumerate(self.angles):
-            if d.is_fixed:
-                th[:, k] = d.value
-        for j, k in enumerate(self.free):
-            if self._bounded(k):
-                lo, hi = self.angles[k].bounds
-                th[:, k] = lo + (hi - lo) * expit(u[:, j])
-            else:
-                th[:, k] = u[:, j]
+        lo, _, bounded, _, _, width, _ = self._arrays
+        th = np.tile(self._fixed_theta, (len(u), 1))
+        th[:, self.free] = np.where(bounded, lo + width * expit(u), u)
         return th
 
     def to_u(self, theta: np.ndarray) -> np.ndarray:
         """θ [n, 3] -> u [n, free]."""
-        theta = np.atleast_2d(theta)
-        u = np.empty((len(theta), len(self.free)))
-        for j, k in enumerate(self.free):
-            if self._bounded(k):
-                lo, hi = self.angles[k].bounds
-                u[:, j] = logit(np.clip((theta[:, k] - lo) / (hi - lo), 1e-12, 1 - 1e-12))
-            else:
-                u[:, j] = theta[:, k]
-        return u
+        x = np.atleast_2d(theta)[:, self.free]
+        lo, _, bounded, _, _, width, _ = self._arrays
+        p = np.clip((x - lo) / width, 1e-12, 1 - 1e-12)
+        return np.where(bounded, logit(p), x)
 
     def log_jacobian(self, u: np.ndarray) -> np.ndarray:
         """log |dθ/du| summed over the free angles, [n]."""
         u = np.atleast_2d(u)
-        out = np.zeros(len(u))
-        for j, k in enumerate(self.free):
-            if self._bounded(k):
-                lo, hi = self.angles[k].bounds
-                # log((hi − lo) s (1 − s)) = log(hi − lo) − softplus(u) − softplus(−u)
-                out += np.log(hi - lo) - np.logaddexp(0, u[:, j]) - np.logaddexp(0, -u[:, j])
-        return out
+        _, _, bounded, _, _, width, _ = self._arrays
+        # log((hi − lo) s (1 − s)) = log(hi − lo) − softplus(u) − softplus(−u)
+        j = np.log(width) - np.logaddexp(0, u) - np.logaddexp(0, -u)
+        return np.where(bounded, j, 0.0).sum(axis=1)
 
     def u_scale(self) -> np.ndarray:
         """Prior standard deviation in u (logistic: π/√3; normal: its sigma), [free]."""
-        return np.array(
-            [np.pi / np.sqrt(3) if self._bounded(k) else self.angles[k].std for k in self.free]
-        )
+        _, _, bounded, _, sigma, _, _ = self._arrays
+        return np.where(bounded, np.pi / np.sqrt(3), sigma)
 
 
 def in_u(tilt: TiltPrior, log_post_theta):

@@ -4,7 +4,7 @@ Sampling
     Walkers start around the maximum a posteriori point (Nelder-Mead from the best of a few
     starting points) with a jitter from the local curvature, and move by differential
     evolution. The chain runs in batches of 500 steps until it is longer than 50 integrated
-    autocorrelation times and the estimate has settled (changed by less than 5 % since the
+    autocorrelation times and the estimate has settled (changed by less than 10 % since the
     previous check, or the chain is longer than 100 τ), from ``steps`` up to ``max_steps``.
     The first quarter is discarded as burn-in. Acceptance fractions outside 0.2-0.5 are
     flagged. An error of the autocorrelation estimate never stops the run: it is reported as
@@ -31,9 +31,9 @@ from scipy.special import logsumexp
 
 BATCH = 500
 #: The autocorrelation estimate has settled when it moved by less than this fraction between
-#: two checks (500 steps apart). Its own statistical error at 50 τ is several percent, so a
+#: two checks (500 steps apart). Its own statistical error at 50 τ is 5-10 %, so a
 #: tighter criterion would only chase noise; past 100 τ the chain is accepted as it is.
-SETTLED = 0.05
+SETTLED = 0.10
 
 
 @dataclass(frozen=True)
@@ -74,20 +74,32 @@ class Chain:
 
 
 def find_modes(
-    log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray, tolerance: float = 3.0
+    log_prob: Callable,
+    starts: list[np.ndarray],
+    scale: np.ndarray,
+    tolerance: float = 3.0,
+    screen: float = 50.0,
 ) -> np.ndarray:
-    """Local maxima from every start (Nelder-Mead); those within ``tolerance`` of the best
-    log posterior and apart from each other by more than 10 ``scale`` are kept, best first,
-    ndarray[k, ndim]."""
+    """Local maxima from the promising starts (Nelder-Mead); those within ``tolerance`` of the
+    best log posterior and apart from each other by more than 10 ``scale`` are kept, best
+    first, ndarray[k, ndim]. Starts whose log posterior is more than ``screen`` below the best
+    start are not refined (a sign-flipped start far from any mode)."""
+    starts = [np.asarray(x, dtype=float) for x in starts]
+    values = log_prob(np.array(starts))
+    top = np.max(values)
     found = []
-    for x in starts:
+    for x, v in zip(starts, values, strict=True):
+        if not np.isfinite(v) or v < top - screen:
+            continue
         m = find_map(log_prob, [x], scale)
         found.append((float(log_prob(m[None])[0]), m))
+    if not found:
+        return np.array([starts[int(np.argmax(values))]])
     found.sort(key=lambda t: -t[0])
     best = found[0][0]
     modes = []
     for value, m in found:
-        if value < best - tolerance or not np.isfinite(value):
+        if value < best - tolerance:
             continue
         if all(np.max(np.abs(m - k) / np.maximum(scale, 1e-300)) > 10 for k in modes):
             modes.append(m)
@@ -110,7 +122,7 @@ def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) ->
         return -v if np.isfinite(v) else 1e300
 
     x = best
-    for _ in range(3):  # restart: Nelder-Mead can stall on narrow ridges
+    for _ in range(2):  # one restart: Nelder-Mead can stall on narrow ridges
         simplex = np.vstack([x, x + np.diag(scale)])
         res = optimize.minimize(
             f,
@@ -118,15 +130,14 @@ def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) ->
             method="Nelder-Mead",
             options={
                 "initial_simplex": simplex,
-                "xatol": 1e-6 * scale.min(),
-                "fatol": 1e-8,
-                "maxiter": 4000,
+                "xatol": 1e-3 * scale.min(),
+                "fatol": 1e-6,
+                "maxiter": 2000,
             },
         )
-        if np.allclose(res.x, x, atol=1e-6 * scale.min(), rtol=0):
+        if np.allclose(res.x, x, atol=1e-3 * scale.min(), rtol=0):
             break
         x = res.x
-        scale = np.maximum(scale * 0.1, 1e-9)
     return x
 
 
@@ -203,7 +214,7 @@ def sample(
         n = min(BATCH, max_steps - done)
         state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=True)
         done += n
-        if done < steps:
+        if done < min(steps, BATCH):
             continue
         try:
             chain = sampler.get_chain(discard=done // 4)
@@ -218,7 +229,7 @@ def sample(
         kept = done - done // 4
         settled = tau_prev is not None and np.all(np.abs(tau - tau_prev) < SETTLED * tau)
         tau_prev = tau
-        if kept > 50 * tau.max() and (settled or kept > 100 * tau.max()):
+        if done >= steps and kept > 50 * tau.max() and (settled or kept > 100 * tau.max()):
             converged = True
             break
     acc = float(np.mean(sampler.acceptance_fraction))

@@ -40,7 +40,7 @@ inference:
   threshold: 0.95
   credible: 0.9
   walkers: 32
-  steps: 2000
+  steps: 1000
 monte_carlo:
   samples: 1
 output:
