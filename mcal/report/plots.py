@@ -248,7 +248,10 @@ def corner(
                     ax.set_ylabel(labels[i])
                 ax.ticklabel_format(useOffset=False, style="plain")
                 ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
-                ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+                if i == j:
+                    ax.set_yticks([])  # a marginal's height has no unit worth reading
+                else:
+                    ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
         fig.tight_layout()
         return to_png(fig)
 
