@@ -66,10 +66,3 @@ def limits(nominal: np.ndarray, tolerances: dict[str, Tolerance], where: str = "
             half = tol.value * abs(nominal[i])
         lower[i], upper[i] = centre - half, centre + half
     return lower, upper
-
-
-def within(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Pass flags of coefficients ``values`` (ndarray[12, ...]) against the limits."""
-    lo = lower.reshape((12,) + (1,) * (values.ndim - 1))
-    hi = upper.reshape((12,) + (1,) * (values.ndim - 1))
-    return (values >= lo) & (values <= hi)

@@ -40,13 +40,6 @@ def mc(value: float | None, se: float | None) -> str:
     return f"{v:.{max(0, e - step_exp)}e}"
 
 
-def decimals_of(text: str) -> int:
-    """Number of decimals shown in a fixed-point string (0 for scientific or integers)."""
-    if "e" in text or "." not in text:
-        return 0
-    return len(text.split(".")[1])
-
-
 def sig(value: float | None, digits: int = 4) -> str:
     """``digits`` significant digits, trailing zeros dropped (for inputs and exact values)."""
     if value is None:

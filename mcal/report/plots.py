@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..physics.coefficients import AXES, COEFFICIENTS  # noqa: E402
+from ..physics.coefficients import COEFFICIENTS  # noqa: E402
 
 _STYLE = {
     "svg.fonttype": "path",
@@ -281,7 +281,3 @@ def _contours(ax, x, y, levels):
             colors=[BAR_COLOUR],
             linewidths=1,
         )
-
-
-def named(label_axes: str) -> list[str]:
-    return [f"{label_axes}_{a}" for a in AXES]
