@@ -44,6 +44,7 @@ from .inference import (
     in_u,
     log_marginal,
     raw_observation,
+    with_prior,
 )
 from .verdict import AcceptanceResult, AngleInterval, CoefficientCheck
 
@@ -580,15 +581,11 @@ def attribute_shared(
         lc = np.stack([log_marginal(d(theta), o, p_c) for o, d in data])
         return np.log(rho) + lh, np.log1p(-rho) + lc
 
-    def lp(theta):
-        theta = np.atleast_2d(theta)
-        prior = s.tilt_prior.logpdf(theta)
-        out = np.full(len(theta), -np.inf)
-        ok = np.isfinite(prior)
-        if ok.any():
-            a, b = components(theta[ok])
-            out[ok] = prior[ok] + np.logaddexp(a, b).sum(axis=0)
-        return out
+    def mixture(theta):
+        a, b = components(theta)
+        return np.logaddexp(a, b).sum(axis=0)
+
+    lp = with_prior(s.tilt_prior, mixture)
 
     starts = [np.zeros(3)] + [
         _clip_to(gauss_newton_start(d, o, p_h), s.tilt_prior) for o, d in data

@@ -263,6 +263,21 @@ class TiltPrior:
         return np.where(bounded, np.pi / np.sqrt(3), sigma)
 
 
+def with_prior(tilt: TiltPrior, log_like):
+    """log π(θ) + log_like(θ), vectorised; the likelihood is evaluated only inside the prior."""
+
+    def f(theta):
+        theta = np.atleast_2d(theta)
+        lp = tilt.logpdf(theta)
+        out = np.full(len(theta), -np.inf)
+        ok = np.isfinite(lp)
+        if ok.any():
+            out[ok] = lp[ok] + log_like(theta[ok])
+        return out
+
+    return f
+
+
 def in_u(tilt: TiltPrior, log_post_theta):
     """A log posterior over θ as one over u (with the Jacobian), vectorised."""
 
@@ -292,17 +307,7 @@ class Hypothesis:
     def log_posterior(self, design: TiltDesign, obs: Observation):
         """Unnormalised log p(θ | y) [arcsec], vectorised: ``theta[n, 3]`` -> [n]."""
         prior = self.prior
-
-        def f(theta):
-            theta = np.atleast_2d(theta)
-            lp = self.tilt.logpdf(theta)
-            out = np.full(len(theta), -np.inf)
-            ok = np.isfinite(lp)
-            if ok.any():
-                out[ok] = lp[ok] + log_marginal(design(theta[ok]), obs, prior)
-            return out
-
-        return f
+        return with_prior(self.tilt, lambda theta: log_marginal(design(theta), obs, prior))
 
 
 def gauss_newton_start(

@@ -184,34 +184,44 @@ def _sweep_context(summary: dict, unit_of: dict) -> dict:
         "angle": angle,
         "unit": unit,
         "rows": rows,
-        "bias_svg": svg_data_url(
-            plots.sweep_curves(
-                values,
-                plots.axis_series(entries, rel, GROUPS["k0"]),
-                "|relative error| of the bias",
-                "Bias against tilt (cf. paper Fig. 5)",
-                xlabel=xlabel,
+        **{
+            key: svg_data_url(
+                plots.sweep_curves(
+                    values,
+                    plots.axis_series(entries, fn, GROUPS[group]),
+                    ylabel,
+                    title,
+                    limit=limit,
+                    xlabel=xlabel,
+                )
             )
-        ),
-        "k1_svg": svg_data_url(
-            plots.sweep_curves(
-                values,
-                plots.axis_series(entries, rel, GROUPS["k1"]),
-                "|relative error| of the scale factor",
-                "Scale factor against tilt (cf. paper Fig. 6)",
-                xlabel=xlabel,
+            for key, fn, group, ylabel, title, limit in (
+                (
+                    "bias_svg",
+                    rel,
+                    "k0",
+                    "|relative error| of the bias",
+                    "Bias against tilt (cf. paper Fig. 5)",
+                    None,
+                ),
+                (
+                    "k1_svg",
+                    rel,
+                    "k1",
+                    "|relative error| of the scale factor",
+                    "Scale factor against tilt (cf. paper Fig. 6)",
+                    None,
+                ),
+                (
+                    "E_svg",
+                    est,
+                    "E",
+                    f"|calibrated misalignment| [{unit_of['E_xy']}]",
+                    "Misalignment against tilt (cf. paper Fig. 7)",
+                    e_limit,
+                ),
             )
-        ),
-        "E_svg": svg_data_url(
-            plots.sweep_curves(
-                values,
-                plots.axis_series(entries, est, GROUPS["E"]),
-                f"|calibrated misalignment| [{unit_of['E_xy']}]",
-                "Misalignment against tilt (cf. paper Fig. 7)",
-                limit=e_limit,
-                xlabel=xlabel,
-            )
-        ),
+        },
     }
 
 
