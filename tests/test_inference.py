@@ -16,6 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from scipy.special import logsumexp
@@ -27,6 +28,7 @@ from mcal.analysis.attribution import (
     UnitData,
     attribute,
     attribute_unit,
+    attribute_units,
     design_for,
     fit,
     observation,
@@ -272,6 +274,22 @@ def test_worked_example_verdicts(worked):
     assert u["SN-B"]["corrected"]["E_xy"]["median"] == pytest.approx(0.0032922, abs=2e-5)
     assert u["SN-B"]["p_within_tolerance"]["all"] > 0.95
     assert "Re-level the turntable" in u["SN-B"]["recommendation"]
+
+
+def test_results_do_not_depend_on_the_number_of_workers(campaign, settings):
+    """Each fit has its own seed (mcal.analysis.parallel): two forked workers give exactly
+    the numbers of the serial run — every field of verdict.json and the posterior table."""
+    rng = np.random.default_rng(5)
+    units = [
+        UnitData(f"W-{k}", simulate_measurement(campaign, settings.reference, t, rng)[0])
+        for k, t in enumerate([[4500.0] * 3, [2.0, -3.0, 1.0]])
+    ]
+    fast = replace(settings, steps=500, max_steps=500, importance_samples=2000)
+    serial = attribute_units(units, campaign, replace(fast, workers=1), [3, 4])
+    forked = attribute_units(units, campaign, replace(fast, workers=2), [3, 4])
+    for a, b in zip(serial, forked, strict=True):
+        assert json.dumps(a.record, sort_keys=True) == json.dumps(b.record, sort_keys=True)
+        pd.testing.assert_frame_equal(a.posterior, b.posterior)
 
 
 def test_verdict_json_has_the_contract_fields(worked):
@@ -568,6 +586,8 @@ def test_inference_config_errors():
         ({"reference_sigma": {"E": -1}}, "inference.reference_sigma.E"),
         ({"steps": 5000, "max_steps": 1000}, "max_steps"),
         ({"bogus": 1}, "inference.bogus"),
+        ({"workers": 0}, "inference.workers = 0: allowed: 'auto' or a whole number >= 1"),
+        ({"workers": "many"}, "inference.workers = 'many'"),
     ]
     for change, expected in cases:
         cfg = copy.deepcopy(base)

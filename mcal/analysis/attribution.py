@@ -46,6 +46,7 @@ from .inference import (
     raw_observation,
     with_prior,
 )
+from .parallel import pmap
 from .verdict import AcceptanceResult, AngleInterval, CoefficientCheck
 
 #: A posterior standard deviation above this fraction of the prior's restates the prior.
@@ -80,6 +81,7 @@ class InferenceSettings:
     method: str  # 'closed-form' or 'full'
     importance_samples: int
     seed: int
+    workers: int = 1  # processes for independent fits (see .parallel)
 
     def hypotheses(self) -> tuple[Hypothesis, Hypothesis]:
         spec = Uniform(-self.spec_arcsec, self.spec_arcsec)
@@ -542,29 +544,41 @@ def posterior_odds(log_z_t: float, log_z_u: float, prior_odds: float) -> tuple[f
 # --- per unit and shared tilt ------------------------------------------------------------------
 
 
+def fit_task(task) -> HypothesisFit:
+    """One explanation of one unit (a picklable unit of work for :func:`.parallel.pmap`)."""
+    return fit(*task)
+
+
+def attribute_units(
+    units: list[UnitData], campaign, s: InferenceSettings, seeds: list[int]
+) -> list[UnitVerdict]:
+    """Both explanations for each unit, their evidences and the verdicts, in order.
+
+    The 2 × len(units) fits are independent (explanation k of a unit with seed ``seed`` uses
+    ``seed + 10 k``) and run on ``s.workers`` processes; the numbers do not depend on it.
+    """
+    hyps = s.hypotheses()
+    tasks = []
+    for unit, seed in zip(units, seeds, strict=True):
+        obs, design = observation(unit, campaign), design_for(unit, campaign)
+        tasks += [(h, design, obs, s, seed + 10 * k) for k, h in enumerate(hyps)]
+    fitted = pmap(fit_task, tasks, s.workers)
+    out = []
+    for i, unit in enumerate(units):
+        fits = {h.name: fitted[len(hyps) * i + k] for k, h in enumerate(hyps)}
+        t, u = fits["turntable"].evidence, fits["unit"].evidence
+        p_t, p_u = posterior_odds(t.log_z, u.log_z, s.prior_odds)
+        extra = {
+            "log_bayes_factor": t.log_z - u.log_z,
+            "log_bayes_factor_se": float(np.hypot(t.se, u.se)),
+        }
+        out.append(summarise(unit, campaign, s, fits, p_t, p_u, extra=extra))
+    return out
+
+
 def attribute_unit(unit: UnitData, campaign, s: InferenceSettings, seed: int) -> UnitVerdict:
     """Both explanations for one unit, their evidences and the verdict."""
-    obs = observation(unit, campaign)
-    design = design_for(unit, campaign)
-    fits = {}
-    for k, hyp in enumerate(s.hypotheses()):
-        fits[hyp.name] = fit(hyp, design, obs, s, seed + 10 * k)
-    p_t, p_u = posterior_odds(
-        fits["turntable"].evidence.log_z, fits["unit"].evidence.log_z, s.prior_odds
-    )
-    se = float(np.hypot(fits["turntable"].evidence.se, fits["unit"].evidence.se))
-    return summarise(
-        unit,
-        campaign,
-        s,
-        fits,
-        p_t,
-        p_u,
-        extra={
-            "log_bayes_factor": fits["turntable"].evidence.log_z - fits["unit"].evidence.log_z,
-            "log_bayes_factor_se": se,
-        },
-    )
+    return attribute_units([unit], campaign, s, [seed])[0]
 
 
 def attribute_shared(
@@ -643,7 +657,15 @@ def attribute(units: list[UnitData], campaign, s: InferenceSettings) -> list[Uni
     """Attribution for every unit, in order (reproducible: seeds derive from the config)."""
     if s.shared_tilt and len(units) > 1:
         return attribute_shared(units, campaign, s, s.seed)
-    return [attribute_unit(u, campaign, s, s.seed + 1000 * k) for k, u in enumerate(units)]
+    return attribute_units(units, campaign, s, [s.seed + 1000 * k for k in range(len(units))])
 
 
-__all__ = ["ARCSEC", "InferenceSettings", "UnitData", "UnitVerdict", "attribute"]
+__all__ = [
+    "ARCSEC",
+    "InferenceSettings",
+    "UnitData",
+    "UnitVerdict",
+    "attribute",
+    "attribute_unit",
+    "attribute_units",
+]

@@ -18,8 +18,16 @@ import numpy as np
 from ..physics.coefficients import COEFFICIENTS, convert
 from ..physics.model import lsq_estimate, noise_free_estimate, outputs, specific_forces
 from ..physics.rotations import rotation_soa
-from .attribution import InferenceSettings, UnitData, attribute_unit, design_for, fit, observation
+from .attribution import (
+    InferenceSettings,
+    UnitData,
+    attribute_units,
+    design_for,
+    fit_task,
+    observation,
+)
 from .inference import ANGLES, ARCSEC
+from .parallel import pmap
 
 
 def simulate_measurement(campaign, true_c: np.ndarray, tilt_arcsec, rng, raw: bool = False):
@@ -65,22 +73,21 @@ def calibration(
     """
     rng = np.random.default_rng(seed)
     turntable, _ = settings.hypotheses()
-    ranks = np.zeros((n_units, 3), dtype=int)
-    inside = np.zeros((n_units, 3), dtype=bool)
-    identifiable = np.zeros((n_units, 3), dtype=bool)
-    converged = np.zeros(n_units, dtype=bool)
+    truths, tasks = [], []
     for k in range(n_units):
         theta = settings.tilt_prior.sample(rng, 1)[0]
         c = settings.reference + settings.reference_sigma * rng.standard_normal(12)
         measured, _ = simulate_measurement(campaign, c, theta, rng)
         unit = UnitData(f"sbc-{k}", measured)
-        f = fit(
-            turntable,
-            design_for(unit, campaign),
-            observation(unit, campaign),
-            settings,
-            seed + 7 * k,
-        )
+        obs, design = observation(unit, campaign), design_for(unit, campaign)
+        truths.append(theta)
+        tasks.append((turntable, design, obs, settings, seed + 7 * k))
+    fits = pmap(fit_task, tasks, settings.workers)
+    ranks = np.zeros((n_units, 3), dtype=int)
+    inside = np.zeros((n_units, 3), dtype=bool)
+    identifiable = np.zeros((n_units, 3), dtype=bool)
+    converged = np.zeros(n_units, dtype=bool)
+    for k, (theta, f) in enumerate(zip(truths, fits, strict=True)):
         post = f.chain.samples
         pick = post[rng.choice(len(post), size=draws, replace=False)]
         ranks[k] = (pick < theta).sum(axis=0)
@@ -131,8 +138,8 @@ def fleet(
     """
     rng = np.random.default_rng(seed)
     lower, upper = campaign.limits
-    records = []
     fast = replace(settings, importance_samples=min(settings.importance_samples, 10000))
+    cases, units = [], []
     for cause in CAUSES:
         for k in range(per_cause):
             if cause == "tilted":
@@ -144,18 +151,19 @@ def fleet(
                 c = settings.reference + sigma * rng.standard_normal(12)
             measured, _ = simulate_measurement(campaign, c, theta, rng)
             fails = bool(np.any((measured < lower) | (measured > upper)))
-            v = attribute_unit(
-                UnitData(f"{cause}-{k}", measured), campaign, fast, seed + 1000 * len(records)
-            )
-            records.append(
-                {
-                    "cause": cause,
-                    "fails": fails,
-                    "verdict": v.record["verdict"],
-                    "p_turntable": v.record["p_turntable"],
-                    "tilt": theta.tolist(),
-                }
-            )
+            cases.append((cause, fails, theta))
+            units.append(UnitData(f"{cause}-{k}", measured))
+    verdicts = attribute_units(units, campaign, fast, [seed + 1000 * j for j in range(len(units))])
+    records = [
+        {
+            "cause": cause,
+            "fails": fails,
+            "verdict": v.record["verdict"],
+            "p_turntable": v.record["p_turntable"],
+            "tilt": theta.tolist(),
+        }
+        for (cause, fails, theta), v in zip(cases, verdicts, strict=True)
+    ]
     confusion = {c: {v: 0 for v in VERDICTS} for c in CAUSES}
     for r in records:
         confusion[r["cause"]][r["verdict"]] += 1

@@ -21,6 +21,7 @@ import yaml
 from pydantic import ValidationError
 
 from ..analysis.acceptance import Tolerance, expand, limits
+from ..analysis.parallel import resolve_workers
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
 from ..engine.simulate import Noise, SimulationModel, Tilt
 from ..errors import ConfigError, SchemeError
@@ -292,6 +293,7 @@ class Campaign:
             method=method,
             importance_samples=int(inf.importance_samples),
             seed=int(self.spec.seed),
+            workers=resolve_workers(inf.workers),
         )
 
     # --- meaning checks ------------------------------------------------------------------

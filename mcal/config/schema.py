@@ -282,6 +282,15 @@ class InferenceSpec(_Model):
     spread_shape: Literal["normal", "uniform"] = "normal"
     method: Literal["auto", "closed-form", "full"] = "auto"
     importance_samples: Annotated[int, BeforeValidator(_integral), Field(ge=1000)] = 20000
+    workers: Literal["auto"] | Count = "auto"  # processes for the independent fits
+
+    @field_validator("workers", mode="before")
+    @classmethod
+    def _workers(cls, v):
+        v = _integral(v)
+        if v != "auto" and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise PydanticCustomError("workers", "allowed: 'auto' or a whole number >= 1")
+        return v
 
     @field_validator("reference_sigma", "changed_sigma")
     @classmethod
