@@ -16,8 +16,9 @@ RNG bound
 
 inference
     One unit attributed end to end (both explanations sampled to convergence, their evidences,
-    the verdict): the worked example's unit at 4500″ tilt. Reported: seconds, and the smallest
-    effective sample size over the identifiable angles.
+    the verdict): the worked example's unit at 4500″ tilt. Reported: seconds with the
+    default ``inference.workers`` (auto: the two explanations on two processes), seconds
+    serial, and the smallest effective sample size over the identifiable angles.
 
 Ratios are reported because single timings depend on the machine; each figure is the best of
 ``repeats`` runs, engine and bound interleaved. Peak memory is the process's peak resident set size.
@@ -28,6 +29,7 @@ from __future__ import annotations
 import platform
 import resource
 import time
+from dataclasses import replace
 
 import numpy as np
 import yaml
@@ -116,9 +118,11 @@ def bench_inference() -> dict:
     measured, _ = simulate_measurement(
         campaign, s.reference, [4500.0] * 3, np.random.default_rng(7)
     )
-    t0 = time.perf_counter()
-    v = attribute_unit(UnitData("bench", measured), campaign, s, seed=1)
-    elapsed = time.perf_counter() - t0
+    timings = {}
+    for workers in (s.workers, 1):  # as configured (auto: the available CPUs), then serial
+        t0 = time.perf_counter()
+        v = attribute_unit(UnitData("bench", measured), campaign, replace(s, workers=workers), 1)
+        timings.setdefault(workers, time.perf_counter() - t0)
     d = v.record["diagnostics"]
     ess = [
         e
@@ -127,7 +131,9 @@ def bench_inference() -> dict:
         if name == "unit" or v.record["identifiable"][a.split("_")[0]]
     ]
     return {
-        "inference_s": elapsed,
+        "inference_s": timings[s.workers],
+        "inference_workers": s.workers,
+        "inference_serial_s": timings[1],
         "inference_converged": bool(d["converged"]),
         "inference_min_ess": min(ess) if ess else 0,
         "inference_verdict": v.record["verdict"],
@@ -180,7 +186,8 @@ def format_bench(r: dict) -> str:
     ]
     if "inference_s" in r:
         lines.append(
-            f"  inference: one unit in {r['inference_s']:.2f} s (target < 5 s), converged "
+            f"  inference: one unit in {r['inference_s']:.2f} s on {r['inference_workers']} "
+            f"worker(s) (target < 5 s; serial {r['inference_serial_s']:.2f} s), converged "
             f"{r['inference_converged']}, smallest ESS {r['inference_min_ess']} "
             f"(target >= 1000), verdict {r['inference_verdict']}"
         )

@@ -142,6 +142,7 @@ def test_bench_inference_entry():
     r = bench_inference()
     assert r["inference_converged"] and r["inference_verdict"] == "suspect-turntable"
     assert r["inference_min_ess"] >= 1000
+    assert r["inference_workers"] >= 1 and r["inference_serial_s"] > 0
 
 
 def test_naive_loop_and_engine_agree_statistically():
