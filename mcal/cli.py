@@ -148,7 +148,9 @@ def _cmd_infer(args) -> int:
     from .workflow import infer
 
     campaign = load_config(args.config).with_overrides(output_dir=args.output)
-    result = infer(campaign, args.measured, args.raw)
+    result = infer(
+        campaign, args.measured, args.raw, progress=Progress(f"mcal infer {campaign.name}")
+    )
     pdfs = None
     if not args.no_report:
         from .report.acceptance import render_acceptance

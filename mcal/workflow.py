@@ -149,7 +149,9 @@ class InferenceResult:
     summary: dict = field(repr=False)
 
 
-def infer(campaign: Campaign, measured: str, raw: str | None = None) -> InferenceResult:
+def infer(
+    campaign: Campaign, measured: str, raw: str | None = None, progress=None
+) -> InferenceResult:
     """Bayesian attribution for every unit of a measured-coefficients file.
 
     Parameters
@@ -160,6 +162,8 @@ def infer(campaign: Campaign, measured: str, raw: str | None = None) -> Inferenc
         CSV with ``unit`` and k0_x … E_zy in the config's ``unit.form``.
     raw : str, optional
         CSV of per-position outputs (``unit, position, out_x, out_y, out_z``).
+    progress : callable(done, total), optional
+        Called as the posterior fits finish (two per unit).
     """
     from .analysis.attribution import UnitData, attribute
     from .io.measured import read_measured, read_raw
@@ -169,7 +173,7 @@ def infer(campaign: Campaign, measured: str, raw: str | None = None) -> Inferenc
     raws = read_raw(raw, [r[0] for r in rows], campaign.scheme.n_positions) if raw else {}
     units = [UnitData(serial, values, raws.get(serial)) for serial, values, _ in rows]
     t0 = time.perf_counter()
-    verdicts = attribute(units, campaign, settings)
+    verdicts = attribute(units, campaign, settings, progress)
     spec = campaign.spec
     summary = {
         "mcal_version": __version__,

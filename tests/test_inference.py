@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -43,6 +44,7 @@ from mcal.analysis.inference import (
     output_jacobian,
     to_blocks,
 )
+from mcal.analysis.parallel import pmap
 from mcal.analysis.validation import (
     calibration,
     fleet,
@@ -290,6 +292,14 @@ def test_results_do_not_depend_on_the_number_of_workers(campaign, settings):
     for a, b in zip(serial, forked, strict=True):
         assert json.dumps(a.record, sort_keys=True) == json.dumps(b.record, sort_keys=True)
         pd.testing.assert_frame_equal(a.posterior, b.posterior)
+
+
+def test_pmap_keeps_order_reports_progress_and_raises_worker_errors():
+    seen = []
+    assert pmap(math.sqrt, [1.0, 4.0, 9.0], 2, lambda d, n: seen.append((d, n))) == [1, 2, 3]
+    assert seen == [(1, 3), (2, 3), (3, 3)]
+    with pytest.raises(ValueError, match="math domain error"):
+        pmap(math.sqrt, [1.0, -1.0], 2)
 
 
 def test_verdict_json_has_the_contract_fields(worked):

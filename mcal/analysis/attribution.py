@@ -550,19 +550,20 @@ def fit_task(task) -> HypothesisFit:
 
 
 def attribute_units(
-    units: list[UnitData], campaign, s: InferenceSettings, seeds: list[int]
+    units: list[UnitData], campaign, s: InferenceSettings, seeds: list[int], progress=None
 ) -> list[UnitVerdict]:
     """Both explanations for each unit, their evidences and the verdicts, in order.
 
     The 2 × len(units) fits are independent (explanation k of a unit with seed ``seed`` uses
     ``seed + 10 k``) and run on ``s.workers`` processes; the numbers do not depend on it.
+    ``progress(done, total)`` counts the fits.
     """
     hyps = s.hypotheses()
     tasks = []
     for unit, seed in zip(units, seeds, strict=True):
         obs, design = observation(unit, campaign), design_for(unit, campaign)
         tasks += [(h, design, obs, s, seed + 10 * k) for k, h in enumerate(hyps)]
-    fitted = pmap(fit_task, tasks, s.workers)
+    fitted = pmap(fit_task, tasks, s.workers, progress)
     out = []
     for i, unit in enumerate(units):
         fits = {h.name: fitted[len(hyps) * i + k] for k, h in enumerate(hyps)}
@@ -653,11 +654,14 @@ def attribute_shared(
     return out
 
 
-def attribute(units: list[UnitData], campaign, s: InferenceSettings) -> list[UnitVerdict]:
+def attribute(
+    units: list[UnitData], campaign, s: InferenceSettings, progress=None
+) -> list[UnitVerdict]:
     """Attribution for every unit, in order (reproducible: seeds derive from the config)."""
     if s.shared_tilt and len(units) > 1:
         return attribute_shared(units, campaign, s, s.seed)
-    return attribute_units(units, campaign, s, [s.seed + 1000 * k for k in range(len(units))])
+    seeds = [s.seed + 1000 * k for k in range(len(units))]
+    return attribute_units(units, campaign, s, seeds, progress)
 
 
 __all__ = [

@@ -28,17 +28,35 @@ def resolve_workers(workers: int | str) -> int:
     return available_cpus() if workers == "auto" else int(workers)
 
 
-def pmap(fn: Callable, items: Sequence, workers: int) -> list:
+def pmap(
+    fn: Callable,
+    items: Sequence,
+    workers: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> list:
     """``[fn(x) for x in items]``, in order, on up to ``workers`` processes.
 
-    ``fn`` must be a module-level function; items and results are pickled.
+    ``fn`` must be a module-level function; items and results are pickled. ``progress(done,
+    total)`` is called as results arrive.
     """
     items = list(items)
     n = min(workers, len(items))
+    out = []
     if n <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return [fn(x) for x in items]
-    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork")) as ex:
-        return list(ex.map(fn, items))
+        results = map(fn, items)
+        ex = None
+    else:
+        ex = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork"))
+        results = ex.map(fn, items)
+    try:
+        for r in results:
+            out.append(r)
+            if progress is not None:
+                progress(len(out), len(items))
+    finally:
+        if ex is not None:
+            ex.shutdown(cancel_futures=True)
+    return out
 
 
 __all__ = ["available_cpus", "pmap", "resolve_workers"]
