@@ -121,7 +121,7 @@ def test_config_errors_name_key_value_and_what_is_allowed(path, value, expected)
 
 def test_valid_config_loads_with_defaults():
     c = load_config(base_config())
-    assert c.spec.monte_carlo.chunk == 8192
+    assert c.spec.monte_carlo.chunk == 16384
     assert c.output_dir.as_posix() == "reports/test"
     assert c.scheme.n_positions == 12
 
@@ -197,4 +197,4 @@ def test_api_and_validate_agree(tmp_path):
     assert r.returncode == 0
     printed = yaml.safe_load(r.stdout)
     assert printed == mcal.load_config(p).resolved()
-    assert printed["monte_carlo"]["chunk"] == 8192
+    assert printed["monte_carlo"]["chunk"] == 16384

@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from ..analysis.acceptance import Tolerance, expand, limits
 from ..analysis.parallel import resolve_workers
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
-from ..engine.simulate import Noise, SimulationModel, Tilt
+from ..engine.simulate import BLOCK, Noise, SimulationModel, Tilt
 from ..errors import ConfigError, SchemeError
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..physics.schemes import Scheme, build_scheme
@@ -328,7 +328,9 @@ class Campaign:
     def _check_memory(self, available: int) -> None:
         mc = self.spec.monte_carlo
         runs = len(self.sweep_values)
-        chunk_need = min(mc.chunk, mc.samples) * CHUNK_BYTES_PER_SAMPLE
+        # The engine works in whole blocks: a chunk is rounded down to them, at least one.
+        chunk = max(BLOCK, mc.chunk // BLOCK * BLOCK)
+        chunk_need = min(chunk, mc.samples) * CHUNK_BYTES_PER_SAMPLE
         if chunk_need > 0.5 * available:
             raise ConfigError(
                 f"config error in {self.source}: monte_carlo.chunk = {mc.chunk}: a chunk needs "

@@ -226,7 +226,7 @@ class ToleranceSpec(_Model):
 
 class MonteCarloSpec(_Model):
     samples: Count = 10000
-    chunk: Count = 8192
+    chunk: Count = 16384  # samples per vectorised step; whole blocks of 16384, at least one
     path: Literal["auto", "fast", "full"] = "auto"
 
 
