@@ -1,5 +1,6 @@
 # mcal — two commands on a fresh machine with Python 3.11 and make:
-#   make demo   set up .venv, install mcal, run the bundled demo campaign and the paper reproduction
+#   make demo   set up .venv, install mcal, run the demo campaign, the paper reproduction and
+#               the attribution of three units (ends with their PDFs)
 #   make test   set up .venv with the test extras and run the test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -64,4 +65,4 @@ lint: $(VENV)/.installed
 	$(BIN)/ruff format --check mcal tests
 
 clean:
-	rm -rf $(VENV) reports/demo reports/xu2019 .pytest_cache
+	rm -rf $(VENV) reports/demo reports/xu2019 reports/xu2019-attribution .pytest_cache

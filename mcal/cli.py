@@ -7,6 +7,7 @@ exit status 1 (the traceback only with ``--debug``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
@@ -158,12 +159,8 @@ def _cmd_infer(args) -> int:
 
         pdfs = {}
         for v in result.verdicts:
-            acc = v.acceptance
-            pdfs[v.serial] = pdf_bytes(
-                render_acceptance(
-                    acc.__class__(**{**acc.__dict__, "measured_source": str(args.measured)})
-                )
-            )
+            acc = dataclasses.replace(v.acceptance, measured_source=str(args.measured))
+            pdfs[v.serial] = pdf_bytes(render_acceptance(acc))
     paths = write_inference(result, campaign.output_dir, pdfs)
     print(
         f"{campaign.name}: {len(result.verdicts)} unit(s) from {args.measured}, "

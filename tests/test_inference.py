@@ -200,7 +200,11 @@ def test_importance_sampling_evidence_matches_quadrature(campaign, settings, til
 def test_closed_form_and_full_dimensional_paths_give_the_same_tilt_posterior(campaign, settings):
     """With Gaussian priors, sampling tilt and the 12 coefficients jointly must give the
     marginal tilt posterior of the closed form: means within 5 Monte Carlo standard errors
-    (σ/√ESS of each chain), standard deviations within 15 %, evidences within 4 se + 0.05."""
+    (σ/√ESS of each chain); standard deviations within 15 % (about 7 standard errors of a
+    standard deviation from ESS ≥ 1000 draws, 1/√(2 ESS) ≤ 2.2 %); evidences within 4 se +
+    0.05 (the 15-dimensional importance sampler's se, from its weights, understates its
+    error); corrected-coefficient medians within 3e-6 (about 7 standard errors of a median,
+    1.25 σ/√ESS with σ ≤ reference_sigma = 1e-5)."""
     rng = np.random.default_rng(4)
     measured, _ = simulate_measurement(campaign, settings.reference, [4500.0] * 3, rng)
     unit = UnitData("f", measured)
@@ -272,7 +276,8 @@ def test_worked_example_verdicts(worked):
         assert t["lo"] <= 4500 <= t["hi"] and t["hi"] - t["lo"] < 20
         assert u["SN-B"]["identifiable"][a]
     assert u["SN-B"]["p_tilt_beyond_spec"] > 0.99
-    # With the tilt removed the unit is within tolerance: E_xy back at its reference.
+    # With the tilt removed the unit is within tolerance: E_xy back at its reference, within
+    # 2 reference_sigma (1e-5, the healthy unit's prior spread around the reference).
     assert u["SN-B"]["corrected"]["E_xy"]["median"] == pytest.approx(0.0032922, abs=2e-5)
     assert u["SN-B"]["p_within_tolerance"]["all"] > 0.95
     assert "Re-level the turntable" in u["SN-B"]["recommendation"]

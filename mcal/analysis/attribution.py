@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.special import expit
 
 from ..engine.distributions import Uniform
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
@@ -317,7 +318,6 @@ def _recommendation(
     p_within_t: float,
     corrected: dict,
     identifiable: dict,
-    p_beyond: float,
     s: InferenceSettings,
     converged: bool,
 ) -> str:
@@ -434,7 +434,7 @@ def summarise(
             )
         warnings.append(f"The data constrain the tilt angle {ANGLES[k]} {what}.")
     recommendation = _recommendation(
-        verdict, failed, float(w_t[12]), corrected, identifiable, p_beyond, s, converged
+        verdict, failed, float(w_t[12]), corrected, identifiable, s, converged
     )
     names = [f"{a}_arcsec" for a in ANGLES]
     diagnostics = {name: f.chain.diagnostics(names) for name, f in fits.items()}
@@ -536,8 +536,7 @@ def _flat_diagnostics(d: dict) -> dict:
 
 def posterior_odds(log_z_t: float, log_z_u: float, prior_odds: float) -> tuple[float, float]:
     """P(turntable | data), P(unit | data) from the two log evidences."""
-    lo = np.log(prior_odds) + log_z_t - log_z_u
-    p_t = float(1.0 / (1.0 + np.exp(-lo))) if lo > -700 else 0.0
+    p_t = float(expit(np.log(prior_odds) + log_z_t - log_z_u))
     return p_t, 1.0 - p_t
 
 
@@ -610,35 +609,26 @@ def attribute_shared(
     scale = sampling.local_scale(lp, x0, cap)
     chain = sampling.sample(lp, x0, scale, s.walkers, s.steps, s.max_steps, seed)
     a, b = components(chain.samples)
-    healthy = 1.0 / (1.0 + np.exp(np.clip(b - a, -700, 700)))  # [units, n]
-    out = []
+    healthy = expit(a - b)  # P(unit k healthy | θ), [units, n]
+    n = len(chain.samples)
     rng = np.random.default_rng(seed + 1)
-    for k, unit in enumerate(units):
-        obs, design = data[k]
+
+    def resample(w):
+        """Chain samples drawn with weights w (uniformly where every weight is 0)."""
+        return chain.samples[rng.choice(n, size=n, p=w / w.sum() if w.sum() > 0 else None)]
+
+    out = []
+    for k, (unit, (obs, design)) in enumerate(zip(units, data, strict=True)):
         p_t = float(healthy[k].mean())
-        w = healthy[k] / healthy[k].sum() if healthy[k].sum() > 0 else None
-        idx_h = rng.choice(len(chain.samples), size=len(chain.samples), p=w)
-        wc = 1 - healthy[k]
-        idx_c = rng.choice(
-            len(chain.samples), size=len(chain.samples), p=wc / wc.sum() if wc.sum() > 0 else None
-        )
+        theta = {"turntable": resample(healthy[k]), "unit": resample(1 - healthy[k])}
         fits = {
-            "turntable": HypothesisFit(
-                "turntable",
+            hyp.name: HypothesisFit(
+                hyp.name,
                 chain,
                 None,
-                _coefficient_draws(
-                    turntable, design, obs, chain.samples[idx_h], s.form, seed + 2 + k
-                ),
-            ),
-            "unit": HypothesisFit(
-                "unit",
-                chain,
-                None,
-                _coefficient_draws(
-                    changed, design, obs, chain.samples[idx_c], s.form, seed + 3 + k
-                ),
-            ),
+                _coefficient_draws(hyp, design, obs, theta[hyp.name], s.form, seed + 2 + j + k),
+            )
+            for j, hyp in enumerate((turntable, changed))
         }
         out.append(
             summarise(

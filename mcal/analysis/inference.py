@@ -30,7 +30,7 @@ from functools import cached_property
 import numpy as np
 from scipy.special import expit, logit
 
-from ..physics.coefficients import AXES, COEFFICIENTS, INDEX, convert
+from ..physics.coefficients import AXES, E_POSITIONS, INDEX, convert
 from ..physics.model import CONVENTIONS
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
@@ -74,8 +74,8 @@ def output_jacobian(c: np.ndarray, form: str) -> np.ndarray:
         J[i, i] = k1[i]  # k0 = K0 k1
         J[i, 3 + i] = c[i]
         J[3 + i, 3 + i] = 1.0
-    for name in COEFFICIENTS[6:]:
-        r, acc = INDEX[name], AXES.index(name[2])
+    for name, (acc, _) in E_POSITIONS.items():
+        r = INDEX[name]
         J[r, r] = k1[acc]  # E = e k1
         J[r, 3 + acc] = c[r]
     return J
@@ -320,8 +320,8 @@ def gauss_newton_start(
     """
     theta = np.zeros(3)
     h = 1.0  # arcsec
-    C0 = np.einsum("mk,ikl,pl->imp", design(theta)[0], prior.cov, design(theta)[0]) + obs.S
-    W = np.linalg.inv(C0)  # [3, m, m]
+    D0 = design(theta)[0]
+    W = np.linalg.inv(np.einsum("mk,ikl,pl->imp", D0, prior.cov, D0) + obs.S)  # [3, m, m]
     for _ in range(iterations):
         base = np.einsum("mk,ik->im", design(theta)[0], prior.mean)
         J = np.empty(base.shape + (3,))

@@ -36,6 +36,12 @@ def _rate(k: int, n: int) -> dict:
     return out
 
 
+def mean_estimate(entry: dict, name: str) -> float:
+    """A coefficient's mean estimate from a summary.json run entry: nominal + mean error."""
+    c = entry["coefficients"][name]
+    return c["nominal"] + c["mean_err"]
+
+
 def display_histogram(stats, i: int, target_bins: int = 60) -> dict:
     """A coarse histogram of column i for plots: the occupied part of the fine histogram,
     merged into about ``target_bins`` bins. Keys: lo, hi, counts, underflow, overflow."""

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..engine.simulate import add_output_noise
 from ..physics.coefficients import COEFFICIENTS, convert
 from ..physics.model import lsq_estimate, noise_free_estimate, outputs, specific_forces
 from ..physics.rotations import rotation_soa
@@ -33,8 +34,8 @@ from .parallel import pmap
 def simulate_measurement(campaign, true_c: np.ndarray, tilt_arcsec, rng, raw: bool = False):
     """(measured coefficients [12] in the config's form, raw outputs [P, 3] or None).
 
-    The calibration is simulated per position (outputs with white noise and bias drift, then
-    least squares, paper eq. 9), exactly as the engine's full path.
+    The calibration is simulated per position (outputs with the engine's full-path noise,
+    :func:`~mcal.engine.simulate.add_output_noise`, then least squares, paper eq. 9).
     """
     c_out = convert(np.asarray(true_c, dtype=float), campaign.form, "output")
     th = np.asarray(tilt_arcsec, dtype=float) * ARCSEC
@@ -43,13 +44,9 @@ def simulate_measurement(campaign, true_c: np.ndarray, tilt_arcsec, rng, raw: bo
     noise = campaign.simulation_model().noise
     u = outputs(c_out, specific_forces(s, R, campaign.spec.tilt.convention))  # [P, 3]
     P = s.n_positions
-    if noise.white > 0:
-        u = u + noise.white * rng.standard_normal((P, 3))
-    if noise.bias_drift > 0:
-        steps = noise.bias_drift * rng.standard_normal((P - 1, 3))
-        u[1:] += np.cumsum(steps, axis=0)
-    if noise.quantization > 0:
-        u = noise.quantization * np.rint(u / noise.quantization)
+    white = rng.standard_normal((P, 3)) if noise.white > 0 else None
+    drift = rng.standard_normal((P - 1, 3)) if noise.bias_drift > 0 else None
+    u = add_output_noise(u, noise, white, drift)
     est = convert(lsq_estimate(s, u), "output", campaign.form)
     return est, (u if raw else None)
 

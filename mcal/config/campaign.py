@@ -145,8 +145,7 @@ class Campaign:
     @cached_property
     def nominal(self) -> np.ndarray:
         u = self.spec.unit
-        E = u.E
-        return np.array([*u.k0, *u.k1, E.xy, E.xz, E.yx, E.yz, E.zx, E.zy], dtype=float)
+        return np.array([*u.k0, *u.k1, *u.E.values()], dtype=float)
 
     @cached_property
     def tolerances(self) -> dict[str, Tolerance]:
@@ -237,8 +236,7 @@ class Campaign:
         if r.k1 is not None:
             ref[3:6] = r.k1
         if r.E is not None:
-            E = r.E
-            ref[6:12] = [E.xy, E.xz, E.yx, E.yz, E.zx, E.zy]
+            ref[6:12] = r.E.values()
         ref_sigma = self._per_coefficient(inf.reference_sigma, np.full(12, np.nan))
         if np.isnan(ref_sigma).any():
             missing = [n for n, v in zip(COEFFICIENTS, ref_sigma, strict=True) if np.isnan(v)]

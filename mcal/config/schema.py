@@ -147,6 +147,10 @@ class MisalignmentSpec(_Model):
     zx: Finite = 0.0
     zy: Finite = 0.0
 
+    def values(self) -> list[float]:
+        """E_xy … E_zy in :data:`COEFFICIENTS` order."""
+        return [getattr(self, name[2:]) for name in GROUPS["E"]]
+
 
 Vector3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 _NAMES = (*GROUPS, *COEFFICIENTS)

@@ -154,6 +154,22 @@ class SimulationResult:
     samples: pd.DataFrame | None = field(repr=False, default=None)
 
 
+def add_output_noise(u: np.ndarray, noise: Noise, white=None, drift=None) -> np.ndarray:
+    """The full path's output noise on per-position outputs ``u[P, 3, ...]`` (in place).
+
+    ``white`` and ``drift`` are standard normal draws of shape ``[P, 3, ...]`` and
+    ``[P − 1, 3, ...]`` (None where that noise is off): white noise σ per position, a bias
+    random walk of step σ_d from the second position on, then quantisation to the resolution.
+    """
+    if white is not None:
+        u += noise.white * white
+    if drift is not None:
+        u[1:] += noise.bias_drift * np.cumsum(drift, axis=0)
+    if noise.quantization > 0:
+        u = noise.quantization * np.rint(u / noise.quantization)
+    return u
+
+
 def block_rng(seed: int, stream: int, block: int) -> np.random.Generator:
     """The generator of block ``block`` of stream ``stream`` (a sweep index)."""
     return np.random.Generator(
@@ -237,15 +253,9 @@ def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | Non
         if d.z is not None:
             noise.add_to(M, d.z)
     else:
-        nz = model.noise
         u = apply_response(c_out, conv.forces(model.scheme, R))  # [P, 3, n]
         u += c_out[0:3][None]
-        if d.white is not None:
-            u += nz.white * d.white
-        if d.drift is not None:
-            u[1:] += nz.bias_drift * np.cumsum(d.drift, axis=0)
-        if nz.quantization > 0:
-            u = nz.quantization * np.rint(u / nz.quantization)
+        u = add_output_noise(u, model.noise, d.white, d.drift)
         M = np.tensordot(model.scheme.H, u, axes=(1, 0))
     est = convert(coefficients_from_M(M), "output", model.form)
     return angles, true, est

@@ -30,17 +30,18 @@ def _rows(path: Path, what: str) -> tuple[list[str], list[tuple[int, dict]]]:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    # (file line number, text) of the lines that are neither blank nor comments.
+    kept = [
+        (k, ln)
+        for k, ln in enumerate(text.splitlines(), 1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    if not kept:
         raise InputError(f"{path}: the file is empty; expected a header line and one row per unit")
+    numbers, lines = zip(*kept, strict=True)
     reader = csv.reader(lines)
     header = [h.strip() for h in next(reader)]
-    # File line numbers of the data rows (comments and blank lines skipped).
-    numbers = [
-        k + 1
-        for k, ln in enumerate(text.splitlines())
-        if ln.strip() and not ln.lstrip().startswith("#")
-    ][1:]
+    numbers = numbers[1:]  # those of the data rows
     rows = []
     for number, values in zip(numbers, reader, strict=False):
         if len(values) != len(header):

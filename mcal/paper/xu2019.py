@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import brentq
 
-from ..physics.coefficients import AXES
+from ..physics.coefficients import AXES, E_POSITIONS, GROUPS
 from ..physics.rotations import rotation_matrix
 
 ARCSEC = np.pi / 648000.0
@@ -199,28 +199,30 @@ def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
     return out
 
 
-def claim_checks(fits: dict[str, MisalignmentFit]) -> dict[str, dict]:
+def claim_checks(
+    fits: dict[str, MisalignmentFit], table: pd.DataFrame | None = None
+) -> dict[str, dict]:
     """Check the text's two claims with the fitted misalignments (k1 = 1)."""
+    table = load_table1() if table is None else table
     K = np.eye(3)
     for f in fits.values():
         for name, v in zip(f.names, f.values, strict=True):
-            i, j = AXES.index(name[2]), AXES.index(name[3])
-            K[i, j] = v
+            K[E_POSITIONS[name]] = v
 
     def Khat(tilt_arcsec: float) -> np.ndarray:
         return K @ _rotations(np.array([tilt_arcsec]))[0].T
 
     # Claim 1: "the relative error of E_xz reaches 32 % at 1.5″".
-    rel = {}
-    for name in ("E_xy", "E_xz", "E_yx", "E_yz", "E_zx", "E_zy"):
-        i, j = AXES.index(name[2]), AXES.index(name[3])
-        rel[name] = float((Khat(1.5)[i, j] - K[i, j]) / K[i, j])
-    shift_xz = Khat(1.5)[0, 2] - K[0, 2]
+    K15 = Khat(1.5)
+    rel = {
+        n: float((K15[E_POSITIONS[n]] - K[E_POSITIONS[n]]) / K[E_POSITIONS[n]]) for n in GROUPS["E"]
+    }
+    shift_xz = K15[0, 2] - K[0, 2]
     needed = abs(shift_xz) / 0.32
     # The x column with |e_xz| = needed: e_xy follows from the pinned difference.
     diff = K[0, 2] - K[0, 1]
-    needed_resid = min(x_profile(sign * needed - diff)[1] for sign in (1.0, -1.0))
-    lo, hi = allowed_e_xy()
+    needed_resid = min(x_profile(sign * needed - diff, table)[1] for sign in (1.0, -1.0))
+    lo, hi = allowed_e_xy(table)
     largest = max(rel, key=lambda k: abs(rel[k]))
     claim1 = {
         "claim": "E_xz relative error 32 % at 1.5″",
@@ -246,23 +248,21 @@ def claim_checks(fits: dict[str, MisalignmentFit]) -> dict[str, dict]:
         return float(np.abs(Kh - np.diag(np.diag(Kh))).max())
 
     crossings = {}
-    for name in ("E_xy", "E_xz", "E_yx", "E_yz", "E_zx", "E_zy"):
-        i, j = AXES.index(name[2]), AXES.index(name[3])
+    for name in GROUPS["E"]:
 
-        def g(t, i=i, j=j):
-            return abs(Khat(t)[i, j]) - 0.02
+        def g(t, ij=E_POSITIONS[name]):
+            return abs(Khat(t)[ij]) - 0.02
 
         crossings[name] = float(brentq(g, 1.0, 20000.0)) if g(20000.0) > 0 else None
     first = min((v, k) for k, v in crossings.items() if v is not None)
-    table_tilts = load_table1()["tilt_arcsec"].to_numpy()
-    above = [float(t) for t in table_tilts if worst(t) > 0.02]
-    at4000 = {n: float(Khat(4000.0)[AXES.index(n[2]), AXES.index(n[3])]) for n in crossings}
-    # E_xy ≈ e_xy + θ: its crossing over the e_xy interval the table allows.
-    lo, hi = allowed_e_xy()
+    above = [float(t) for t in table["tilt_arcsec"].to_numpy() if worst(t) > 0.02]
+    K4000 = Khat(4000.0)
+    at4000 = {n: float(K4000[E_POSITIONS[n]]) for n in crossings}
+    # E_xy ≈ e_xy + θ: its crossing over the e_xy interval the table allows (lo, hi above).
     span = []
     for e_xy in (lo, hi):
         Ke = K.copy()
-        Ke[0, 1], Ke[0, 2] = e_xy, x_profile(e_xy)[0]
+        Ke[0, 1], Ke[0, 2] = e_xy, x_profile(e_xy, table)[0]
         span.append(
             float(
                 brentq(
@@ -336,7 +336,7 @@ def reproduce_table1() -> Reproduction:
         fits=fits,
         display=display,
         causes=causes,
-        claims=claim_checks(fits),
+        claims=claim_checks(fits, table),
         summary=result.summary,
     )
 

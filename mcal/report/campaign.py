@@ -11,7 +11,16 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from ..physics.coefficients import AXES, COEFFICIENTS, GROUPS, RAD_TO_ARCSEC, UNITS, convert
+from ..analysis.summary import mean_estimate
+from ..physics.coefficients import (
+    AXES,
+    COEFFICIENTS,
+    GROUPS,
+    RAD_TO_ARCSEC,
+    UNITS,
+    convert,
+    group_of,
+)
 from ..physics.positions import specific_force
 from . import format as fmt
 from . import plots
@@ -58,15 +67,12 @@ def describe_value(v, unit: str) -> str:
 def _nominal_rows(cfg: dict) -> list[dict]:
     u = cfg["unit"]
     E = u.get("E", {})
-    nominal = np.array(
-        [*u["k0"], *u["k1"], *(E.get(k, 0.0) for k in ("xy", "xz", "yx", "yz", "zx", "zy"))],
-        dtype=float,
-    )
+    nominal = np.array([*u["k0"], *u["k1"], *(E.get(n[2:], 0.0) for n in GROUPS["E"])])
     out_form = convert(nominal, u["form"], "output")
     norm_form = convert(nominal, u["form"], "normalised")
     rows = []
     for i, name in enumerate(COEFFICIENTS):
-        g = name.split("_")[0]
+        g = group_of(name)
         rows.append(
             {
                 "name": name,
@@ -157,10 +163,6 @@ def _sweep_context(summary: dict, unit_of: dict) -> dict:
         v = e["coefficients"][n]["rel_mean_err"]
         return v if v is not None else float("nan")
 
-    def est(e, n):
-        c = e["coefficients"][n]
-        return c["nominal"] + c["mean_err"]
-
     rows = []
     for e in entries:
         co = e["coefficients"]
@@ -171,7 +173,7 @@ def _sweep_context(summary: dict, unit_of: dict) -> dict:
                     fmt.sig(rel(e, n), 4) if co[n]["rel_mean_err"] is not None else "—"
                     for n in (*GROUPS["k0"], *GROUPS["k1"])
                 ],
-                "E": [fmt.sig(est(e, n), 5) for n in GROUPS["E"]],
+                "E": [fmt.sig(mean_estimate(e, n), 5) for n in GROUPS["E"]],
                 "pass_all": fmt.percent(e["pass_all"]["rate"], e["pass_all"]["se"]),
             }
         )
@@ -214,7 +216,7 @@ def _sweep_context(summary: dict, unit_of: dict) -> dict:
                 ),
                 (
                     "E_svg",
-                    est,
+                    mean_estimate,
                     "E",
                     f"|calibrated misalignment| [{unit_of['E_xy']}]",
                     "Misalignment against tilt (cf. paper Fig. 7)",
@@ -230,7 +232,7 @@ def context(rep: CampaignReport) -> dict:
     s = rep.summary
     cfg = rep.config
     form = s["form"]
-    unit_of = {n: UNITS[form][n.split("_")[0]] for n in COEFFICIENTS}
+    unit_of = {n: UNITS[form][group_of(n)] for n in COEFFICIENTS}
     tilt = cfg["tilt"]
     tu = tilt.get("unit", "arcsec")
     angles = (
@@ -247,7 +249,7 @@ def context(rep: CampaignReport) -> dict:
                 "α = β = γ" if s["sweep"]["angle"] == "equal" else s["sweep"]["angle"]
             ): f"swept over {len(s['sweep']['values'])} fixed values "
             f"({', '.join(fmt.sig(v, 4) for v in s['sweep']['values'])}) {tu}",
-            **({} if s["sweep"]["angle"] == "equal" else {k: v for k, v in angles.items()}),
+            **({} if s["sweep"]["angle"] == "equal" else angles),
         }
     noise = cfg["noise"]
     tol_rows = []
@@ -283,7 +285,7 @@ def context(rep: CampaignReport) -> dict:
         "form": form,
         "nominal_rows": _nominal_rows(cfg),
         "spread_rows": [
-            {"name": k, "text": describe_value(v, UNITS[form][k.split("_")[0]])}
+            {"name": k, "text": describe_value(v, UNITS[form][group_of(k)])}
             for k, v in spread.items()
         ],
         "scheme_rows": _scheme_rows(s["scheme"]["codes"]),

@@ -39,7 +39,7 @@ def pdf_bytes(html: str) -> bytes:
     if _has_cjk(html) and not cjk_font_available():
         print(
             "mcal: warning: no font with Chinese glyphs is installed; Chinese text in the "
-            "report will show as boxes (install fonts-noto-cjk, or run 'make fonts')",
+            "report will show as boxes (install fonts-wqy-microhei, or run 'make fonts')",
             file=sys.stderr,
         )
     fetcher = URLFetcher(allowed_protocols={"data"}, fail_on_errors=True)

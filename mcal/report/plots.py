@@ -16,7 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..physics.coefficients import COEFFICIENTS  # noqa: E402
+from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC  # noqa: E402
+from ..physics.rotations import tilt_magnitude  # noqa: E402
 
 _STYLE = {
     "svg.fonttype": "path",
@@ -52,11 +53,6 @@ def to_svg(fig) -> str:
     return text[text.index("<svg") :]
 
 
-def _figure(w: float, h: float):
-    with plt.rc_context(_STYLE):
-        return plt.figure(figsize=(w, h))
-
-
 def error_histograms(coefficients: dict, unit_of: dict) -> str:
     """4×3 grid: the error distribution of each coefficient with its tolerance limits.
 
@@ -90,12 +86,9 @@ def error_histograms(coefficients: dict, unit_of: dict) -> str:
 def errors_vs_tilt(preview, unit_of: dict) -> bytes:
     """4×3 grid: each coefficient's error against the tilt magnitude (preview samples), as a
     200 dpi PNG (thousands of points would make a slow vector figure)."""
-    a = np.radians(preview["tilt_alpha_arcsec"].to_numpy() / 3600)
-    b = np.radians(preview["tilt_beta_arcsec"].to_numpy() / 3600)
-    mag = (
-        np.degrees(np.arctan2(np.hypot(np.sin(b), np.sin(a) * np.cos(b)), np.cos(a) * np.cos(b)))
-        * 3600
-    )
+    a = preview["tilt_alpha_arcsec"].to_numpy() / RAD_TO_ARCSEC
+    b = preview["tilt_beta_arcsec"].to_numpy() / RAD_TO_ARCSEC
+    mag = tilt_magnitude(a, b) * RAD_TO_ARCSEC
     with plt.rc_context(_STYLE):
         fig, axes = plt.subplots(4, 3, figsize=(7.0, 7.6), sharex=True)
         for ax, name in zip(axes.ravel(), COEFFICIENTS, strict=True):
@@ -106,7 +99,6 @@ def errors_vs_tilt(preview, unit_of: dict) -> bytes:
                 ms=1.5,
                 alpha=0.4,
                 color=BAR_COLOUR,
-                rasterized=False,
             )
             ax.set_title(f"{name} [{unit_of[name]}]")
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
@@ -212,8 +204,9 @@ def corner(
     levels: Sequence[float] = (0.5, 0.9),
     truths: Sequence[float] | None = None,
     spec: float | None = None,
-) -> str:
-    """A corner plot of posterior samples (ndarray[n, d]) with explicit credible levels.
+) -> bytes:
+    """A corner plot of posterior samples (ndarray[n, d]) with explicit credible levels, as
+    PNG bytes.
 
     The 2-D panels show contours enclosing ``levels`` of the posterior mass (computed from a
     histogram, highest-density first); the diagonal shows the marginal histograms.
@@ -232,7 +225,6 @@ def corner(
                     ax.hist(
                         samples[:, i], bins=40, color=BAR_COLOUR, histtype="stepfilled", alpha=0.8
                     )
-                    ax.set_yticks([])
                     lo, hi = samples[:, i].min(), samples[:, i].max()
                     span = hi - lo
                     for s in () if spec is None else (-spec, spec):

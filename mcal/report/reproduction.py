@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..analysis.summary import mean_estimate
 from ..paper.xu2019 import K0_COLUMNS, K1_COLUMNS, PRINTED_PRECISION, errata_residuals
 from ..physics.coefficients import AXES, GROUPS
 from . import format as fmt
@@ -27,14 +28,24 @@ def _column_rows(rep, columns) -> list[dict]:
     return rows
 
 
+def _paper_figure(rep, mine, columns, symbol: str, ylabel: str, title: str) -> str:
+    """The paper's printed column (markers) against mcal's ``mine`` (lines), per axis."""
+    pairs = list(zip(AXES, columns, strict=True))
+    return svg_data_url(
+        plots.paper_vs_mcal(
+            rep.table["tilt_arcsec"].to_numpy(),
+            {f"{symbol}_{a}": rep.table[c] for a, c in pairs},
+            {f"{symbol}_{a}": mine[c] for a, c in pairs},
+            ylabel,
+            title,
+        )
+    )
+
+
 def context(rep) -> dict:
     s = rep.summary
     tilts = rep.table["tilt_arcsec"].to_numpy()
-    entries = s["results"]
-    est_E = {
-        n: [e["coefficients"][n]["nominal"] + e["coefficients"][n]["mean_err"] for e in entries]
-        for n in GROUPS["E"]
-    }
+    est_E = plots.axis_series(s["results"], mean_estimate, GROUPS["E"])
     claims = rep.claims
     fits = [
         {
@@ -79,23 +90,16 @@ def context(rep) -> dict:
         "claims": claims,
         "errata": {k: f"{v:.1e}" for k, v in errata.items()},
         "axes": AXES,
-        "fig5": svg_data_url(
-            plots.paper_vs_mcal(
-                tilts,
-                {f"Δk0_{a}": rep.table[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
-                {f"Δk0_{a}": rep.exact_bias[c] for a, c in zip(AXES, K0_COLUMNS, strict=True)},
-                "|relative error of K0|",
-                "Fig. 5 redrawn: bias",
-            )
+        "fig5": _paper_figure(
+            rep, rep.exact_bias, K0_COLUMNS, "Δk0", "|relative error of K0|", "Fig. 5 redrawn: bias"
         ),
-        "fig6": svg_data_url(
-            plots.paper_vs_mcal(
-                tilts,
-                {f"Δk1_{a}": rep.table[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
-                {f"Δk1_{a}": rep.mcal[c] for a, c in zip(AXES, K1_COLUMNS, strict=True)},
-                "|relative error of k1|",
-                "Fig. 6 redrawn: scale factor",
-            )
+        "fig6": _paper_figure(
+            rep,
+            rep.mcal,
+            K1_COLUMNS,
+            "Δk1",
+            "|relative error of k1|",
+            "Fig. 6 redrawn: scale factor",
         ),
         "fig7": svg_data_url(
             plots.sweep_curves(
