@@ -308,24 +308,25 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     """
     from .analysis.attribution import UnitData, coefficients_from_raw
     from .errors import InputError
-    from .io.measured import as_source, read_measured, read_raw
+    from .io.measured import as_source, read_measured
+    from .io.station import raw_outputs
 
     if measured is None and raw is None:
         raise InputError("give the measured coefficients (--measured) or the raw outputs (--raw)")
     measured = _as_frame(measured)
     m_src = as_source(measured, "<measured DataFrame>") if measured is not None else None
     r_src = as_source(raw, "<raw DataFrame>") if raw is not None else None
-    P = problem.scheme.n_positions
+    codes = problem.scheme.codes
     units = []
     if m_src is not None:
         rows = read_measured(m_src, problem.form, reference, scale)
-        raws = read_raw(r_src, [r[0] for r in rows], P, str(m_src)) if r_src else {}
+        raws = raw_outputs(r_src, codes, [r[0] for r in rows], str(m_src)) if r_src else {}
         for serial, values, _ in rows:
             if serial in raws:
                 _raw_agreement(problem, serial, values, raws[serial], (m_src, r_src))
             units.append(UnitData(serial, values, raws.get(serial)))
         return units
-    for serial, outputs in read_raw(r_src, None, P).items():
+    for serial, outputs in raw_outputs(r_src, codes).items():
         units.append(UnitData(serial, coefficients_from_raw(problem, outputs), outputs))
     return units
 

@@ -1,9 +1,8 @@
-"""Reading measured coefficients (and optional raw per-position outputs) for ``mcal infer``.
+"""Reading measured coefficients for ``mcal infer`` (the station's raw outputs: :mod:`.station`).
 
 Measured file: CSV with a ``unit`` column (serial) and one column per coefficient name
 (k0_x … E_zy) in the config's ``unit.form``; an optional ``form`` column, if present, must
-name that form. Raw file: CSV with columns ``unit, position, out_x, out_y, out_z``, one row
-per unit and position (1 … P in the scheme's order), outputs in output units.
+name that form.
 
 Every problem is one :class:`~mcal.errors.InputError` line naming the file, the line and the
 column.
@@ -19,8 +18,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..physics.coefficients import COEFFICIENTS, convert
-
-RAW_COLUMNS = ("unit", "position", "out_x", "out_y", "out_z")
 
 
 class Source:
@@ -162,52 +159,3 @@ def _check_form(path, line, values, form, other, reference, scale) -> None:
             f"{other} form, but the config's unit.form is {form}; convert the file or set "
             f"unit.form: {other}"
         )
-
-
-def read_raw(
-    path, serials: list[str] | None, n_positions: int, measured_name: str = "the measured file"
-) -> dict[str, np.ndarray]:
-    """Raw outputs per serial: ndarray[P, 3] (positions in the scheme's order), in the order
-    the serials first appear. ``serials``: those of the measured file (every raw serial must
-    be one of them), or None when the raw file is the only input.
-    """
-    path = path if isinstance(path, Source) else Path(path)
-    header, rows = _rows(path, "raw outputs")
-    missing = [c for c in RAW_COLUMNS if c not in header]
-    extra = [c for c in header if c not in RAW_COLUMNS]
-    if missing or extra:
-        raise InputError(
-            f"{path}, line 1: columns must be {', '.join(RAW_COLUMNS)}"
-            + (f"; missing {', '.join(missing)}" if missing else "")
-            + (f"; unknown {', '.join(extra)}" if extra else "")
-        )
-    out = {s: np.full((n_positions, 3), np.nan) for s in serials or []}
-    for line, row in rows:
-        serial = row["unit"]
-        if not serial:
-            raise InputError(f"{path}, line {line}, column unit: empty serial")
-        if serial not in out:
-            if serials is not None:
-                raise InputError(
-                    f"{path}, line {line}, column unit: {serial!r} is not in {measured_name}"
-                )
-            out[serial] = np.full((n_positions, 3), np.nan)
-        pos = _number(path, line, "position", row["position"])
-        if not pos.is_integer() or not 1 <= pos <= n_positions:
-            raise InputError(
-                f"{path}, line {line}, column position: {row['position']!r}; "
-                f"allowed 1 to {n_positions} (the scheme's positions)"
-            )
-        p = int(pos) - 1
-        if not np.isnan(out[serial][p]).all():
-            raise InputError(
-                f"{path}, line {line}, column position: position {p + 1} of {serial!r} is repeated"
-            )
-        out[serial][p] = [_number(path, line, c, row[c]) for c in ("out_x", "out_y", "out_z")]
-    for serial, arr in out.items():
-        gaps = [str(k + 1) for k in range(n_positions) if np.isnan(arr[k]).any()]
-        if gaps:
-            raise InputError(
-                f"{path}: unit {serial!r} has no outputs for position(s) {', '.join(gaps)}"
-            )
-    return out

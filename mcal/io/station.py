@@ -1,0 +1,290 @@
+"""Reading the test station's raw outputs (``mcal calibrate``, ``mcal infer --raw``).
+
+Two layouts of one CSV file (or a DataFrame given to the API), told apart by their columns:
+
+**Per position** — one row per unit and position::
+
+    unit, position, out_x, out_y, out_z [, n, std_x, std_y, std_z] [, time]
+
+``position`` is the position's number in the scheme (1 … P) or its code (``UNW``); a code the
+scheme holds twice (``xu2019`` repeats each orientation) names its occurrences in file order.
+``out_*`` are the position's averaged outputs [output units]; optionally ``n`` samples were
+averaged with standard deviations ``std_*`` (all three, with ``n`` ≥ 2), and ``time`` is
+free text (an ISO time stamp) carried to the report.
+
+**Time series** — the samples themselves::
+
+    unit, position, t, out_x, out_y, out_z
+
+``t`` in seconds; mcal averages each position (mean, standard deviation, n) and takes the
+standard error of the mean from the Allan deviation (allantools' overlapping ADEV) at the
+largest octave averaging time τ ≤ T/8 of the position's duration T, scaled to T as white noise
+(√(τ/T)): it equals std/√n for white noise and is larger when the noise is correlated.
+
+Every problem is one :class:`~mcal.errors.InputError` line naming the file, the line and the
+column; nothing is returned half-read.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..physics.positions import all_right_handed
+from .measured import Source, _number, _rows
+
+OUT = ("out_x", "out_y", "out_z")
+STD = ("std_x", "std_y", "std_z")
+PER_POSITION = ("unit", "position", *OUT)
+OPTIONAL = ("n", *STD, "time")
+SERIES = ("unit", "position", "t", *OUT)
+
+
+@dataclass(frozen=True)
+class StationData:
+    """One unit's station outputs, positions in the scheme's order.
+
+    Attributes
+    ----------
+    outputs : ndarray[P, 3]
+        Averaged output of each accelerometer in each position [output units].
+    n : ndarray[P] or None
+        Samples averaged per position.
+    std : ndarray[P, 3] or None
+        Standard deviation of the samples of each position.
+    se : ndarray[P, 3] or None
+        Standard error of each position's mean (std/√n, or from the Allan deviation).
+    time : tuple of P (str or None)
+    lines : tuple of str
+        The unit's rows as they were read (with the header first), for the certificate.
+    layout : {'per-position', 'time-series'}
+    """
+
+    outputs: np.ndarray
+    n: np.ndarray | None = None
+    std: np.ndarray | None = None
+    se: np.ndarray | None = None
+    time: tuple = ()
+    lines: tuple = field(default=(), repr=False)
+    layout: str = "per-position"
+
+
+def _position_index(path, line, text: str, codes: tuple[str, ...], used: dict) -> int:
+    """The scheme index (0-based) a row's ``position`` names: a number 1 … P or a code."""
+    P = len(codes)
+    t = text.strip()
+    if t and (t[0].isdigit() or t[0] in "+-."):
+        pos = _number(path, line, "position", t)
+        if not pos.is_integer() or not 1 <= pos <= P:
+            raise InputError(
+                f"{path}, line {line}, column position: {text!r}; allowed 1 to {P} (the "
+                "scheme's positions) or a position code"
+            )
+        return int(pos) - 1
+    code = t.upper()
+    if code not in all_right_handed():
+        raise InputError(
+            f"{path}, line {line}, column position: {text!r} is not a position code; a code is "
+            "three letters of U D N S E W naming where body x, y, z point (right-handed, e.g. "
+            "UNW), or give the position's number 1 to " + str(P)
+        )
+    where = [k for k, c in enumerate(codes) if c == code]
+    if not where:
+        raise InputError(
+            f"{path}, line {line}, column position: {code} is not a position of the scheme "
+            f"({', '.join(codes)})"
+        )
+    k = used.get(code, 0)
+    if k >= len(where):
+        raise InputError(
+            f"{path}, line {line}, column position: {code} is listed more often than the scheme "
+            f"holds it ({len(where)}×)"
+        )
+    used[code] = k + 1
+    return where[k]
+
+
+def read_station(
+    path, codes: tuple[str, ...], serials: list[str] | None = None, other_name: str = ""
+) -> dict[str, StationData]:
+    """Every unit's station outputs, in the order the units first appear.
+
+    Parameters
+    ----------
+    path : path or :class:`~mcal.io.measured.Source`
+    codes : tuple of P str
+        The scheme's position codes, in order.
+    serials : list of str, optional
+        Allowed serials (those of a measured file, named ``other_name`` in messages).
+    """
+    header, rows = _rows(path, "raw outputs")
+    cols = set(header)
+    if "t" in cols:
+        layout, required, allowed = "time-series", SERIES, SERIES
+    else:
+        layout, required, allowed = "per-position", PER_POSITION, PER_POSITION + OPTIONAL
+    missing = [c for c in required if c not in cols]
+    extra = [c for c in header if c not in allowed]
+    if missing or extra:
+        raise InputError(
+            f"{path}, line 1: columns must be {', '.join(PER_POSITION)} (optionally "
+            f"{', '.join(OPTIONAL)}) or, for a time series, {', '.join(SERIES)}"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; unknown {', '.join(extra)}" if extra else "")
+        )
+    if layout == "per-position":
+        have_std = [c for c in STD if c in cols]
+        if have_std and len(have_std) != 3:
+            raise InputError(
+                f"{path}, line 1: std columns must be all of std_x, std_y, std_z or none (found "
+                f"{', '.join(have_std)})"
+            )
+        if have_std and "n" not in cols:
+            raise InputError(
+                f"{path}, line 1: std_x, std_y, std_z need the column n (samples averaged per "
+                "position) for the standard error of each position's mean"
+            )
+    header_line = ",".join(header)
+    units: dict[str, dict] = {}
+    for line, row in rows:
+        serial = row["unit"]
+        if not serial:
+            raise InputError(f"{path}, line {line}, column unit: empty serial")
+        if serials is not None and serial not in serials:
+            raise InputError(f"{path}, line {line}, column unit: {serial!r} is not in {other_name}")
+        u = units.setdefault(serial, {"rows": {}, "used": {}, "lines": [header_line]})
+        u["lines"].append(",".join(row[h] for h in header))
+        if layout == "time-series":
+            p = _position_index(path, line, row["position"], codes, {})
+            if (
+                row["position"].strip().upper() in codes
+                and codes.count(row["position"].strip().upper()) > 1
+            ):
+                raise InputError(
+                    f"{path}, line {line}, column position: {row['position']} occurs "
+                    f"{codes.count(row['position'].strip().upper())}× in the scheme; a time "
+                    "series names its positions by number"
+                )
+            t = _number(path, line, "t", row["t"])
+            vals = [_number(path, line, c, row[c]) for c in OUT]
+            u["rows"].setdefault(p, []).append((t, vals, line))
+            continue
+        p = _position_index(path, line, row["position"], codes, u["used"])
+        if p in u["rows"]:
+            raise InputError(
+                f"{path}, line {line}, column position: position {p + 1} ({codes[p]}) of "
+                f"{serial!r} is listed twice (first on line {u['rows'][p]['line']})"
+            )
+        entry = {"line": line, "out": [_number(path, line, c, row[c]) for c in OUT]}
+        if "n" in cols:
+            n = _number(path, line, "n", row["n"])
+            if not n.is_integer() or n < 1:
+                raise InputError(
+                    f"{path}, line {line}, column n: {row['n']!r}; allowed a whole number >= 1"
+                )
+            entry["n"] = int(n)
+            if "std_x" in cols:
+                std = [_number(path, line, c, row[c]) for c in STD]
+                bad = next((c for c, s in zip(STD, std, strict=True) if s < 0), None)
+                if bad:
+                    raise InputError(f"{path}, line {line}, column {bad}: a standard deviation < 0")
+                if int(n) < 2:
+                    raise InputError(
+                        f"{path}, line {line}, column n: n = 1 with std columns; a standard "
+                        "deviation needs n >= 2 samples"
+                    )
+                entry["std"] = std
+        entry["time"] = row.get("time") or None
+        u["rows"][p] = entry
+    out: dict[str, StationData] = {}
+    P = len(codes)
+    for serial, u in units.items():
+        gaps = [f"{k + 1} ({codes[k]})" for k in range(P) if k not in u["rows"]]
+        if gaps:
+            raise InputError(
+                f"{path}: unit {serial!r} has no outputs for position(s) {', '.join(gaps)}; the "
+                f"scheme has {P} positions"
+            )
+        if layout == "time-series":
+            out[serial] = _averaged(path, serial, u["rows"], P, tuple(u["lines"]))
+            continue
+        rs = [u["rows"][k] for k in range(P)]
+        n = np.array([r["n"] for r in rs], dtype=float) if "n" in cols else None
+        std = np.array([r["std"] for r in rs]) if "std_x" in cols else None
+        se = std / np.sqrt(n)[:, None] if std is not None and n is not None else None
+        out[serial] = StationData(
+            outputs=np.array([r["out"] for r in rs]),
+            n=n,
+            std=std,
+            se=se,
+            time=tuple(r["time"] for r in rs),
+            lines=tuple(u["lines"]),
+        )
+    return out
+
+
+def allan_standard_error(x: np.ndarray, rate: float) -> float:
+    """Standard error of the mean of samples ``x`` (one accelerometer, one position) from
+    the overlapping Allan deviation at the largest octave τ ≤ T/8, scaled to the duration T as
+    white noise: ADEV(τ)·√(τ/T). For white noise this is std/√n.
+    """
+    import allantools
+
+    n = len(x)
+    T = n / rate
+    m = 1
+    while 2 * m <= n // 8:
+        m *= 2
+    taus, adev, _, _ = allantools.oadev(x, rate=rate, data_type="freq", taus=np.array([m / rate]))
+    if len(adev) == 0 or not np.isfinite(adev[0]):
+        return float(np.std(x, ddof=1) / math.sqrt(n))
+    return float(adev[0] * math.sqrt(taus[0] / T))
+
+
+def _averaged(path, serial: str, rows: dict, P: int, lines: tuple) -> StationData:
+    outputs = np.empty((P, 3))
+    std = np.empty((P, 3))
+    se = np.empty((P, 3))
+    n = np.empty(P)
+    time = []
+    for p in range(P):
+        samples = sorted(rows[p], key=lambda r: r[0])
+        if len(samples) < 2:
+            raise InputError(
+                f"{path}, line {samples[0][2]}: unit {serial!r}, position {p + 1} has one "
+                "sample; a time series needs at least 2 per position (8 or more for the Allan "
+                "deviation)"
+            )
+        t = np.array([s[0] for s in samples])
+        x = np.array([s[1] for s in samples])
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            k = int(np.flatnonzero(dt <= 0)[0]) + 1
+            raise InputError(
+                f"{path}, line {samples[k][2]}, column t: time {t[k]:g} of unit {serial!r}, "
+                f"position {p + 1} repeats an earlier sample's time"
+            )
+        rate = 1.0 / float(np.median(dt))
+        outputs[p] = x.mean(axis=0)
+        std[p] = x.std(axis=0, ddof=1)
+        n[p] = len(x)
+        for a in range(3):
+            if len(x) >= 16:
+                se[p, a] = allan_standard_error(x[:, a], rate)
+            else:
+                se[p, a] = std[p, a] / math.sqrt(len(x))
+        time.append(f"t = {t[0]:g} … {t[-1]:g} s")
+    return StationData(outputs, n, std, se, tuple(time), lines, "time-series")
+
+
+def raw_outputs(
+    path, codes: tuple[str, ...], serials: list[str] | None = None, other_name: str = ""
+) -> dict[str, np.ndarray]:
+    """Only the averaged outputs [P, 3] per serial (what attribution uses)."""
+    return {s: d.outputs for s, d in read_station(path, codes, serials, other_name).items()}
+
+
+__all__ = ["StationData", "allan_standard_error", "raw_outputs", "read_station", "Source"]
