@@ -194,6 +194,63 @@ def _cmd_infer(args) -> int:
     return 0
 
 
+def _lab_options(items: list[str] | None) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise McalError(f"--lab {item!r}: expected key=value (e.g. --lab customer='ACME')")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _cmd_calibrate(args) -> int:
+    from .config import load_config
+    from .io.calibration import write_calibration
+    from .workflow import calibrate
+
+    campaign = load_config(args.config).with_overrides(output_dir=args.output)
+    lab = _lab_options(args.lab)
+    check_writable(campaign.output_dir)
+    result = calibrate(
+        campaign,
+        args.raw,
+        lab=lab,
+        attribution=False if args.no_attribution else None,
+        progress=Progress(f"mcal calibrate {campaign.name} (attribution)"),
+    )
+    certificates = summary = None
+    if not args.no_report:
+        from .analysis.parallel import pmap, resolve_workers
+        from .report.certificate import certificate_pdf_task, summary_pdf
+
+        config_yaml = campaign.resolved_yaml()
+        tasks = [
+            (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
+        ]
+        data = pmap(certificate_pdf_task, tasks, resolve_workers("auto"))
+        certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
+        summary = summary_pdf(result)
+    outputs = write_calibration(result, campaign.output_dir, certificates, summary)
+    units = result.units
+    ok = sum(u.decision.conforms for u in units)
+    print(
+        f"{campaign.name}: {len(units)} unit(s) from {args.raw}: {ok} meet the specification, "
+        f"{len(units) - ok} do not or are conditional; {result.file.run_info['elapsed_s']:.1f} s"
+    )
+    for u in units:
+        if u.decision.conforms and not any(c.severity == "warning" for c in u.checks):
+            continue
+        verdict = f"; attribution: {u.verdict.verdict}" if u.verdict else ""
+        failed = f" ({', '.join(u.decision.failed)})" if u.decision.failed else ""
+        print(f"  {u.serial}: {u.decision.statement}{failed}{verdict}")
+        for c in u.checks:
+            if c.severity == "warning":
+                print(f"    warning: {c.message}")
+    _print_outputs(outputs)
+    return 0
+
+
 def _cmd_design(args) -> int:
     import json
 
@@ -341,6 +398,34 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
     inf.add_argument("--no-report", action="store_true", help="do not build acceptance PDFs")
     inf.set_defaults(func=_cmd_infer)
+
+    cal = sub.add_parser(
+        "calibrate",
+        help="calibrate units from the station's raw outputs: coefficients with uncertainty, "
+        "checks, decision, certificates",
+    )
+    cal.add_argument("config", help="campaign YAML file (scheme, noise, tolerances, decision, lab)")
+    cal.add_argument(
+        "--raw",
+        metavar="FILE",
+        required=True,
+        help="CSV: unit, position, out_x, out_y, out_z [, n, std_x, std_y, std_z][, time], or a "
+        "time series unit, position, t, out_x, out_y, out_z",
+    )
+    cal.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    cal.add_argument(
+        "--lab",
+        metavar="KEY=VALUE",
+        action="append",
+        help="a certificate item of the lab section (repeatable), e.g. --lab customer='ACME'",
+    )
+    cal.add_argument(
+        "--no-attribution", action="store_true", help="do not attribute the failing units"
+    )
+    cal.add_argument(
+        "--no-report", action="store_true", help="do not build the certificates and summary.pdf"
+    )
+    cal.set_defaults(func=_cmd_calibrate)
 
     dz = sub.add_parser(
         "design", help="how level must the table be, and which scheme, for target risks"

@@ -19,6 +19,7 @@ import numpy as np
 ATTRIBUTION = 0x61747472  # 'attr': (ATTRIBUTION, unit index) or (ATTRIBUTION, SHARED, group)
 VALIDATION = 0x76616C69  # 'vali': (VALIDATION, study, family, unit index)
 SHARED = 0x73686172  # 'shar'
+CALIBRATION = 0x63616C69  # 'cali': (CALIBRATION, 0) the levelling term's tilt draws
 #: Engine stream of the pilot runs that measure u for the decision rule (+ sweep index).
 UNCERTAINTY_STREAM = 1 << 24
 #: Engine streams of the design study (+ scheme index; the same for every spec value).
@@ -44,6 +45,7 @@ def generator(ss: np.random.SeedSequence) -> np.random.Generator:
 
 __all__ = [
     "ATTRIBUTION",
+    "CALIBRATION",
     "DESIGN_STREAM",
     "SHARED",
     "UNCERTAINTY_STREAM",

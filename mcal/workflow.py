@@ -22,6 +22,7 @@ from .config.campaign import Campaign
 from .engine.simulate import SimulationResult, simulate
 
 if TYPE_CHECKING:
+    from .analysis.calibration_results import CalibrationFile
     from .analysis.campaign_results import CampaignSummary
     from .analysis.problem import InferenceProblem
     from .analysis.results import VerdictFile
@@ -421,3 +422,226 @@ def infer(config, measured=None, raw=None, progress=None) -> InferenceResult:
         },
     )
     return InferenceResult(problem=problem, units=results, file=file)
+
+
+# --- calibration from the station's outputs ------------------------------------------------------
+
+#: The certificate items of ISO/IEC 17025:2017 §7.8.2.1 taken from the lab section, in the
+#: order printed; each missing one is printed as "not stated".
+LAB_ITEMS = (
+    ("name", "Laboratory"),
+    ("address", "Address"),
+    ("location", "Location of the calibration"),
+    ("customer", "Customer"),
+    ("item", "Item calibrated"),
+    ("condition", "Condition on receipt"),
+    ("received", "Date of receipt"),
+    ("measured", "Date(s) of calibration"),
+    ("method", "Method"),
+    ("deviations", "Deviations from the method"),
+    ("environment", "Environmental conditions"),
+    ("turntable", "Turntable"),
+    ("station", "Test station"),
+    ("traceability", "Metrological traceability"),
+    ("authorised_by", "Authorised by"),
+)
+NOT_STATED = "not stated"
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """The result of :func:`calibrate` (frozen).
+
+    Attributes
+    ----------
+    campaign : Campaign
+    file : CalibrationFile
+        The content of calibration.json (typed).
+    stations : dict[str, StationData]
+        The station outputs as read, per unit.
+    attributions : dict[str, UnitAttribution]
+        The attribution of each unit that failed its tolerances (when enabled).
+    raw_bytes : bytes
+        The raw input file, for the certificates' attachments.
+    """
+
+    campaign: Campaign
+    file: CalibrationFile = field(repr=False)
+    stations: dict = field(repr=False)
+    attributions: dict = field(repr=False)
+    raw_bytes: bytes = field(repr=False, default=b"")
+
+    @property
+    def units(self) -> list:
+        """The units' :class:`~mcal.analysis.calibration_results.UnitCalibration`, in order."""
+        return list(self.file.units.values())
+
+    @property
+    def summary(self) -> dict:
+        """calibration.json as a dict."""
+        return self.file.model_dump(mode="json")
+
+    def coefficients_frame(self) -> pd.DataFrame:
+        """coefficients.csv: one row per unit, ``unit`` and k0_x … E_zy in the config's form —
+        the plain least-squares (eq. 9) estimates, which is what ``mcal infer --measured``
+        models (the tilted table's coefficients), so the two commands chain.
+        """
+        from .physics.coefficients import COEFFICIENTS
+
+        rows = [
+            {"unit": u.serial, **{n: u.coefficients[n].least_squares for n in COEFFICIENTS}}
+            for u in self.units
+        ]
+        return pd.DataFrame(rows, columns=["unit", *COEFFICIENTS])
+
+    def summary_frame(self) -> pd.DataFrame:
+        """summary.csv: one row per unit — decision, verdict, tilt, checks, and each
+        coefficient with its expanded uncertainty.
+        """
+        from .physics.coefficients import COEFFICIENTS
+
+        rows = []
+        for u in self.units:
+            row = {
+                "unit": u.serial,
+                "certificate": u.certificate_id,
+                "conforms": u.decision.conforms,
+                "statement": u.decision.statement,
+                "failed": " ".join(u.decision.failed),
+                "verdict": u.verdict.verdict if u.verdict else "",
+                "tilt_alpha_arcsec": u.tilt.alpha,
+                "tilt_beta_arcsec": u.tilt.beta,
+                "warnings": sum(c.severity == "warning" for c in u.checks),
+            }
+            for n in COEFFICIENTS:
+                row[n] = u.coefficients[n].value
+                row[f"U_{n}"] = u.coefficients[n].U
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+
+def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
+    """The lab section with ``--lab key=value`` overrides; unknown keys are an error."""
+    from .config.schema import LabSpec
+    from .errors import InputError
+
+    data = campaign.spec.lab.model_dump()
+    for key, value in (overrides or {}).items():
+        if key not in LabSpec.model_fields:
+            raise InputError(
+                f"--lab {key}={value}: unknown item {key!r}; allowed "
+                + ", ".join(LabSpec.model_fields)
+            )
+        if key == "levelling_spec":
+            try:
+                value = float(value)
+            except ValueError:
+                raise InputError(f"--lab levelling_spec={value}: not a number (arcsec)") from None
+        data[key] = value
+    if data.get("levelling_spec") is None:
+        data["levelling_spec"] = float(
+            campaign.inference_problem(with_acceptance=False).spec_arcsec
+        )
+    return data
+
+
+def calibrate(
+    config,
+    raw,
+    lab: dict | None = None,
+    attribution: bool | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> CalibrationResult:
+    """Calibrate every unit of a raw-outputs file (``mcal calibrate`` without the files).
+
+    Parameters
+    ----------
+    config : Campaign, dict or path
+    raw : path or pandas.DataFrame
+        The station's outputs (:mod:`mcal.io.station` layouts).
+    lab : dict, optional
+        Overrides of the config's lab section (``--lab key=value``).
+    attribution : bool, optional
+        Attribute the failing units (default ``calibration.attribution``).
+    progress : callable(done, total), optional
+        Called as the failing units' attributions finish.
+    """
+    import hashlib
+
+    from .analysis.calibration import calibrate_batch
+    from .analysis.calibration_results import CalibrationFile
+    from .analysis.certify import unit_records
+    from .io.measured import as_source
+    from .io.station import read_station
+
+    campaign = config if isinstance(config, Campaign) else _load(config)
+    t0 = time.perf_counter()
+    details = lab_details(campaign, lab)
+    src = as_source(raw, "<raw DataFrame>")
+    raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
+    stations = read_station(src, campaign.scheme.codes)
+    setup = campaign.calibration_setup()
+    serials = list(stations)
+    fit = calibrate_batch(setup, serials, [stations[s] for s in serials])
+    date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d")
+    records = unit_records(
+        fit,
+        [stations[s] for s in serials],
+        campaign,
+        date,
+        campaign.spec.lab.certificate_prefix,
+        float(details["levelling_spec"]),
+    )
+    attributions: dict = {}
+    do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
+    failing = [r for r in records if not r.decision.conforms and r.decision.failed]
+    if do_attr and failing:
+        from .analysis.attribution import UnitData
+        from .analysis.attribution import attribute as attribute_units
+        from .report.wording import with_words
+
+        problem = campaign.inference_problem()
+        index = {s: k for k, s in enumerate(serials)}
+        units = [
+            UnitData(r.serial, fit.eq9[index[r.serial]], stations[r.serial].outputs)
+            for r in failing
+        ]
+        for res in attribute_units(problem, units, progress):
+            res = replace(res, verdict=with_words(res.verdict))
+            attributions[res.verdict.serial] = res
+        records = [
+            r.model_copy(update={"verdict": attributions[r.serial].verdict})
+            if r.serial in attributions
+            else r
+            for r in records
+        ]
+    source_name = str(raw) if isinstance(raw, str | Path) else "<raw DataFrame>"
+    file = CalibrationFile(
+        mcal_version=__version__,
+        name=campaign.name,
+        description=campaign.spec.description,
+        config_sha256=campaign.sha256,
+        raw=source_name,
+        raw_sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        form=campaign.form,
+        scheme={"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        convention=campaign.spec.tilt.convention,
+        noise=campaign.spec.calibration.noise,
+        coverage_probability=setup.coverage,
+        coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
+        decision_rule=campaign.decision_rule.describe(),
+        lab=details,
+        units={r.serial: r for r in records},
+        run_info={
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "date": date,
+            "elapsed_s": round(time.perf_counter() - t0, 3),
+        },
+    )
+    return CalibrationResult(campaign, file, stations, attributions, raw_bytes)
+
+
+def _load(config) -> Campaign:
+    from .config import load_config
+
+    return load_config(config)

@@ -354,7 +354,7 @@ def summarise(
         prior_sensitivity=sensitivity,
         verdict_robust=not any(s.verdict_changed for s in sensitivity),
         log_bayes_factor_beyond_within=main.log_z_beyond - main.log_z_within,
-        log_bayes_factor_se=main.log_bf_se,
+        log_bayes_factor_se=main.log_bf_se if np.isfinite(main.log_bf_se) else None,
         log_likelihood_ratio_beyond_within=main.log_lr_beyond,
         diagnostics=diagnostics,
         prior_beyond_spec=tilt.prior_beyond_spec,

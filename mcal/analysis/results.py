@@ -146,7 +146,7 @@ class UnitVerdict(_Frozen):
     prior_sensitivity: list[SensitivityCase]
     verdict_robust: bool  # the verdict is the same under every prior variant
     log_bayes_factor_beyond_within: float  # log Z(beyond spec) − log Z(within spec)
-    log_bayes_factor_se: float
+    log_bayes_factor_se: float | None  # None when not estimable (no draw on one side)
     log_likelihood_ratio_beyond_within: float  # best beyond − best within, no tilt prior
     diagnostics: Diagnostics
     prior_beyond_spec: float

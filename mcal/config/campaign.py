@@ -476,6 +476,49 @@ class Campaign:
             acceptance=self.acceptance() if with_acceptance else None,
         )
 
+    # --- calibration from raw outputs -----------------------------------------------------
+
+    def calibration_setup(self):
+        """What ``mcal calibrate`` needs from this campaign
+        (:class:`~mcal.analysis.calibration.CalibrationSetup`): the noise model, the tilt
+        section's moments for the levelling term (own random stream), the coverage probability
+        of the configured k.
+        """
+        from ..analysis.calibration import (
+            CalibrationSetup,
+            coverage_probability,
+            levelling_moments,
+        )
+        from ..physics.coefficients import convert
+        from ..seeds import CALIBRATION, generator, stream
+
+        cal = self.spec.calibration
+        tilt = self.tilt(None)
+        rng = generator(stream(self.spec.seed, CALIBRATION, 0))
+        n = cal.levelling_samples
+        a = tilt.alpha.sample(rng, n)
+        if tilt.equal:
+            angles = np.stack([a, a, a])
+        else:
+            angles = np.stack([a, tilt.beta.sample(rng, n), tilt.gamma.sample(rng, n)])
+        mean, second = levelling_moments(self.scheme, tilt.convention, angles)
+        noise = self.spec.noise
+        return CalibrationSetup(
+            scheme=self.scheme,
+            convention=tilt.convention,
+            form=self.form,
+            noise_white=float(np.hypot(noise.white, noise.quantization / np.sqrt(12.0))),
+            bias_drift=float(noise.bias_drift),
+            noise_choice=cal.noise,
+            tilt_choice=cal.tilt,
+            tilt_mean=mean,
+            tilt_second=second,
+            tilt_draws=n,
+            nominal_out=convert(self.nominal, self.form, "output"),
+            coverage=coverage_probability(float(self.spec.decision.coverage_factor)),
+            outlier_limit=float(cal.outlier_limit),
+        )
+
     # --- meaning checks ------------------------------------------------------------------
 
     def check(self, available: int | None = None) -> None:

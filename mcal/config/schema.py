@@ -445,6 +445,72 @@ class DecisionSpec(_Model):
         return self
 
 
+class CalibrationSpec(_Model):
+    """How ``mcal calibrate`` fits the station's outputs and budgets their uncertainty."""
+
+    noise: Literal["residuals", "per-position", "model"] = "residuals"
+    """The output-noise term of the budget: 'residuals' (Type A, the least-squares residual
+    standard deviation of each accelerometer, P − 4 degrees of freedom), 'per-position' (Type
+    A, the standard error of each position's mean from the n/std columns or the time series)
+    or 'model' (Type B, the noise section). One of them is combined; the others are listed
+    beside it, as they estimate the same effect.
+    """
+    tilt: Literal["auto", "joint", "budget"] = "auto"
+    """The turntable tilt: 'joint' estimates the base tilt with the coefficients from the raw
+    outputs (level convention, a scheme that identifies it), 'budget' counts it as a Type B
+    term from the tilt section's distributions, 'auto' is joint where the scheme identifies
+    the tilt and budget elsewhere.
+    """
+    levelling_samples: Annotated[int, BeforeValidator(_integral), Field(ge=1000)] = 20000
+    """Tilt draws for the levelling Type B term (its Monte Carlo standard error is stated)."""
+    outlier_limit: Positive = 4.0
+    """A position whose externally studentised residual exceeds this is named."""
+    attribution: bool = True
+    """Attribute every unit that fails its tolerances (turntable or unit) in the same run."""
+
+
+class LabSpec(_Model):
+    """The laboratory and the job, for the calibration certificate (ISO/IEC 17025:2017
+    §7.8.2.1). Anything not given is printed as "not stated". Also settable with
+    ``mcal calibrate --lab key=value``.
+    """
+
+    name: str | None = None
+    """The laboratory's name."""
+    address: str | None = None
+    """The laboratory's address."""
+    location: str | None = None
+    """Where the calibration was performed, if not at the laboratory's address."""
+    customer: str | None = None
+    """The customer's name and contact."""
+    item: str | None = None
+    """Description of the item calibrated (type, manufacturer)."""
+    condition: str | None = None
+    """The item's condition on receipt."""
+    received: str | None = None
+    """Date of receipt of the item."""
+    measured: str | None = None
+    """Date(s) of the calibration."""
+    method: str | None = None
+    """The method's reference (the laboratory's procedure); the scheme and model are added."""
+    deviations: str | None = None
+    """Deviations from, additions to or exclusions from the method."""
+    environment: str | None = None
+    """Environmental conditions during the calibration (temperature, humidity)."""
+    turntable: str | None = None
+    """Identification of the turntable."""
+    levelling_spec: Positive | None = None
+    """The turntable's levelling spec [arcsec]; default inference.turntable_spec."""
+    station: str | None = None
+    """Identification of the test station (data acquisition)."""
+    traceability: str | None = None
+    """Metrological traceability of the results (local gravity, angle standards)."""
+    authorised_by: str | None = None
+    """Name and function of the person authorising the certificate."""
+    certificate_prefix: str = "CAL"
+    """Prefix of the unique certificate id (prefix-date-serial)."""
+
+
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
@@ -481,6 +547,10 @@ class CampaignSpec(_Model):
     """The decision rule and the measurement uncertainty it uses."""
     inference: InferenceSpec = InferenceSpec()
     """Bayesian attribution settings (mcal infer)."""
+    calibration: CalibrationSpec = CalibrationSpec()
+    """Calibration from the station's raw outputs (mcal calibrate)."""
+    lab: LabSpec = LabSpec()
+    """The laboratory and the job, for the calibration certificate."""
 
     @field_validator("name")
     @classmethod

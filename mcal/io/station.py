@@ -57,6 +57,9 @@ class StationData:
         Standard deviation of the samples of each position.
     se : ndarray[P, 3] or None
         Standard error of each position's mean (std/√n, or from the Allan deviation).
+    se_dof : ndarray[P] or None
+        Degrees of freedom of ``se``: n − 1, or for the Allan deviation at τ the number of
+        whole τ intervals in the position less one.
     time : tuple of P (str or None)
     lines : tuple of str
         The unit's rows as they were read (with the header first), for the certificate.
@@ -70,6 +73,7 @@ class StationData:
     time: tuple = ()
     lines: tuple = field(default=(), repr=False)
     layout: str = "per-position"
+    se_dof: np.ndarray | None = None
 
 
 def _position_index(path, line, text: str, codes: tuple[str, ...], used: dict) -> int:
@@ -122,6 +126,8 @@ def read_station(
     """
     header, rows = _rows(path, "raw outputs")
     cols = set(header)
+    required: tuple[str, ...]
+    allowed: tuple[str, ...]
     if "t" in cols:
         layout, required, allowed = "time-series", SERIES, SERIES
     else:
@@ -212,18 +218,29 @@ def read_station(
             out[serial] = _averaged(path, serial, u["rows"], P, tuple(u["lines"]))
             continue
         rs = [u["rows"][k] for k in range(P)]
-        n = np.array([r["n"] for r in rs], dtype=float) if "n" in cols else None
-        std = np.array([r["std"] for r in rs]) if "std_x" in cols else None
-        se = std / np.sqrt(n)[:, None] if std is not None and n is not None else None
+        n_arr = np.array([r["n"] for r in rs], dtype=float) if "n" in cols else None
+        std_arr = np.array([r["std"] for r in rs]) if "std_x" in cols else None
+        se = None
+        if std_arr is not None and n_arr is not None:
+            se = std_arr / np.sqrt(n_arr)[:, None]
         out[serial] = StationData(
             outputs=np.array([r["out"] for r in rs]),
-            n=n,
-            std=std,
+            n=n_arr,
+            std=std_arr,
             se=se,
             time=tuple(r["time"] for r in rs),
             lines=tuple(u["lines"]),
+            se_dof=n_arr - 1.0 if se is not None and n_arr is not None else None,
         )
     return out
+
+
+def _octave(n: int) -> int:
+    """The largest power of two m with m ≤ n/8 (the averaging time τ = m samples)."""
+    m = 1
+    while 2 * m <= n // 8:
+        m *= 2
+    return m
 
 
 def allan_standard_error(x: np.ndarray, rate: float) -> float:
@@ -235,9 +252,7 @@ def allan_standard_error(x: np.ndarray, rate: float) -> float:
 
     n = len(x)
     T = n / rate
-    m = 1
-    while 2 * m <= n // 8:
-        m *= 2
+    m = _octave(n)
     taus, adev, _, _ = allantools.oadev(x, rate=rate, data_type="freq", taus=np.array([m / rate]))
     if len(adev) == 0 or not np.isfinite(adev[0]):
         return float(np.std(x, ddof=1) / math.sqrt(n))
@@ -249,6 +264,7 @@ def _averaged(path, serial: str, rows: dict, P: int, lines: tuple) -> StationDat
     std = np.empty((P, 3))
     se = np.empty((P, 3))
     n = np.empty(P)
+    se_dof = np.empty(P)
     time = []
     for p in range(P):
         samples = sorted(rows[p], key=lambda r: r[0])
@@ -276,8 +292,9 @@ def _averaged(path, serial: str, rows: dict, P: int, lines: tuple) -> StationDat
                 se[p, a] = allan_standard_error(x[:, a], rate)
             else:
                 se[p, a] = std[p, a] / math.sqrt(len(x))
+        se_dof[p] = max(len(x) // _octave(len(x)) - 1, 1) if len(x) >= 16 else len(x) - 1
         time.append(f"t = {t[0]:g} … {t[-1]:g} s")
-    return StationData(outputs, n, std, se, tuple(time), lines, "time-series")
+    return StationData(outputs, n, std, se, tuple(time), lines, "time-series", se_dof)
 
 
 def raw_outputs(

@@ -10,6 +10,7 @@ WeasyPrint subsets it in under a second where Noto's 16 MB CFF font takes 3-5 s 
 from __future__ import annotations
 
 import functools
+import io
 import shutil
 import subprocess
 import warnings
@@ -31,8 +32,17 @@ def cjk_font_available() -> bool:
     return bool(out.stdout.strip())
 
 
-def pdf_bytes(html: str) -> bytes:
-    """Render an HTML string (from :mod:`.render`) to PDF bytes."""
+def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
+    """Render an HTML string (from :mod:`.render`) to PDF bytes.
+
+    Parameters
+    ----------
+    variant : str, optional
+        WeasyPrint's ``pdf_variant`` (``'pdf/a-3b'`` for the archival certificates).
+    attachments : list of (name, bytes, description, relationship), optional
+        Embedded files; in PDF/A-3 they are associated files with that AFRelationship
+        (``Source``, ``Data``, ``Supplement``…).
+    """
     from weasyprint import HTML
     from weasyprint.urls import URLFetcher
 
@@ -43,7 +53,35 @@ def pdf_bytes(html: str) -> bytes:
             stacklevel=2,
         )
     fetcher = URLFetcher(allowed_protocols={"data"}, fail_on_errors=True)
-    return HTML(string=html, url_fetcher=fetcher).write_pdf()
+    options: dict = {}
+    if variant is not None:
+        options["pdf_variant"] = variant
+    if attachments:
+        from weasyprint import Attachment
+
+        options["attachments"] = [
+            Attachment(
+                file_obj=io.BytesIO(data),
+                name=name,
+                description=description,
+                relationship=relationship,
+                url_fetcher=fetcher,
+            )
+            for name, data, description, relationship in attachments
+        ]
+        options["finisher"] = _unique_associated_files
+    return HTML(string=html, url_fetcher=fetcher).write_pdf(**options)
+
+
+def _unique_associated_files(document, pdf) -> None:
+    """WeasyPrint 70 lists each associated file twice in the catalog's /AF (once from the
+    embedded-files name tree, once from the file specifications); keep one of each.
+    """
+    af = pdf.catalog.get("AF")
+    if af:
+        unique = list(dict.fromkeys(af))
+        del af[:]
+        af.extend(unique)
 
 
 def write_pdf(html: str, path: str | Path, identity: dict | None = None) -> Path:

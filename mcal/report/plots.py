@@ -331,3 +331,31 @@ def risk_curves(curves: dict, targets: dict) -> str:
         axes[0].legend(loc="best", fontsize=6)
         fig.tight_layout()
         return to_svg(fig)
+
+
+def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
+    """Each coefficient of a group across a fleet, as (value − centre)/half-width of its
+    tolerance (±1 = the limits), one column per coefficient; error bars ±U. Coefficients
+    without a tolerance are drawn in their own units, centred on the fleet's median.
+    """
+    with matplotlib.rc_context(_STYLE):
+        fig, ax = _subplots(figsize=(6.6, 2.4))
+        scaled_any = False
+        for k, n in enumerate(names):
+            i = COEFFICIENTS.index(n)
+            v = np.array([u.coefficients[n].value for u in units])
+            U = np.array([u.coefficients[n].U for u in units])
+            if np.isfinite(lower[i]) and np.isfinite(upper[i]):
+                c, h = 0.5 * (upper[i] + lower[i]), 0.5 * (upper[i] - lower[i])
+                scaled_any = True
+            else:
+                c, h = float(np.median(v)), float(np.max(np.abs(v - np.median(v))) or 1.0)
+            x = k + np.linspace(-0.25, 0.25, len(v)) if len(v) > 1 else np.array([k])
+            ax.errorbar(x, (v - c) / h, yerr=U / h, fmt="o", ms=2.5, lw=0.6, color=BAR_COLOUR)
+        if scaled_any:
+            for y in (-1, 1):
+                ax.axhline(y, color=LIMIT_COLOUR, ls="--", lw=0.8)
+        ax.set_xticks(range(len(names)), list(names))
+        ax.set_ylabel("(value − centre) / half-tolerance")
+        ax.set_title(f"{group} across the fleet (bars ±U; dashed: tolerance limits)")
+        return to_svg(fig)

@@ -1,7 +1,9 @@
 """JSON Schemas of mcal's result files, generated from the typed models.
 
 ``summary.schema.json`` (:class:`mcal.analysis.campaign_results.CampaignSummary`) and
-``verdict.schema.json`` (:class:`mcal.analysis.results.VerdictFile`) ship with the package;
+``verdict.schema.json`` (:class:`mcal.analysis.results.VerdictFile`) and
+``calibration.schema.json`` (:class:`mcal.analysis.calibration_results.CalibrationFile`) ship
+with the package;
 ``python -m mcal.schemas`` regenerates them (a test checks that the shipped files equal the
 models' schemas, so they cannot drift).
 """
@@ -14,6 +16,7 @@ from importlib import resources
 FILES = {
     "summary.schema.json": ("mcal.analysis.campaign_results", "CampaignSummary"),
     "verdict.schema.json": ("mcal.analysis.results", "VerdictFile"),
+    "calibration.schema.json": ("mcal.analysis.calibration_results", "CalibrationFile"),
 }
 
 

@@ -1,0 +1,826 @@
+"""Calibration from the station's outputs: eq. 9 least squares with its uncertainty budget.
+
+For a batch of units (vectorised over units; DESIGN §2.1, paper eq. 8-9):
+
+- **Fit.** ``M = H Y`` per unit (H the scheme's least-squares estimator), residuals
+  ``e = Y − A M`` per position and accelerometer, residual standard deviation ``s_i`` with
+  ``P − 4`` degrees of freedom per accelerometer.
+- **Budget** (GUM §4-5, per coefficient, in the config's form). Output noise enters once, by
+  the ``calibration.noise`` choice — Type A from the residuals (``s_i²(AᵀA)⁻¹``, ν = P − 4),
+  Type A from each position's standard error (``H diag(se²) Hᵀ``, ν by Welch-Satterthwaite
+  from the positions' own degrees of freedom) or Type B from the noise model
+  (``Scheme.estimate_covariance``, ν = ∞); the others are listed beside it, not added, since
+  they estimate the same effect. The turntable tilt enters as a Type B term from the tilt
+  section's distributions — the second moment (mean included) of the noise-free tilt effect
+  ``ΔM = K (F(R) − F(I))``, from ``levelling_samples`` draws — or, where the tilt is
+  estimated jointly, as the Type A term its estimation adds. The normalised form is reached
+  by the first-order Jacobian of K0 = k0/k1, e = E/k1 (exact to the printed digits: the
+  relative uncertainties are ≤ 1e-4). Combined ``u_c``, effective degrees of freedom
+  (Welch-Satterthwaite, GUM G.4), coverage factor ``k = t_ν((1 + p)/2)`` for the coverage
+  probability p of the configured k on a normal distribution (EA-4/02 §5), U = k·u_c.
+- **Joint tilt** (level convention). First order: the tilt's effect on the outputs,
+  projected out of the span of the design matrix, is what the data can see; an angle whose
+  effect lies (almost) in that span changes the outputs exactly as a bias or misalignment
+  change would, and cannot be told from one. Where both free angles are identified the
+  coefficients and the tilt are fitted together (scipy ``least_squares`` over α, β with the
+  coefficients profiled), their covariance from the weighted Jacobian.
+- **Checks.** Externally studentised residuals (the residual against the fit without its
+  position); above ``outlier_limit`` the position is named, and the orientation whose
+  specific force explains its outputs (or a pair of exchanged positions) is searched. On a
+  level table only the up-pointing body axis changes the outputs: orientations with the same
+  up axis (DNE, DSW) give the same outputs and cannot be told apart, so the message names the
+  up axis and a code with it. The residual level is tested against the noise model (χ²) and
+  against the within-position scatter (F).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from ..physics.coefficients import AXES, COEFFICIENTS, E_POSITIONS, convert
+from ..physics.model import CONVENTIONS, M_ROW, coefficients_from_M, specific_forces
+from ..physics.positions import all_right_handed, specific_force
+from ..physics.rotations import rotation_soa
+from ..physics.schemes import Scheme
+
+ARCSEC = math.pi / 648000.0
+#: Accelerometer (0 x, 1 y, 2 z) and column q of M = [k0, f_x, f_y, f_z] of each coefficient.
+ACC = M_ROW % 3
+COLUMN = M_ROW // 3
+#: An angle is identified when at least this fraction of its first-order effect on the
+#: outputs lies outside the span of the design matrix (what the coefficients can absorb).
+IDENTIFIED_FRACTION = 0.05
+#: Bound of the jointly fitted tilt angles [arcsec].
+TILT_BOUND = 7200.0
+#: Residual-level checks flag p-values below this.
+CHECK_P = 1e-3
+_AXIS_WORDS = {(0, 1): "x up", (0, -1): "x down", (1, 1): "y up", (1, -1): "y down"}
+_AXIS_WORDS.update({(2, 1): "z up", (2, -1): "z down"})
+
+
+@dataclass(frozen=True)
+class Term:
+    """One line of the uncertainty budget, for every unit of a batch.
+
+    Attributes
+    ----------
+    source : str
+        What it is, in words.
+    kind : {'A', 'B'}
+        GUM evaluation type.
+    cov : ndarray[U, 12, 12]
+        Its covariance of the coefficients (config form).
+    dof : ndarray[U, 12]
+        Degrees of freedom per coefficient (inf for Type B from a model).
+    combined : bool
+        Whether it is added into u_c (False: shown for comparison).
+    note : str
+    mean : ndarray[U, 12] or None
+        Mean effect (for a Type B term from a distribution), included in its second moment.
+    """
+
+    source: str
+    kind: str
+    cov: np.ndarray = field(repr=False)
+    dof: np.ndarray = field(repr=False)
+    combined: bool
+    note: str = ""
+    mean: np.ndarray | None = field(default=None, repr=False)
+    short: str = ""
+
+    @property
+    def u(self) -> np.ndarray:
+        """Standard uncertainty per coefficient, ndarray[U, 12]."""
+        return np.sqrt(np.maximum(np.diagonal(self.cov, axis1=1, axis2=2), 0.0))
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Whether the scheme identifies each free tilt angle from the raw outputs (first order).
+
+    ``fraction[a]`` is the part of angle a's effect on the outputs outside the span of the
+    design matrix (1: all of it is seen in the residuals, 0: it is absorbed by the
+    coefficients); ``identified`` needs every free angle above :data:`IDENTIFIED_FRACTION`.
+    """
+
+    identified: bool
+    fraction: dict[str, float]
+    reason: str
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One check's finding for one unit."""
+
+    kind: str  # 'outlier', 'orientation', 'noise-level', 'between-within', 'info'
+    severity: str  # 'warning' or 'info'
+    message: str
+    position: int | None = None  # 1-based
+    axis: str | None = None
+
+
+@dataclass(frozen=True)
+class BatchFit:
+    """The calibration of a batch of U units (arrays over units first)."""
+
+    serials: list[str]
+    outputs: np.ndarray  # [U, P, 3]
+    eq9: np.ndarray  # [U, 12] plain least squares (eq. 9), config form
+    estimate: np.ndarray  # [U, 12] the reported estimate (tilt removed where joint), config form
+    residuals: np.ndarray  # [U, P, 3] of the reported fit
+    studentised: np.ndarray  # [U, P, 3] externally studentised (nan where undefined)
+    s: np.ndarray  # [U, 3]
+    dof: float  # of s per accelerometer
+    terms: list[Term]
+    cov: np.ndarray  # [U, 12, 12] combined
+    u: np.ndarray  # [U, 12]
+    nu_eff: np.ndarray  # [U, 12]
+    k: np.ndarray  # [U, 12]
+    U: np.ndarray  # [U, 12]
+    coverage: float
+    tilt: np.ndarray | None  # [U, 2] arcsec (alpha, beta) when estimated
+    tilt_cov: np.ndarray | None  # [U, 2, 2] arcsec²
+    identifiability: Identifiability
+    tilt_mode: str  # 'joint' or 'budget'
+    findings: list[list[Finding]]
+
+
+# --- forms and covariance blocks ------------------------------------------------------------
+
+
+def output_to_form_jacobian(c_out: np.ndarray, form: str) -> np.ndarray:
+    """∂(config-form coefficients)/∂(output-form coefficients), ndarray[U, 12, 12].
+
+    Normalised: K0_i = k0_i/k1_i, e_ij = E_ij/k1_i, k1 unchanged.
+    """
+    n = c_out.shape[0]
+    J = np.broadcast_to(np.eye(12), (n, 12, 12)).copy()
+    if form == "output":
+        return J
+    k1 = c_out[:, 3 + ACC]  # k1 of each coefficient's accelerometer [U, 12]
+    rows = np.array([j for j in range(12) if not 3 <= j < 6])
+    J[:, rows, rows] = 1.0 / k1[:, rows]
+    J[:, rows, 3 + ACC[rows]] = -c_out[:, rows] / k1[:, rows] ** 2
+    return J
+
+
+def blocks_to_cov(V: np.ndarray) -> np.ndarray:
+    """Per-accelerometer covariances of M's columns, V[U, 3, 4, 4] (accelerometers independent),
+    as the 12 × 12 covariance of the coefficients (output form), ndarray[U, 12, 12].
+    """
+    cov = V[:, ACC[:, None], COLUMN[:, None], COLUMN[None, :]]
+    return np.where(ACC[:, None] == ACC[None, :], cov, 0.0)
+
+
+def _to_form(cov_out: np.ndarray, J: np.ndarray) -> np.ndarray:
+    return J @ cov_out @ np.swapaxes(J, 1, 2)
+
+
+def _ws_dof(u2_parts: list[np.ndarray], dofs: list[np.ndarray]) -> np.ndarray:
+    """Welch-Satterthwaite ν from variance parts and their ν (inf allowed)."""
+    total = sum(u2_parts)
+    denom = sum(
+        np.where(np.isfinite(v), np.square(p) / np.where(np.isfinite(v), v, 1.0), 0.0)
+        for p, v in zip(u2_parts, dofs, strict=True)
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu = np.where(denom > 0, np.square(total) / denom, np.inf)
+    return nu
+
+
+def coverage_probability(k: float) -> float:
+    """The coverage probability of ±k on a normal distribution (k = 2: 95.45 %)."""
+    return float(2.0 * stats.norm.cdf(k) - 1.0)
+
+
+def coverage_factor(nu: np.ndarray, p: float) -> np.ndarray:
+    """k_p = t_ν((1 + p)/2), the normal quantile where ν is infinite (GUM G.3)."""
+    q = 0.5 * (1.0 + p)
+    nu = np.asarray(nu, dtype=float)
+    out = np.full(nu.shape, float(stats.norm.ppf(q)))
+    fin = np.isfinite(nu)
+    out[fin] = stats.t.ppf(q, np.maximum(nu[fin], 1.0))
+    return out
+
+
+# --- tilt ------------------------------------------------------------------------------------
+
+
+def levelling_moments(
+    scheme: Scheme, convention: str, angles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second moments of the tilt's image ``ΔF = F(R) − F(I)``, vec over (q, j).
+
+    Parameters
+    ----------
+    angles : ndarray[3, N]
+        Tilt draws α, β, γ [rad].
+
+    Returns
+    -------
+    mean : ndarray[12]
+    second : ndarray[12, 12]
+        E[ΔF ΔFᵀ] (mean included).
+    """
+    proj = CONVENTIONS[convention].projection
+    R = rotation_soa(angles[0], angles[1], angles[2])
+    dF = proj(scheme, R) - proj(scheme, np.eye(3)[:, :, None])  # [4, 3, N]
+    d = dF.reshape(12, -1)
+    return d.mean(axis=1), d @ d.T / d.shape[1]
+
+
+def _response(c_out: np.ndarray) -> np.ndarray:
+    """K[U, 3, 3] of output-form coefficients c_out[U, 12]."""
+    K = np.empty((c_out.shape[0], 3, 3))
+    for i in range(3):
+        K[:, i, i] = c_out[:, 3 + i]
+    for name, (i, j) in E_POSITIONS.items():
+        K[:, i, j] = c_out[:, COEFFICIENTS.index(name)]
+    return K
+
+
+def levelling_term(
+    c_out: np.ndarray, J: np.ndarray, mean_dF: np.ndarray, second_dF: np.ndarray, n: int
+) -> Term:
+    """The Type B term of an un-estimated tilt: ΔM[q, i] = Σ_j K_ij ΔF[q, j] per unit."""
+    K = _response(c_out)
+    B = np.zeros((c_out.shape[0], 12, 12))  # vec(ΔM) = B vec(ΔF), index q*3 + i / q*3 + j
+    for q in range(4):
+        B[:, 3 * q : 3 * q + 3, 3 * q : 3 * q + 3] = K
+    second_M = B @ second_dF @ np.swapaxes(B, 1, 2)
+    mean_M = B @ mean_dF
+    cov_out = second_M[:, M_ROW[:, None], M_ROW[None, :]]
+    mean_out = mean_M[:, M_ROW]
+    cov = _to_form(cov_out, J)
+    mean = np.einsum("uij,uj->ui", J, mean_out)
+    return Term(
+        "turntable levelling (tilt section's distributions)",
+        "B",
+        cov,
+        np.full(c_out.shape, np.inf),
+        True,
+        f"second moment of the noise-free tilt effect over {n} tilt draws (its mean is "
+        "included: an uncorrected systematic effect)",
+        mean,
+        "tilt: levelling",
+    )
+
+
+def _level_forces(scheme: Scheme, theta_arcsec) -> np.ndarray:
+    a, b = theta_arcsec
+    R = rotation_soa(a * ARCSEC, b * ARCSEC, 0.0)
+    return specific_forces(scheme, R, "level")  # [P, 3]
+
+
+def _tilt_effect(scheme: Scheme, K: np.ndarray, theta=(0.0, 0.0), h: float = 1.0) -> np.ndarray:
+    """∂u[p, i]/∂θ_m per arcsec at θ, ndarray[2, P, 3] (central differences, h arcsec)."""
+    out = np.empty((2, scheme.n_positions, 3))
+    for m in range(2):
+        tp, tm = list(theta), list(theta)
+        tp[m] += h
+        tm[m] -= h
+        df = (_level_forces(scheme, tp) - _level_forces(scheme, tm)) / (2 * h)
+        out[m] = df @ K.T
+    return out
+
+
+def identifiability(scheme: Scheme, convention: str, K: np.ndarray) -> Identifiability:
+    """Whether the raw outputs of ``scheme`` identify the free tilt angles (first order)."""
+    if convention != "level":
+        return Identifiability(
+            False,
+            {},
+            "in the body convention the tilt rotates the specific force the same way in every "
+            "position, so its whole effect is a change of the response matrix (K̂ = K Rᵀ): it "
+            "cannot be told from a mounting misalignment by any scheme",
+        )
+    D = _tilt_effect(scheme, K)  # [2, P, 3]
+    resid = D - np.einsum("pq,mqi->mpi", scheme.A, np.einsum("qp,mpi->mqi", scheme.H, D))
+    frac = {}
+    for m, name in enumerate(("alpha", "beta")):
+        total = np.linalg.norm(D[m])
+        frac[name] = float(np.linalg.norm(resid[m]) / total) if total > 0 else 0.0
+    # Both angles together: the residual signatures must not be collinear.
+    S = resid.reshape(2, -1)
+    sv = np.linalg.svd(S, compute_uv=False)
+    scale = max(float(np.linalg.norm(D.reshape(2, -1), axis=1).max()), 1e-300)
+    joint = float(sv[-1] / scale)
+    ok = min(frac.values()) >= IDENTIFIED_FRACTION and joint >= IDENTIFIED_FRACTION
+    if ok:
+        reason = (
+            f"scheme {scheme.name}: {100 * frac['alpha']:.0f} % of α's and "
+            f"{100 * frac['beta']:.0f} % of β's first-order effect on the outputs lies outside "
+            "what the coefficients can absorb; γ (azimuth) only turns the tilt direction and is "
+            "fixed at 0"
+        )
+    else:
+        low = [n for n, f in frac.items() if f < IDENTIFIED_FRACTION]
+        which = " and ".join({"alpha": "α", "beta": "β"}[n] for n in low) or "α and β together"
+        reason = (
+            f"scheme {scheme.name} does not identify {which}: "
+            + ", ".join(f"{100 * f:.2g} % of {n}'s" for n, f in frac.items())
+            + " first-order effect on the outputs lies outside the span of the design matrix; "
+            "the rest is exactly a bias or misalignment change, so the data cannot tell the "
+            "tilt from a change of the unit (use twelve-90, twentyfour or a heading-diverse "
+            "custom scheme)"
+        )
+    return Identifiability(ok, frac, reason)
+
+
+def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray):
+    """Coefficients (output form) and tilt (α, β arcsec) fitted together to one unit's outputs.
+
+    Returns (c_out[12], theta[2], cov_full[14, 14] with weights 1/s_i², residuals[P, 3]).
+    """
+    P = scheme.n_positions
+    w = 1.0 / s
+
+    def design(theta):
+        return np.column_stack([np.ones(P), _level_forces(scheme, theta)])
+
+    def fun(theta):
+        A = design(theta)
+        M, *_ = np.linalg.lstsq(A, Y, rcond=None)
+        return ((Y - A @ M) * w).ravel()
+
+    # Bounded to ±2° (the tilt prior's default range): a gross outlier must not send the fit
+    # to a meaningless solution; the outlier check names it.
+    sol = optimize.least_squares(
+        fun, np.zeros(2), x_scale=10.0, bounds=(-TILT_BOUND, TILT_BOUND), xtol=1e-12
+    )
+    theta = sol.x
+    A = design(theta)
+    M, *_ = np.linalg.lstsq(A, Y, rcond=None)
+    c = coefficients_from_M(M)
+    # Weighted Jacobian of the outputs in (c[12], θ[2]); rows (p, i).
+    Jm = np.zeros((P, 3, 14))
+    for j in range(12):
+        Jm[:, ACC[j], j] = A[:, COLUMN[j]]
+    D = _tilt_effect(scheme, _response(c[None])[0], theta)  # [2, P, 3]
+    Jm[:, :, 12] = D[0]
+    Jm[:, :, 13] = D[1]
+    Jw = (Jm * w[None, :, None]).reshape(3 * P, 14)
+    cov = np.linalg.inv(Jw.T @ Jw)
+    return c, theta, cov, Y - A @ M
+
+
+# --- checks ------------------------------------------------------------------------------------
+
+
+def studentised(res: np.ndarray, s: np.ndarray, h: np.ndarray, dof: float) -> np.ndarray:
+    """Externally studentised residuals t = e / (s₍ₚ₎ √(1 − h)), ndarray like ``res`` [U, P, 3].
+
+    ``s₍ₚ₎² = ((P − 4) s² − e²/(1 − h)) / (P − 5)`` is the residual variance without position
+    p; undefined (nan) with fewer than 2 degrees of freedom.
+    """
+    if dof < 2:
+        return np.full(res.shape, np.nan)
+    one_h = (1.0 - h)[None, :, None]
+    s2_del = (dof * np.square(s)[:, None, :] - np.square(res) / one_h) / (dof - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = res / np.sqrt(np.maximum(s2_del, 1e-300) * one_h)
+    return np.where(s2_del > 0, t, np.sign(res) * np.inf)
+
+
+def normal_equivalent(t: np.ndarray, nu: float) -> np.ndarray:
+    """The normal deviate with the same two-sided tail probability as t on ν degrees of
+    freedom: the outlier limit is read on this scale, so that it means the same false-alarm
+    rate (6e-5 per residual at 4σ) whatever the number of positions. Capped at ±37.
+    """
+    t = np.asarray(t, dtype=float)
+    if not nu > 0:
+        return np.full(t.shape, np.nan)
+    with np.errstate(invalid="ignore"):
+        tail = stats.t.sf(np.abs(t), nu)
+        z = stats.norm.isf(np.maximum(tail, 1e-300))
+    return np.where(np.isnan(t), np.nan, np.sign(t) * np.minimum(z, 37.0))
+
+
+def _p(p: float) -> str:
+    return f"p = {p:.1e}" if p > 1e-300 else "p < 1e-300"
+
+
+def _axis_words(f: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(f)))
+    return _AXIS_WORDS[(k, int(np.sign(f[k])))]
+
+
+def _code_for(f: np.ndarray, codes: tuple[str, ...]) -> str:
+    for c in tuple(codes) + tuple(all_right_handed()):
+        if np.allclose(specific_force(c), f):
+            return c
+    return "?"  # unreachable: every up axis has codes
+
+
+def _fit_codes(codes: tuple[str, ...], Y: np.ndarray, joint: bool) -> tuple[float, float]:
+    """(residual sum of squares, largest |studentised residual| as a normal deviate) of one
+    unit's outputs fitted
+    with the scheme's positions replaced by ``codes`` (the tilt fitted too where ``joint``).
+    """
+    from ..errors import SchemeError
+    from ..physics.schemes import build_scheme
+
+    try:
+        sch = build_scheme(list(codes))
+    except SchemeError:
+        return np.inf, np.inf
+    P = sch.n_positions
+    if joint:
+        _, _, _, res = _joint_fit(sch, Y, np.ones(3))
+        dof = P - 4.0 - 2.0 / 3.0
+    else:
+        res = Y - sch.A @ (sch.H @ Y)
+        dof = P - 4.0
+    s = np.sqrt(np.sum(np.square(res), axis=0) / dof)
+    t = studentised(res[None], s[None], np.einsum("pq,qp->p", sch.A, sch.H), dof)[0]
+    z = normal_equivalent(t, dof - 1.0)
+    return float(np.sum(np.square(res))), float(np.nanmax(np.abs(z)))
+
+
+def orientation_search(
+    scheme: Scheme, Y: np.ndarray, flagged: list[int], limit: float, joint: bool = False
+) -> Finding | None:
+    """The orientation (or exchange of two positions) that explains flagged outliers.
+
+    Hypotheses: each flagged position set at each of the other up axes (represented by a code
+    of the scheme with that up axis, else the first right-handed one), and each flagged
+    position exchanged with any position of another up axis. The best is reported when it
+    cuts the residual sum of squares 100-fold and leaves no outlier.
+    """
+    P = scheme.n_positions
+    codes = tuple(scheme.codes)
+    rss0, _ = _fit_codes(codes, Y, joint)
+    ups = [np.array(v, dtype=float) for v in np.vstack([np.eye(3), -np.eye(3)])]
+    hypotheses: list[tuple[tuple[str, ...], str]] = []
+    for p in flagged:
+        for f in ups:
+            if np.allclose(f, scheme.U[p]):
+                continue
+            code = _code_for(f, codes)
+            msg = (
+                f"position {p + 1} ({codes[p]}, {_axis_words(scheme.U[p])}) looks like {code} "
+                f"({_axis_words(f)}), not {codes[p]}: its outputs fit that orientation "
+                "(orientations with the same up axis give the same outputs on a level table); "
+                "check how the position was set"
+            )
+            hypotheses.append((codes[:p] + (code,) + codes[p + 1 :], msg))
+    for a in flagged:
+        for b in range(P):
+            if b == a or np.allclose(scheme.U[a], scheme.U[b]):
+                continue
+            lo, hi = sorted((a, b))
+            swapped = list(codes)
+            swapped[lo], swapped[hi] = codes[hi], codes[lo]
+            msg = (
+                f"positions {lo + 1} ({codes[lo]}) and {hi + 1} ({codes[hi]}) look exchanged: "
+                "their outputs fit the other's orientation; check the order of the file or of "
+                "the run"
+            )
+            hypotheses.append((tuple(swapped), msg))
+    best = None
+    for hyp, msg in hypotheses:
+        rss, tmax = _fit_codes(hyp, Y, joint)
+        if best is None or rss < best[0]:
+            best = (rss, tmax, msg)
+    if best is None or not best[0] < rss0 / 100.0 or best[1] > limit:
+        return None
+    return Finding("orientation", "warning", best[2])
+
+
+def _checks(
+    scheme: Scheme,
+    Y: np.ndarray,
+    t: np.ndarray,
+    s: np.ndarray,
+    dof: float,
+    sigma_model: float,
+    se: np.ndarray | None,
+    se_dof: np.ndarray | None,
+    limit: float,
+    joint: bool = False,
+) -> list[Finding]:
+    """Findings of one unit (t, s: its studentised residuals [P, 3] and s [3])."""
+    out: list[Finding] = []
+    if dof < 2:
+        out.append(
+            Finding(
+                "info",
+                "info",
+                f"with {scheme.n_positions} positions the residuals have {dof} degree(s) of "
+                "freedom per accelerometer: no outlier check is possible",
+            )
+        )
+    flagged = []
+    z = normal_equivalent(t, dof - 1.0)
+    for p in range(scheme.n_positions):
+        for i in range(3):
+            if abs(z[p, i]) > limit:
+                out.append(
+                    Finding(
+                        "outlier",
+                        "warning",
+                        f"position {p + 1} ({scheme.codes[p]}), accelerometer {AXES[i]}: "
+                        f"studentised residual {t[p, i]:+.1f} (t on {dof - 1:.3g} degrees of "
+                        f"freedom, as improbable as {abs(z[p, i]):.1f}σ of a normal "
+                        f"distribution; limit {limit:g}σ)",
+                        p + 1,
+                        AXES[i],
+                    )
+                )
+                if p not in flagged:
+                    flagged.append(p)
+    if flagged:
+        found = orientation_search(scheme, Y, flagged, limit, joint)
+        if found is not None:
+            out.append(found)
+    if sigma_model > 0 and dof > 0:
+        for i in range(3):
+            chi2 = dof * s[i] ** 2 / sigma_model**2
+            pv = float(stats.chi2.sf(chi2, dof))
+            if pv < CHECK_P:
+                out.append(
+                    Finding(
+                        "noise-level",
+                        "warning",
+                        f"accelerometer {AXES[i]}: residual standard deviation {s[i]:.3g} is "
+                        f"{s[i] / sigma_model:.1f}× the noise model's {sigma_model:.3g} (χ² = "
+                        f"{chi2:.4g} on {dof:.3g} degrees of freedom, {_p(pv)}): an effect the "
+                        "noise model does not hold (outlier, position error, drift) or a noise "
+                        "model that is too optimistic",
+                        axis=AXES[i],
+                    )
+                )
+    if se is not None and se_dof is not None and dof > 0:
+        for i in range(3):
+            within = float(np.mean(se[:, i] ** 2))
+            if within <= 0:
+                continue
+            F = s[i] ** 2 / within
+            d2 = float(np.sum(se_dof))
+            pv = float(stats.f.sf(F, dof, d2))
+            if pv < CHECK_P:
+                out.append(
+                    Finding(
+                        "between-within",
+                        "warning",
+                        f"accelerometer {AXES[i]}: the scatter between positions (s = "
+                        f"{s[i]:.3g}) is {math.sqrt(F):.1f}× the standard error within them "
+                        f"(F = {F:.4g}, {_p(pv)}): a systematic effect per position (tilt, "
+                        "position error, drift) that the per-position std does not see",
+                        axis=AXES[i],
+                    )
+                )
+    return out
+
+
+# --- the batch ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CalibrationSetup:
+    """What a calibration needs besides the outputs (resolved from the campaign)."""
+
+    scheme: Scheme
+    convention: str
+    form: str
+    noise_white: float  # white ⊕ quantisation/√12 [output units]
+    bias_drift: float
+    noise_choice: str  # residuals | per-position | model
+    tilt_choice: str  # auto | joint | budget
+    tilt_mean: np.ndarray  # [12] of ΔF
+    tilt_second: np.ndarray  # [12, 12] of ΔF
+    tilt_draws: int
+    nominal_out: np.ndarray  # [12] output form
+    coverage: float
+    outlier_limit: float
+
+
+def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list) -> BatchFit:
+    """Calibrate a batch of units (see the module docstring).
+
+    Parameters
+    ----------
+    stations : list of :class:`~mcal.io.station.StationData`
+    """
+    sch = setup.scheme
+    P = sch.n_positions
+    n_units = len(serials)
+    Y = np.stack([d.outputs for d in stations])  # [U, P, 3]
+    M = np.einsum("qp,upi->uqi", sch.H, Y)
+    c_out = M.reshape(n_units, 12)[:, M_ROW]
+    res = Y - np.einsum("pq,uqi->upi", sch.A, M)
+    dof = P - 4
+    s = np.sqrt(np.sum(np.square(res), axis=1) / max(dof, 1)) if dof > 0 else np.zeros((n_units, 3))
+    ident = identifiability(sch, setup.convention, _response(setup.nominal_out[None])[0])
+    joint = setup.tilt_choice == "joint" or (setup.tilt_choice == "auto" and ident.identified)
+    if joint and not ident.identified:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"calibration.tilt = joint: {ident.reason}")
+    tilt = tilt_cov = None
+    s_fit, dof_fit, res_fit = s, float(dof), res
+    tilt_extra = None
+    if joint:
+        tilt = np.empty((n_units, 2))
+        tilt_cov = np.empty((n_units, 2, 2))
+        tilt_extra = np.empty((n_units, 12, 12))
+        fixed_cov = np.empty((n_units, 12, 12))
+        res_fit = np.empty_like(res)
+        # The three accelerometers are weighted equally (the noise model gives them one
+        # level) and the covariance is scaled by the pooled residual variance on 3P − 14
+        # degrees of freedom: per-accelerometer weights from s_i with ~7 degrees of freedom
+        # each made the tilt's uncertainty 20 % too small (z spread 1.24 over 400 units).
+        nu_joint = 3.0 * P - 14.0
+        for u in range(n_units):
+            c_u, th, cov_u, r_u = _joint_fit(sch, Y[u], np.ones(3))
+            pooled = float(np.sum(np.square(r_u))) / nu_joint
+            cov_u = cov_u * pooled
+            c_out[u], tilt[u], res_fit[u] = c_u, th, r_u
+            tilt_cov[u] = cov_u[12:, 12:]
+            fixed = np.linalg.inv(np.linalg.inv(cov_u)[:12, :12])
+            fixed_cov[u] = fixed
+            tilt_extra[u] = cov_u[:12, :12] - fixed
+        dof_fit = nu_joint
+        s_fit = np.sqrt(np.sum(np.square(res_fit), axis=1) / (dof - 2.0 / 3.0))
+    J = output_to_form_jacobian(c_out, setup.form)
+    estimate = convert(c_out.T, "output", setup.form).T
+    eq9 = convert(M.reshape(n_units, 12)[:, M_ROW].T, "output", setup.form).T
+
+    # --- output noise: three evaluations of one effect, one of them combined
+    terms: list[Term] = []
+    choice = setup.noise_choice
+    ses = [d.se for d in stations]
+    have_se = all(x is not None for x in ses)
+    if choice == "per-position" and not have_se:
+        from ..errors import InputError
+
+        raise InputError(
+            "calibration.noise = per-position needs the per-position std (columns n, std_x, "
+            "std_y, std_z) or a time series; the raw file has only the averaged outputs"
+        )
+    if dof > 0:
+        if joint:
+            cov_res_out = fixed_cov  # s_i² (A_θᵀA_θ)⁻¹ blocks: the tilt-known part
+        else:
+            V = np.square(s)[:, :, None, None] * sch.AtA_inv[None, None]
+            cov_res_out = blocks_to_cov(V)
+        terms.append(
+            Term(
+                "output noise, Type A from the residuals",
+                "A",
+                _to_form(cov_res_out, J),
+                np.full((n_units, 12), dof_fit),
+                choice == "residuals",
+                (
+                    f"pooled residual standard deviation of the joint fit, {dof_fit:g} degrees "
+                    "of freedom"
+                    if joint
+                    else f"residual standard deviation of each accelerometer, {dof_fit:g} "
+                    "degrees of freedom"
+                ),
+                short="noise: residuals",
+            )
+        )
+    elif choice == "residuals":
+        from ..errors import InputError
+
+        raise InputError(
+            f"calibration.noise = residuals: the scheme's {P} positions leave no residual "
+            "degrees of freedom; use per-position or model"
+        )
+    if have_se:
+        se = np.stack(ses)  # [U, P, 3]
+        se_dof = np.stack([_se_dof(d) for d in stations])  # [U, P]
+        V = np.einsum("qp,upi,rp->uiqr", sch.H, np.square(se), sch.H)
+        parts = np.einsum("qp,upi->uiqp", np.square(sch.H), np.square(se))  # [U, 3, 4, P]
+        nu_m = np.square(parts.sum(-1)) / np.sum(np.square(parts) / se_dof[:, None, None], -1)
+        nu = nu_m[:, ACC, COLUMN]  # [U, 12] (a first-order stand-in for the form's mixing)
+        terms.append(
+            Term(
+                "output noise, Type A from each position's standard error",
+                "A",
+                _to_form(blocks_to_cov(V), J),
+                nu,
+                choice == "per-position",
+                "standard error of each position's mean (std/√n or the Allan deviation), ν by "
+                "Welch-Satterthwaite over the positions",
+                short="noise: per position",
+            )
+        )
+    if setup.noise_white > 0 or setup.bias_drift > 0:
+        V4 = sch.estimate_covariance(setup.noise_white, setup.bias_drift)
+        Vm = np.broadcast_to(V4, (n_units, 3, 4, 4))
+        terms.append(
+            Term(
+                "output noise, Type B from the noise model",
+                "B",
+                _to_form(blocks_to_cov(Vm), J),
+                np.full((n_units, 12), np.inf),
+                choice == "model",
+                "white noise and quantisation (q/√12) per position, bias drift between positions",
+                short="noise: model",
+            )
+        )
+    elif choice == "model":
+        from ..errors import InputError
+
+        raise InputError(
+            "calibration.noise = model: the noise section is all zero; give noise.white (or "
+            "quantization, bias_drift) or use residuals"
+        )
+    if joint:
+        assert tilt_extra is not None
+        terms.append(
+            Term(
+                "turntable tilt, estimated jointly (Type A)",
+                "A",
+                _to_form(tilt_extra, J),
+                np.full((n_units, 12), dof_fit),
+                True,
+                "what estimating α and β from the same outputs adds to the coefficients' "
+                "covariance",
+                short="tilt: joint fit",
+            )
+        )
+    else:
+        terms.append(levelling_term(c_out, J, setup.tilt_mean, setup.tilt_second, setup.tilt_draws))
+    used = [t for t in terms if t.combined]
+    cov = sum(t.cov for t in used)
+    assert isinstance(cov, np.ndarray)
+    u2 = [np.diagonal(t.cov, axis1=1, axis2=2) for t in used]
+    nu_eff = _ws_dof(u2, [t.dof for t in used])
+    u = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
+    k = coverage_factor(nu_eff, setup.coverage)
+    h = np.einsum("pq,qp->p", sch.A, sch.H)
+    dof_acc = dof - 2.0 / 3.0 if joint else float(dof)
+    t_res = studentised(res_fit, s_fit, h, dof_acc)
+    findings = []
+    for idx in range(n_units):
+        d = stations[idx]
+        findings.append(
+            _checks(
+                sch,
+                Y[idx],
+                t_res[idx],
+                s_fit[idx],
+                dof_acc,
+                setup.noise_white,
+                d.se,
+                _se_dof(d) if d.se is not None else None,
+                setup.outlier_limit,
+                joint,
+            )
+        )
+    return BatchFit(
+        serials=list(serials),
+        outputs=Y,
+        eq9=eq9,
+        estimate=estimate,
+        residuals=res_fit,
+        studentised=t_res,
+        s=s_fit,
+        dof=float(dof_fit),
+        terms=terms,
+        cov=cov,
+        u=u,
+        nu_eff=nu_eff,
+        k=k,
+        U=k * u,
+        coverage=setup.coverage,
+        tilt=tilt,
+        tilt_cov=tilt_cov,
+        identifiability=ident,
+        tilt_mode="joint" if joint else "budget",
+        findings=findings,
+    )
+
+
+def _se_dof(d) -> np.ndarray:
+    """Degrees of freedom of each position's standard error, ndarray[P]."""
+    if getattr(d, "se_dof", None) is not None:
+        return np.asarray(d.se_dof, dtype=float)
+    return np.maximum(np.asarray(d.n, dtype=float) - 1.0, 1.0)
+
+
+__all__ = [
+    "BatchFit",
+    "CalibrationSetup",
+    "Finding",
+    "Identifiability",
+    "Term",
+    "blocks_to_cov",
+    "calibrate_batch",
+    "coverage_factor",
+    "coverage_probability",
+    "identifiability",
+    "normal_equivalent",
+    "levelling_moments",
+    "levelling_term",
+    "orientation_search",
+    "output_to_form_jacobian",
+    "studentised",
+]

@@ -1,0 +1,152 @@
+"""Typed results of ``mcal calibrate``: what calibration.json holds, as frozen pydantic models.
+
+``UnitCalibration`` is one unit's entry, ``CalibrationFile`` the whole file (JSON Schema
+shipped as ``mcal/schemas/calibration.schema.json``). Coefficients are in the config's form;
+``u`` is the combined standard uncertainty, ``U = k·u`` the expanded uncertainty for the
+coverage probability ``p`` of the configured coverage factor on a normal distribution, with
+``k`` from the t distribution at the effective degrees of freedom (``dof_eff``; None =
+infinite). ``p_c`` is the specific conformance probability P(true value within the tolerance |
+measured value) of a t (or Gaussian) measurement with that u and ν (JCGM 106 §7).
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict
+
+from .results import UnitVerdict
+
+SCHEMA_VERSION = 1
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class BudgetLine(_Frozen):
+    """One source of the uncertainty budget: u per coefficient and its degrees of freedom."""
+
+    source: str
+    short: str
+    type: str  # GUM evaluation type 'A' or 'B'
+    combined: bool  # added into u (False: shown beside the combined term, same effect)
+    note: str
+    u: dict[str, float]
+    dof: dict[str, float | None]  # None = infinite
+    mean: dict[str, float] | None = None  # mean effect of a Type B term from a distribution
+
+
+class CoefficientResult(_Frozen):
+    """One calibrated coefficient with its uncertainty and decision."""
+
+    value: float
+    unit: str
+    u: float
+    dof_eff: float | None
+    k: float
+    U: float
+    least_squares: float  # the plain eq. 9 estimate (equal to value unless the tilt is fitted)
+    lower: float | None
+    upper: float | None
+    tolerance: str | None
+    w: float  # guard band
+    statement: str | None  # 'accept'/'reject' or the non-binary statements; None unchecked
+    p_c: float | None
+
+
+class TiltResult(_Frozen):
+    """The base tilt: estimated from the outputs, or budgeted from the tilt section."""
+
+    mode: str  # 'joint' or 'budget'
+    identified: bool
+    reason: str
+    fraction_outside: dict[str, float]
+    alpha: float | None = None  # arcsec
+    beta: float | None = None
+    u_alpha: float | None = None
+    u_beta: float | None = None
+    correlation: float | None = None
+    levelling_spec_arcsec: float
+    beyond_spec: list[str] = []  # angles whose |estimate| − U exceeds the spec
+
+
+class CheckResult(_Frozen):
+    """One finding of the residual checks."""
+
+    kind: str
+    severity: str
+    message: str
+    position: int | None = None
+    axis: str | None = None
+
+
+class ResidualsResult(_Frozen):
+    """Residuals of the fit per position (rows, scheme order) and accelerometer (x, y, z)."""
+
+    positions: list[str]
+    values: list[list[float]]
+    studentised: list[list[float | None]]
+    s: dict[str, float]
+    dof: float
+
+
+class DecisionResult(_Frozen):
+    """The unit's conformity statement (ISO/IEC 17025 §7.8.6) under the config's rule."""
+
+    rule: str
+    conforms: bool
+    statement: str
+    failed: list[str]
+    conditional: list[str]
+    text: str
+
+
+class UnitCalibration(_Frozen):
+    """One unit's calibration."""
+
+    serial: str
+    certificate_id: str
+    layout: str
+    positions: int
+    coefficients: dict[str, CoefficientResult]
+    covariance: list[list[float]]
+    budget: list[BudgetLine]
+    residuals: ResidualsResult
+    tilt: TiltResult
+    checks: list[CheckResult]
+    decision: DecisionResult
+    verdict: UnitVerdict | None = None
+    input_sha256: str
+
+
+class CalibrationFile(_Frozen):
+    """calibration.json."""
+
+    schema_version: int = SCHEMA_VERSION
+    mcal_version: str
+    name: str
+    description: str
+    config_sha256: str
+    raw: str
+    raw_sha256: str
+    form: str
+    scheme: dict
+    convention: str
+    noise: str
+    coverage_probability: float
+    coverage_factor_configured: float
+    decision_rule: str
+    lab: dict[str, str | float | None]
+    units: dict[str, UnitCalibration]
+    run_info: dict
+
+
+__all__ = [
+    "BudgetLine",
+    "CalibrationFile",
+    "CheckResult",
+    "CoefficientResult",
+    "DecisionResult",
+    "ResidualsResult",
+    "TiltResult",
+    "UnitCalibration",
+]

@@ -1,0 +1,279 @@
+"""From a batch fit to the units' records: the decision per coefficient and the conformity
+statement (ISO/IEC 17025 §7.8.6, ILAC-G8 rules of :mod:`mcal.conformity`), with the unit's
+own expanded uncertainty.
+
+The guard band of a guarded rule is ``w = r·U`` with this unit's U (k from its effective
+degrees of freedom); a risk-based guard band is solved with the Gaussian u = U/k_configured
+(≥ u_c, so it errs towards a wider band when ν is small).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+from scipy import stats
+
+from ..physics.coefficients import AXES, COEFFICIENTS, UNITS, group_of
+from .calibration import BatchFit, Term, coverage_factor
+from .calibration_results import (
+    BudgetLine,
+    CheckResult,
+    CoefficientResult,
+    DecisionResult,
+    ResidualsResult,
+    TiltResult,
+    UnitCalibration,
+)
+
+STATEMENT_ORDER = ("accept", "pass", "conditional pass", "conditional fail", "reject", "fail")
+
+
+def conformance_t(y, u, nu, lower, upper) -> np.ndarray:
+    """p_c = P(lower ≤ Y ≤ upper | y) for a scaled t (ν; normal where ν is infinite)."""
+    y, u, nu = (np.asarray(a, dtype=float) for a in (y, u, nu))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zu, zl = (upper - y) / u, (lower - y) / u
+    df = np.where(np.isfinite(nu), nu, 1e12)
+    pc = stats.t.cdf(zu, df) - stats.t.cdf(zl, df)
+    return np.where(u > 0, np.clip(pc, 0.0, 1.0), ((y >= lower) & (y <= upper)).astype(float))
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def unit_decision(rule, y, U, lower, upper, priors, k_cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Guard bands w[12] and statements[12] (None where unchecked) of one unit."""
+    w = np.zeros(12)
+    checked = np.isfinite(lower) | np.isfinite(upper)
+    for i in np.flatnonzero(checked):
+        w[i] = rule.guard_band(int(i), float(U[i] / k_cfg), lower[i], upper[i], priors[i])
+    st = rule.statement(y, lower, upper, w)
+    return w, np.asarray(np.where(checked, st, None))
+
+
+def decision_record(rule, statements, serial: str, tolerance_words) -> DecisionResult:
+    """The unit's conformity statement from its coefficients' statements."""
+    checked = [(n, s) for n, s in zip(COEFFICIENTS, statements, strict=True) if s is not None]
+    failed = [n for n, s in checked if s in ("reject", "fail")]
+    conditional = [n for n, s in checked if s in ("conditional pass", "conditional fail")]
+    worst = max((s for _, s in checked), key=STATEMENT_ORDER.index, default="accept")
+    conforms = not failed and not conditional
+    names = ", ".join(n for n, _ in checked) or "none"
+    if not checked:
+        text = f"No tolerance is configured: no statement of conformity is made for {serial}."
+    elif conforms:
+        text = (
+            f"Unit {serial} meets the specification: every checked coefficient ({names}) is "
+            "within its acceptance limits under the stated decision rule."
+        )
+    elif failed:
+        text = (
+            f"Unit {serial} does not meet the specification: {', '.join(failed)} "
+            + ("is" if len(failed) == 1 else "are")
+            + " outside the acceptance limits under the stated decision rule"
+            + (f"; conditional: {', '.join(conditional)}" if conditional else "")
+            + "."
+        )
+    else:
+        text = (
+            f"Unit {serial}: {', '.join(conditional)} "
+            + ("lies" if len(conditional) == 1 else "lie")
+            + " in the guard band (conditional statement, ILAC-G8 §4.2.3): conformity is "
+            "neither confirmed nor rejected at the stated coverage."
+        )
+    return DecisionResult(
+        rule=rule.rule,
+        conforms=conforms,
+        statement=worst,
+        failed=failed,
+        conditional=conditional,
+        text=text,
+    )
+
+
+def _budget(terms: list[Term], u: int) -> list[BudgetLine]:
+    out = []
+    for t in terms:
+        uu = t.u[u]
+        out.append(
+            BudgetLine(
+                source=t.source,
+                short=t.short,
+                type=t.kind,
+                combined=t.combined,
+                note=t.note,
+                u={n: float(uu[i]) for i, n in enumerate(COEFFICIENTS)},
+                dof={n: _num(t.dof[u, i]) for i, n in enumerate(COEFFICIENTS)},
+                mean=None
+                if t.mean is None
+                else {n: float(t.mean[u, i]) for i, n in enumerate(COEFFICIENTS)},
+            )
+        )
+    return out
+
+
+def certificate_id(prefix: str, date: str, serial: str, sha: str) -> str:
+    """A unique certificate id: prefix-date-serial-first 6 hex digits of the input's SHA-256."""
+    from ..io.verdicts import file_stem
+
+    return f"{prefix}-{date.replace('-', '')}-{file_stem(serial)}-{sha[:6]}"
+
+
+def unit_records(
+    fit: BatchFit,
+    stations: list,
+    campaign,
+    date: str,
+    prefix: str,
+    levelling_spec: float,
+) -> list[UnitCalibration]:
+    """The :class:`UnitCalibration` of every unit of a batch fit."""
+    from ..conformity import prior_of
+
+    rule = campaign.decision_rule
+    k_cfg = float(campaign.spec.decision.coverage_factor)
+    lower, upper = campaign.limits
+    priors = [prior_of(campaign.nominal[i], campaign.spread[i]) for i in range(12)]
+    unit_of = UNITS[campaign.form]
+    tol = campaign.tolerances
+    codes = campaign.scheme.codes
+    P = campaign.scheme.n_positions
+    dof_acc = P - 4.0 - (2.0 / 3.0 if fit.tilt_mode == "joint" else 0.0)
+    k_tilt = float(coverage_factor(np.array([fit.dof]), fit.coverage)[0])
+    records = []
+    for u, serial in enumerate(fit.serials):
+        y = fit.estimate[u]
+        w, st = unit_decision(rule, y, fit.U[u], lower, upper, priors, k_cfg)
+        pc = conformance_t(y, fit.u[u], fit.nu_eff[u], lower, upper)
+        coeffs = {}
+        for i, n in enumerate(COEFFICIENTS):
+            checked = st[i] is not None
+            g = group_of(n)
+            coeffs[n] = CoefficientResult(
+                value=float(y[i]),
+                unit=unit_of[g],
+                u=float(fit.u[u, i]),
+                dof_eff=_num(fit.nu_eff[u, i]),
+                k=float(fit.k[u, i]),
+                U=float(fit.U[u, i]),
+                least_squares=float(fit.eq9[u, i]),
+                lower=_num(lower[i]),
+                upper=_num(upper[i]),
+                tolerance=tol[n].describe(unit_of[g], g) if n in tol else None,
+                w=float(w[i]),
+                statement=None if not checked else str(st[i]),
+                p_c=float(pc[i]) if checked else None,
+            )
+        decision = decision_record(rule, st, serial, None)
+        t = fit.studentised[u]
+        residuals = ResidualsResult(
+            positions=list(codes),
+            values=fit.residuals[u].tolist(),
+            studentised=[[_num(x) for x in row] for row in t],
+            s={a: float(fit.s[u, i]) for i, a in enumerate(AXES)},
+            dof=dof_acc,
+        )
+        ident = fit.identifiability
+        if fit.tilt is not None and fit.tilt_cov is not None:
+            ua, ub = np.sqrt(np.diag(fit.tilt_cov[u]))
+            a, b = fit.tilt[u]
+            beyond = [
+                name
+                for name, v, uv in (("alpha", a, ua), ("beta", b, ub))
+                if abs(v) - k_tilt * uv > levelling_spec
+            ]
+            tilt = TiltResult(
+                mode="joint",
+                identified=True,
+                reason=ident.reason,
+                fraction_outside=ident.fraction,
+                alpha=float(a),
+                beta=float(b),
+                u_alpha=float(ua),
+                u_beta=float(ub),
+                correlation=float(fit.tilt_cov[u, 0, 1] / (ua * ub)) if ua * ub > 0 else 0.0,
+                levelling_spec_arcsec=levelling_spec,
+                beyond_spec=beyond,
+            )
+        else:
+            tilt = TiltResult(
+                mode="budget",
+                identified=ident.identified,
+                reason=ident.reason,
+                fraction_outside=ident.fraction,
+                levelling_spec_arcsec=levelling_spec,
+            )
+        checks = [
+            CheckResult(
+                kind=f.kind,
+                severity=f.severity,
+                message=f.message,
+                position=f.position,
+                axis=f.axis,
+            )
+            for f in fit.findings[u]
+        ]
+        from .calibration import TILT_BOUND
+
+        if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
+            TILT_BOUND
+        ):
+            checks.append(
+                CheckResult(
+                    kind="tilt",
+                    severity="warning",
+                    message=f"the joint tilt estimate reached the fit's bound ±{TILT_BOUND:g}″: "
+                    "the outputs do not fit a tilted table (see the outliers), and the tilt and "
+                    "the coefficients of this fit are not meaningful",
+                )
+            )
+        elif tilt.beyond_spec:
+            checks.append(
+                CheckResult(
+                    kind="tilt",
+                    severity="warning",
+                    message="the base tilt estimated from the outputs is beyond the levelling "
+                    f"spec ±{levelling_spec:g}″ by more than its expanded uncertainty: "
+                    + ", ".join(
+                        f"{n} = {getattr(tilt, n):+.2f}″ ± {k_tilt * getattr(tilt, 'u_' + n):.2f}″"
+                        for n in tilt.beyond_spec
+                    )
+                    + "; the coefficients are corrected for it, but the table should be "
+                    "re-levelled",
+                )
+            )
+        if any(
+            c.severity == "warning" and c.kind in ("outlier", "orientation", "tilt") for c in checks
+        ):
+            decision = decision.model_copy(
+                update={
+                    "text": decision.text
+                    + " The residual checks found a problem with the data (below): resolve it "
+                    "before the result is certified."
+                }
+            )
+        lines = stations[u].lines
+        sha = hashlib.sha256("\n".join(lines).encode("utf-8")).hexdigest()
+        records.append(
+            UnitCalibration(
+                serial=serial,
+                certificate_id=certificate_id(prefix, date, serial, sha),
+                layout=stations[u].layout,
+                positions=campaign.scheme.n_positions,
+                coefficients=coeffs,
+                covariance=fit.cov[u].tolist(),
+                budget=_budget(fit.terms, u),
+                residuals=residuals,
+                tilt=tilt,
+                checks=checks,
+                decision=decision,
+                input_sha256=sha,
+            )
+        )
+    return records
+
+
+__all__ = ["certificate_id", "conformance_t", "decision_record", "unit_decision", "unit_records"]

@@ -1,0 +1,48 @@
+"""Writing the results of ``mcal calibrate`` in one atomic step: calibration.json,
+coefficients.csv, summary.csv, and (with the reports) certificate_<unit>.pdf and summary.pdf.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import InputError
+from .atomic import atomic_outputs
+from .verdicts import file_stem
+
+
+def write_calibration(
+    result, folder: str | Path, certificates: dict[str, bytes] | None = None, summary_pdf=None
+):
+    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF."""
+    folder = Path(folder)
+    stems: dict[str, str] = {}
+    for u in result.units:
+        stem = file_stem(u.serial)
+        if stem in stems:
+            raise InputError(
+                f"units {stems[stem]!r} and {u.serial!r} give the same file name {stem!r}; make "
+                "their serials differ in letters or digits"
+            )
+        stems[stem] = u.serial
+    run = {
+        "command": "calibrate",
+        "name": result.file.name,
+        "config_sha256": result.file.config_sha256,
+    }
+    with atomic_outputs(folder, run) as temp:
+        temp("calibration.json").write_text(
+            json.dumps(result.summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n",
+            encoding="utf-8",
+        )
+        result.coefficients_frame().to_csv(
+            temp("coefficients.csv"), index=False, float_format="%.17g"
+        )
+        result.summary_frame().to_csv(temp("summary.csv"), index=False, float_format="%.10g")
+        if certificates is not None:
+            for u in result.units:
+                temp(f"certificate_{file_stem(u.serial)}.pdf").write_bytes(certificates[u.serial])
+        if summary_pdf is not None:
+            temp("summary.pdf").write_bytes(summary_pdf)
+    return temp

@@ -1,0 +1,219 @@
+"""The calibration certificate of one unit (ISO/IEC 17025:2017 §7.8) as an archival PDF/A-3b,
+with the unit's calibration.json entry, the resolved config and the unit's raw input rows
+attached as associated files; and the fleet summary of ``mcal calibrate``.
+"""
+
+from __future__ import annotations
+
+import json
+
+from ..physics.coefficients import COEFFICIENTS, GROUPS
+from . import format as fmt
+from . import plots
+from .render import issued_now, render, svg_data_url
+
+VARIANT = "pdf/a-3b"
+STATEMENT_WORDS = {
+    "accept": "meets",
+    "pass": "meets (pass)",
+    "conditional pass": "conditional pass",
+    "conditional fail": "conditional fail",
+    "reject": "does not meet",
+    "fail": "does not meet (fail)",
+}
+
+
+def _lab_rows(lab: dict) -> list[dict]:
+    from ..workflow import LAB_ITEMS, NOT_STATED
+
+    rows = []
+    for key, label in LAB_ITEMS:
+        value = lab.get(key)
+        rows.append({"label": label, "value": value or NOT_STATED, "missing": not value})
+    return rows
+
+
+def _result_rows(unit) -> list[dict]:
+    rows = []
+    for n in COEFFICIENTS:
+        c = unit.coefficients[n]
+        rows.append(
+            {
+                "name": n,
+                "unit": c.unit,
+                "value": fmt.sig(c.value, 8),
+                "U": fmt.sig(c.U, 3),
+                "k": f"{c.k:.2f}",
+                "dof": "∞" if c.dof_eff is None else f"{c.dof_eff:.1f}",
+                "tolerance": c.tolerance or "not checked",
+                "p_c": "—" if c.p_c is None else fmt.percent(c.p_c),
+                "statement": "—" if c.statement is None else STATEMENT_WORDS[c.statement],
+                "failed": c.statement in ("reject", "fail"),
+            }
+        )
+    return rows
+
+
+def _budget_rows(unit) -> tuple[list[dict], list[dict]]:
+    heads = [
+        {
+            "source": b.source,
+            "short": b.short,
+            "type": b.type,
+            "combined": b.combined,
+            "note": b.note,
+        }
+        for b in unit.budget
+    ]
+    rows = []
+    for n in COEFFICIENTS:
+        c = unit.coefficients[n]
+        rows.append(
+            {
+                "name": n,
+                "cells": [fmt.sig(b.u[n], 3) for b in unit.budget],
+                "u": fmt.sig(c.u, 3),
+                "dof": "∞" if c.dof_eff is None else f"{c.dof_eff:.1f}",
+            }
+        )
+    return heads, rows
+
+
+def context(unit, file) -> dict:
+    """Template context of one unit's certificate."""
+    lab = file.lab
+    heads, budget = _budget_rows(unit)
+    codes = file.scheme["codes"]
+    residuals = [
+        {
+            "position": p + 1,
+            "code": codes[p],
+            "res": [fmt.sig(v, 3) for v in unit.residuals.values[p]],
+            "t": ["—" if t is None else f"{t:+.2f}" for t in unit.residuals.studentised[p]],
+        }
+        for p in range(len(codes))
+    ]
+    return {
+        "title": "Calibration certificate",
+        "u": unit,
+        "file": file,
+        "lab": lab,
+        "lab_rows": _lab_rows(lab),
+        "issued": issued_now(),
+        "results": _result_rows(unit),
+        "budget_heads": heads,
+        "budget": budget,
+        "residuals": residuals,
+        "coverage_pct": f"{100 * file.coverage_probability:.2f} %",
+        "warnings": [c for c in unit.checks if c.severity == "warning"],
+        "infos": [c for c in unit.checks if c.severity != "warning"],
+        "sig": fmt.sig,
+        "pct": fmt.percent,
+    }
+
+
+def render_certificate(unit, file) -> str:
+    """The certificate of one unit as HTML."""
+    return render("certificate.html", **context(unit, file))
+
+
+def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
+    """The certificate's associated files: the unit's results, the config, the raw rows."""
+    header = file.model_dump(mode="json", exclude={"units"})
+    data = {**header, "units": {unit.serial: unit.model_dump(mode="json")}}
+    return [
+        (
+            "calibration.json",
+            (json.dumps(data, indent=2, ensure_ascii=False) + "\n").encode("utf-8"),
+            f"mcal calibration results of unit {unit.serial} (calibration.json schema)",
+            "Data",
+        ),
+        (
+            "config.yaml",
+            config_yaml.encode("utf-8"),
+            "the resolved campaign configuration the results were computed with",
+            "Source",
+        ),
+        (
+            "raw.csv",
+            ("\n".join(lines) + "\n").encode("utf-8"),
+            f"the station's raw input rows of unit {unit.serial} (SHA-256 {unit.input_sha256})",
+            "Source",
+        ),
+    ]
+
+
+def certificate_pdf_task(task) -> bytes:
+    """(unit, file, config_yaml, lines) -> PDF/A-3b bytes (picklable, for worker processes)."""
+    from .pdf import pdf_bytes
+
+    unit, file, config_yaml, lines = task
+    return pdf_bytes(
+        render_certificate(unit, file), VARIANT, attachments(unit, file, config_yaml, lines)
+    )
+
+
+# --- the fleet summary -------------------------------------------------------------------------
+
+
+def summary_context(result) -> dict:
+    """Template context of summary.pdf."""
+    file = result.file
+    units = result.units
+    decisions: dict[str, int] = {}
+    verdicts: dict[str, int] = {}
+    for u in units:
+        key = (
+            "conforms"
+            if u.decision.conforms
+            else ("does not conform" if u.decision.failed else "conditional")
+        )
+        decisions[key] = decisions.get(key, 0) + 1
+        v = u.verdict.verdict if u.verdict else "not attributed"
+        verdicts[v] = verdicts.get(v, 0) + 1
+    lower, upper = result.campaign.limits
+    figures = {
+        g: svg_data_url(plots.fleet_strip(units, names, lower, upper, g))
+        for g, names in GROUPS.items()
+    }
+    rows = [
+        {
+            "serial": u.serial,
+            "certificate": u.certificate_id,
+            "statement": u.decision.statement,
+            "conforms": u.decision.conforms,
+            "failed": ", ".join(u.decision.failed) or "—",
+            "verdict": u.verdict.verdict if u.verdict else "—",
+            "tilt": "—" if u.tilt.alpha is None else f"{u.tilt.alpha:+.1f}, {u.tilt.beta:+.1f}",
+            "warnings": sum(c.severity == "warning" for c in u.checks),
+        }
+        for u in units
+    ]
+    return {
+        "title": "Calibration summary",
+        "campaign_line": f"{file.name} · {len(units)} unit(s)",
+        "issued": issued_now(),
+        "sha": file.config_sha256,
+        "file": file,
+        "decisions": decisions,
+        "verdicts": verdicts,
+        "rows": rows,
+        "figures": figures,
+    }
+
+
+def summary_pdf(result) -> bytes:
+    """summary.pdf of a calibration run."""
+    from .pdf import pdf_bytes
+
+    return pdf_bytes(render("calibration_summary.html", **summary_context(result)))
+
+
+__all__ = [
+    "attachments",
+    "certificate_pdf_task",
+    "context",
+    "render_certificate",
+    "summary_context",
+    "summary_pdf",
+]
