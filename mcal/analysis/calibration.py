@@ -35,6 +35,7 @@ For a batch of units (vectorised over units; DESIGN §2.1, paper eq. 8-9):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -43,7 +44,7 @@ from scipy import optimize, stats
 
 from ..physics.coefficients import AXES, COEFFICIENTS, E_POSITIONS, convert
 from ..physics.model import CONVENTIONS, M_ROW, coefficients_from_M, specific_forces
-from ..physics.positions import all_right_handed, specific_force
+from ..physics.positions import all_right_handed, position_matrix, specific_force
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
 
@@ -331,7 +332,19 @@ def identifiability(scheme: Scheme, convention: str, K: np.ndarray) -> Identifia
     return Identifiability(ok, frac, reason)
 
 
-def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray):
+def linear_tilt_start(scheme: Scheme, K: np.ndarray, residuals: np.ndarray) -> np.ndarray:
+    """First-order tilt (α, β arcsec) of each unit from its fixed-tilt residuals [U, P, 3]:
+    the least-squares fit of the residuals by the tilt's residual signatures (the starting
+    point of the joint fit), ndarray[U, 2], within the fit's bounds.
+    """
+    D = _tilt_effect(scheme, K)  # [2, P, 3]
+    Dr = D - np.einsum("pq,mqi->mpi", scheme.A, np.einsum("qp,mpi->mqi", scheme.H, D))
+    G = Dr.reshape(2, -1)
+    theta = np.linalg.solve(G @ G.T, G @ residuals.reshape(len(residuals), -1).T).T
+    return np.clip(theta, -0.99 * TILT_BOUND, 0.99 * TILT_BOUND)
+
+
+def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray, x0=None):
     """Coefficients (output form) and tilt (α, β arcsec) fitted together to one unit's outputs.
 
     Returns (c_out[12], theta[2], cov_full[14, 14] with weights 1/s_i², residuals[P, 3]).
@@ -344,14 +357,22 @@ def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray):
 
     def fun(theta):
         A = design(theta)
-        M, *_ = np.linalg.lstsq(A, Y, rcond=None)
+        M = np.linalg.solve(A.T @ A, A.T @ Y)
         return ((Y - A @ M) * w).ravel()
 
-    # Bounded to ±2° (the tilt prior's default range): a gross outlier must not send the fit
-    # to a meaningless solution; the outlier check names it.
-    sol = optimize.least_squares(
-        fun, np.zeros(2), x_scale=10.0, bounds=(-TILT_BOUND, TILT_BOUND), xtol=1e-12
-    )
+    x0 = np.zeros(2) if x0 is None else np.asarray(x0, dtype=float)
+    # Levenberg-Marquardt from the linear start (2 evaluations of the residuals on a clean
+    # unit); where it leaves ±2° (the tilt prior's default range) — a gross outlier — the fit
+    # is redone bounded, so it cannot wander to a meaningless solution (the checks name it).
+    sol = optimize.least_squares(fun, x0, x_scale=10.0, method="lm", xtol=1e-10)
+    if not np.all(np.abs(sol.x) < TILT_BOUND):
+        sol = optimize.least_squares(
+            fun,
+            np.clip(x0, -0.99 * TILT_BOUND, 0.99 * TILT_BOUND),
+            x_scale=10.0,
+            bounds=(-TILT_BOUND, TILT_BOUND),
+            xtol=1e-12,
+        )
     theta = sol.x
     A = design(theta)
     M, *_ = np.linalg.lstsq(A, Y, rcond=None)
@@ -380,10 +401,12 @@ def studentised(res: np.ndarray, s: np.ndarray, h: np.ndarray, dof: float) -> np
     if dof < 2:
         return np.full(res.shape, np.nan)
     one_h = (1.0 - h)[None, :, None]
-    s2_del = (dof * np.square(s)[:, None, :] - np.square(res) / one_h) / (dof - 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # h = 1: a position fitted exactly
+        s2_del = (dof * np.square(s)[:, None, :] - np.square(res) / one_h) / (dof - 1)
         t = res / np.sqrt(np.maximum(s2_del, 1e-300) * one_h)
-    return np.where(s2_del > 0, t, np.sign(res) * np.inf)
+    with np.errstate(invalid="ignore"):
+        limit = np.where(res == 0, 0.0, np.copysign(np.inf, res))
+    return np.where(s2_del > 0, t, limit)
 
 
 def normal_equivalent(t: np.ndarray, nu: float) -> np.ndarray:
@@ -409,36 +432,72 @@ def _axis_words(f: np.ndarray) -> str:
     return _AXIS_WORDS[(k, int(np.sign(f[k])))]
 
 
+@functools.cache
+def _matrix(code: str) -> np.ndarray:
+    m = position_matrix(code)
+    m.setflags(write=False)
+    return m
+
+
+@functools.cache
+def _first_code_by_up_axis() -> dict[tuple[int, int, int], str]:
+    out: dict[tuple[int, int, int], str] = {}
+    for c in all_right_handed():
+        out.setdefault(tuple(int(round(v)) for v in specific_force(c)), c)
+    return out
+
+
 def _code_for(f: np.ndarray, codes: tuple[str, ...]) -> str:
-    for c in tuple(codes) + tuple(all_right_handed()):
-        if np.allclose(specific_force(c), f):
+    """A code with specific force f: the scheme's own first, else the first right-handed."""
+    key = tuple(int(round(v)) for v in f)
+    for c in codes:
+        if tuple(int(round(v)) for v in _matrix(c)[2]) == key:
             return c
-    return "?"  # unreachable: every up axis has codes
+    return _first_code_by_up_axis()[key]
 
 
-def _fit_codes(codes: tuple[str, ...], Y: np.ndarray, joint: bool) -> tuple[float, float]:
-    """(residual sum of squares, largest |studentised residual| as a normal deviate) of one
-    unit's outputs fitted
-    with the scheme's positions replaced by ``codes`` (the tilt fitted too where ``joint``).
+def _variant(scheme: Scheme, codes: tuple[str, ...]) -> Scheme | None:
+    """The scheme with its positions replaced by ``codes`` (None if not of full rank); built
+    from the position matrices directly (cheaper than :func:`build_scheme`).
     """
-    from ..errors import SchemeError
-    from ..physics.schemes import build_scheme
+    from dataclasses import replace
 
-    try:
-        sch = build_scheme(list(codes))
-    except SchemeError:
+    C = np.stack([_matrix(c) for c in codes])
+    A = np.column_stack([np.ones(len(codes)), C[:, 2, :]])
+    AtA = A.T @ A
+    if np.linalg.matrix_rank(AtA) < 4:
+        return None
+    AtA_inv = np.linalg.inv(AtA)
+    return replace(scheme, codes=codes, C=C, U=C[:, 2, :], A=A, H=AtA_inv @ A.T, AtA_inv=AtA_inv)
+
+
+def _fit_codes(
+    scheme: Scheme, codes: tuple[str, ...], Y: np.ndarray, joint: bool, with_t: bool = True
+) -> tuple[float, float]:
+    """(residual sum of squares, largest |studentised residual| as a normal deviate) of one
+    unit's outputs fitted with the scheme's positions replaced by ``codes`` (the tilt fitted
+    too where ``joint``).
+    """
+    sch = _variant(scheme, codes)
+    if sch is None:
         return np.inf, np.inf
     P = sch.n_positions
     if joint:
-        _, _, _, res = _joint_fit(sch, Y, np.ones(3))
+        fixed = Y - sch.A @ (sch.H @ Y)
+        K = _response(coefficients_from_M(sch.H @ Y)[None])[0]
+        start = linear_tilt_start(sch, K, fixed[None])[0]
+        _, _, _, res = _joint_fit(sch, Y, np.ones(3), start)
         dof = P - 4.0 - 2.0 / 3.0
     else:
         res = Y - sch.A @ (sch.H @ Y)
         dof = P - 4.0
+    rss = float(np.sum(np.square(res)))
+    if not with_t:
+        return rss, np.nan
     s = np.sqrt(np.sum(np.square(res), axis=0) / dof)
     t = studentised(res[None], s[None], np.einsum("pq,qp->p", sch.A, sch.H), dof)[0]
     z = normal_equivalent(t, dof - 1.0)
-    return float(np.sum(np.square(res))), float(np.nanmax(np.abs(z)))
+    return rss, float(np.nanmax(np.abs(z)))
 
 
 def orientation_search(
@@ -453,7 +512,7 @@ def orientation_search(
     """
     P = scheme.n_positions
     codes = tuple(scheme.codes)
-    rss0, _ = _fit_codes(codes, Y, joint)
+    rss0, _ = _fit_codes(scheme, codes, Y, joint, with_t=False)
     ups = [np.array(v, dtype=float) for v in np.vstack([np.eye(3), -np.eye(3)])]
     hypotheses: list[tuple[tuple[str, ...], str]] = []
     for p in flagged:
@@ -468,11 +527,15 @@ def orientation_search(
                 "check how the position was set"
             )
             hypotheses.append((codes[:p] + (code,) + codes[p + 1 :], msg))
+    pairs = set()
     for a in flagged:
         for b in range(P):
             if b == a or np.allclose(scheme.U[a], scheme.U[b]):
                 continue
             lo, hi = sorted((a, b))
+            if (lo, hi) in pairs:
+                continue
+            pairs.add((lo, hi))
             swapped = list(codes)
             swapped[lo], swapped[hi] = codes[hi], codes[lo]
             msg = (
@@ -483,10 +546,12 @@ def orientation_search(
             hypotheses.append((tuple(swapped), msg))
     best = None
     for hyp, msg in hypotheses:
-        rss, tmax = _fit_codes(hyp, Y, joint)
+        rss, _ = _fit_codes(scheme, hyp, Y, joint, with_t=False)
         if best is None or rss < best[0]:
-            best = (rss, tmax, msg)
-    if best is None or not best[0] < rss0 / 100.0 or best[1] > limit:
+            best = (rss, hyp, msg)
+    if best is None or not best[0] < rss0 / 100.0:
+        return None
+    if _fit_codes(scheme, best[1], Y, joint)[1] > limit:
         return None
     return Finding("orientation", "warning", best[2])
 
@@ -533,10 +598,6 @@ def _checks(
                 )
                 if p not in flagged:
                     flagged.append(p)
-    if flagged:
-        found = orientation_search(scheme, Y, flagged, limit, joint)
-        if found is not None:
-            out.append(found)
     if sigma_model > 0 and dof > 0:
         for i in range(3):
             chi2 = dof * s[i] ** 2 / sigma_model**2
@@ -554,6 +615,15 @@ def _checks(
                         axis=AXES[i],
                     )
                 )
+    # Several wrong positions mask each other in the studentised residuals (each inflates the
+    # others' deleted variance): a residual level far above the noise model also starts the
+    # search, over every position.
+    level_failed = any(f.kind == "noise-level" for f in out)
+    candidates = flagged or (list(range(scheme.n_positions)) if level_failed else [])
+    if candidates:
+        found = orientation_search(scheme, Y, candidates, limit, joint)
+        if found is not None:
+            out.append(found)
     if se is not None and se_dof is not None and dof > 0:
         for i in range(3):
             within = float(np.mean(se[:, i] ** 2))
@@ -635,8 +705,9 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
         # degrees of freedom: per-accelerometer weights from s_i with ~7 degrees of freedom
         # each made the tilt's uncertainty 20 % too small (z spread 1.24 over 400 units).
         nu_joint = 3.0 * P - 14.0
+        start = linear_tilt_start(sch, _response(setup.nominal_out[None])[0], res)
         for u in range(n_units):
-            c_u, th, cov_u, r_u = _joint_fit(sch, Y[u], np.ones(3))
+            c_u, th, cov_u, r_u = _joint_fit(sch, Y[u], np.ones(3), start[u])
             pooled = float(np.sum(np.square(r_u))) / nu_joint
             cov_u = cov_u * pooled
             c_out[u], tilt[u], res_fit[u] = c_u, th, r_u
@@ -758,6 +829,15 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
     h = np.einsum("pq,qp->p", sch.A, sch.H)
     dof_acc = dof - 2.0 / 3.0 if joint else float(dof)
     t_res = studentised(res_fit, s_fit, h, dof_acc)
+    note = None
+    if not joint and ident.identified and choice == "residuals":
+        note = Finding(
+            "info",
+            "info",
+            "the tilt is budgeted (calibration.tilt = budget) although this scheme identifies "
+            "it: its signal is in the residuals as well, so the Type A noise term also holds "
+            "part of the tilt and the budget is conservative",
+        )
     findings = []
     for idx in range(n_units):
         d = stations[idx]
@@ -774,6 +854,7 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
                 setup.outlier_limit,
                 joint,
             )
+            + ([note] if note is not None else [])
         )
     return BatchFit(
         serials=list(serials),

@@ -4,7 +4,6 @@ coefficients.csv, summary.csv, and (with the reports) certificate_<unit>.pdf and
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..errors import InputError
@@ -32,9 +31,9 @@ def write_calibration(
         "config_sha256": result.file.config_sha256,
     }
     with atomic_outputs(folder, run) as temp:
+        # pydantic's serialiser (fast for a fleet); the models hold no inf or nan
         temp("calibration.json").write_text(
-            json.dumps(result.summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n",
-            encoding="utf-8",
+            result.file.model_dump_json(indent=2) + "\n", encoding="utf-8"
         )
         result.coefficients_frame().to_csv(
             temp("coefficients.csv"), index=False, float_format="%.17g"

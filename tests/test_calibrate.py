@@ -1,0 +1,665 @@
+"""mcal calibrate: the fit, its uncertainty budget, the checks, the joint tilt, the decision,
+the outputs and the certificate.
+
+Oracles: the generating coefficients and tilt of simulated units (the physics module draws
+the outputs; the estimator under test is mcal.analysis.calibration), the closed forms of the
+least-squares covariance (σ²(AᵀA)⁻¹), and the `uncertainties` package for the propagation to
+the normalised form. Coverage tolerances are binomial bands (stated per test).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from mcal.analysis.calibration import identifiability, normal_equivalent
+from mcal.cli import main
+from mcal.config import load_config
+from mcal.errors import ConfigError
+from mcal.physics.coefficients import COEFFICIENTS, convert
+from mcal.physics.model import outputs, specific_forces
+from mcal.physics.rotations import rotation_soa
+from mcal.physics.schemes import build_scheme
+from mcal.workflow import calibrate
+
+from .conftest import base_config
+
+ARCSEC = math.pi / 648000.0
+
+
+def demo_like(**over) -> dict:
+    """A level-convention config in the normalised form (pulse outputs, k1 = 1000)."""
+    cfg = base_config(
+        unit={
+            "serial": "SN",
+            "form": "normalised",
+            "k0": [2e-4, -1.5e-4, 1e-4],
+            "k1": [1000.0, 1000.0, 1000.0],
+            "E": {"xy": 2e-5, "xz": -1e-5, "yx": 1.5e-5, "yz": 5e-6, "zx": -2e-5, "zy": 1e-5},
+        },
+        scheme="twelve-90",
+        tilt={
+            "convention": "level",
+            "alpha": {"dist": "normal", "sigma": 5},
+            "beta": {"dist": "normal", "sigma": 5},
+            "gamma": 0,
+        },
+        noise={"white": 0.01},
+        tolerances={"k0": {"abs": 5e-5}, "k1": {"rel": 5e-5}, "E": {"abs": 4e-5}},
+        decision={"uncertainty_samples": 2000},
+        calibration={"levelling_samples": 4000},
+    )
+    cfg.update(over)
+    return cfg
+
+
+def simulate_units(
+    cfg: dict,
+    n: int,
+    seed: int,
+    tilt_sigma: float = 5.0,
+    white: float = 0.01,
+    quantization: float = 0.0,
+    truth_out=None,
+):
+    """Station outputs of n units (per-position layout) with tilt N(0, tilt_sigma²) per angle
+    (γ = 0), white noise and optional rounding to ``quantization``; returns (frame, tilts).
+    """
+    c = load_config(cfg)
+    scheme, conv = c.scheme, c.spec.tilt.convention
+    nom = convert(c.nominal, c.form, "output") if truth_out is None else truth_out
+    rng = np.random.default_rng(seed)
+    rows, tilts = [], []
+    for u in range(n):
+        a, b = rng.normal(0.0, tilt_sigma, 2)
+        R = rotation_soa(a * ARCSEC, b * ARCSEC, 0.0)
+        y = outputs(nom, specific_forces(scheme, R, conv))
+        y = y + rng.normal(0.0, white, y.shape)
+        if quantization:
+            y = np.round(y / quantization) * quantization
+        tilts.append((a, b))
+        for p in range(scheme.n_positions):
+            rows.append(
+                {
+                    "unit": f"U{u:03d}",
+                    "position": p + 1,
+                    "out_x": y[p, 0],
+                    "out_y": y[p, 1],
+                    "out_z": y[p, 2],
+                }
+            )
+    return pd.DataFrame(rows), np.array(tilts)
+
+
+def coverage_band(p: float, n: int, z: float = 3.5) -> tuple[float, float]:
+    half = z * math.sqrt(p * (1 - p) / n)
+    return p - half, p + half
+
+
+# --- the fit and its closed forms --------------------------------------------------------------
+
+
+def test_noise_free_level_table_returns_the_generating_coefficients():
+    cfg = demo_like(
+        tilt={"convention": "level", "alpha": 0, "beta": 0, "gamma": 0},
+        noise={"white": 1e-3},
+        calibration={"noise": "model", "tilt": "budget"},
+    )
+    frame, _ = simulate_units(cfg, 2, 0, tilt_sigma=0.0, white=0.0)
+    r = calibrate(cfg, frame, attribution=False)
+    c = load_config(cfg)
+    for u in r.units:
+        got = np.array([u.coefficients[n].value for n in COEFFICIENTS])
+        np.testing.assert_allclose(got, c.nominal, rtol=1e-12, atol=1e-15)
+        assert max(abs(x) for row in u.residuals.values for x in row) < 1e-9
+
+
+def test_model_noise_term_is_the_closed_form_least_squares_covariance():
+    # Output form, level table: u(k0_i) = σ √((AᵀA)⁻¹)₀₀ and u(k1_i) = σ √((AᵀA)⁻¹)₁₁, exactly.
+    cfg = base_config(
+        tilt={"convention": "body", "alpha": 0, "beta": 0, "gamma": 0},
+        noise={"white": 1e-5},
+        calibration={"noise": "model"},
+    )
+    frame, _ = simulate_units(cfg, 1, 1, tilt_sigma=0.0, white=1e-5)
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    S = build_scheme("xu2019").AtA_inv
+    assert u.coefficients["k0_y"].u == pytest.approx(1e-5 * math.sqrt(S[0, 0]), rel=1e-12)
+    assert u.coefficients["k1_z"].u == pytest.approx(1e-5 * math.sqrt(S[3, 3]), rel=1e-12)
+    assert u.coefficients["E_xy"].u == pytest.approx(1e-5 * math.sqrt(S[2, 2]), rel=1e-12)
+    assert u.coefficients["k0_y"].dof_eff is None  # Type B from a model: ν = ∞
+    assert u.coefficients["k0_y"].k == pytest.approx(2.0, abs=1e-9)  # p = 95.45 %, normal
+
+
+def test_residual_term_and_its_degrees_of_freedom():
+    cfg = base_config(
+        tilt={"convention": "body", "alpha": 0, "beta": 0, "gamma": 0}, noise={"white": 1e-5}
+    )
+    frame, _ = simulate_units(cfg, 1, 2, tilt_sigma=0.0, white=1e-5)
+    r = calibrate(cfg, frame, attribution=False)
+    u = r.units[0]
+    y = frame[["out_x", "out_y", "out_z"]].to_numpy()
+    sch = build_scheme("xu2019")
+    res = y - sch.A @ (sch.H @ y)
+    s = np.sqrt((res**2).sum(axis=0) / 8)
+    assert u.residuals.s["y"] == pytest.approx(s[1], rel=1e-10)
+    assert u.coefficients["k0_y"].u == pytest.approx(s[1] * math.sqrt(sch.AtA_inv[0, 0]), rel=1e-9)
+    assert u.coefficients["k0_y"].dof_eff == pytest.approx(8.0)
+    # k = t_8 quantile for p = 2Φ(2) − 1
+    from scipy import stats
+
+    assert u.coefficients["k0_y"].k == pytest.approx(stats.t.ppf(stats.norm.cdf(2.0), 8))
+
+
+def test_normalised_form_propagation_agrees_with_uncertainties_package():
+    """Peer check: the first-order propagation to K0 = k0/k1 and e = E/k1 against
+    `uncertainties` (correlated_values with the output-form covariance), to 1e-9 relative.
+    """
+    unc = pytest.importorskip("uncertainties")
+    cfg = demo_like(
+        calibration={"noise": "model", "tilt": "budget"},
+        tilt={"convention": "level", "alpha": 0, "beta": 0, "gamma": 0},
+    )
+    frame, _ = simulate_units(cfg, 1, 3, tilt_sigma=0.0)
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    line = next(b for b in u.budget if b.short == "noise: model")
+    c = load_config(cfg)
+    setup = c.calibration_setup()
+    V4 = setup.scheme.estimate_covariance(setup.noise_white)
+    est_out = convert(
+        np.array([u.coefficients[n].least_squares for n in COEFFICIENTS]), "normalised", "output"
+    )
+    from mcal.analysis.calibration import ACC, COLUMN
+
+    cov = np.where(ACC[:, None] == ACC[None, :], V4[COLUMN[:, None], COLUMN[None, :]], 0.0)
+    x = unc.correlated_values(est_out, cov)
+    for j, n in enumerate(COEFFICIENTS):
+        if 3 <= j < 6:
+            peer = x[j]
+        else:
+            peer = x[j] / x[3 + ACC[j]]
+        assert line.u[n] == pytest.approx(peer.std_dev, rel=1e-9), n
+
+
+# --- coverage over simulated units -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "conv,scheme,mode,noise",
+    [
+        ("level", "twelve-90", "joint", "residuals"),
+        ("level", "twentyfour", "joint", "model"),
+        ("level", "twelve-90", "budget", "model"),
+        ("body", "xu2019", "budget", "residuals"),
+        ("body", "six", "budget", "model"),
+    ],
+)
+def test_expanded_uncertainty_covers_the_generating_coefficients(conv, scheme, mode, noise):
+    """Over 300 units (white noise, quantisation 1e-3, tilt N(0, 5″) per angle from the same
+    distributions as the config's tilt section), |estimate − truth| ≤ U for a fraction in the
+    binomial 3.5σ band around p = 95.45 %, per coefficient and pooled. (Budgeting the tilt
+    with the residual noise term on a scheme that identifies the tilt is conservative — the
+    residuals hold the tilt too — and is said so in the checks; not a coverage case.)
+    """
+    tilt = {
+        "convention": conv,
+        "alpha": {"dist": "normal", "sigma": 5},
+        "beta": {"dist": "normal", "sigma": 5},
+        "gamma": 0,
+    }
+    cfg = demo_like(
+        scheme=scheme,
+        tilt=tilt,
+        calibration={"tilt": mode, "noise": noise, "levelling_samples": 4000},
+        noise={"white": 0.01, "quantization": 1e-3},
+    )
+    n = 300
+    frame, _ = simulate_units(cfg, n, 10, tilt_sigma=5.0, white=0.01, quantization=1e-3)
+    r = calibrate(cfg, frame, attribution=False)
+    assert {u.tilt.mode for u in r.units} == {mode}
+    truth = load_config(cfg).nominal
+    inside = np.array(
+        [
+            [
+                abs(u.coefficients[c].value - truth[i]) <= u.coefficients[c].U
+                for i, c in enumerate(COEFFICIENTS)
+            ]
+            for u in r.units
+        ]
+    )
+    p = r.file.coverage_probability
+    lo, hi = coverage_band(p, n)
+    per = inside.mean(axis=0)
+    assert np.all((per >= lo) & (per <= hi)), dict(zip(COEFFICIENTS, per, strict=True))
+    lo, hi = coverage_band(p, n * 12, z=3.5 * math.sqrt(12))  # correlated: no better than one
+    assert lo <= inside.mean() <= hi
+
+
+def test_joint_tilt_estimate_covers_the_true_tilt():
+    """300 units at tilts N(0, 20″): |α̂ − α| ≤ k·u(α) in the 3.5σ binomial band of 95.45 %."""
+    cfg = demo_like()
+    n = 300
+    frame, tilts = simulate_units(cfg, n, 11, tilt_sigma=20.0)
+    r = calibrate(cfg, frame, attribution=False)
+    from scipy import stats
+
+    k = stats.t.ppf(stats.norm.cdf(2.0), 3 * 12 - 14)
+    est = np.array([[u.tilt.alpha, u.tilt.beta] for u in r.units])
+    unc = np.array([[u.tilt.u_alpha, u.tilt.u_beta] for u in r.units])
+    inside = np.abs(est - tilts) <= k * unc
+    lo, hi = coverage_band(0.9545, n)
+    assert np.all((inside.mean(axis=0) >= lo) & (inside.mean(axis=0) <= hi)), inside.mean(0)
+    # and the coefficients are corrected: the tilt's ±α/2 misalignment shift is gone
+    truth = load_config(cfg).nominal
+    err = np.array([[u.coefficients[c].value for c in COEFFICIENTS] for u in r.units]) - truth
+    assert np.abs(err.mean(axis=0)).max() < 3 * err.std(axis=0).max() / math.sqrt(n) + 1e-12
+
+
+def test_identifiability_by_convention_and_scheme():
+    K = np.diag([1000.0] * 3)
+    body = identifiability(build_scheme("twentyfour"), "body", K)
+    assert not body.identified and "K̂ = K Rᵀ" in body.reason
+    for name in ("twelve-90", "twelve-180", "twentyfour"):
+        assert identifiability(build_scheme(name), "level", K).identified
+    # A scheme whose tilt effect lies in the span of A: every position at one up axis pair per
+    # axis with the same heading twice gives … the xu2019 level case is still identified
+    # (its pairs differ in up axis), so the unidentified case is the body convention only.
+    with pytest.raises(ConfigError, match="calibration.tilt = joint"):
+        cfg = base_config(calibration={"tilt": "joint"})
+        frame, _ = simulate_units(cfg, 1, 0, tilt_sigma=0.0, white=1e-5)
+        calibrate(cfg, frame, attribution=False)
+
+
+def test_levelling_term_is_the_campaigns_tilt_effect():
+    """Body convention, tilt N(0, 100″): k1's levelling term has a nonzero mean (the second-
+    order −θ²/2 k1 shift), and its RMS equals the noise-free engine's RMS error to 3 % (MC
+    with 20 000 draws: relative s.e. of an RMS ≈ 1/√(2N) = 0.5 %).
+    """
+    cfg = base_config(
+        tilt={
+            "convention": "body",
+            "alpha": {"dist": "normal", "sigma": 100},
+            "beta": {"dist": "normal", "sigma": 100},
+            "gamma": 0,
+        },
+        noise={"white": 1e-9},
+        calibration={"levelling_samples": 20000},
+    )
+    frame, _ = simulate_units(cfg, 1, 0, tilt_sigma=0.0, white=1e-9)
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    line = next(b for b in u.budget if b.short == "tilt: levelling")
+    assert line.mean["k1_x"] < 0
+    from mcal.engine.simulate import simulate
+
+    c = load_config(cfg)
+    res = simulate(c.simulation_model(), 20000, seed=3)
+    rms = np.sqrt(res.errors.std**2 + res.errors.mean**2)
+    for n in ("k1_x", "E_xy", "E_yx"):
+        i = COEFFICIENTS.index(n)
+        assert line.u[n] == pytest.approx(rms[i], rel=0.03), n
+
+
+# --- checks ----------------------------------------------------------------------------------
+
+
+def _unit(frame: pd.DataFrame, serial: str) -> pd.DataFrame:
+    return frame[frame.unit == serial].reset_index(drop=True)
+
+
+def test_exchanged_positions_are_named():
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 1, 4)
+    rows = frame.copy()
+    a, b = 2, 8  # positions 3 (DSW, x down) and 9 (ENU, z up)
+    cols = ["out_x", "out_y", "out_z"]
+    rows.loc[a, cols], rows.loc[b, cols] = frame.loc[b, cols].values, frame.loc[a, cols].values
+    u = calibrate(cfg, rows, attribution=False).units[0]
+    msgs = [c.message for c in u.checks]
+    assert any("positions 3 (DSW) and 9 (ENU) look exchanged" in m for m in msgs), msgs
+    assert not u.decision.conforms or "resolve it" in u.decision.text
+
+
+def test_wrong_orientation_is_named_by_its_up_axis():
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 1, 5)
+    rows = frame.copy()
+    # position 7 (SDE: y down) measured as UNW (x up): put position 1's outputs there, plus noise
+    rows.loc[6, ["out_x", "out_y", "out_z"]] = frame.loc[
+        0, ["out_x", "out_y", "out_z"]
+    ].to_numpy() + [0.004, -0.007, 0.002]
+    u = calibrate(cfg, rows, attribution=False).units[0]
+    msgs = " | ".join(c.message for c in u.checks)
+    assert "position 7 (SDE, y down) looks like UNW (x up), not SDE" in msgs
+    assert "studentised residual" in msgs
+
+
+def test_clean_units_raise_few_outlier_alarms():
+    """300 clean units × 36 residuals at the 4σ-equivalent limit: expected 0.7 false alarms
+    (6.3e-5 each); more than 5 would have probability < 1e-3 under Poisson(0.7).
+    """
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 300, 6)
+    r = calibrate(cfg, frame, attribution=False)
+    flagged = [u.serial for u in r.units if any(c.kind == "outlier" for c in u.checks)]
+    assert len(flagged) <= 5, flagged
+
+
+def test_normal_equivalent_of_t():
+    from scipy import stats
+
+    z = normal_equivalent(np.array([stats.t.isf(stats.norm.sf(4.0), 6.0)]), 6.0)
+    assert z[0] == pytest.approx(4.0, rel=1e-9)
+
+
+def test_residual_level_far_above_the_noise_model_is_reported():
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 1, 7, white=0.1)  # 10× the configured 0.01
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    levels = [c for c in u.checks if c.kind == "noise-level"]
+    assert {c.axis for c in levels} == {"x", "y", "z"}
+    assert "the noise model's 0.01" in levels[0].message
+
+
+# --- layouts ---------------------------------------------------------------------------------
+
+
+def test_time_series_layout_and_per_position_noise():
+    """A 400-sample white-noise series per position: mean = the averaged output, the Allan
+    standard error ≈ σ/√n (to 3 standard errors of an Allan estimate with ~7 intervals), and
+    the per-position noise term uses it.
+    """
+    cfg = demo_like(calibration={"noise": "per-position"})
+    c = load_config(cfg)
+    sch = c.scheme
+    nom = convert(c.nominal, c.form, "output")
+    y = outputs(nom, specific_forces(sch, np.eye(3), "level"))
+    rng = np.random.default_rng(8)
+    rows = []
+    sigma, n = 0.2, 400
+    for p in range(sch.n_positions):
+        x = y[p] + rng.normal(0, sigma, (n, 3))
+        for k in range(n):
+            rows.append(
+                {
+                    "unit": "TS-1",
+                    "position": p + 1,
+                    "t": 100 * p + 0.01 * k,
+                    "out_x": x[k, 0],
+                    "out_y": x[k, 1],
+                    "out_z": x[k, 2],
+                }
+            )
+    r = calibrate(cfg, pd.DataFrame(rows), attribution=False)
+    st = r.stations["TS-1"]
+    assert st.layout == "time-series"
+    ratio = st.se / (sigma / math.sqrt(n))
+    assert 0.4 < ratio.mean() < 1.6 and abs(ratio.mean() - 1) < 0.15
+    u = r.units[0]
+    line = next(b for b in u.budget if b.short == "noise: per position")
+    assert line.combined
+    assert u.coefficients["k0_x"].dof_eff < 200  # from the Allan intervals, not from n = 400
+
+
+def test_per_position_layout_with_std_columns_and_codes():
+    cfg = demo_like(calibration={"noise": "per-position"})
+    frame, _ = simulate_units(cfg, 1, 9)
+    codes = load_config(cfg).scheme.codes
+    frame["position"] = [codes[p - 1] for p in frame["position"]]
+    frame = frame.sample(frac=1.0, random_state=1)  # any row order, positions by code
+    frame["n"] = 100
+    for a in "xyz":
+        frame[f"std_{a}"] = 0.1
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    line = next(b for b in u.budget if b.short == "noise: per position")
+    S = load_config(cfg).scheme.AtA_inv
+    assert line.u["k0_x"] == pytest.approx(0.01 * math.sqrt(S[0, 0]) / 1000.0, rel=1e-3)
+    assert u.coefficients["k0_x"].dof_eff > 100
+
+
+# --- decision near the limits -----------------------------------------------------------------
+
+
+def test_guard_band_uses_the_units_own_expanded_uncertainty():
+    """E_xy set inside its tolerance by half its U: a simple rule accepts, a guarded one
+    (w = U) rejects; p_c is then between 0.5 and the coverage probability.
+    """
+    cfg = demo_like(
+        tilt={"convention": "level", "alpha": 0, "beta": 0, "gamma": 0},
+        calibration={"noise": "model", "tilt": "budget"},
+    )
+    c = load_config(cfg)
+    probe, _ = simulate_units(cfg, 1, 12, tilt_sigma=0.0, white=0.0)
+    U = calibrate(cfg, probe, attribution=False).units[0].coefficients["E_xy"].U
+    truth = c.nominal.copy()
+    truth[COEFFICIENTS.index("E_xy")] = 4e-5 - 0.5 * U
+    frame, _ = simulate_units(
+        cfg, 1, 12, tilt_sigma=0.0, white=0.0, truth_out=convert(truth, "normalised", "output")
+    )
+    simple = calibrate(cfg, frame, attribution=False).units[0]
+    assert simple.coefficients["E_xy"].statement == "accept"
+    pc = simple.coefficients["E_xy"].p_c
+    assert 0.5 < pc < 0.9545
+    guarded = calibrate(
+        dict(cfg, decision={"rule": "guarded", "guard": {"r": 1.0}, "uncertainty_samples": 2000}),
+        frame,
+        attribution=False,
+    ).units[0]
+    assert guarded.coefficients["E_xy"].statement == "reject"
+    assert guarded.coefficients["E_xy"].w == pytest.approx(U, rel=1e-12)
+    assert not guarded.decision.conforms and guarded.decision.failed == ["E_xy"]
+
+
+def test_failing_unit_is_attributed_in_the_same_run():
+    with open("configs/xu2019-attribution.yaml") as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["calibration"] = {"noise": "model"}
+    c = load_config(cfg)
+    truth = c.nominal.copy()
+    truth[COEFFICIENTS.index("E_xy")] = 0.03  # beyond |E| ≤ 0.02: the unit changed
+    frame, _ = simulate_units(
+        cfg, 1, 13, tilt_sigma=0.0, white=1e-6, truth_out=convert(truth, "normalised", "output")
+    )
+    r = calibrate(cfg, frame)
+    u = r.units[0]
+    assert u.decision.failed == ["E_xy"]
+    assert u.verdict is not None and u.verdict.verdict == "reject-unit"
+
+
+# --- outputs, CLI, certificate ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cal")
+    cfg = demo_like(
+        lab={
+            "name": "Inertial Lab",
+            "turntable": "TT-3 (three-axis)",
+            "authorised_by": "A. Metrologist, head of lab",
+        },
+        output={"dir": str(tmp / "out")},
+    )
+    (tmp / "c.yaml").write_text(yaml.safe_dump(cfg))
+    frame, _ = simulate_units(cfg, 3, 14)
+    frame.to_csv(tmp / "raw.csv", index=False, float_format="%.12g")
+    rc = main(
+        [
+            "calibrate",
+            str(tmp / "c.yaml"),
+            "--raw",
+            str(tmp / "raw.csv"),
+            "--lab",
+            "customer=ACME Navigation",
+            "--no-attribution",
+        ]
+    )
+    assert rc == 0
+    return tmp
+
+
+def test_calibrate_writes_its_outputs_with_the_manifest(calibrated):
+    out = calibrated / "out"
+    names = {p.name for p in out.iterdir()}
+    assert {
+        "calibration.json",
+        "coefficients.csv",
+        "summary.csv",
+        "summary.pdf",
+        "manifest.json",
+        "certificate_U000.pdf",
+    } <= names
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["run"]["command"] == "calibrate"
+    assert set(manifest["files"]) == names - {"manifest.json"}
+
+
+def test_calibration_json_validates_against_the_shipped_schema(calibrated):
+    jsonschema = pytest.importorskip("jsonschema")
+    from mcal import schemas
+
+    data = json.loads((calibrated / "out" / "calibration.json").read_text())
+    jsonschema.validate(data, schemas.load("calibration.schema.json"))
+    u = data["units"]["U000"]
+    assert len(u["covariance"]) == 12 and len(u["residuals"]["values"]) == 12
+    assert data["lab"]["customer"] == "ACME Navigation"
+
+
+def test_coefficients_csv_chains_into_infer(calibrated):
+    from mcal.io.measured import read_measured
+
+    rows = read_measured(calibrated / "out" / "coefficients.csv", "normalised")
+    data = json.loads((calibrated / "out" / "calibration.json").read_text())
+    assert [r[0] for r in rows] == ["U000", "U001", "U002"]
+    for serial, values, _ in rows:
+        ls = [data["units"][serial]["coefficients"][n]["least_squares"] for n in COEFFICIENTS]
+        np.testing.assert_allclose(values, ls, rtol=1e-15)
+
+
+def test_certificate_is_pdfa3_with_round_tripping_attachments(calibrated):
+    pypdf = pytest.importorskip("pypdf")
+    raw_rows = (calibrated / "raw.csv").read_text().splitlines()
+    reader = pypdf.PdfReader(calibrated / "out" / "certificate_U000.pdf")
+    att = reader.attachments
+    assert set(att) == {"calibration.json", "config.yaml", "raw.csv"}
+    unit = json.loads(att["calibration.json"][0])
+    full = json.loads((calibrated / "out" / "calibration.json").read_text())
+    assert unit["units"]["U000"] == full["units"]["U000"]
+    assert yaml.safe_load(att["config.yaml"][0])["name"] == "test"
+    got = att["raw.csv"][0].decode().splitlines()
+    assert got[0] == raw_rows[0] and got[1:] == [r for r in raw_rows[1:] if r.startswith("U000,")]
+    root = reader.trailer["/Root"]
+    rel = sorted(str(f.get_object()["/AFRelationship"]) for f in root["/AF"])
+    assert rel == ["/Data", "/Source", "/Source"]
+    xmp = root["/Metadata"].get_object().get_data().decode()
+    assert 'pdfaid:part="3"' in xmp and 'pdfaid:conformance="B"' in xmp
+    cid = full["units"]["U000"]["certificate_id"]
+    pages = [p.extract_text() for p in reader.pages]
+    assert all(cid in t for t in pages)  # the unique id on every page
+    text = "\n".join(pages)
+    assert f"End of certificate {cid}" in pages[-1]
+    assert "Inertial Lab" in text and "ACME Navigation" in text and "TT-3" in text
+    assert "not stated" in text  # e.g. the address: listed, never dropped
+    assert full["raw_sha256"] in text.replace("\n", "")
+
+
+def test_summary_csv_has_one_row_per_unit(calibrated):
+    s = pd.read_csv(calibrated / "out" / "summary.csv")
+    assert list(s.unit) == ["U000", "U001", "U002"]
+    assert {"conforms", "statement", "U_k0_x", "tilt_alpha_arcsec"} <= set(s.columns)
+
+
+def test_same_input_same_numbers(calibrated):
+    cfg = yaml.safe_load((calibrated / "c.yaml").read_text())
+    a = calibrate(cfg, calibrated / "raw.csv", attribution=False).summary
+    b = calibrate(cfg, calibrated / "raw.csv", attribution=False).summary
+    for d in (a, b):
+        d.pop("run_info")
+    assert a == b
+
+
+BAD = [
+    ("missing", lambda f: f[f.position != 5], "has no outputs for position(s) 5"),
+    ("twice", lambda f: pd.concat([f, f.iloc[[3]]]), "is listed twice"),
+    (
+        "nonnumeric",
+        lambda f: f.assign(out_y=f.out_y.astype(object).where(f.index != 4, "abc")),
+        "line 6, column out_y: 'abc' is not a number",
+    ),
+    (
+        "unknown-code",
+        lambda f: f.assign(position=f.position.astype(object).where(f.index != 0, "XYZ")),
+        "column position: 'XYZ' is not a position code",
+    ),
+    (
+        "code-not-in-scheme",
+        lambda f: f.assign(position=f.position.astype(object).where(f.index != 0, "UNE")),
+        "not a position code",
+    ),
+    ("fewer", lambda f: f[f.position <= 6], "has no outputs for position(s) 7"),
+    ("std-without-n", lambda f: f.assign(std_x=0.1, std_y=0.1, std_z=0.1), "need the column n"),
+    ("partial-std", lambda f: f.assign(n=10, std_x=0.1), "std columns must be all"),
+]
+
+
+@pytest.mark.parametrize("name,mutate,message", BAD, ids=[b[0] for b in BAD])
+def test_bad_raw_input_is_one_line_and_writes_nothing(tmp_path, capsys, name, mutate, message):
+    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    frame, _ = simulate_units(cfg, 1, 15)
+    mutate(frame).to_csv(tmp_path / "raw.csv", index=False)
+    rc = main(["calibrate", str(tmp_path / "c.yaml"), "--raw", str(tmp_path / "raw.csv")])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert err.count("\n") == 1 and err.startswith("mcal: error: ") and "Traceback" not in err
+    assert message in err and "raw.csv" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_time_series_with_one_sample_per_position_is_refused(tmp_path, capsys):
+    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    frame, _ = simulate_units(cfg, 1, 16)
+    frame.insert(2, "t", np.arange(len(frame), dtype=float))
+    frame.to_csv(tmp_path / "raw.csv", index=False)
+    rc = main(["calibrate", str(tmp_path / "c.yaml"), "--raw", str(tmp_path / "raw.csv")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "has one sample; a time series needs at least 2" in err
+    assert "line 2" in err and not (tmp_path / "out").exists()
+
+
+def test_unknown_lab_item_is_refused(tmp_path, capsys):
+    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    frame, _ = simulate_units(cfg, 1, 17)
+    frame.to_csv(tmp_path / "raw.csv", index=False)
+    rc = main(
+        [
+            "calibrate",
+            str(tmp_path / "c.yaml"),
+            "--raw",
+            str(tmp_path / "raw.csv"),
+            "--lab",
+            "colour=blue",
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 1 and "--lab colour=blue: unknown item 'colour'" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_dataframe_source_reads_as_the_file_would(tmp_path):
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 2, 18)
+    buf = io.StringIO()
+    frame.to_csv(buf, index=False, float_format="%.17g")
+    (tmp_path / "raw.csv").write_text(buf.getvalue())
+    a = calibrate(cfg, frame, attribution=False)
+    b = calibrate(cfg, tmp_path / "raw.csv", attribution=False)
+    for n in COEFFICIENTS:
+        assert a.units[1].coefficients[n].value == b.units[1].coefficients[n].value
