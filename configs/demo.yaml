@@ -40,3 +40,21 @@ monte_carlo:
 output:
   dir: reports/demo
   samples: true
+calibration:                             # mcal calibrate: fit of the station's raw outputs
+  noise: residuals                       # Type A from the residuals (or per-position, model)
+  tilt: auto                             # twelve-180 in the level convention identifies the tilt
+lab:                                     # the certificate's ISO/IEC 17025 §7.8.2.1 items
+  name: Example Inertial Calibration Laboratory
+  address: 1 Gyro Lane, Testville
+  item: navigation-grade accelerometer triad, pulse output
+  condition: as new, no visible damage
+  received: "2026-12-09"
+  measured: "2026-12-10"
+  method: "procedure EICL-ACC-12 rev. 3"
+  deviations: none
+  environment: 23.0 ± 0.5 °C, 45 % RH
+  turntable: TT-3 three-axis turntable, s/n 0417
+  levelling_spec: 10                     # arcsec
+  station: DAQ-2 pulse counter, s/n 118
+  traceability: local gravity from the national gravity survey; turntable angles calibrated by the national metrology institute
+  # customer and authorised_by are given on the command line (make demo)

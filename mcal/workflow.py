@@ -594,7 +594,29 @@ def calibrate(
     )
     attributions: dict = {}
     do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
-    failing = [r for r in records if not r.decision.conforms and r.decision.failed]
+    from .analysis.calibration_results import CheckResult
+
+    # Units whose checks found a data problem (outlier, mis-set position, a tilt at the fit's
+    # bound) are not attributed: no explanation of a unit or a table fits wrong data.
+    data_problem = {"outlier", "orientation", "tilt-bound"}
+    failing = [
+        r
+        for r in records
+        if r.decision.failed and not any(c.kind in data_problem for c in r.checks)
+    ]
+    if do_attr:
+        skipped = CheckResult(
+            kind="info",
+            severity="info",
+            message="not attributed: the residual checks found a data problem, and neither a "
+            "tilted table nor a changed unit explains wrong data; resolve it and calibrate again",
+        )
+        records = [
+            r.model_copy(update={"checks": [*r.checks, skipped]})
+            if r.decision.failed and any(c.kind in data_problem for c in r.checks)
+            else r
+            for r in records
+        ]
     if do_attr and failing:
         from .analysis.attribution import UnitData
         from .analysis.attribution import attribute as attribute_units

@@ -440,8 +440,8 @@ def _matrix(code: str) -> np.ndarray:
 
 
 @functools.cache
-def _first_code_by_up_axis() -> dict[tuple[int, int, int], str]:
-    out: dict[tuple[int, int, int], str] = {}
+def _first_code_by_up_axis() -> dict[tuple[int, ...], str]:
+    out: dict[tuple[int, ...], str] = {}
     for c in all_right_handed():
         out.setdefault(tuple(int(round(v)) for v in specific_force(c)), c)
     return out
@@ -623,7 +623,7 @@ def _checks(
     if candidates:
         found = orientation_search(scheme, Y, candidates, limit, joint)
         if found is not None:
-            out.append(found)
+            out.insert(0, found)  # the most useful finding first
     if se is not None and se_dof is not None and dof > 0:
         for i in range(3):
             within = float(np.mean(se[:, i] ** 2))

@@ -223,7 +223,7 @@ def unit_records(
         ):
             checks.append(
                 CheckResult(
-                    kind="tilt",
+                    kind="tilt-bound",
                     severity="warning",
                     message=f"the joint tilt estimate reached the fit's bound ±{TILT_BOUND:g}″: "
                     "the outputs do not fit a tilted table (see the outliers), and the tilt and "
@@ -245,9 +245,8 @@ def unit_records(
                     "re-levelled",
                 )
             )
-        if any(
-            c.severity == "warning" and c.kind in ("outlier", "orientation", "tilt") for c in checks
-        ):
+        problem = ("outlier", "orientation", "tilt-bound")
+        if any(c.severity == "warning" and c.kind in problem for c in checks):
             decision = decision.model_copy(
                 update={
                     "text": decision.text

@@ -466,7 +466,9 @@ class CalibrationSpec(_Model):
     outlier_limit: Positive = 4.0
     """A position whose externally studentised residual exceeds this is named."""
     attribution: bool = True
-    """Attribute every unit that fails its tolerances (turntable or unit) in the same run."""
+    """Attribute every unit that fails its tolerances (turntable or unit) in the same run —
+    except a unit whose residual checks found a data problem (outlier, mis-set position).
+    """
 
 
 class LabSpec(_Model):
