@@ -1,5 +1,6 @@
 # mcal — two commands on a fresh machine with Python 3.11 and make:
-#   make demo   set up .venv, install mcal, run the demo campaign, the paper reproduction and
+#   make demo   set up .venv, install mcal, run the demo campaign, the paper reproduction,
+#               the calibration of five units from raw outputs and
 #               the attribution of three units (ends with their PDFs)
 #   make test   set up .venv with the test extras and run the test suite
 PYTHON ?= python3
@@ -38,12 +39,16 @@ demo: $(VENV)/.installed fonts
 	$(MCAL) run configs/demo.yaml
 	$(MCAL) reproduce xu2019 -o reports/xu2019
 	$(MCAL) infer configs/xu2019-attribution.yaml --measured configs/xu2019-measured.csv
+	$(MCAL) calibrate configs/demo.yaml --raw configs/demo-station.csv -o reports/demo-calibration \
+	  --lab customer="ACME Navigation" --lab authorised_by="A. Metrologist, head of laboratory"
 	@echo
 	@echo "Outputs:"
 	@echo "  reports/demo/report.pdf     campaign report (summary.json, samples.parquet beside it)"
 	@echo "  reports/xu2019/report.pdf   reproduction of the seed paper's Table 1"
 	@echo "  reports/xu2019-attribution/acceptance_SN-{A,B,C}.pdf   acceptance reports"
 	@echo "      (accepted, turntable suspected, unit rejected; verdict.json beside them)"
+	@echo "  reports/demo-calibration/certificate_ST-0{1..5}.pdf   calibration certificates"
+	@echo "      (PDF/A-3b) of five units from the station's raw outputs, and summary.pdf"
 
 # Pages of the demo report as PNGs for the docs (needs pdftoppm from poppler-utils).
 readme-figure: demo
@@ -74,4 +79,4 @@ lint: $(VENV)/.installed-dev
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) reports/demo reports/xu2019 reports/xu2019-attribution .pytest_cache site
+	rm -rf $(VENV) reports/demo reports/demo-calibration reports/xu2019 reports/xu2019-attribution .pytest_cache site

@@ -15,6 +15,7 @@ nav:
   - Command line: cli.md
   - Python API: api.md
   - Examples: examples.md
+  - Calibration: calibration.md
   - Conformity: conformity.md
   - Attribution: attribution.md
   - Result files: results.md

@@ -45,6 +45,7 @@ calibration:                             # mcal calibrate: fit of the station's 
   tilt: auto                             # twelve-180 in the level convention identifies the tilt
 lab:                                     # the certificate's ISO/IEC 17025 §7.8.2.1 items
   name: Example Inertial Calibration Laboratory
+  location: at the laboratory, hall B
   address: 1 Gyro Lane, Testville
   item: navigation-grade accelerometer triad, pulse output
   condition: as new, no visible damage

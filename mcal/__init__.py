@@ -18,9 +18,10 @@ except PackageNotFoundError:  # a source tree that is not installed
 
 from .config import Campaign, load_config  # noqa: E402
 from .errors import ConfigError, InputError, McalError  # noqa: E402
-from .workflow import CampaignResult, attribute, infer, run  # noqa: E402
+from .workflow import CalibrationResult, CampaignResult, attribute, calibrate, infer, run  # noqa: E402
 
 __all__ = [
+    "CalibrationResult",
     "Campaign",
     "CampaignResult",
     "ConfigError",
@@ -28,6 +29,7 @@ __all__ = [
     "McalError",
     "__version__",
     "attribute",
+    "calibrate",
     "infer",
     "load_config",
     "run",
