@@ -59,14 +59,21 @@ def main() -> None:
         for p in range(c.scheme.n_positions):
             t = start + dt.timedelta(hours=k, minutes=4 * p)
             rows.append(
-                [serial, p + 1, *(f"{v:.6f}" for v in mean[p]), N, *(f"{v:.4f}" for v in std[p]),
-                 t.isoformat(timespec="seconds")]
+                [
+                    serial,
+                    p + 1,
+                    *(f"{v:.6f}" for v in mean[p]),
+                    N,
+                    *(f"{v:.4f}" for v in std[p]),
+                    t.isoformat(timespec="seconds"),
+                ]
             )
     path = ROOT / "configs" / "demo-station.csv"
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["unit", "position", "out_x", "out_y", "out_z", "n", "std_x", "std_y", "std_z",
-                    "time"])
+        w.writerow(
+            ["unit", "position", "out_x", "out_y", "out_z", "n", "std_x", "std_y", "std_z", "time"]
+        )
         w.writerows(rows)
     print(f"wrote {path}")
 
