@@ -663,3 +663,67 @@ def test_dataframe_source_reads_as_the_file_would(tmp_path):
     b = calibrate(cfg, tmp_path / "raw.csv", attribution=False)
     for n in COEFFICIENTS:
         assert a.units[1].coefficients[n].value == b.units[1].coefficients[n].value
+
+
+CASES = [
+    ("level", "twelve-90", "joint", "residuals"),
+    ("level", "twentyfour", "joint", "model"),
+    ("level", "twelve-90", "budget", "model"),
+    ("body", "xu2019", "budget", "residuals"),
+    ("body", "six", "budget", "model"),
+]
+
+
+@pytest.mark.slow
+def test_coverage_full_size(capsys):
+    """docs/validation.md: 3000 units per case (white 0.01, quantisation 1e-3, tilt N(0, 5″)),
+    the fraction of |estimate − truth| ≤ U per coefficient (min, max over the 12) and pooled,
+    and of the tilt |α̂ − α| ≤ k u(α) where estimated, within the 3.5σ binomial band of
+    95.45 % (σ = 0.0038).
+    """
+    from scipy import stats
+
+    n = 3000
+    lines = []
+    for conv, scheme, mode, noise in CASES:
+        tilt = {
+            "convention": conv,
+            "alpha": {"dist": "normal", "sigma": 5},
+            "beta": {"dist": "normal", "sigma": 5},
+            "gamma": 0,
+        }
+        cfg = demo_like(
+            scheme=scheme,
+            tilt=tilt,
+            noise={"white": 0.01, "quantization": 1e-3},
+            calibration={"tilt": mode, "noise": noise, "levelling_samples": 20000},
+        )
+        frame, tilts = simulate_units(cfg, n, 100, tilt_sigma=5.0, white=0.01, quantization=1e-3)
+        r = calibrate(cfg, frame, attribution=False)
+        truth = load_config(cfg).nominal
+        inside = np.array(
+            [
+                [
+                    abs(u.coefficients[c].value - truth[i]) <= u.coefficients[c].U
+                    for i, c in enumerate(COEFFICIENTS)
+                ]
+                for u in r.units
+            ]
+        )
+        per = inside.mean(axis=0)
+        lo, hi = coverage_band(r.file.coverage_probability, n)
+        assert np.all((per >= lo) & (per <= hi)), (scheme, mode, per)
+        tilt_cov = "—"
+        if mode == "joint":
+            k = stats.t.ppf(stats.norm.cdf(2.0), 3 * r.units[0].positions - 14)
+            est = np.array([[u.tilt.alpha, u.tilt.beta] for u in r.units])
+            unc = np.array([[u.tilt.u_alpha, u.tilt.u_beta] for u in r.units])
+            cov_t = (np.abs(est - tilts) <= k * unc).mean(axis=0)
+            assert np.all((cov_t >= lo) & (cov_t <= hi)), cov_t
+            tilt_cov = f"{cov_t[0]:.4f}, {cov_t[1]:.4f}"
+        lines.append(
+            f"| {conv} | {scheme} | {mode} | {noise} | {per.min():.4f} | "
+            f"{per.max():.4f} | {inside.mean():.4f} | {tilt_cov} |"
+        )
+    with capsys.disabled():
+        print("\n" + "\n".join(lines))
