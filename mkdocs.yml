@@ -17,6 +17,7 @@ nav:
   - Examples: examples.md
   - Calibration: calibration.md
   - Conformity: conformity.md
+  - Uncertainty budget: budget.md
   - Attribution: attribution.md
   - Result files: results.md
   - Reports: reports.md

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -114,6 +115,43 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
     return frame
 
 
+def _add_budget(entry: dict, model, res, n: int, seed: int, index: int, n_dig: int) -> None:
+    """The budget and the GUM validation of one run, into its summary entry."""
+    from .analysis.budget import budget, gum_validation
+
+    b = budget(model, n, seed, index)
+    g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
+    entry["budget_sources"] = b["sources"]
+    entry["budget_samples"] = b["samples"]
+    for name, c in entry["coefficients"].items():
+        c["budget"] = b["coefficients"][name]["budget"]
+        c["u_combined"] = b["coefficients"][name]["u_combined"]
+        c["gum"] = g[name]
+
+
+def _adaptive_record(a, n_dig: int) -> dict:
+    from .physics.coefficients import COEFFICIENTS
+
+    crit = {}
+    for i, name in enumerate(COEFFICIENTS):
+        if a.criteria:
+            crit[name] = {
+                "y": float(a.criteria["s_y"][i]),
+                "u": float(a.criteria["s_u"][i]),
+                "low": float(a.criteria["s_low"][i]),
+                "high": float(a.criteria["s_high"][i]),
+                "delta": float(a.criteria["delta"][i]),
+            }
+    return {
+        "batches": a.batches,
+        "batch_size": a.batch_size,
+        "samples": a.samples,
+        "decided_by": a.decided_by,
+        "n_dig": n_dig,
+        "criteria": crit,
+    }
+
+
 def run(campaign, progress: Callable[[int, int], None] | None = None) -> CampaignResult:
     """Run every calibration of a campaign.
 
@@ -133,38 +171,61 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
 
         campaign = load_config(campaign)
     spec = campaign.spec
-    n = spec.monte_carlo.samples
+    mc = spec.monte_carlo
     values = campaign.sweep_values
+    auto = mc.samples == "auto"
+    n = mc.max_samples if auto else int(mc.samples)
     total = n * len(values)
     t0 = time.perf_counter()
     runs, samples, previews, entries = [], [], [], []
     lower, upper = campaign.limits
     rule = campaign.decision_rule
+    done_before = 0
     for k, value in enumerate(values):
         acceptance = campaign.acceptance(value, k)
         model = campaign.simulation_model(value, acceptance)
-        offset = k * n
+        adaptive = None
+        n_run = n
+        if auto:
+            from .analysis.adaptive import campaign_samples
 
-        def report(done, _n, offset=offset):
+            adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
+            n_run = adaptive.samples
+            if adaptive.decided_by == "max_samples":
+                warnings.warn(
+                    f"monte_carlo.samples = auto reached max_samples = {mc.max_samples} before "
+                    f"every coefficient was stable to {mc.n_dig} significant digits; the "
+                    "summary says which criteria were not met",
+                    stacklevel=2,
+                )
+        offset = done_before
+
+        def report(done, _n, offset=offset, n_run=n_run):
             if progress is not None:
-                progress(offset + done, total)
+                progress(offset + done, offset + n_run if auto else total)
 
         res = simulate(
             model,
-            n,
+            n_run,
             seed=spec.seed,
             stream=k,
-            chunk=spec.monte_carlo.chunk,
+            chunk=mc.chunk,
             keep_samples=spec.output.samples,
             progress=report,
         )
+        done_before += n_run
         runs.append(res)
         samples.append(_with_sweep(res.samples, value))
         previews.append(_with_sweep(res.preview, value))
         entry = summarise_run(
             res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
         )
+        if mc.budget:
+            _add_budget(entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig)
+        if adaptive is not None:
+            entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
         entries.append({"sweep_value": value, **entry})
+    n = sum(r.n for r in runs) // len(runs) if auto else n
     summary = {
         "mcal_version": __version__,
         "name": spec.name,

@@ -79,6 +79,63 @@ class Conformity(_Frozen):
     statements: dict[str, Rate] | None = None  # non-binary rule
 
 
+class BudgetTerm(_Frozen):
+    """One source's contribution to one coefficient (mcal.analysis.budget)."""
+
+    u_mc: float  # std of the error with only this source acting (common random numbers)
+    mean_mc: float  # mean of that error (a systematic effect)
+    sensitivity: float  # first-order derivative (RSS over the source's inputs)
+    u_first: float  # first-order GUM contribution
+    u_second: float  # second-order GUM term (normal inputs)
+
+
+class CombinedU(_Frozen):
+    """The combined uncertainty and the sum check of the one-source runs."""
+
+    mc: float  # all sources together (common random numbers)
+    one_at_a_time_rss: float
+    interaction: float  # (mc² − Σ u_mc²) / mc²
+    gum_first: float
+    gum_second: float
+
+
+class GumValidation(_Frozen):
+    """JCGM 101 §8: the GUM (second-order) result against the Monte Carlo one."""
+
+    estimate: float
+    u_first: float
+    u_second: float
+    interval: list[float]
+    mc_interval: list[float]
+    d_low: float
+    d_high: float
+    delta: float
+    mc_endpoint_se: float  # standard error of the Monte Carlo interval endpoints
+    validated: bool
+    reason: str
+
+
+class AdaptiveCriterion(_Frozen):
+    """The four stabilisation statistics (2s) of one coefficient and its tolerance δ."""
+
+    y: float
+    u: float
+    low: float
+    high: float
+    delta: float
+
+
+class AdaptiveRecord(_Frozen):
+    """samples: auto (JCGM 101 §7.9)."""
+
+    batches: int
+    batch_size: int
+    samples: int
+    decided_by: str  # 'tolerance' or 'max_samples'
+    n_dig: int
+    criteria: dict[str, AdaptiveCriterion]
+
+
 class CoefficientSummary(_Frozen):
     """One coefficient of one run: error statistics, pass rate, risks, decision numbers."""
 
@@ -102,6 +159,9 @@ class CoefficientSummary(_Frozen):
     conformity: Conformity
     decision: Decision | None
     histogram: Histogram
+    budget: dict[str, BudgetTerm] | None = None
+    u_combined: CombinedU | None = None
+    gum: GumValidation | None = None
 
 
 class RunSummary(_Frozen):
@@ -114,6 +174,9 @@ class RunSummary(_Frozen):
     coefficients: dict[str, CoefficientSummary]
     pass_all: PassAll
     conformity_all: Conformity
+    budget_sources: list[dict[str, str]] | None = None
+    budget_samples: int | None = None
+    adaptive: AdaptiveRecord | None = None
 
 
 class SchemeRecord(_Frozen):

@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from ..analysis.acceptance import Tolerance, expand, limits
 from ..analysis.parallel import resolve_workers
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
-from ..engine.simulate import BLOCK, Noise, SimulationModel, Tilt, simulate
+from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
 from ..errors import ConfigError, SchemeError
 from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
 from ..physics.schemes import Scheme, build_scheme
@@ -285,7 +285,21 @@ class Campaign:
             lower=lower,
             upper=upper,
             path=self.spec.monte_carlo.path,
+            table=self.table_errors,
             **extra,
+        )
+
+    @cached_property
+    def table_errors(self) -> TableErrors:
+        """The turntable and gravity sections as the engine's :class:`TableErrors` [rad]."""
+        t, g = self.spec.turntable, self.spec.gravity
+        k = ANGLE_UNITS["arcsec"]
+        return TableErrors(
+            setting=to_distribution(t.position_error, k),
+            wobble=to_distribution(t.wobble, k),
+            inner_middle=to_distribution(t.orthogonality.inner_middle, k),
+            middle_outer=to_distribution(t.orthogonality.middle_outer, k),
+            gravity_u=float(g.u / g.value),
         )
 
     # --- the decision rule -----------------------------------------------------------------
@@ -566,7 +580,8 @@ class Campaign:
         runs = len(self.sweep_values)
         # The engine works in whole blocks: a chunk is rounded down to them, at least one.
         chunk = max(BLOCK, mc.chunk // BLOCK * BLOCK)
-        chunk_need = min(chunk, mc.samples) * CHUNK_BYTES_PER_SAMPLE
+        n_samples = mc.max_samples if mc.samples == "auto" else int(mc.samples)
+        chunk_need = min(chunk, n_samples) * CHUNK_BYTES_PER_SAMPLE
         if chunk_need > 0.5 * available:
             raise ConfigError(
                 f"config error in {self.source}: monte_carlo.chunk = {mc.chunk}: a chunk needs "
@@ -574,11 +589,11 @@ class Campaign:
                 f"most {int(0.5 * available / CHUNK_BYTES_PER_SAMPLE)}"
             )
         if self.spec.output.samples:
-            need = mc.samples * runs * SAMPLE_BYTES * JOIN_FACTOR
+            need = n_samples * runs * SAMPLE_BYTES * JOIN_FACTOR
             if need > 0.8 * available:
                 most = int(0.8 * available / (SAMPLE_BYTES * JOIN_FACTOR * runs))
                 raise ConfigError(
-                    f"config error in {self.source}: monte_carlo.samples = {mc.samples}"
+                    f"config error in {self.source}: monte_carlo.samples = {n_samples}"
                     + (f" × {runs} sweep values" if runs > 1 else "")
                     + f": keeping the per-sample table needs about {_gb(need)} but "
                     f"{_gb(available)} is available; set output.samples: false (summary only, "

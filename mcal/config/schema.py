@@ -37,6 +37,9 @@ from ..specbase import (  # noqa: F401 - re-exported for the config modules
 
 _Model = StrictModel
 _integral = integral
+#: One batch of samples: auto (JCGM 101 §7.9: M = max(100/(1 − p), 10⁴) = 10⁴ at p = 95 %,
+#: rounded up to one engine block so that the batches are the run's own blocks).
+ADAPTIVE_BATCH = 16384
 
 # --- distributions: one registry entry each (mcal.engine.distributions) --------------------
 
@@ -223,8 +226,19 @@ class ToleranceSpec(_Model):
 class MonteCarloSpec(_Model):
     """Monte Carlo settings: number of calibrations, chunk size and engine path."""
 
-    samples: Count = 10000
-    """Number of simulated calibrations per run (per sweep value)."""
+    samples: int | Literal["auto"] = 10000
+    """Number of simulated calibrations per run (per sweep value), or 'auto': JCGM 101 §7.9
+    adaptive batches until every reported coefficient's estimate, u and 95 % interval
+    endpoints are stable to n_dig significant digits (at most max_samples).
+    """
+    max_samples: Count = 10_000_000
+    """The cap of samples: auto (reached: said in the summary and on the console)."""
+    n_dig: Annotated[int, BeforeValidator(_integral), Field(ge=1, le=4)] = 2
+    """Significant digits of u that the GUM validation and samples: auto are held to (1-4)."""
+    budget: bool = True
+    """Compute the uncertainty budget (one run per source with common random numbers)."""
+    budget_samples: Count = 100_000
+    """Samples of each budget run (at most samples)."""
     chunk: Count = 16384  # samples per vectorised step; whole blocks of 16384, at least one
     """Samples per vectorised step, rounded to whole blocks of 16384 (at least one); sets the
     memory only, never the numbers.
@@ -233,6 +247,30 @@ class MonteCarloSpec(_Model):
     """Engine path: 'fast' draws the least-squares noise directly (Gaussian noise), 'full'
     simulates 12 outputs per accelerometer; 'auto' takes fast unless quantization is on.
     """
+
+    @field_validator("samples", mode="before")
+    @classmethod
+    def _samples(cls, v):
+        if v == "auto":
+            return v
+        v = _integral(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise PydanticCustomError(
+                "samples_type", "allowed: an integer >= 1 or 'auto' (JCGM 101 adaptive)"
+            )
+        if v < 1:
+            raise PydanticCustomError("samples_min", "must be >= 1 (or 'auto')")
+        return v
+
+    @model_validator(mode="after")
+    def _auto_cap(self):
+        if self.samples == "auto" and self.max_samples < ADAPTIVE_BATCH:
+            raise PydanticCustomError(
+                "max_samples_batch",
+                "samples: auto needs max_samples of at least one batch ({b} samples); got {m}",
+                {"b": ADAPTIVE_BATCH, "m": self.max_samples},
+            )
+        return self
 
 
 class SweepAngleSpec(_Model):
@@ -445,6 +483,35 @@ class DecisionSpec(_Model):
         return self
 
 
+class OrthogonalitySpec(_Model):
+    """Non-orthogonality of the table's axes [arcsec], fixed or drawn per calibration."""
+
+    inner_middle: DistSpec = 0.0
+    """Of the inner axis to the middle one (turns it about the middle frame's z)."""
+    middle_outer: DistSpec = 0.0
+    """Of the middle axis to the outer one (turns it about the outer frame's y)."""
+
+
+class TurntableSpec(_Model):
+    """Turntable errors beyond the base tilt [arcsec] (the gimbal model of docs/model.md)."""
+
+    position_error: DistSpec = 0.0
+    """Angle-setting error of each table axis at each position, drawn independently."""
+    orthogonality: OrthogonalitySpec = OrthogonalitySpec()
+    """Axis non-orthogonality."""
+    wobble: DistSpec = 0.0
+    """Wobble of the outer axis at each position, about the two horizontal level axes."""
+
+
+class GravitySpec(_Model):
+    """The local gravity the calibration assumes, and its standard uncertainty."""
+
+    value: Positive = 9.80665
+    """Stated local g [m/s²]."""
+    u: NonNegative = 0.0
+    """Its standard uncertainty [m/s²]; the true g is drawn N(value, u²)."""
+
+
 class CalibrationSpec(_Model):
     """How ``mcal calibrate`` fits the station's outputs and budgets their uncertainty."""
 
@@ -549,6 +616,10 @@ class CampaignSpec(_Model):
     """The decision rule and the measurement uncertainty it uses."""
     inference: InferenceSpec = InferenceSpec()
     """Bayesian attribution settings (mcal infer)."""
+    turntable: TurntableSpec = TurntableSpec()
+    """Turntable errors beyond the base tilt (position setting, orthogonality, wobble)."""
+    gravity: GravitySpec = GravitySpec()
+    """Local gravity and its uncertainty."""
     calibration: CalibrationSpec = CalibrationSpec()
     """Calibration from the station's raw outputs (mcal calibrate)."""
     lab: LabSpec = LabSpec()

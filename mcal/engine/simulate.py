@@ -21,18 +21,20 @@ Paths
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from ..physics import turntable
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
 from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
 from .allocator import tuned
-from .distributions import Distribution
+from .distributions import Distribution, Fixed
 from .stats import ColumnStats, StreamingStats
 
 BLOCK = 16384
@@ -63,6 +65,55 @@ class Noise:
     def is_zero(self) -> bool:
         """Whether the model has no noise at all."""
         return self.white == 0 and self.quantization == 0 and self.bias_drift == 0
+
+
+@dataclass(frozen=True)
+class TableErrors:
+    """Turntable errors beyond the base tilt (:mod:`mcal.physics.turntable`), angles [rad].
+
+    ``setting`` and ``wobble`` are drawn per position (and axis) and calibration;
+    ``inner_middle`` and ``middle_outer`` per calibration; ``gravity_u`` is the relative
+    standard uncertainty u(g)/g of the stated local gravity. None (or 0) where absent.
+    """
+
+    setting: Distribution | None = None
+    wobble: Distribution | None = None
+    inner_middle: Distribution | None = None
+    middle_outer: Distribution | None = None
+    gravity_u: float = 0.0
+
+    @property
+    def empty(self) -> bool:
+        """Whether no turntable error is modelled."""
+        return (
+            all(
+                _absent(d)
+                for d in (self.setting, self.wobble, self.inner_middle, self.middle_outer)
+            )
+            and self.gravity_u == 0
+        )
+
+
+def _absent(d) -> bool:
+    return d is None or (d.is_fixed and d.value == 0)
+
+
+#: Sources of an error budget and the random inputs each one owns (the budget runs them one
+#: at a time with common random numbers: each source draws from its own stream).
+SOURCES = (
+    "alpha",
+    "beta",
+    "gamma",
+    "spread",
+    "white",
+    "quantization",
+    "bias_drift",
+    "position_error",
+    "wobble",
+    "orthogonality",
+    "gravity",
+)
+_TAG = {name: 0x62756400 + k for k, name in enumerate(SOURCES)}  # 'bud' + index
 
 
 @dataclass(frozen=True)
@@ -103,6 +154,14 @@ class SimulationModel:
     accept_upper: np.ndarray | None = None
     outer_lower: np.ndarray | None = None
     outer_upper: np.ndarray | None = None
+    table: TableErrors = field(default_factory=TableErrors)
+    #: Common random numbers (the budget): every source draws from its own stream, and only
+    #: the sources named here act (the others are drawn and ignored). None: the standard run.
+    crn: frozenset | None = None
+
+    def active(self, source: str) -> bool:
+        """Whether a budget source acts in this model."""
+        return self.crn is None or source in self.crn
 
     def limits_for(self, which: str) -> tuple[np.ndarray, np.ndarray]:
         """('tolerance' | 'accept' | 'outer') limits, [12] each."""
@@ -124,7 +183,12 @@ class SimulationModel:
 
     def estimate_noise(self) -> EstimateNoise | None:
         """The fast path's Gaussian estimate noise (Scheme.estimate_covariance), or None."""
-        cov = self.scheme.estimate_covariance(self.noise.white, self.noise.bias_drift)
+        white = self.noise.white if self.active("white") else 0.0
+        drift = self.noise.bias_drift if self.active("bias_drift") else 0.0
+        if self.crn is not None:  # white and drift on their own streams: one draw each
+            cov = self.scheme.estimate_covariance(white, 0.0)
+        else:
+            cov = self.scheme.estimate_covariance(white, drift)
         return EstimateNoise.from_covariance(cov) if np.any(cov) else None
 
 
@@ -215,6 +279,11 @@ class _Draws:
     z: np.ndarray | None = None  # fast path: [4, 3, n]
     white: np.ndarray | None = None  # full path: [P, 3, n]
     drift: np.ndarray | None = None  # full path: [P - 1, 3, n]
+    setting: np.ndarray | None = None  # [P, 3, n] rad
+    wobble: np.ndarray | None = None  # [P, 2, n] rad
+    orthogonality: np.ndarray | None = None  # [2, n] rad (middle_outer, inner_middle)
+    gravity: np.ndarray | None = None  # [n] g_true / g_stated
+    zdrift: np.ndarray | None = None  # fast path with CRN: the drift's own estimate draw
 
     @classmethod
     def join(cls, blocks: list[_Draws]) -> _Draws:
@@ -230,6 +299,11 @@ class _Draws:
             z=cat([b.z for b in blocks]),
             white=cat([b.white for b in blocks]),
             drift=cat([b.drift for b in blocks]),
+            setting=cat([b.setting for b in blocks]),
+            wobble=cat([b.wobble for b in blocks]),
+            orthogonality=cat([b.orthogonality for b in blocks]),
+            gravity=cat([b.gravity for b in blocks]),
+            zdrift=cat([b.zdrift for b in blocks]),
         )
 
 
@@ -237,37 +311,97 @@ def _angle_distributions(tilt: Tilt) -> tuple:
     return (tilt.alpha,) if tilt.equal else (tilt.alpha, tilt.beta, tilt.gamma)
 
 
-def _draw_block(model: SimulationModel, rng: np.random.Generator, m: int, noise) -> _Draws:
-    """Random inputs of one block, always in the same order: tilt, spread, noise."""
+def _source_rng(seed: int, stream: int, block: int, source: str) -> np.random.Generator:
+    """The generator of one budget source in one block (its own stream: common random
+    numbers across the budget's runs).
+    """
+    ss = np.random.SeedSequence(seed, spawn_key=(stream, block, _TAG[source]))
+    return np.random.Generator(np.random.PCG64(ss))
 
-    def draw(d):
-        return None if (d is None or d.is_fixed) else d.sample(rng, m)
 
+def _draw_block(model: SimulationModel, rng, m: int, noise, sub=None) -> _Draws:
+    """Random inputs of one block, always in the same order: tilt, spread, noise; then the
+    turntable errors, each from its own stream (``sub(source)``), so that adding them leaves
+    the other numbers unchanged. With ``model.crn`` every source has its own stream.
+    """
+    crn = model.crn is not None
+
+    def gen(source):
+        return sub(source) if (crn and sub is not None) else rng
+
+    def draw(d, source):
+        return None if (d is None or d.is_fixed) else d.sample(gen(source), m)
+
+    dists = _angle_distributions(model.tilt)
+    names = ("alpha",) if model.tilt.equal else ("alpha", "beta", "gamma")
     d = _Draws(
-        angles=[draw(a) for a in _angle_distributions(model.tilt)],
-        spread=[draw(s) for s in model.spread],
+        angles=[draw(a, n) for a, n in zip(dists, names, strict=True)],
+        spread=[draw(s, "spread") for s in model.spread],
     )
+    P = model.scheme.n_positions
     if model.resolved_path == "fast":
-        d.z = None if noise is None else rng.standard_normal((4, 3, m))
+        if crn:
+            if model.noise.white > 0:
+                d.z = gen("white").standard_normal((4, 3, m))
+            if model.noise.bias_drift > 0:
+                d.zdrift = gen("bias_drift").standard_normal((P - 1, 3, m))
+        else:
+            d.z = None if noise is None else rng.standard_normal((4, 3, m))
     else:
-        P = model.scheme.n_positions
         if model.noise.white > 0:
-            d.white = rng.standard_normal((P, 3, m))
+            d.white = gen("white").standard_normal((P, 3, m))
         if model.noise.bias_drift > 0:
-            d.drift = rng.standard_normal((P - 1, 3, m))
+            d.drift = gen("bias_drift").standard_normal((P - 1, 3, m))
+    t = model.table
+    if sub is not None and not t.empty:
+        if not _absent(t.setting):
+            assert t.setting is not None
+            d.setting = t.setting.sample(sub("position_error"), P * 3 * m).reshape(P, 3, m)
+        if not _absent(t.wobble):
+            assert t.wobble is not None
+            d.wobble = t.wobble.sample(sub("wobble"), P * 2 * m).reshape(P, 2, m)
+        if not (_absent(t.inner_middle) and _absent(t.middle_outer)):
+            g = sub("orthogonality")
+            d.orthogonality = np.stack(
+                [
+                    (t.middle_outer or Fixed(0.0)).sample(g, m),
+                    (t.inner_middle or Fixed(0.0)).sample(g, m),
+                ]
+            )
+        if t.gravity_u > 0:
+            d.gravity = 1.0 + t.gravity_u * sub("gravity").standard_normal(m)
     return d
+
+
+def _table_draws(model: SimulationModel, d: _Draws):
+    """The chunk's active turntable errors as :class:`~mcal.physics.turntable.TableDraws`,
+    or None when there are none.
+    """
+    t = turntable.TableDraws(
+        setting=d.setting if model.active("position_error") else None,
+        wobble=d.wobble if model.active("wobble") else None,
+        orthogonality=d.orthogonality if model.active("orthogonality") else None,
+        gravity_scale=d.gravity if model.active("gravity") else None,
+    )
+    return None if t.empty else t
 
 
 def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | None):
     """Tilt [3, n] rad, true [12, n|1] and estimate [12, n] (model's form) of one chunk."""
     dists = _angle_distributions(model.tilt)
     angles = np.empty((3, n))
+    names = ("alpha", "beta", "gamma")
     for a in range(3):
         k = 0 if model.tilt.equal else a
+        if not model.active(names[k]):
+            angles[a] = 0.0
+            continue
         angles[a] = dists[k].value if d.angles[k] is None else d.angles[k]
     # True coefficients in the model's form ([12, 1] when nothing is drawn).
     offsets = [s.value if (s is not None and s.is_fixed) else 0.0 for s in model.spread]
-    if all(x is None for x in d.spread):
+    if not model.active("spread"):
+        offsets = [0.0] * 12
+    if all(x is None for x in d.spread) or not model.active("spread"):
         true = (model.nominal + np.array(offsets))[:, None]
     else:
         true = np.empty((12, n))
@@ -277,15 +411,37 @@ def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | Non
 
     R = rotation_soa(angles[0], angles[1], angles[2])
     conv = CONVENTIONS[model.tilt.convention]
+    table = _table_draws(model, d)
     if model.resolved_path == "fast":
-        M = conv.image(c_out, model.scheme, R)  # noise-free estimates [4, 3, n]
-        if d.z is not None:
+        if table is None:
+            M = conv.image(c_out, model.scheme, R)  # noise-free estimates [4, 3, n]
+        else:
+            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
+            M = apply_response(c_out, np.tensordot(model.scheme.H, f, axes=(1, 0)))
+            M[0] += c_out[0:3]
+        if d.z is not None and model.active("white"):
             assert noise is not None  # drawn only when the model has estimate noise
             noise.add_to(M, d.z)
+        if d.zdrift is not None and model.active("bias_drift"):
+            # the bias random walk's image through H: Σ_p H[q, p] Σ_{m<p} s_m
+            walk = np.cumsum(d.zdrift, axis=0) * model.noise.bias_drift
+            M += np.tensordot(model.scheme.H[:, 1:], walk, axes=(1, 0))
     else:
-        u = apply_response(c_out, conv.forces(model.scheme, R))  # [P, 3, n]
+        if table is None:
+            f = conv.forces(model.scheme, R)
+        else:
+            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
+        u = apply_response(c_out, f)  # [P, 3, n]
         u += c_out[0:3][None]
-        u = add_output_noise(u, model.noise, d.white, d.drift)
+        noise_model = model.noise
+        if model.crn is not None and not model.active("quantization"):
+            noise_model = Noise(noise_model.white, 0.0, noise_model.bias_drift)
+        u = add_output_noise(
+            u,
+            noise_model,
+            d.white if model.active("white") else None,
+            d.drift if model.active("bias_drift") else None,
+        )
         M = np.tensordot(model.scheme.H, u, axes=(1, 0))
     est = convert(coefficients_from_M(M), "output", model.form)
     return angles, true, est
@@ -339,7 +495,13 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress) -> Simulati
         sizes = np.array([min(BLOCK, n - b * BLOCK) for b in range(b0, last)])
         draws = _Draws.join(
             [
-                _draw_block(model, block_rng(seed, stream, b0 + i), int(m), noise)
+                _draw_block(
+                    model,
+                    block_rng(seed, stream, b0 + i),
+                    int(m),
+                    noise,
+                    functools.partial(_source_rng, seed, stream, b0 + i),
+                )
                 for i, m in enumerate(sizes)
             ]
         )
@@ -372,18 +534,25 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress) -> Simulati
 
 
 def simulate_arrays(
-    model: SimulationModel, n: int, seed: int, stream: int = 0
+    model: SimulationModel, n: int, seed: int, stream: int = 0, first_block: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
     """True and estimated coefficients [12, n] (model form) of ``n`` calibrations, drawn
     block by block exactly as :func:`simulate` draws them (the same numbers for the same
-    seed and stream). For studies that decide on the samples afterwards (mcal design).
+    seed and stream), starting at block ``first_block``. For studies that decide on the
+    samples afterwards (mcal design, samples: auto).
     """
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     true_parts, est_parts = [], []
     with tuned():
-        for b in range(-(-n // BLOCK)):
-            m = min(BLOCK, n - b * BLOCK)
-            d = _draw_block(model, block_rng(seed, stream, b), m, noise)
+        for b in range(first_block, first_block + -(-n // BLOCK)):
+            m = min(BLOCK, n - (b - first_block) * BLOCK)
+            d = _draw_block(
+                model,
+                block_rng(seed, stream, b),
+                m,
+                noise,
+                functools.partial(_source_rng, seed, stream, b),
+            )
             _, true, est = _chunk(model, d, m, noise)
             true_parts.append(np.broadcast_to(true, est.shape))
             est_parts.append(est)

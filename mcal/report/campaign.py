@@ -152,6 +152,58 @@ def _statements(conf: dict) -> str | None:
     return "; ".join(f"{k} {fmt.rate(v)}" for k, v in st.items())
 
 
+def _budget_context(entry: dict, figures: bool) -> dict:
+    """The budget table, the GUM reasons and the Pareto chart of one run (None without)."""
+    sources = entry.get("budget_sources")
+    if not sources:
+        return {"budget": None}
+    rows, reasons, systematic = [], [], []
+    for name in COEFFICIENTS:
+        c = entry["coefficients"][name]
+        b, uc, g = c["budget"], c["u_combined"], c["gum"]
+        rows.append(
+            {
+                "name": name,
+                "cells": [fmt.sig(b[s["name"]]["u_mc"], 2) for s in sources],
+                "mc": fmt.sig(uc["mc"], 3),
+                "rss": fmt.sig(uc["one_at_a_time_rss"], 3),
+                "interaction": f"{100 * uc['interaction']:+.1f} %",
+                "gum_first": fmt.sig(uc["gum_first"], 3),
+                "gum_second": fmt.sig(uc["gum_second"], 3),
+                "validated": g["validated"],
+                "undecided": g["reason"].startswith("not decided"),
+            }
+        )
+        if not g["validated"]:
+            reasons.append((name, g["reason"]))
+        for s in sources:
+            t = b[s["name"]]
+            if abs(t["mean_mc"]) > max(t["u_mc"], 1e-300) and abs(t["mean_mc"]) > 0.05 * uc["mc"]:
+                systematic.append(f"{name} {s['label']} {fmt.sig(t['mean_mc'], 2)}")
+    pareto = None
+    if figures:
+        shares = {}
+        for group, names in GROUPS.items():
+            var = np.array(
+                [
+                    [entry["coefficients"][n]["budget"][s["name"]]["u_mc"] ** 2 for s in sources]
+                    for n in names
+                ]
+            )
+            tot = var.sum(axis=1, keepdims=True)
+            tot[tot == 0] = 1.0
+            shares[group] = (var / tot).mean(axis=0)
+        pareto = svg_data_url(plots.budget_pareto(shares, [s["label"] for s in sources]))
+    return {
+        "budget": rows,
+        "budget_sources": sources,
+        "budget_samples": entry["budget_samples"],
+        "gum_reasons": reasons,
+        "systematic": "; ".join(systematic),
+        "pareto_svg": pareto,
+    }
+
+
 def _run_context(entry: dict, preview: pd.DataFrame, unit_of: dict, figures: bool) -> dict:
     pa = entry["pass_all"]
     ca = entry["conformity_all"]
@@ -174,6 +226,8 @@ def _run_context(entry: dict, preview: pd.DataFrame, unit_of: dict, figures: boo
         "hist_svg": None,
         "scatter_svg": None,
     }
+    ctx.update(_budget_context(entry, figures))
+    ctx["adaptive"] = entry.get("adaptive")
     if figures:
         ctx["hist_svg"] = svg_data_url(plots.error_histograms(entry["coefficients"], unit_of))
         if len(preview):

@@ -359,3 +359,23 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
         ax.set_ylabel("(value − centre) / half-tolerance")
         ax.set_title(f"{group} across the fleet (bars ±U; dashed: tolerance limits)")
         return to_svg(fig)
+
+
+def budget_pareto(shares: dict, labels: Sequence[str]) -> str:
+    """Pareto-style chart: per group, each source's share of the error variance (bars, largest
+    first) and the cumulative share (line), as SVG.
+    """
+    with matplotlib.rc_context(_STYLE):
+        fig, axes = _subplots(1, len(shares), figsize=(7.0, 2.6))
+        axes = np.atleast_1d(axes)
+        for ax, (group, share) in zip(axes, shares.items(), strict=True):
+            order = np.argsort(share)[::-1]
+            x = np.arange(len(order))
+            ax.bar(x, np.asarray(share)[order], color=BAR_COLOUR)
+            ax.plot(x, np.cumsum(np.asarray(share)[order]), color=LIMIT_COLOUR, marker="o", ms=2)
+            ax.set_xticks(x, [labels[i] for i in order], rotation=60, ha="right")
+            ax.set_ylim(0, 1.05)
+            ax.set_title(group)
+        axes[0].set_ylabel("share of the variance")
+        fig.tight_layout()
+        return to_svg(fig)

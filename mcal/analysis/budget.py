@@ -1,0 +1,418 @@
+"""The uncertainty budget of a campaign and its GUM validation (JCGM 100 §5, JCGM 101 §8).
+
+Budget (per coefficient, per source):
+
+- ``u_mc`` — the standard deviation of the estimation error in a Monte Carlo run with only
+  that source acting, ``mean_mc`` its mean (a systematic effect); every source draws from its
+  own random stream, so the one-source runs and the all-sources run share their random
+  numbers (common random numbers) and the sum check compares like with like;
+- ``sensitivity`` and ``u_first`` — the first-order GUM term: the exact derivative of the
+  noise-free estimator (the physics of :mod:`mcal.engine.simulate`, by central differences of
+  step u/10 — exact for the quadratic part) at the inputs' expectations, times the inputs'
+  standard uncertainties; for a source with several inputs (per-position errors) the
+  sensitivity is the root sum of squares of its derivatives. The output noise terms are linear
+  and exact: σ²(AᵀA)⁻¹, (q/√12)²(AᵀA)⁻¹, σ_d²(HD)(HD)ᵀ through the form's Jacobian;
+- ``u_second`` — the second-order term (GUM §5.1.2 note, for normal inputs):
+  ``½ Σ_kl (∂²y/∂x_k∂x_l)² u_k² u_l²`` over the source's inputs; it carries the body
+  convention's scale-factor error −k1(β² + γ²)/2, whose first order vanishes;
+- ``u_combined`` — the all-sources Monte Carlo u, the root sum of squares of the one-source
+  u's, their relative difference (the sources' interaction: quantisation is deterministic
+  alone and random with noise, for one), and the GUM first- and second-order u's.
+
+GUM validation (JCGM 101 §8): the GUM estimate (the noise-free error at the expectations plus
+the second-order mean shift ½ Σ ∂²y/∂x_k² u_k²), its standard uncertainty (first and second
+order), the 95 % interval y ± 1.96 u beside the Monte Carlo one; d_low = |y − U − y_low|,
+d_high = |y + U − y_high| against δ = ½·10^l, where the Monte Carlo u written with ``n_dig``
+significant digits is c·10^l; validated when both are ≤ δ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..engine.simulate import (
+    Noise,
+    SimulationModel,
+    TableErrors,
+    Tilt,
+    _absent,
+    _chunk,
+    _Draws,
+    simulate,
+)
+from ..physics.coefficients import COEFFICIENTS, convert
+from .calibration import output_to_form_jacobian
+
+#: Engine streams of the budget's runs (+ sweep index).
+BUDGET_STREAM = 3 << 24
+LABELS = {
+    "alpha": "tilt α",
+    "beta": "tilt β",
+    "gamma": "tilt γ",
+    "spread": "coefficient spread",
+    "white": "white noise",
+    "quantization": "quantisation",
+    "bias_drift": "bias drift",
+    "position_error": "position setting error",
+    "wobble": "axis wobble",
+    "orthogonality": "axis non-orthogonality",
+    "gravity": "local gravity",
+}
+
+
+def moments(d) -> tuple[float, float]:
+    """Expectation and standard deviation of an engine distribution (None: 0, 0)."""
+    if d is None:
+        return 0.0, 0.0
+    name = type(d).__name__
+    if name == "Fixed":
+        return float(d.value), 0.0
+    if name == "Normal":
+        return float(d.mean), float(d.sigma)
+    if name == "Uniform":
+        return 0.5 * (d.low + d.high), (d.high - d.low) / math.sqrt(12.0)
+    if name == "TruncNormal":
+        from scipy import stats
+
+        a, b = (d.low - d.mean) / d.sigma, (d.high - d.mean) / d.sigma
+        m, v = stats.truncnorm.stats(a, b, loc=d.mean, scale=d.sigma, moments="mv")
+        return float(m), float(math.sqrt(v))
+    raise ValueError(f"no moments for {d!r}")
+
+
+def present_sources(model: SimulationModel) -> list[str]:
+    """The budget sources a model holds, in :data:`~mcal.engine.simulate.SOURCES` order."""
+    t, n = model.tilt, model.noise
+    out = []
+    angles = (t.alpha,) if t.equal else (t.alpha, t.beta, t.gamma)
+    for name, d in zip(("alpha", "beta", "gamma"), angles, strict=False):
+        if not _absent(d):
+            out.append(name)
+    if any(not _absent(s) for s in model.spread):
+        out.append("spread")
+    for name, v in (("white", n.white), ("quantization", n.quantization)):
+        if v > 0:
+            out.append(name)
+    if n.bias_drift > 0:
+        out.append("bias_drift")
+    tb = model.table
+    if not _absent(tb.setting):
+        out.append("position_error")
+    if not _absent(tb.wobble):
+        out.append("wobble")
+    if not (_absent(tb.inner_middle) and _absent(tb.middle_outer)):
+        out.append("orthogonality")
+    if tb.gravity_u > 0:
+        out.append("gravity")
+    return out
+
+
+# --- the noise-free estimator as a function of the inputs ------------------------------------
+
+
+class Inputs:
+    """The scalar inputs of the noise-free estimator, grouped by source, with their
+    expectations and standard uncertainties.
+    """
+
+    def __init__(self, model: SimulationModel):
+        self.model = model
+        P = model.scheme.n_positions
+        t, tb = model.tilt, model.table
+        self.groups: dict[str, slice] = {}
+        mean: list[float] = []
+        sd: list[float] = []
+
+        def add(source, pairs):
+            k = len(mean)
+            for m, s in pairs:
+                mean.append(m)
+                sd.append(s)
+            self.groups[source] = slice(k, len(mean))
+
+        if t.equal:
+            add("alpha", [moments(t.alpha)])
+        else:
+            for name, d in (("alpha", t.alpha), ("beta", t.beta), ("gamma", t.gamma)):
+                add(name, [moments(d)])
+        add("spread", [moments(s) for s in model.spread])
+        add("position_error", [moments(tb.setting)] * (3 * P))
+        add("wobble", [moments(tb.wobble)] * (2 * P))
+        add("orthogonality", [moments(tb.middle_outer), moments(tb.inner_middle)])
+        add("gravity", [(1.0, tb.gravity_u)])
+        self.mean = np.array(mean)
+        self.sd = np.array(sd)
+
+    def error(self, X: np.ndarray) -> np.ndarray:
+        """Noise-free estimation error [12, n] (model form) at input columns X[n_inputs, n]."""
+        m = self.model
+        P = m.scheme.n_positions
+        n = X.shape[1]
+        g = self.groups
+        if m.tilt.equal:
+            a = X[g["alpha"]][0]
+            angles = [a, a, a]
+        else:
+            angles = [X[g[k]][0] for k in ("alpha", "beta", "gamma")]
+        d = _Draws(angles=angles, spread=list(X[g["spread"]]))
+        d.setting = X[g["position_error"]].reshape(P, 3, n)
+        d.wobble = X[g["wobble"]].reshape(P, 2, n)
+        d.orthogonality = X[g["orthogonality"]]
+        d.gravity = X[g["gravity"]][0]
+        var: Any = _Var()
+        free = Tilt(m.tilt.convention, var, var, var, equal=False)
+        spread = tuple(_Var() for _ in range(12))
+        model = replace(
+            m,
+            tilt=free,
+            spread=spread,
+            noise=Noise(),
+            path="fast",
+            table=TableErrors(),
+            crn=None,
+        )
+        _, true, est = _chunk(model, d, n, None)
+        return est - true
+
+
+class _Var:
+    """A placeholder distribution: the value comes from the draws (never fixed)."""
+
+    is_fixed = False
+
+
+def derivatives(inp: Inputs, source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y0 [12], gradient [12, k], Hessian [12, k, k]) of the error in a source's k inputs at
+    the expectations, by central differences of step u/10 (zero where u = 0).
+    """
+    sl = inp.groups[source]
+    idx = np.arange(inp.mean.size)[sl]
+    k = len(idx)
+    h = inp.sd[idx] / 10.0
+    live = h > 0
+    x0 = inp.mean
+    cols = [x0]
+    for a in range(k):
+        for sgn in (1, -1):
+            x = x0.copy()
+            x[idx[a]] += sgn * h[a]
+            cols.append(x)
+    pairs = [(a, b) for a in range(k) for b in range(a + 1, k) if live[a] and live[b]]
+    for a, b in pairs:
+        for sa, sb in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            x = x0.copy()
+            x[idx[a]] += sa * h[a]
+            x[idx[b]] += sb * h[b]
+            cols.append(x)
+    E = inp.error(np.stack(cols, axis=1))  # [12, 1 + 2k + 4 pairs]
+    y0 = E[:, 0]
+    grad = np.zeros((12, k))
+    hess = np.zeros((12, k, k))
+    for a in range(k):
+        if not live[a]:
+            continue
+        ep, em = E[:, 1 + 2 * a], E[:, 2 + 2 * a]
+        grad[:, a] = (ep - em) / (2 * h[a])
+        hess[:, a, a] = (ep - 2 * y0 + em) / h[a] ** 2
+    base = 1 + 2 * k
+    for j, (a, b) in enumerate(pairs):
+        pp, pm, mp, mm = (E[:, base + 4 * j + r] for r in range(4))
+        hess[:, a, b] = hess[:, b, a] = (pp - pm - mp + mm) / (4 * h[a] * h[b])
+    return y0, grad, hess
+
+
+def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
+    """The output-form estimate covariance [12, 12] of a (linear) noise source."""
+    from .calibration import ACC, COLUMN
+
+    n = model.noise
+    if source == "white":
+        V = model.scheme.estimate_covariance(n.white)
+    elif source == "quantization":
+        V = model.scheme.estimate_covariance(n.quantization / math.sqrt(12.0))
+    else:
+        V = model.scheme.estimate_covariance(0.0, n.bias_drift)
+    return np.where(ACC[:, None] == ACC[None, :], V[COLUMN[:, None], COLUMN[None, :]], 0.0)
+
+
+def _one(x) -> float:
+    return float(x)
+
+
+def budget(model: SimulationModel, n: int, seed: int, index: int = 0) -> dict:
+    """The budget of one run (see the module docstring) as JSON-ready dicts.
+
+    Returns
+    -------
+    dict
+        ``{"sources": [...], "coefficients": {name: {"budget": {...}, "u_combined": {...}}},
+        "samples": n}``; the GUM parts needed by :func:`gum_validation` under ``"_gum"``.
+    """
+    sources = present_sources(model)
+    stream = BUDGET_STREAM + index
+    runs = {}
+    for s in sources:
+        runs[s] = simulate(replace(model, crn=frozenset({s})), n, seed, stream).errors
+    allrun = simulate(replace(model, crn=frozenset(sources)), n, seed, stream).errors
+    inp = Inputs(model)
+    nominal_out = convert(model.nominal, model.form, "output")
+    J = output_to_form_jacobian(nominal_out[None], model.form)[0]
+    y0 = None
+    first2 = np.zeros(12)
+    second2 = np.zeros(12)
+    shift = np.zeros(12)
+    per: dict[str, dict] = {}
+    for s in sources:
+        if s in ("white", "quantization", "bias_drift"):
+            cov = J @ _noise_cov(model, s) @ J.T
+            u1 = np.sqrt(np.diag(cov))
+            scale = {
+                "white": model.noise.white,
+                "quantization": model.noise.quantization / math.sqrt(12.0),
+                "bias_drift": model.noise.bias_drift,
+            }[s]
+            sens = u1 / scale
+            u2 = np.zeros(12)
+        else:
+            y, g, H = derivatives(inp, s)
+            y0 = y if y0 is None else y0
+            u = inp.sd[inp.groups[s]]
+            u1 = np.sqrt(np.sum((g * u) ** 2, axis=1))
+            sens = g[:, 0] if g.shape[1] == 1 else np.sqrt(np.sum(g**2, axis=1))
+            w = u[:, None] * u[None, :]
+            # ½ Σ_k H_kk² u_k⁴ + Σ_{k<l} H_kl² u_k² u_l² = ½ Σ_kl H_kl² u_k² u_l²
+            u2 = np.sqrt(0.5 * np.sum((H * w) ** 2, axis=(1, 2)))
+            shift += 0.5 * np.einsum("ckk,k->c", H, u**2)
+        first2 += u1**2
+        second2 += u2**2
+        per[s] = {"u_first": u1, "u_second": u2, "sensitivity": sens}
+    if y0 is None:
+        y0 = inp.error(inp.mean[:, None])[:, 0]
+    coefficients = {}
+    for i, name in enumerate(COEFFICIENTS):
+        b = {
+            s: {
+                "u_mc": float(runs[s].std[i]),
+                "mean_mc": float(runs[s].mean[i]),
+                "sensitivity": float(per[s]["sensitivity"][i]),
+                "u_first": float(per[s]["u_first"][i]),
+                "u_second": float(per[s]["u_second"][i]),
+            }
+            for s in sources
+        }
+        rss = math.sqrt(sum(runs[s].std[i] ** 2 for s in sources))
+        u_all = float(allrun.std[i])
+        coefficients[name] = {
+            "budget": b,
+            "u_combined": {
+                "mc": u_all,
+                "one_at_a_time_rss": rss,
+                "interaction": (u_all**2 - rss**2) / u_all**2 if u_all > 0 else 0.0,
+                "gum_first": math.sqrt(first2[i]),
+                "gum_second": math.sqrt(first2[i] + second2[i]),
+            },
+        }
+    return {
+        "samples": int(n),
+        "sources": [{"name": s, "label": LABELS[s]} for s in sources],
+        "coefficients": coefficients,
+        "_gum": {
+            "estimate": y0 + shift,
+            "u_first": np.sqrt(first2),
+            "u_second": np.sqrt(first2 + second2),
+        },
+    }
+
+
+def numerical_tolerance(u: float, n_dig: int) -> float:
+    """δ = ½·10^l with u = c·10^l and c an integer of n_dig digits (JCGM 101 §7.9.2)."""
+    if not u > 0:
+        return 0.0
+    ell = math.floor(math.log10(abs(u))) - (n_dig - 1)
+    return 0.5 * 10.0**ell
+
+
+def gum_validation(gum: dict, errors, n_dig: int, n: int, p: float = 0.95) -> dict:
+    """JCGM 101 §8 per coefficient: the GUM (second-order) interval against the Monte Carlo
+    one of the run's n errors (``ColumnStats``: mean, std, quantiles at (1 ± p)/2).
+
+    The Monte Carlo endpoints have a standard error ≈ √(p'(1 − p')/n)/pdf(endpoint), p' =
+    (1 − p)/2, here with the normal pdf of the Monte Carlo u; a d above δ by less than twice
+    that is not decided by the data, and the reason says so (more samples, or
+    ``samples: auto``, would decide it).
+    """
+    from scipy import stats
+
+    kp = float(stats.norm.ppf(0.5 * (1 + p)))
+    lo_q, hi_q = round(0.5 * (1 - p), 6), round(0.5 * (1 + p), 6)
+    out = {}
+    for i, name in enumerate(COEFFICIENTS):
+        y = float(gum["estimate"][i])
+        u1, u2 = float(gum["u_first"][i]), float(gum["u_second"][i])
+        U = kp * u2
+        y_low, y_high = float(errors.quantiles[lo_q][i]), float(errors.quantiles[hi_q][i])
+        u_mc = float(errors.std[i])
+        delta = numerical_tolerance(u_mc, n_dig)
+        d_low, d_high = abs(y - U - y_low), abs(y + U - y_high)
+        ok = d_low <= delta and d_high <= delta
+        pdf = float(stats.norm.pdf(kp)) / u_mc if u_mc > 0 else np.inf
+        se_end = math.sqrt(lo_q * (1 - lo_q) / n) / pdf if u_mc > 0 else 0.0
+        reason = ""
+        if not ok and max(d_low, d_high) <= delta + 2 * se_end:
+            reason = (
+                f"not decided: d = {max(d_low, d_high):.2g} exceeds δ = {delta:.2g} by less than "
+                f"twice the Monte Carlo endpoints' standard error {se_end:.2g} ({n} samples); "
+                "more samples (samples: auto) would decide it"
+            )
+        elif not ok:
+            mean = float(errors.mean[i])
+            asym = (y_high - mean) - (mean - y_low)
+            parts = []
+            if u2 > 1.5 * u1 or u1 == 0:
+                parts.append(
+                    "non-linearity: the first-order term "
+                    + ("vanishes" if u1 == 0 else f"is {u1 / u2:.0%} of the second-order u")
+                )
+            if abs(asym) > delta:
+                parts.append(
+                    f"asymmetry: the Monte Carlo interval reaches {y_high - mean:.3g} above "
+                    f"and {mean - y_low:.3g} below the mean"
+                )
+            if abs(u2 - u_mc) > delta:
+                parts.append(f"the GUM u {u2:.3g} differs from the Monte Carlo u {u_mc:.3g}")
+            if not parts:
+                parts.append(
+                    "the distribution is not normal: the GUM interval y ± 1.96u misses the "
+                    "Monte Carlo quantiles"
+                )
+            reason = "; ".join(parts)
+        out[name] = {
+            "estimate": y,
+            "u_first": u1,
+            "u_second": u2,
+            "interval": [y - U, y + U],
+            "mc_interval": [y_low, y_high],
+            "d_low": d_low,
+            "d_high": d_high,
+            "delta": delta,
+            "mc_endpoint_se": se_end,
+            "validated": bool(ok),
+            "reason": reason,
+        }
+    return out
+
+
+__all__ = [
+    "BUDGET_STREAM",
+    "Inputs",
+    "budget",
+    "derivatives",
+    "gum_validation",
+    "moments",
+    "numerical_tolerance",
+    "present_sources",
+]
