@@ -1,27 +1,33 @@
-"""``mcal bench``: the engine's speed against a naive loop and the random-number bound.
+"""``mcal bench``: the engine's speed against a lean naive loop and the random-number bound,
+on both engine paths, on one core and on every core, in one run.
 
-All three are measured in one run, on one configuration: the paper's scheme (xu2019), body
-convention, white noise, tilt drawn per angle (normal α, β; uniform γ), nominal unit, summary
-statistics only (no per-sample table), default chunk.
+One configuration: the paper's scheme (xu2019), body convention, white noise, tilt drawn per
+angle (normal α, β; uniform γ), nominal unit, summary statistics only, default chunk.
 
-engine
-    :func:`mcal.engine.simulate.simulate`, calibrations per second.
-naive
-    A plain Python loop, one calibration at a time: draw the tilt and the 36 per-position
-    noise values, form the 12 outputs of each accelerometer, call ``numpy.linalg.lstsq`` once.
-RNG bound
-    The time to draw, with the same generator, the variates the engine needs for the same
-    calibrations (2 normal + 1 uniform tilt angles and the 12 normal estimate-noise values of
-    its exact fast path), in the engine's block size. No engine can beat it.
+engine (fast path) / full_engine (full path)
+    :func:`mcal.engine.simulate.simulate` on one process, calibrations per second; the full
+    path forms the 12 outputs of each accelerometer with per-position noise and quantisation.
+naive / full_naive
+    The lean reference: a Python loop with one calibration at a time — draw the three tilt
+    angles and the 36 per-position noise values with numpy, form R and the outputs with
+    numpy, call ``numpy.linalg.lstsq`` once (and round to the quantum for the full path) — and
+    nothing of mcal's own objects in the loop.
+rng_bound / full_rng_bound
+    The time to draw, with the engine's generator and blocks, the variates each path needs:
+    3 tilt + 12 estimate-noise values per calibration (fast), 3 tilt + 36 output-noise values
+    (full). No engine drawing them can beat it.
+parallel_engine
+    The fast path on ``parallel_workers`` processes (the available CPUs); its numbers are
+    bit-identical to the single process's.
 
 inference
-    One unit attributed end to end (both explanations sampled to convergence, their evidences,
-    the verdict): the worked example's unit at 4500″ tilt. Reported: seconds with the
-    default ``inference.workers`` (auto: the two explanations on two processes), seconds
-    serial, and the smallest effective sample size over the identifiable angles.
+    One unit attributed end to end (the worked example's unit at 4500″ tilt): seconds with the
+    default workers and serially, the smallest ESS; and a fleet of units
+    (``fleet_units_per_s``, without reports).
 
-Ratios are reported because single timings depend on the machine; each figure is the best of
-``repeats`` runs, engine and bound interleaved. Peak memory is the process's peak resident set size.
+Every figure is the best of ``repeats`` runs, the engines and their bounds interleaved; ratios
+are reported because single timings depend on the machine. Peak memory is the process's peak
+resident set size.
 """
 
 from __future__ import annotations
@@ -36,7 +42,6 @@ import yaml
 from .engine.distributions import Normal, Uniform
 from .engine.simulate import BLOCK, Noise, SimulationModel, Tilt, block_rng, simulate
 from .physics.coefficients import to_matrices
-from .physics.rotations import rotation_matrix
 from .physics.schemes import build_scheme
 
 ARCSEC = np.pi / 648000.0
@@ -72,35 +77,60 @@ def _best(fn, repeats: int) -> float:
     return best
 
 
-def naive_loop(model: SimulationModel, n: int, seed: int = 0) -> np.ndarray:
-    """The reference: one ``numpy.linalg.lstsq`` per calibration. Returns the errors [n, 12]."""
-    from .physics.coefficients import from_matrices
-
+def naive_loop(model: SimulationModel, n: int, seed: int = 0, quantum: float = 0.0):
+    """The lean reference (module docstring): one ``numpy.linalg.lstsq`` per calibration, no
+    mcal object in the loop. Returns the estimates M [n, 4, 3] minus the noise-free ones.
+    """
     rng = np.random.default_rng(seed)
     s = model.scheme
     k0, K = to_matrices(model.nominal)
+    U, A, P = s.U, s.A, s.n_positions
     sigma = model.noise.white
     t = model.tilt
-    errors = np.empty((n, 12))
+    sa, sb = t.alpha.sigma, t.beta.sigma  # the bench model's normal α, β and uniform γ
+    lo, hi = t.gamma.low, t.gamma.high
+    M0 = np.vstack([k0, K.T])
+    out = np.empty((n, 4, 3))
     for m in range(n):
-        a, b, c = (d.sample(rng, 1)[0] for d in (t.alpha, t.beta, t.gamma))
-        R = rotation_matrix(a, b, c)
-        f = s.U @ R  # f_p = Rᵀ u_p, as rows
-        u = k0 + f @ K.T + sigma * rng.standard_normal((s.n_positions, 3))
-        M, *_ = np.linalg.lstsq(s.A, u, rcond=None)
-        errors[m] = from_matrices(M[0], M[1:].T) - model.nominal
-    return errors
+        a, b = rng.normal(0.0, (sa, sb))
+        c = rng.uniform(lo, hi)
+        ca, sn_a, cb, sn_b, cc, sn_c = (
+            np.cos(a),
+            np.sin(a),
+            np.cos(b),
+            np.sin(b),
+            np.cos(c),
+            np.sin(c),
+        )
+        R = np.array(
+            [
+                [cb * cc, -cb * sn_c, sn_b],
+                [sn_a * sn_b * cc + ca * sn_c, ca * cc - sn_a * sn_b * sn_c, -sn_a * cb],
+                [sn_a * sn_c - ca * sn_b * cc, sn_a * cc + ca * sn_b * sn_c, ca * cb],
+            ]
+        )
+        u = k0 + (U @ R) @ K.T + sigma * rng.standard_normal((P, 3))
+        if quantum:
+            u = quantum * np.rint(u / quantum)
+        M, *_ = np.linalg.lstsq(A, u, rcond=None)
+        out[m] = M - M0
+    return out
 
 
-def rng_bound(n: int, seed: int = 0) -> None:
-    """Draw the engine's variates for ``n`` calibrations (see the module docstring)."""
+def rng_bound(n: int, seed: int = 0, positions: int = 0) -> None:
+    """Draw the engine's variates for ``n`` calibrations (see the module docstring): the fast
+    path's 12 estimate-noise values, or with ``positions`` P the full path's 3P output ones.
+    """
     for b in range(-(-n // BLOCK)):
         m = min(BLOCK, n - b * BLOCK)
         rng = block_rng(seed, 0, b)
         rng.standard_normal(m)
         rng.standard_normal(m)
         rng.random(m)
-        rng.standard_normal((4, 3, m))
+        if positions:
+            rng.standard_normal((positions, 3, m))
+        else:
+            rng.standard_normal((4, 3, m))
 
 
 def bench_inference() -> dict:
@@ -141,35 +171,84 @@ def bench_inference() -> dict:
     }
 
 
+def bench_fleet(units: int = 6) -> dict:
+    """A fleet of the worked example's units attributed without reports, on the available
+    CPUs: units per second.
+    """
+    from .analysis.attribution import UnitData, attribute
+    from .analysis.validation import simulate_measurement
+    from .config import load_config
+    from .paper.xu2019 import data_path
+
+    cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
+    problem = load_config(cfg).inference_problem()
+    rng = np.random.default_rng(11)
+    data = []
+    for k in range(units):
+        tilt = [4500.0] * 3 if k % 2 else [3.0] * 3
+        measured, _ = simulate_measurement(problem, problem.unit.reference, tilt, rng)
+        data.append(UnitData(f"F{k}", measured))
+    t0 = time.perf_counter()
+    attribute(problem, data)
+    dt = time.perf_counter() - t0
+    return {"fleet_units": units, "fleet_units_per_s": units / dt}
+
+
 def run_bench(
     samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5, inference: bool = True
 ) -> dict:
-    """Measure engine, naive loop and RNG bound; returns the ``--json`` object."""
+    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object."""
+    from dataclasses import replace
+
+    from .analysis.parallel import available_cpus
+
     model = bench_model()
+    full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")
+    P = model.scheme.n_positions
+    workers = available_cpus()
     simulate(model, BLOCK, seed=0)  # warm up
-    # Interleaved, so that both see the same machine state; best of each.
-    t_engine = t_rng = np.inf
-    for _ in range(repeats):
-        t_engine = min(t_engine, _best(lambda: simulate(model, samples, seed=0), 1))
-        t_rng = min(t_rng, _best(lambda: rng_bound(samples), 1))
-    t_naive = _best(lambda: naive_loop(model, naive_samples), 1)
-    engine = samples / t_engine
-    naive = naive_samples / t_naive
-    bound = samples / t_rng
+    simulate(full, BLOCK, seed=0)
+    t = dict.fromkeys(("engine", "rng", "full", "full_rng", "parallel"), np.inf)
+    for _ in range(repeats):  # interleaved: every measurement sees the same machine state
+        t["engine"] = min(t["engine"], _best(lambda: simulate(model, samples, seed=0), 1))
+        t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
+        t["full"] = min(t["full"], _best(lambda: simulate(full, samples, seed=0), 1))
+        t["full_rng"] = min(t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1))
+        if workers > 1:
+            t["parallel"] = min(
+                t["parallel"],
+                _best(lambda: simulate(model, samples, seed=0, workers=workers), 1),
+            )
+    t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
+    t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
+    r = {
+        "engine_per_s": samples / t["engine"],
+        "naive_per_s": naive_samples / t_naive,
+        "rng_bound_per_s": samples / t["rng"],
+        "full_engine_per_s": samples / t["full"],
+        "full_naive_per_s": naive_samples / t_full_naive,
+        "full_rng_bound_per_s": samples / t["full_rng"],
+        "parallel_engine_per_s": samples / t["parallel"] if workers > 1 else samples / t["engine"],
+        "parallel_workers": workers,
+    }
+    r.update(
+        ratio_naive=r["engine_per_s"] / r["naive_per_s"],
+        ratio_rng_bound=r["engine_per_s"] / r["rng_bound_per_s"],
+        full_ratio_naive=r["full_engine_per_s"] / r["full_naive_per_s"],
+        full_ratio_rng_bound=r["full_engine_per_s"] / r["full_rng_bound_per_s"],
+        parallel_speedup=r["parallel_engine_per_s"] / r["engine_per_s"],
+    )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    extra = bench_inference() if inference else {}
+    extra = {**bench_inference(), **bench_fleet()} if inference else {}
     return {
         **extra,
-        "engine_per_s": engine,
-        "naive_per_s": naive,
-        "rng_bound_per_s": bound,
-        "ratio_naive": engine / naive,
-        "ratio_rng_bound": engine / bound,
+        **r,
         "peak_rss_mb": peak,
         "samples": samples,
         "naive_samples": naive_samples,
         "repeats": repeats,
-        "config": "xu2019 scheme, body convention, white noise 1e-5, tilt normal(5″)/uniform(±30″)",
+        "config": "xu2019 scheme, body convention, white noise 1e-5 (full path: quantum 1e-7), "
+        "tilt normal(5″)/uniform(±30″)",
         "machine": f"{platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}, numpy {np.__version__}",
     }
@@ -178,12 +257,16 @@ def run_bench(
 def format_bench(r: dict) -> str:
     """The benchmark result as the text ``mcal bench`` prints."""
     lines = [
-        f"mcal bench ({r['config']})",
-        f"  engine     {r['engine_per_s']:>12,.0f} calibrations/s  ({r['samples']:,} samples)",
-        f"  naive loop {r['naive_per_s']:>12,.0f} calibrations/s  ({r['naive_samples']:,} samples)",
-        f"  RNG bound  {r['rng_bound_per_s']:>12,.0f} calibrations/s",
-        f"  engine / naive     = {r['ratio_naive']:8.1f}   (target >= 50)",
-        f"  engine / RNG bound = {r['ratio_rng_bound']:8.2f}   (target >= 0.5)",
+        f"mcal bench ({r['config']}; {r['samples']:,} samples, naive {r['naive_samples']:,})",
+        "                      engine    lean naive     RNG bound   engine/naive  engine/bound",
+        f"  fast path   {r['engine_per_s']:>12,.0f}  {r['naive_per_s']:>12,.0f}  "
+        f"{r['rng_bound_per_s']:>12,.0f}  {r['ratio_naive']:>9.1f} (≥50)  "
+        f"{r['ratio_rng_bound']:>6.2f} (≥0.5)",
+        f"  full path   {r['full_engine_per_s']:>12,.0f}  {r['full_naive_per_s']:>12,.0f}  "
+        f"{r['full_rng_bound_per_s']:>12,.0f}  {r['full_ratio_naive']:>9.1f} (≥25)  "
+        f"{r['full_ratio_rng_bound']:>6.2f} (≥0.5)",
+        f"  fast path on {r['parallel_workers']} workers: {r['parallel_engine_per_s']:,.0f} "
+        f"calibrations/s = {r['parallel_speedup']:.2f}× one worker (target ≥ 1.7 on 2 cores)",
         f"  peak RSS {r['peak_rss_mb']:.0f} MB   [{r['machine']}]",
     ]
     if "inference_s" in r:
@@ -192,5 +275,9 @@ def format_bench(r: dict) -> str:
             f"worker(s) (target < 3 s; serial {r['inference_serial_s']:.2f} s), converged "
             f"{r['inference_converged']}, smallest ESS {r['inference_min_ess']} "
             f"(target >= 1000), verdict {r['inference_verdict']}"
+        )
+        lines.append(
+            f"  fleet: {r['fleet_units']} units at {r['fleet_units_per_s']:.2f} units/s "
+            "(no reports; target >= 2)"
         )
     return "\n".join(lines)

@@ -115,11 +115,13 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
     return frame
 
 
-def _add_budget(entry: dict, model, res, n: int, seed: int, index: int, n_dig: int) -> None:
+def _add_budget(
+    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, workers: int = 1
+) -> None:
     """The budget and the GUM validation of one run, into its summary entry."""
     from .analysis.budget import budget, gum_validation
 
-    b = budget(model, n, seed, index)
+    b = budget(model, n, seed, index, workers)
     g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
     entry["budget_sources"] = b["sources"]
     entry["budget_samples"] = b["samples"]
@@ -181,6 +183,9 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
     lower, upper = campaign.limits
     rule = campaign.decision_rule
     done_before = 0
+    from .analysis.parallel import resolve_workers
+
+    workers = resolve_workers(spec.compute.workers)
     for k, value in enumerate(values):
         acceptance = campaign.acceptance(value, k)
         model = campaign.simulation_model(value, acceptance)
@@ -212,6 +217,7 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
             chunk=mc.chunk,
             keep_samples=spec.output.samples,
             progress=report,
+            workers=workers,
         )
         done_before += n_run
         runs.append(res)
@@ -221,7 +227,9 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
             res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
         )
         if mc.budget:
-            _add_budget(entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig)
+            _add_budget(
+                entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig, workers
+            )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
         entries.append({"sweep_value": value, **entry})

@@ -132,6 +132,11 @@ def test_cli_bench_json_has_the_contract_keys():
         "ratio_naive",
         "ratio_rng_bound",
         "peak_rss_mb",
+        "full_engine_per_s",
+        "full_rng_bound_per_s",
+        "full_naive_per_s",
+        "parallel_engine_per_s",
+        "parallel_workers",
     ):
         assert key in data
     assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
@@ -142,6 +147,8 @@ def test_cli_bench_json_has_the_contract_keys():
     # its own random numbers (a bound that is not a bound would show a ratio above 1).
     assert data["ratio_naive"] > 10
     assert 0.02 < data["ratio_rng_bound"] < 1.2
+    assert data["full_ratio_naive"] > 5  # the full path forms 36 outputs per calibration
+    assert 0.02 < data["full_ratio_rng_bound"] < 1.2
     assert 20 < data["peak_rss_mb"] < 4000  # the interpreter with numpy, not a leak
 
 
@@ -164,9 +171,11 @@ def test_naive_loop_and_engine_agree_statistically():
     from mcal.bench import bench_model, naive_loop
     from mcal.engine.simulate import simulate
 
+    from mcal.physics.model import M_ROW
+
     m = bench_model()
     n = 3000
-    naive = naive_loop(m, n, seed=1).std(axis=0, ddof=1)
+    naive = naive_loop(m, n, seed=1).reshape(n, 12)[:, M_ROW].std(axis=0, ddof=1)
     engine = simulate(m, 200000, seed=2).errors.std
     assert all(abs(naive - engine) < 4 * engine / (2 * n) ** 0.5)
 

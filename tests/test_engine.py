@@ -265,3 +265,33 @@ def test_sweep_gives_one_entry_per_value_in_order():
     # Larger tilt, larger misalignment error (first order in θ).
     e = [abs(x["coefficients"]["E_xy"]["mean_err"]) for x in entries]
     assert e[1] < e[2] < e[0]
+
+
+@pytest.mark.parametrize("path", ["fast", "full"])
+def test_workers_give_bit_identical_numbers(path):
+    """The same run on 1 and 2 worker processes (and with another chunk): every statistic and
+    count identical to the bit.
+    """
+    from mcal.config import load_config
+    from mcal.engine.simulate import BLOCK, MIN_BLOCKS_PER_WORKER, simulate
+
+    from .conftest import base_config
+
+    cfg = base_config(
+        noise={"white": 1e-5, "quantization": 1e-6 if path == "full" else 0.0},
+        monte_carlo={"path": path},
+        unit={**base_config()["unit"], "spread": {"E": {"dist": "normal", "sigma": 1e-5}}},
+    )
+    m = load_config(cfg).simulation_model()
+    n = (2 * MIN_BLOCKS_PER_WORKER + 3) * BLOCK - 77
+    a = simulate(m, n, 3, workers=1)
+    b = simulate(m, n, 3, workers=2)
+    c = simulate(m, n, 3, workers=2, chunk=3 * BLOCK, keep_samples=True)
+    for r in (b, c):
+        for k in ("mean", "std", "minimum", "maximum", "hist_counts"):
+            assert np.array_equal(getattr(a.errors, k), getattr(r.errors, k)), k
+        for q in a.errors.quantiles:
+            assert np.array_equal(a.errors.quantiles[q], r.errors.quantiles[q])
+        assert np.array_equal(a.pass_count, r.pass_count)
+        assert np.array_equal(a.conformity.good_pass, r.conformity.good_pass)
+    assert len(c.samples) == n

@@ -243,7 +243,7 @@ def _one(x) -> float:
     return float(x)
 
 
-def budget(model: SimulationModel, n: int, seed: int, index: int = 0) -> dict:
+def budget(model: SimulationModel, n: int, seed: int, index: int = 0, workers: int = 1) -> dict:
     """The budget of one run (see the module docstring) as JSON-ready dicts.
 
     Returns
@@ -256,8 +256,10 @@ def budget(model: SimulationModel, n: int, seed: int, index: int = 0) -> dict:
     stream = BUDGET_STREAM + index
     runs = {}
     for s in sources:
-        runs[s] = simulate(replace(model, crn=frozenset({s})), n, seed, stream).errors
-    allrun = simulate(replace(model, crn=frozenset(sources)), n, seed, stream).errors
+        one = replace(model, crn=frozenset({s}))
+        runs[s] = simulate(one, n, seed, stream, workers=workers).errors
+    every = replace(model, crn=frozenset(sources))
+    allrun = simulate(every, n, seed, stream, workers=workers).errors
     inp = Inputs(model)
     nominal_out = convert(model.nominal, model.form, "output")
     J = output_to_form_jacobian(nominal_out[None], model.form)[0]

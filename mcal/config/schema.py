@@ -512,6 +512,15 @@ class GravitySpec(_Model):
     """Its standard uncertainty [m/s²]; the true g is drawn N(value, u²)."""
 
 
+class ComputeSpec(_Model):
+    """Where the work runs."""
+
+    workers: Literal["auto"] | Count = "auto"
+    """Processes for the engine's blocks ('auto': the available CPUs). The numbers are
+    bit-identical for any number (each block has its own random stream).
+    """
+
+
 class CalibrationSpec(_Model):
     """How ``mcal calibrate`` fits the station's outputs and budgets their uncertainty."""
 
@@ -620,6 +629,8 @@ class CampaignSpec(_Model):
     """Turntable errors beyond the base tilt (position setting, orthogonality, wobble)."""
     gravity: GravitySpec = GravitySpec()
     """Local gravity and its uncertainty."""
+    compute: ComputeSpec = ComputeSpec()
+    """Where the work runs (worker processes)."""
     calibration: CalibrationSpec = CalibrationSpec()
     """Calibration from the station's raw outputs (mcal calibrate)."""
     lab: LabSpec = LabSpec()

@@ -455,6 +455,7 @@ def simulate(
     chunk: int = BLOCK,
     keep_samples: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> SimulationResult:
     """Run ``n`` calibrations of ``model`` and accumulate their statistics.
 
@@ -473,25 +474,30 @@ def simulate(
     keep_samples : bool
         Keep the per-sample table (DESIGN §3 columns).
     progress : callable(done, total), optional
+    workers : int
+        Processes for the chunks after the first (default 1: this process). The numbers are
+        bit-identical for any number of workers: every block has its own stream, and the
+        per-block statistics are merged in block order.
 
     Returns
     -------
     SimulationResult
     """
     with tuned():
-        return _simulate(model, n, seed, stream, chunk, keep_samples, progress)
+        return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers)
 
 
-def _simulate(model, n, seed, stream, chunk, keep_samples, progress) -> SimulationResult:
-    noise = model.estimate_noise() if model.resolved_path == "fast" else None
-    per_chunk = max(1, chunk // BLOCK)
-    n_blocks = -(-n // BLOCK)
-    err_stats = StreamingStats(12)
-    counts = _ConformityCounter()
-    frames, preview = [], None
-    done = 0
-    for b0 in range(0, n_blocks, per_chunk):
-        last = min(b0 + per_chunk, n_blocks)
+#: The engine runs on worker processes only when each has at least this many blocks
+#: (a pool costs ~10 ms to fork; a block ~6 ms on the fast path).
+MIN_BLOCKS_PER_WORKER = 8
+
+
+def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts):
+    """Feed the chunks ``[(b0, last), ...]`` through the engine into ``stats`` and
+    ``counts``; returns the per-sample frames (when kept) and the first chunk's frame.
+    """
+    frames, first = [], None
+    for b0, last in chunks:
         sizes = np.array([min(BLOCK, n - b * BLOCK) for b in range(b0, last)])
         draws = _Draws.join(
             [
@@ -508,19 +514,81 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress) -> Simulati
         m = int(sizes.sum())
         angles, true, est = _chunk(model, draws, m, noise)
         err = est - true
-        err_stats.update(err, sizes)
+        stats.update(err, sizes)
         passed, p_all = counts.update(model, true, est)
-        if keep_samples or preview is None:
+        if keep_samples or first is None:
             frame = _frame(angles, true, est, err, passed, p_all)
-            if preview is None:
-                preview = frame.iloc[:PREVIEW].copy()
+            if first is None:
+                first = frame
             if keep_samples:
                 frames.append(frame)
-        done += m
-        if progress is not None:
-            progress(done, n)
+    return frames, first
+
+
+def _worker_task(task):
+    """(model, n, seed, stream, chunks, keep_samples, empty stats) -> partial results of a
+    run's later chunks on a worker process (picklable, module level).
+    """
+    from threadpoolctl import threadpool_limits
+
+    model, n, seed, stream, chunks, keep_samples, stats = task
+    noise = model.estimate_noise() if model.resolved_path == "fast" else None
+    counts = _ConformityCounter()
+    # One BLAS thread per worker: two processes with two OpenBLAS threads each ran the full
+    # path at 0.86× the single process; pinned, 1.86×.
+    with tuned(), threadpool_limits(limits=1):
+        frames, _ = _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts)
+    m = sum(min(BLOCK, n - b * BLOCK) for b0, last in chunks for b in range(b0, last))
+    return stats, counts, frames, m
+
+
+def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
+    noise = model.estimate_noise() if model.resolved_path == "fast" else None
+    per_chunk = max(1, chunk // BLOCK)
+    n_blocks = -(-n // BLOCK)
+    err_stats = StreamingStats(12)
+    counts = _ConformityCounter()
+    chunks = [(b0, min(b0 + per_chunk, n_blocks)) for b0 in range(0, n_blocks, per_chunk)]
+    # The first chunk runs here: its samples set the quantile histogram's bins (the pilot)
+    # and the preview; the rest run here or, split into tasks of whole chunks, on workers.
+    frames, first = _run_chunks(
+        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts
+    )
+    done = min(chunks[0][1] * BLOCK, n)
+    if progress is not None:
+        progress(done, n)
+    rest = chunks[1:]
+    workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
+    if workers > 1 and err_stats._hist is not None:
+        from ..analysis.parallel import pmap
+
+        k = max(1, -(-len(rest) // (4 * workers)))  # about four tasks per worker
+        groups = [rest[i : i + k] for i in range(0, len(rest), k)]
+        tasks = [(model, n, seed, stream, g, keep_samples, err_stats.empty_like()) for g in groups]
+        base = done
+
+        def report(i, total):
+            if progress is not None:
+                progress(min(base + sum(parts_m[:i]), n), n)
+
+        parts_m = [
+            sum(min(BLOCK, n - b * BLOCK) for b0, last in g for b in range(b0, last))
+            for g in groups
+        ]
+        for st, ct, fr, m in pmap(_worker_task, tasks, workers, report):
+            err_stats.merge(st)
+            counts.merge(ct)
+            frames.extend(fr)
+            done += m
+    else:
+        for c in rest:
+            fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats, counts)
+            frames.extend(fr)
+            done += min(c[1] * BLOCK, n) - c[0] * BLOCK
+            if progress is not None:
+                progress(done, n)
     samples = pd.concat(frames, ignore_index=True) if keep_samples else None
-    assert preview is not None  # n >= 1: the first chunk sets it
+    assert first is not None  # n >= 1: the first chunk sets it
     return SimulationResult(
         n=n,
         path=model.resolved_path,
@@ -528,7 +596,7 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress) -> Simulati
         pass_count=counts.passed[:12].copy(),
         pass_all_count=int(counts.passed[12]),
         conformity=counts.result(model),
-        preview=preview,
+        preview=first.iloc[:PREVIEW].copy(),
         samples=samples,
     )
 
@@ -597,6 +665,12 @@ class _ConformityCounter:
             self.good_pass += np.append((good & passed).sum(axis=1), (g_all & p_all).sum())
             self.good += np.append(good.sum(axis=1), g_all.sum())
         return passed, p_all
+
+    def merge(self, other: _ConformityCounter) -> None:
+        """Add another counter's counts (of other blocks)."""
+        for name in ("passed", "good_pass", "good", "within_t", "within_outer"):
+            getattr(self, name).__iadd__(getattr(other, name))
+        self.n += other.n
 
     def result(self, model: SimulationModel) -> Conformity:
         gp = self.good_pass

@@ -60,6 +60,31 @@ class StreamingStats:
         self._scale: np.ndarray
         self._offsets = (np.arange(ncol) * (N_BINS + 2))[:, None]
 
+    def empty_like(self) -> StreamingStats:
+        """A fresh accumulator with this one's histogram bins (set by its pilot): partial
+        statistics of later blocks, computed elsewhere, that :meth:`merge` adds exactly.
+        """
+        assert self._hist is not None, "the pilot has not set the bins yet"
+        out = StreamingStats(self.ncol)
+        out._n_pilot = self._n_pilot
+        for name in ("_lo", "_hi", "_scale", "_shift", "_first", "_last"):
+            setattr(out, name, getattr(self, name))
+        out._hist = np.zeros_like(self._hist)
+        return out
+
+    def merge(self, other: StreamingStats) -> None:
+        """Add the blocks of ``other`` (made by :meth:`empty_like`) after this one's: the
+        per-block moments are kept in block order and the counts add, so the result equals
+        one accumulator fed every block in order.
+        """
+        assert self._hist is not None and other._hist is not None
+        self._counts.extend(other._counts)
+        self._means.extend(other._means)
+        self._m2.extend(other._m2)
+        np.minimum(self._min, other._min, out=self._min)
+        np.maximum(self._max, other._max, out=self._max)
+        self._hist += other._hist
+
     def update(self, x: np.ndarray, block_sizes: np.ndarray) -> None:
         """Add samples ``x`` (ndarray[ncol, n]) made of consecutive blocks of the given sizes."""
         # reduceat sums each block on its own, in the same order whatever else is in the
