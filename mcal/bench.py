@@ -87,7 +87,10 @@ def naive_loop(model: SimulationModel, n: int, seed: int = 0, quantum: float = 0
     U, A, P = s.U, s.A, s.n_positions
     sigma = model.noise.white
     t = model.tilt
-    sa, sb = t.alpha.sigma, t.beta.sigma  # the bench model's normal α, β and uniform γ
+    # the bench model's normal α, β and uniform γ
+    assert isinstance(t.alpha, Normal) and isinstance(t.beta, Normal)
+    assert isinstance(t.gamma, Uniform)
+    sa, sb = t.alpha.sigma, t.beta.sigma
     lo, hi = t.gamma.low, t.gamma.high
     M0 = np.vstack([k0, K.T])
     out = np.empty((n, 4, 3))

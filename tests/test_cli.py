@@ -170,7 +170,6 @@ def test_naive_loop_and_engine_agree_statistically():
     within 4 standard errors (normal data: s/√(2n))."""
     from mcal.bench import bench_model, naive_loop
     from mcal.engine.simulate import simulate
-
     from mcal.physics.model import M_ROW
 
     m = bench_model()
