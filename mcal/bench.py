@@ -197,6 +197,43 @@ def bench_fleet(units: int = 6) -> dict:
     return {"fleet_units": units, "fleet_units_per_s": units / dt}
 
 
+def bench_startup(repeats: int = 3) -> dict:
+    """Start-up: ``mcal run --no-report`` of a 1000-sample config against a bare
+    ``python -c "import numpy, pandas, pydantic, yaml"``, each a fresh interpreter, best of
+    ``repeats``, measured in the same run.
+    """
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = {
+            "name": "startup",
+            "noise": {"white": 1e-5},
+            "tilt": {"convention": "body", "alpha": {"dist": "normal", "sigma": 5}},
+            "monte_carlo": {"samples": 1000},
+            "output": {"dir": str(Path(tmp) / "out"), "samples": False},
+        }
+        path = Path(tmp) / "startup.yaml"
+        path.write_text(yaml.safe_dump(cfg))
+        cmds = {
+            "bare": [sys.executable, "-c", "import numpy, pandas, pydantic, yaml"],
+            "run": [sys.executable, "-m", "mcal", "run", str(path), "--no-report"],
+        }
+        best = dict.fromkeys(cmds, np.inf)
+        for _ in range(repeats):
+            for k, cmd in cmds.items():
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                best[k] = min(best[k], time.perf_counter() - t0)
+    return {
+        "startup_run_s": best["run"],
+        "startup_bare_s": best["bare"],
+        "startup_over_bare_s": best["run"] - best["bare"],
+    }
+
+
 def run_bench(
     samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5, inference: bool = True
 ) -> dict:
@@ -245,6 +282,7 @@ def run_bench(
     extra = {**bench_inference(), **bench_fleet()} if inference else {}
     return {
         **extra,
+        **bench_startup(),
         **r,
         "peak_rss_mb": peak,
         "samples": samples,
@@ -270,6 +308,9 @@ def format_bench(r: dict) -> str:
         f"{r['full_ratio_rng_bound']:>6.2f} (≥0.5)",
         f"  fast path on {r['parallel_workers']} workers: {r['parallel_engine_per_s']:,.0f} "
         f"calibrations/s = {r['parallel_speedup']:.2f}× one worker (target ≥ 1.7 on 2 cores)",
+        f"  start-up: mcal run --no-report (1000 samples) {r['startup_run_s']:.2f} s, bare "
+        f"import of numpy/pandas/pydantic/yaml {r['startup_bare_s']:.2f} s: "
+        f"+{r['startup_over_bare_s']:.2f} s (target <= 1.0)",
         f"  peak RSS {r['peak_rss_mb']:.0f} MB   [{r['machine']}]",
     ]
     if "inference_s" in r:

@@ -27,7 +27,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import integrate, optimize
 from scipy.special import ndtr
 
 RULES = ("simple", "guarded", "non-binary")
@@ -116,6 +115,8 @@ def _integrate(f, a, b, points) -> float:
     edges = [a, *cuts, b]
     total = 0.0
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        from scipy import integrate  # lazy: only risk computations need it (start-up)
+
         total += integrate.quad(f, lo, hi, limit=200, epsabs=1e-13, epsrel=1e-10)[0]
     return total
 
@@ -248,6 +249,8 @@ def _solve_guard(prior, u, lower, upper, consumer_risk, producer_risk) -> float:
         target = consumer_risk
         if risk(0.0) <= target:
             return 0.0
+        from scipy import optimize
+
         return float(optimize.brentq(lambda w: risk(w) - target, 0.0, hi, xtol=1e-12 * half))
     target = producer_risk
     lo = -10.0 * u if u > 0 else -half
@@ -258,6 +261,8 @@ def _solve_guard(prior, u, lower, upper, consumer_risk, producer_risk) -> float:
         )
     if risk(hi) <= target:
         return hi
+    from scipy import optimize
+
     return float(optimize.brentq(lambda w: risk(w) - target, lo, hi, xtol=1e-12 * half))
 
 

@@ -137,6 +137,7 @@ def test_cli_bench_json_has_the_contract_keys():
         "full_naive_per_s",
         "parallel_engine_per_s",
         "parallel_workers",
+        "startup_over_bare_s",
     ):
         assert key in data
     assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
@@ -194,3 +195,19 @@ def test_progress_bar_only_on_a_terminal():
             bar(done, 10)
     assert "mcal run x" in tty.getvalue() and "10/10" in tty.getvalue()
     assert log.getvalue() == ""  # a log file or CI gets no control characters
+
+
+def test_a_run_imports_no_sampler_stats_or_pdf_engine():
+    """Start-up: loading a config and running it (no report) imports neither emcee nor
+    scipy.stats, matplotlib or WeasyPrint (a fresh interpreter).
+    """
+    code = (
+        "import sys, mcal\n"
+        "from tests.conftest import base_config\n"
+        "cfg = base_config(monte_carlo={'samples': 1000})\n"
+        "mcal.run(cfg)\n"
+        "print([m for m in ('emcee', 'scipy.stats', 'matplotlib', 'weasyprint') "
+        "if m in sys.modules])\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]", r.stdout

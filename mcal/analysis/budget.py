@@ -347,9 +347,9 @@ def gum_validation(gum: dict, errors, n_dig: int, n: int, p: float = 0.95) -> di
     that is not decided by the data, and the reason says so (more samples, or
     ``samples: auto``, would decide it).
     """
-    from scipy import stats
+    from scipy.special import ndtri
 
-    kp = float(stats.norm.ppf(0.5 * (1 + p)))
+    kp = float(ndtri(0.5 * (1 + p)))
     lo_q, hi_q = round(0.5 * (1 - p), 6), round(0.5 * (1 + p), 6)
     out = {}
     for i, name in enumerate(COEFFICIENTS):
@@ -361,7 +361,7 @@ def gum_validation(gum: dict, errors, n_dig: int, n: int, p: float = 0.95) -> di
         delta = numerical_tolerance(u_mc, n_dig)
         d_low, d_high = abs(y - U - y_low), abs(y + U - y_high)
         ok = d_low <= delta and d_high <= delta
-        pdf = float(stats.norm.pdf(kp)) / u_mc if u_mc > 0 else np.inf
+        pdf = math.exp(-0.5 * kp * kp) / math.sqrt(2 * math.pi) / u_mc if u_mc > 0 else np.inf
         se_end = math.sqrt(lo_q * (1 - lo_q) / n) / pdf if u_mc > 0 else 0.0
         reason = ""
         if not ok and max(d_low, d_high) <= delta + 2 * se_end:

@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize, stats
 
 from ..physics.coefficients import AXES, COEFFICIENTS, E_POSITIONS, convert
 from ..physics.model import CONVENTIONS, M_ROW, coefficients_from_M, specific_forces
@@ -195,11 +194,15 @@ def _ws_dof(u2_parts: list[np.ndarray], dofs: list[np.ndarray]) -> np.ndarray:
 
 def coverage_probability(k: float) -> float:
     """The coverage probability of ±k on a normal distribution (k = 2: 95.45 %)."""
+    from scipy import stats
+
     return float(2.0 * stats.norm.cdf(k) - 1.0)
 
 
 def coverage_factor(nu: np.ndarray, p: float) -> np.ndarray:
     """k_p = t_ν((1 + p)/2), the normal quantile where ν is infinite (GUM G.3)."""
+    from scipy import stats
+
     q = 0.5 * (1.0 + p)
     nu = np.asarray(nu, dtype=float)
     out = np.full(nu.shape, float(stats.norm.ppf(q)))
@@ -349,6 +352,8 @@ def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray, x0=None):
 
     Returns (c_out[12], theta[2], cov_full[14, 14] with weights 1/s_i², residuals[P, 3]).
     """
+    from scipy import optimize
+
     P = scheme.n_positions
     w = 1.0 / s
 
@@ -414,6 +419,8 @@ def normal_equivalent(t: np.ndarray, nu: float) -> np.ndarray:
     freedom: the outlier limit is read on this scale, so that it means the same false-alarm
     rate (6e-5 per residual at 4σ) whatever the number of positions. Capped at ±37.
     """
+    from scipy import stats
+
     t = np.asarray(t, dtype=float)
     if not nu > 0:
         return np.full(t.shape, np.nan)
@@ -569,6 +576,8 @@ def _checks(
     joint: bool = False,
 ) -> list[Finding]:
     """Findings of one unit (t, s: its studentised residuals [P, 3] and s [3])."""
+    from scipy import stats
+
     out: list[Finding] = []
     if dof < 2:
         out.append(

@@ -131,12 +131,10 @@ def unit_records(
     levelling_spec: float,
 ) -> list[UnitCalibration]:
     """The :class:`UnitCalibration` of every unit of a batch fit."""
-    from ..conformity import prior_of
-
     rule = campaign.decision_rule
     k_cfg = float(campaign.spec.decision.coverage_factor)
     lower, upper = campaign.limits
-    priors = [prior_of(campaign.nominal[i], campaign.spread[i]) for i in range(12)]
+    priors = campaign.priors
     unit_of = UNITS[campaign.form]
     tol = campaign.tolerances
     codes = campaign.scheme.codes

@@ -325,6 +325,18 @@ class Campaign:
             consumer_risk=None if g is None else g.consumer_risk,
         )
 
+    @property
+    def priors(self) -> list:
+        """The true-value distribution of each coefficient (:func:`mcal.conformity.prior_of`)
+        for a risk-based guard band; None each otherwise (nothing else uses them, and
+        scipy.stats need not be imported for a run).
+        """
+        from ..conformity import prior_of
+
+        if self.decision_rule.consumer_risk is None:
+            return [None] * 12
+        return [prior_of(self.nominal[i], self.spread[i]) for i in range(12)]
+
     def measurement_uncertainty(self, sweep_value: float | None = None, index: int = 0):
         """U [12] of each coefficient and its Monte Carlo s.e.: the standard deviation of the
         estimation error in this campaign's own simulation (noise, tilt, scheme), from
@@ -344,11 +356,10 @@ class Campaign:
         (:class:`~mcal.analysis.acceptance.Acceptance`).
         """
         from ..analysis.acceptance import apply_rule
-        from ..conformity import prior_of
 
         u, u_se, n = self.measurement_uncertainty(sweep_value, index)
         lower, upper = self.limits
-        priors = [prior_of(self.nominal[i], self.spread[i]) for i in range(12)]
+        priors = self.priors
         return apply_rule(
             self.decision_rule,
             u,
