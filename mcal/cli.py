@@ -359,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--no-samples",
         action="store_true",
-        help="keep no per-sample table (output.samples: false; memory stays flat)",
+        help="keep no per-sample table (output.samples: false; no samples.parquet)",
     )
     r.set_defaults(func=_cmd_run)
 

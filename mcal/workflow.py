@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from .analysis.campaign_results import CampaignSummary
     from .analysis.problem import InferenceProblem
     from .analysis.results import VerdictFile
+    from .io.samples import SampleStore
 
 
 @dataclass(frozen=True)
@@ -38,9 +39,9 @@ class CampaignResult:
     campaign : Campaign
     runs : list[SimulationResult]
         One per sweep value (one without a sweep).
-    samples : pandas.DataFrame or None
-        DESIGN §3 columns (plus ``sweep_value`` for a sweep); None if ``output.samples`` is
-        false.
+    store : SampleStore or None
+        The per-sample table, streamed to a parquet file as the run went (None if
+        ``output.samples`` is false); :attr:`samples` reads it.
     preview : pandas.DataFrame
         The first samples of each run (always kept, for plots).
     record : CampaignSummary
@@ -49,9 +50,17 @@ class CampaignResult:
 
     campaign: Campaign
     runs: list[SimulationResult] = field(repr=False)
-    samples: pd.DataFrame | None = field(repr=False)
+    store: SampleStore | None = field(repr=False)
     preview: pd.DataFrame = field(repr=False)
     record: CampaignSummary = field(repr=False)
+
+    @property
+    def samples(self) -> pd.DataFrame | None:
+        """The per-sample table (DESIGN §3 columns, plus ``sweep_value`` for a sweep), read
+        from its parquet file — the whole table in memory; None if ``output.samples`` is
+        false.
+        """
+        return None if self.store is None else self.store.read()
 
     @property
     def summary(self) -> dict:
@@ -105,6 +114,17 @@ class CampaignResult:
 
             extra = campaign_report_writer(self)
         return write_results(self, out, extra=extra)
+
+
+def _sink(store, value):
+    """Write each chunk's samples (with the sweep value) to the store as it is made."""
+
+    def write(frame: pd.DataFrame) -> None:
+        out = _with_sweep(frame, value)
+        assert out is not None
+        store.write(out)
+
+    return write
 
 
 def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
@@ -179,7 +199,12 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
     n = mc.max_samples if auto else int(mc.samples)
     total = n * len(values)
     t0 = time.perf_counter()
-    runs, samples, previews, entries = [], [], [], []
+    runs, previews, entries = [], [], []
+    store = None
+    if spec.output.samples:
+        from .io.samples import SampleStore
+
+        store = SampleStore(campaign.output_dir.parent)
     lower, upper = campaign.limits
     rule = campaign.decision_rule
     done_before = 0
@@ -218,10 +243,10 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
             keep_samples=spec.output.samples,
             progress=report,
             workers=workers,
+            sink=None if store is None else _sink(store, value),
         )
         done_before += n_run
         runs.append(res)
-        samples.append(_with_sweep(res.samples, value))
         previews.append(_with_sweep(res.preview, value))
         entry = summarise_run(
             res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
@@ -277,7 +302,7 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
     return CampaignResult(
         campaign=campaign,
         runs=runs,
-        samples=pd.concat(samples, ignore_index=True) if spec.output.samples else None,
+        store=store,
         preview=pd.concat(previews, ignore_index=True),
         record=CampaignSummary.model_validate(summary),
     )

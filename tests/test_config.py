@@ -150,11 +150,18 @@ def test_missing_file_and_non_mapping(tmp_path):
         load_config(p)
 
 
-def test_memory_check_counts_sweep_values():
+def test_disk_check_counts_sweep_values(monkeypatch):
+    """The per-sample table streams to disk: kept samples are checked against the free disk
+    beside the output folder (× the sweep values), not against memory.
+    """
+    import mcal.config.campaign as campaign_module
+
     cfg = base_config(sweep={"tilt": [1, 2, 3]}, tilt={"equal": 0}, monte_carlo={"samples": 10**6})
     c = load_config(cfg)  # fits this machine
-    with pytest.raises(ConfigError, match=r"× 3 sweep values"):
-        c._check_memory(available=10**9)
+    c._check_memory(available=10**9)  # 1 GB of memory is enough: nothing is held
+    monkeypatch.setattr(campaign_module, "_free_disk", lambda folder: 10**9)
+    with pytest.raises(ConfigError, match=r"× 3 sweep values.*of disk"):
+        c._check_memory(available=10**12)
     cfg["output"] = {"samples": False}
     load_config(cfg)._check_memory(available=10**9)  # summary only: no limit on samples
 

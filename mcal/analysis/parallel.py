@@ -14,7 +14,8 @@ import multiprocessing
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 
 
 def available_cpus() -> int:
@@ -42,21 +43,44 @@ def pmap(
     total)`` is called as results arrive. On Ctrl-C (or any error) the workers are stopped at
     once — they ignore SIGINT themselves, so only this process reports it.
     """
+    return list(pimap(fn, items, workers, progress))
+
+
+def pimap(
+    fn: Callable,
+    items: Sequence,
+    workers: int,
+    progress: Callable[[int, int], None] | None = None,
+    window: int | None = None,
+) -> Iterator:
+    """:func:`pmap` as an iterator, with at most ``window`` items in flight (default: all):
+    results that are large (per-sample frames) are then consumed before more are made, so
+    memory stays bounded when this process is slower than the workers.
+    """
     items = list(items)
     n = min(workers, len(items))
-    out = []
     if n <= 1:
-        for x in items:
-            out.append(fn(x))
+        for k, x in enumerate(items):
+            yield fn(x)
             if progress is not None:
-                progress(len(out), len(items))
-        return out
+                progress(k + 1, len(items))
+        return
+    gate = threading.Semaphore(window) if window else None
+
+    def feed():
+        for x in items:
+            if gate is not None:
+                gate.acquire()
+            yield x
+
     pool = multiprocessing.get_context(start_method()).Pool(n, initializer=_ignore_interrupts)
     try:
-        for r in pool.imap(fn, items, chunksize=1):
-            out.append(r)
+        for k, r in enumerate(pool.imap(fn, feed(), chunksize=1)):
+            yield r
+            if gate is not None:
+                gate.release()
             if progress is not None:
-                progress(len(out), len(items))
+                progress(k + 1, len(items))
     except BaseException:
         pool.terminate()
         raise
@@ -64,7 +88,6 @@ def pmap(
         pool.close()
     finally:
         pool.join()
-    return out
 
 
 def start_method() -> str:
@@ -80,4 +103,4 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-__all__ = ["available_cpus", "pmap", "resolve_workers", "start_method"]
+__all__ = ["available_cpus", "pimap", "pmap", "resolve_workers", "start_method"]

@@ -31,10 +31,8 @@ from .loading import read_yaml, schema_error
 from .schema import CampaignSpec, GuardSpec
 
 ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
-#: Bytes per sample of the kept per-sample table (3 + 36 float64 + 13 bool), and the factor
-#: for the copy pandas makes when the chunks are joined and written.
+#: Bytes per sample of the per-sample table (3 + 36 float64 + 13 bool), on disk at most.
 SAMPLE_BYTES = (3 + 36) * 8 + 13
-JOIN_FACTOR = 2.5
 #: Working memory per sample of a chunk (per-position outputs and temporaries), generous.
 CHUNK_BYTES_PER_SAMPLE = 4096
 #: Default inference.reference_sigma: this fraction of full scale (1 g), in config units.
@@ -77,6 +75,19 @@ def _available_memory() -> int | None:
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
     except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _free_disk(folder: Path) -> int | None:
+    """Free bytes on the file system of ``folder`` (its nearest existing ancestor)."""
+    import shutil
+
+    p = Path(folder).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free
+    except OSError:
         return None
 
 
@@ -600,15 +611,18 @@ class Campaign:
                 f"most {int(0.5 * available / CHUNK_BYTES_PER_SAMPLE)}"
             )
         if self.spec.output.samples:
-            need = n_samples * runs * SAMPLE_BYTES * JOIN_FACTOR
-            if need > 0.8 * available:
-                most = int(0.8 * available / (SAMPLE_BYTES * JOIN_FACTOR * runs))
+            # The table streams to disk (samples.parquet, row group by row group): what it
+            # needs is disk space beside the output folder, not memory.
+            need = n_samples * runs * SAMPLE_BYTES
+            free = _free_disk(self.output_dir)
+            if free is not None and need > 0.9 * free:
+                most = int(0.9 * free / (SAMPLE_BYTES * runs))
                 raise ConfigError(
                     f"config error in {self.source}: monte_carlo.samples = {n_samples}"
                     + (f" × {runs} sweep values" if runs > 1 else "")
-                    + f": keeping the per-sample table needs about {_gb(need)} but "
-                    f"{_gb(available)} is available; set output.samples: false (summary only, "
-                    f"memory stays flat) or use at most {most} samples"
+                    + f": keeping the per-sample table needs about {_gb(need)} of disk but "
+                    f"{_gb(free)} is free beside {self.output_dir}; set output.samples: false "
+                    f"(summary only) or use at most {most} samples"
                 )
 
 

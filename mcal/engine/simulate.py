@@ -456,6 +456,7 @@ def simulate(
     keep_samples: bool = False,
     progress: Callable[[int, int], None] | None = None,
     workers: int = 1,
+    sink: Callable[[pd.DataFrame], None] | None = None,
 ) -> SimulationResult:
     """Run ``n`` calibrations of ``model`` and accumulate their statistics.
 
@@ -478,13 +479,16 @@ def simulate(
         Processes for the chunks after the first (default 1: this process). The numbers are
         bit-identical for any number of workers: every block has its own stream, and the
         per-block statistics are merged in block order.
+    sink : callable(frame), optional
+        With ``keep_samples``, takes each chunk's per-sample frame in block order as it is
+        made (streamed to disk) instead of keeping them: ``samples`` is then None.
 
     Returns
     -------
     SimulationResult
     """
     with tuned():
-        return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers)
+        return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers, sink)
 
 
 #: The engine runs on worker processes only when each has at least this many blocks
@@ -492,9 +496,10 @@ def simulate(
 MIN_BLOCKS_PER_WORKER = 8
 
 
-def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts):
+def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts, sink=None):
     """Feed the chunks ``[(b0, last), ...]`` through the engine into ``stats`` and
-    ``counts``; returns the per-sample frames (when kept) and the first chunk's frame.
+    ``counts``; returns the per-sample frames (when kept, unless ``sink`` takes each as it is
+    made) and the first chunk's frame.
     """
     frames, first = [], None
     for b0, last in chunks:
@@ -519,8 +524,10 @@ def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, coun
         if keep_samples or first is None:
             frame = _frame(angles, true, est, err, passed, p_all)
             if first is None:
-                first = frame
-            if keep_samples:
+                first = frame.iloc[:PREVIEW].copy()
+            if keep_samples and sink is not None:
+                sink(frame)
+            elif keep_samples:
                 frames.append(frame)
     return frames, first
 
@@ -542,7 +549,7 @@ def _worker_task(task):
     return stats, counts, frames, m
 
 
-def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
+def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1, sink=None):
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     per_chunk = max(1, chunk // BLOCK)
     n_blocks = -(-n // BLOCK)
@@ -552,7 +559,7 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
     # The first chunk runs here: its samples set the quantile histogram's bins (the pilot)
     # and the preview; the rest run here or, split into tasks of whole chunks, on workers.
     frames, first = _run_chunks(
-        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts
+        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink
     )
     done = min(chunks[0][1] * BLOCK, n)
     if progress is not None:
@@ -560,9 +567,11 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
     rest = chunks[1:]
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats._hist is not None:
-        from ..analysis.parallel import pmap
+        from ..analysis.parallel import pimap
 
         k = max(1, -(-len(rest) // (4 * workers)))  # about four tasks per worker
+        if keep_samples:  # the frames travel back: tasks of about four blocks bound the memory
+            k = min(k, max(1, 4 // per_chunk))
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]
         tasks = [(model, n, seed, stream, g, keep_samples, err_stats.empty_like()) for g in groups]
         base = done
@@ -575,19 +584,26 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
             sum(min(BLOCK, n - b * BLOCK) for b0, last in g for b in range(b0, last))
             for g in groups
         ]
-        for st, ct, fr, m in pmap(_worker_task, tasks, workers, report):
+        window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
+        for st, ct, fr, m in pimap(_worker_task, tasks, workers, report, window):
             err_stats.merge(st)
             counts.merge(ct)
-            frames.extend(fr)
+            for f in fr:
+                if sink is not None:
+                    sink(f)
+                else:
+                    frames.append(f)
             done += m
     else:
         for c in rest:
-            fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats, counts)
+            fr, _ = _run_chunks(
+                model, n, seed, stream, noise, [c], keep_samples, err_stats, counts, sink
+            )
             frames.extend(fr)
             done += min(c[1] * BLOCK, n) - c[0] * BLOCK
             if progress is not None:
                 progress(done, n)
-    samples = pd.concat(frames, ignore_index=True) if keep_samples else None
+    samples = pd.concat(frames, ignore_index=True) if keep_samples and sink is None else None
     assert first is not None  # n >= 1: the first chunk sets it
     return SimulationResult(
         n=n,
@@ -596,7 +612,7 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1):
         pass_count=counts.passed[:12].copy(),
         pass_all_count=int(counts.passed[12]),
         conformity=counts.result(model),
-        preview=first.iloc[:PREVIEW].copy(),
+        preview=first,
         samples=samples,
     )
 

@@ -45,14 +45,26 @@ def write_results(result, folder: str | Path, extra=None):
     foreign files).
     """
     folder = Path(folder)
+    store = getattr(result, "store", None)
     with atomic_outputs(folder, identity(result.campaign, "run")) as temp:
         temp(SUMMARY).write_text(summary_json(result.record), encoding="utf-8")
         temp(CONFIG).write_text(result.campaign.resolved_yaml(), encoding="utf-8")
         result.preview.to_parquet(temp(PREVIEW), index=False)
-        if result.samples is not None:
-            result.samples.to_parquet(temp(SAMPLES), index=False)
+        moved = False
+        if store is not None:
+            # the streamed file: moved into place on the first save, copied after that
+            if store.temporary:
+                store.move_to(temp(SAMPLES))
+                moved = True
+            else:
+                import shutil
+
+                shutil.copyfile(store.path, temp(SAMPLES))
         if extra is not None:
             extra(temp)
+    if moved:
+        assert store is not None
+        store.settle(folder / SAMPLES)
     return temp
 
 
