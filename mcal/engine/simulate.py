@@ -496,10 +496,12 @@ def simulate(
 MIN_BLOCKS_PER_WORKER = 8
 
 
-def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts, sink=None):
+def _run_chunks(
+    model, n, seed, stream, noise, chunks, keep_samples, stats, counts, sink=None, preview=False
+):
     """Feed the chunks ``[(b0, last), ...]`` through the engine into ``stats`` and
     ``counts``; returns the per-sample frames (when kept, unless ``sink`` takes each as it is
-    made) and the first chunk's frame.
+    made) and, with ``preview``, the first :data:`PREVIEW` samples as a frame.
     """
     frames, first = [], None
     for b0, last in chunks:
@@ -521,7 +523,7 @@ def _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, coun
         err = est - true
         stats.update(err, sizes)
         passed, p_all = counts.update(model, true, est)
-        if keep_samples or first is None:
+        if keep_samples or (preview and first is None):
             frame = _frame(angles, true, est, err, passed, p_all)
             if first is None:
                 first = frame.iloc[:PREVIEW].copy()
@@ -559,7 +561,7 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1, 
     # The first chunk runs here: its samples set the quantile histogram's bins (the pilot)
     # and the preview; the rest run here or, split into tasks of whole chunks, on workers.
     frames, first = _run_chunks(
-        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink
+        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink, True
     )
     done = min(chunks[0][1] * BLOCK, n)
     if progress is not None:
