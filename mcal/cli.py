@@ -53,7 +53,7 @@ def _cmd_run(args) -> int:
         keep_samples=False if args.no_samples else None,
     )
     check_writable(campaign.output_dir)
-    result = run(campaign, progress=Progress(f"mcal run {campaign.name}"))
+    result = run(campaign, progress=Progress(f"mcal run {campaign.name}"), scheduler=args.scheduler)
     extra = None
     if not args.no_report:
         from .report import campaign_report_writer
@@ -164,7 +164,11 @@ def _cmd_infer(args) -> int:
         raise McalError("mcal infer needs --measured FILE, --raw FILE or both")
     check_writable(campaign.output_dir)
     result = infer(
-        campaign, args.measured, args.raw, progress=Progress(f"mcal infer {campaign.name}")
+        campaign,
+        args.measured,
+        args.raw,
+        progress=Progress(f"mcal infer {campaign.name}"),
+        scheduler=args.scheduler,
     )
     pdfs = None
     if not args.no_report:
@@ -218,6 +222,7 @@ def _cmd_calibrate(args) -> int:
         lab=lab,
         attribution=False if args.no_attribution else None,
         progress=Progress(f"mcal calibrate {campaign.name} (attribution)"),
+        scheduler=args.scheduler,
     )
     certificates = summary = None
     if not args.no_report:
@@ -340,6 +345,12 @@ def _cmd_report(args) -> int:
     return 0
 
 
+SCHEDULER_HELP = (
+    "run on the Dask scheduler at ADDRESS (tcp://host:8786; implies compute.backend: dask; "
+    "needs mcal[dask])"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mcal`` argument parser (all subcommands)."""
     p = argparse.ArgumentParser(
@@ -356,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--samples", type=int, metavar="N", help="override monte_carlo.samples")
     r.add_argument("--seed", type=int, metavar="S", help="override seed")
     r.add_argument("--no-report", action="store_true", help="do not build report.pdf")
+    r.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     r.add_argument(
         "--no-samples",
         action="store_true",
@@ -397,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     inf.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
     inf.add_argument("--no-report", action="store_true", help="do not build acceptance PDFs")
+    inf.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     inf.set_defaults(func=_cmd_infer)
 
     cal = sub.add_parser(
@@ -425,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--no-report", action="store_true", help="do not build the certificates and summary.pdf"
     )
+    cal.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     cal.set_defaults(func=_cmd_calibrate)
 
     dz = sub.add_parser(

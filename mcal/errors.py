@@ -30,6 +30,7 @@ class MissingExtra(McalError):
 #: The optional extras and the packages each needs (pyproject.toml's optional-dependencies).
 EXTRAS = {
     "report": ("matplotlib", "jinja2", "weasyprint", "corner"),
+    "dask": ("dask", "distributed"),
 }
 
 

@@ -136,12 +136,12 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
 
 
 def _add_budget(
-    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, workers: int = 1
+    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, ex=None
 ) -> None:
     """The budget and the GUM validation of one run, into its summary entry."""
     from .analysis.budget import budget, gum_validation
 
-    b = budget(model, n, seed, index, workers)
+    b = budget(model, n, seed, index, executor=ex)
     g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
     entry["budget_sources"] = b["sources"]
     entry["budget_samples"] = b["samples"]
@@ -174,7 +174,9 @@ def _adaptive_record(a, n_dig: int) -> dict:
     }
 
 
-def run(campaign, progress: Callable[[int, int], None] | None = None) -> CampaignResult:
+def run(
+    campaign, progress: Callable[[int, int], None] | None = None, scheduler: str | None = None
+) -> CampaignResult:
     """Run every calibration of a campaign.
 
     Parameters
@@ -183,15 +185,24 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
         From :func:`mcal.load_config`, or what it takes (a mapping or a YAML file).
     progress : callable(done, total), optional
         Called after each chunk with the calibrations done so far, over all sweep values.
+    scheduler : str, optional
+        A Dask scheduler's address (implies ``compute.backend: dask``).
 
     Returns
     -------
     CampaignResult
     """
+    from .compute import from_spec
+
     if not isinstance(campaign, Campaign):
         from .config import load_config
 
         campaign = load_config(campaign)
+    with from_spec(campaign.spec.compute, scheduler) as ex:
+        return _run(campaign, progress, ex)
+
+
+def _run(campaign: Campaign, progress, ex) -> CampaignResult:
     spec = campaign.spec
     mc = spec.monte_carlo
     values = campaign.sweep_values
@@ -208,9 +219,7 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
     lower, upper = campaign.limits
     rule = campaign.decision_rule
     done_before = 0
-    from .analysis.parallel import resolve_workers
-
-    workers = resolve_workers(spec.compute.workers)
+    workers = ex.workers
     for k, value in enumerate(values):
         acceptance = campaign.acceptance(value, k)
         model = campaign.simulation_model(value, acceptance)
@@ -244,6 +253,7 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
             progress=report,
             workers=workers,
             sink=None if store is None else _sink(store, value),
+            executor=ex,
         )
         done_before += n_run
         runs.append(res)
@@ -253,7 +263,7 @@ def run(campaign, progress: Callable[[int, int], None] | None = None) -> Campaig
         )
         if mc.budget:
             _add_budget(
-                entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig, workers
+                entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig, ex
             )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
@@ -426,6 +436,20 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     return units
 
 
+def _attribute_on(problem, units, progress, config, scheduler):
+    """Attribute units on the config's executor (a Dask cluster when asked for)."""
+    from .analysis.attribution import attribute as attribute_units
+
+    compute = config.spec.compute if isinstance(config, Campaign) else None
+    if scheduler is None and (compute is None or compute.backend == "local"):
+        return attribute_units(problem, units, progress)
+    from .compute import from_spec
+    from .config.schema import ComputeSpec
+
+    with from_spec(compute or ComputeSpec(), scheduler) as ex:
+        return attribute_units(problem, units, progress, ex)
+
+
 def attribute(config, measured=None, raw=None, progress=None) -> list:
     """Attribute every unit of a measured table (and/or raw outputs) without writing files.
 
@@ -446,7 +470,7 @@ def attribute(config, measured=None, raw=None, progress=None) -> list:
     return infer(config, measured, raw, progress).verdicts
 
 
-def infer(config, measured=None, raw=None, progress=None) -> InferenceResult:
+def infer(config, measured=None, raw=None, progress=None, scheduler=None) -> InferenceResult:
     """Bayesian attribution for every unit of a measured file and/or raw outputs.
 
     Parameters
@@ -457,7 +481,6 @@ def infer(config, measured=None, raw=None, progress=None) -> InferenceResult:
     progress : callable(done, total), optional
         Called as the units' fits finish.
     """
-    from .analysis.attribution import attribute as attribute_units
     from .analysis.problem import InferenceProblem
     from .analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
     from .config import load_config
@@ -470,7 +493,7 @@ def infer(config, measured=None, raw=None, progress=None) -> InferenceResult:
         problem = campaign.inference_problem()
     units = read_units(problem, measured, raw, problem.unit.reference, problem.unit.changed_sigma)
     t0 = time.perf_counter()
-    results = attribute_units(problem, units, progress)
+    results = _attribute_on(problem, units, progress, config, scheduler)
     results = [replace(r, verdict=with_words(r.verdict)) for r in results]
     tilt = problem.tilt
     file = VerdictFile(
@@ -645,6 +668,7 @@ def calibrate(
     lab: dict | None = None,
     attribution: bool | None = None,
     progress: Callable[[int, int], None] | None = None,
+    scheduler: str | None = None,
 ) -> CalibrationResult:
     """Calibrate every unit of a raw-outputs file (``mcal calibrate`` without the files).
 
@@ -713,7 +737,6 @@ def calibrate(
         ]
     if do_attr and failing:
         from .analysis.attribution import UnitData
-        from .analysis.attribution import attribute as attribute_units
         from .report.wording import with_words
 
         problem = campaign.inference_problem()
@@ -722,7 +745,7 @@ def calibrate(
             UnitData(r.serial, fit.eq9[index[r.serial]], stations[r.serial].outputs)
             for r in failing
         ]
-        for res in attribute_units(problem, units, progress):
+        for res in _attribute_on(problem, units, progress, campaign, scheduler):
             res = replace(res, verdict=with_words(res.verdict))
             attributions[res.verdict.serial] = res
         records = [

@@ -424,10 +424,12 @@ def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[U
 
 
 def attribute(
-    problem: InferenceProblem, units: list[UnitData], progress=None
+    problem: InferenceProblem, units: list[UnitData], progress=None, executor=None
 ) -> list[UnitAttribution]:
     """Attribution for every unit, in order. Unit k's numbers depend only on the seed, its
-    index and its data — not on the number of workers or the other units.
+    index and its data — not on the number of workers, the backend or the other units.
+    ``executor``: a :mod:`mcal.compute` executor (default this machine's
+    ``inference.workers`` processes).
     """
     if problem.shared_tilt and len(units) > 1:
         if problem.method == "full":
@@ -437,6 +439,10 @@ def attribute(
             progress(len(units), len(units))
         return out
     tasks = [(problem, u, k) for k, u in enumerate(units)]
+    if executor is not None and executor.backend == "dask":
+        # each unit's fit runs serially on its worker (one process per unit already)
+        tasks = [(problem.with_sampler(workers=1), u, k) for k, u in enumerate(units)]
+        return list(executor.imap(attribute_task, tasks, progress))
     return pmap(attribute_task, tasks, problem.sampler.workers, progress)
 
 

@@ -243,7 +243,9 @@ def _one(x) -> float:
     return float(x)
 
 
-def budget(model: SimulationModel, n: int, seed: int, index: int = 0, workers: int = 1) -> dict:
+def budget(
+    model: SimulationModel, n: int, seed: int, index: int = 0, workers: int = 1, executor=None
+) -> dict:
     """The budget of one run (see the module docstring) as JSON-ready dicts.
 
     Returns
@@ -257,9 +259,9 @@ def budget(model: SimulationModel, n: int, seed: int, index: int = 0, workers: i
     runs = {}
     for s in sources:
         one = replace(model, crn=frozenset({s}))
-        runs[s] = simulate(one, n, seed, stream, workers=workers).errors
+        runs[s] = simulate(one, n, seed, stream, workers=workers, executor=executor).errors
     every = replace(model, crn=frozenset(sources))
-    allrun = simulate(every, n, seed, stream, workers=workers).errors
+    allrun = simulate(every, n, seed, stream, workers=workers, executor=executor).errors
     inp = Inputs(model)
     nominal_out = convert(model.nominal, model.form, "output")
     J = output_to_form_jacobian(nominal_out[None], model.form)[0]

@@ -133,8 +133,12 @@ class Campaign:
 
     @property
     def sha256(self) -> str:
-        """SHA-256 of the resolved config (canonical JSON): what the numbers depend on."""
-        canon = json.dumps(self.resolved(), sort_keys=True, ensure_ascii=False)
+        """SHA-256 of the resolved config (canonical JSON): what the numbers depend on — the
+        ``compute`` section is left out (the numbers are the same on any backend and workers).
+        """
+        data = self.resolved()
+        data.pop("compute", None)
+        canon = json.dumps(data, sort_keys=True, ensure_ascii=False)
         return hashlib.sha256(canon.encode()).hexdigest()
 
     @property

@@ -513,11 +513,18 @@ class GravitySpec(_Model):
 
 
 class ComputeSpec(_Model):
-    """Where the work runs."""
+    """Where the work runs: this machine's processes or a Dask cluster (mcal[dask])."""
 
+    backend: Literal["local", "dask"] = "local"
+    """'local' (worker processes) or 'dask' (a dask.distributed cluster)."""
+    address: str | None = None
+    """tcp://host:8786 of a running Dask scheduler; null with dask: a LocalCluster mcal starts
+    and closes. The CLI's --scheduler sets it (and the dask backend).
+    """
     workers: Literal["auto"] | Count = "auto"
-    """Processes for the engine's blocks ('auto': the available CPUs). The numbers are
-    bit-identical for any number (each block has its own random stream).
+    """Processes for the engine's blocks and the fleets' units ('auto': the available CPUs;
+    with a LocalCluster its workers). The numbers are bit-identical for any number and either
+    backend (each block and unit has its own random stream).
     """
 
 

@@ -457,6 +457,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     workers: int = 1,
     sink: Callable[[pd.DataFrame], None] | None = None,
+    executor=None,
 ) -> SimulationResult:
     """Run ``n`` calibrations of ``model`` and accumulate their statistics.
 
@@ -482,13 +483,17 @@ def simulate(
     sink : callable(frame), optional
         With ``keep_samples``, takes each chunk's per-sample frame in block order as it is
         made (streamed to disk) instead of keeping them: ``samples`` is then None.
+    executor : a :mod:`mcal.compute` executor, optional
+        Where the chunks run (a Dask cluster); default ``workers`` local processes.
 
     Returns
     -------
     SimulationResult
     """
     with tuned():
-        return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers, sink)
+        return _simulate(
+            model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor
+        )
 
 
 #: The engine runs on worker processes only when each has at least this many blocks
@@ -551,7 +556,9 @@ def _worker_task(task):
     return stats, counts, frames, m
 
 
-def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1, sink=None):
+def _simulate(
+    model, n, seed, stream, chunk, keep_samples, progress, workers=1, sink=None, executor=None
+):
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     per_chunk = max(1, chunk // BLOCK)
     n_blocks = -(-n // BLOCK)
@@ -567,9 +574,13 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1, 
     if progress is not None:
         progress(done, n)
     rest = chunks[1:]
+    if executor is not None:
+        workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats._hist is not None:
-        from ..analysis.parallel import pimap
+        from ..compute import LocalExecutor
+
+        ex = executor if executor is not None else LocalExecutor(workers)
 
         k = max(1, -(-len(rest) // (4 * workers)))  # about four tasks per worker
         if keep_samples:  # the frames travel back: tasks of about four blocks bound the memory
@@ -587,7 +598,7 @@ def _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers=1, 
             for g in groups
         ]
         window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
-        for st, ct, fr, m in pimap(_worker_task, tasks, workers, report, window):
+        for st, ct, fr, m in ex.imap(_worker_task, tasks, report, window):
             err_stats.merge(st)
             counts.merge(ct)
             for f in fr:

@@ -1,0 +1,148 @@
+"""Where independent pieces of work run: this machine's processes or a Dask cluster.
+
+``executor(compute)`` gives an object with ``imap(fn, items, progress=None, window=None)``:
+``fn`` applied to every item, results yielded **in the items' order** (so every merge is the
+same as a serial run's), ``progress(done, total)`` called as results arrive.
+
+``local``
+    :func:`mcal.analysis.parallel.pimap`: a process pool of ``compute.workers``.
+``dask``
+    A ``dask.distributed`` client: of the scheduler at ``compute.address`` (or
+    ``--scheduler``), or of a ``LocalCluster`` of ``workers`` processes (one thread each)
+    that mcal starts and closes. Tasks are submitted with ``pure=False`` and gathered with
+    ``as_completed``; results are re-ordered by index. A scheduler that cannot be reached is
+    one line within :data:`CONNECT_TIMEOUT` seconds, before any work. On Ctrl-C or an error
+    the futures are cancelled. A worker lost mid-run is retried by Dask; every task's random
+    stream comes from its own spawn key, never from the worker, so the numbers do not change.
+
+Every task carries its inputs (the engine model, a few hundred kilobytes at most); the tasks
+are sized to whole groups of engine blocks or units (tenths of a second or more) against
+Dask's ~1 ms per task.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
+
+from .errors import McalError, require_extra
+
+#: Seconds to wait for a scheduler before giving up (one line, no work done).
+CONNECT_TIMEOUT = 10.0
+BACKENDS = ("local", "dask")
+
+
+class LocalExecutor:
+    """Worker processes on this machine."""
+
+    backend = "local"
+
+    def __init__(self, workers: int):
+        self.workers = workers
+
+    def imap(
+        self,
+        fn: Callable,
+        items: Sequence,
+        progress: Callable[[int, int], None] | None = None,
+        window: int | None = None,
+    ) -> Iterator:
+        """``fn`` over ``items`` in order (see the module docstring)."""
+        from .analysis.parallel import pimap
+
+        return pimap(fn, items, self.workers, progress, window)
+
+
+class DaskExecutor:
+    """A dask.distributed client (module docstring)."""
+
+    backend = "dask"
+
+    def __init__(self, client, workers: int):
+        self.client = client
+        self.workers = workers
+
+    def imap(
+        self,
+        fn: Callable,
+        items: Sequence,
+        progress: Callable[[int, int], None] | None = None,
+        window: int | None = None,
+    ) -> Iterator:
+        """``fn`` over ``items``, results in order as they complete (module docstring)."""
+        from distributed import as_completed
+
+        items = list(items)
+        if not items:
+            return
+        futures = self.client.map(fn, items, pure=False)
+        index = {f.key: k for k, f in enumerate(futures)}
+        ready: dict[int, object] = {}
+        nxt = 0
+        done = 0
+        try:
+            for fut in as_completed(futures):
+                ready[index[fut.key]] = fut.result()
+                done += 1
+                if progress is not None:
+                    progress(done, len(items))
+                while nxt in ready:
+                    yield ready.pop(nxt)
+                    nxt += 1
+        except BaseException:
+            self.client.cancel(futures)
+            raise
+
+
+@contextlib.contextmanager
+def executor(backend: str = "local", workers: int = 1, address: str | None = None):
+    """The executor of a ``compute`` section (a context: a LocalCluster is closed after)."""
+    if backend == "local" and address is None:
+        yield LocalExecutor(workers)
+        return
+    require_extra("dask", "compute.backend: dask")
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    if address:
+        try:
+            client = Client(address, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError) as e:
+            raise McalError(
+                f"compute.address / --scheduler {address}: no Dask scheduler answered within "
+                f"{CONNECT_TIMEOUT:g} s ({type(e).__name__}); start one with 'dask scheduler' "
+                "and its workers with 'dask worker ADDRESS'"
+            ) from None
+        try:
+            n = max(1, len(client.scheduler_info().get("workers", {})))
+            yield DaskExecutor(client, n)
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
+        silence_logs=logging.ERROR,
+    )
+    client = Client(cluster)
+    try:
+        yield DaskExecutor(client, workers)
+    finally:
+        client.close()
+        cluster.close()
+
+
+def from_spec(compute, scheduler: str | None = None):
+    """The executor context of a config's ``compute`` section (``--scheduler`` overrides)."""
+    from .analysis.parallel import resolve_workers
+
+    backend = "dask" if scheduler else compute.backend
+    return executor(backend, resolve_workers(compute.workers), scheduler or compute.address)
+
+
+__all__ = ["BACKENDS", "CONNECT_TIMEOUT", "DaskExecutor", "LocalExecutor", "executor", "from_spec"]

@@ -1,0 +1,126 @@
+"""The Dask backend: the same numbers as a local run (bit-identical), fleets of units, a
+scheduler that cannot be reached, the missing extra. One LocalCluster (two worker processes,
+one thread each, loopback only) serves the module.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+import mcal
+from mcal.cli import main
+
+from .conftest import base_config
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    import logging
+
+    c = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
+        silence_logs=logging.ERROR,
+    )
+    yield c
+    c.close()
+
+
+def _results(summary: dict) -> list:
+    return summary["results"]
+
+
+def test_campaign_on_dask_equals_the_local_run(cluster):
+    """Summary (every statistic, rate, budget line) and samples identical to the bit."""
+    cfg = base_config(monte_carlo={"samples": 20 * 16384, "budget_samples": 20 * 16384})
+    local = mcal.run(cfg)
+    remote = mcal.run(cfg, scheduler=cluster.scheduler_address)
+    assert _results(local.summary) == _results(remote.summary)
+    assert local.samples.equals(remote.samples)
+
+
+def test_sweep_on_dask_equals_the_local_run(cluster):
+    cfg = base_config(
+        sweep={"tilt": [1, 100]},
+        tilt={"convention": "body", "equal": 0},
+        monte_carlo={"samples": 18 * 16384, "budget": False},
+        output={"samples": False},
+    )
+    assert _results(mcal.run(cfg).summary) == _results(
+        mcal.run(cfg, scheduler=cluster.scheduler_address).summary
+    )
+
+
+def test_fleet_on_dask_equals_the_local_run(cluster):
+    with open("configs/xu2019-attribution.yaml") as fh:
+        cfg = yaml.safe_load(fh)
+    import pandas as pd
+
+    measured = pd.read_csv("configs/xu2019-measured.csv", comment="#").iloc[:2]
+    local = mcal.infer(cfg, measured).summary
+    remote = mcal.infer(cfg, measured, scheduler=cluster.scheduler_address).summary
+    for d in (local, remote):
+        d.pop("run_info")
+    assert local == remote
+
+
+def test_unreachable_scheduler_is_one_line_before_any_work(tmp_path, capsys):
+    cfg = base_config(output={"dir": str(tmp_path / "out")})
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    t0 = time.perf_counter()
+    rc = main(["run", str(tmp_path / "c.yaml"), "--scheduler", "tcp://127.0.0.1:9"])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1, err
+    assert "no Dask scheduler answered" in err and "tcp://127.0.0.1:9" in err
+    assert time.perf_counter() - t0 < 30
+    assert not (tmp_path / "out").exists()
+
+
+def test_dask_backend_without_the_extra_names_it():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('dask', 'distributed'):\n"
+        "            raise ImportError(name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import mcal\n"
+        "from tests.conftest import base_config\n"
+        "try:\n"
+        "    mcal.run(base_config(compute={'backend': 'dask'}))\n"
+        "except mcal.McalError as e:\n"
+        "    print(e)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "pip install 'mcal[dask]'" in r.stdout, r.stdout + r.stderr
+
+
+def test_engine_tasks_carry_their_own_streams(cluster):
+    """The engine's numbers come from (seed, stream, block) spawn keys: the same on the
+    cluster whatever the worker that ran each task (checked twice, with the cluster's own
+    scheduling).
+    """
+    from mcal.compute import executor
+    from mcal.config import load_config
+    from mcal.engine.simulate import simulate
+
+    m = load_config(base_config()).simulation_model()
+    n = 20 * 16384
+    a = simulate(m, n, 5)
+    with executor("dask", 2, cluster.scheduler_address) as ex:
+        b = simulate(m, n, 5, executor=ex)
+        c = simulate(m, n, 5, executor=ex)
+    for r in (b, c):
+        assert np.array_equal(a.errors.std, r.errors.std)
+        assert np.array_equal(a.errors.hist_counts, r.errors.hist_counts)
