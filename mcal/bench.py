@@ -234,6 +234,65 @@ def bench_startup(repeats: int = 3) -> dict:
     }
 
 
+def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> dict:
+    """``mcal bench --scale``: a ``values``-value tilt sweep at ``samples`` each and a fleet
+    of ``units`` attributed, on the local backend (the available CPUs) and on a Dask
+    LocalCluster of 1 and 2 workers, in one run. Cluster start-up is excluded (measured
+    apart); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
+    """
+    from .analysis.attribution import UnitData, attribute
+    from .analysis.parallel import available_cpus
+    from .analysis.validation import simulate_measurement
+    from .compute import LocalExecutor, executor
+    from .config import load_config
+    from .paper.xu2019 import data_path
+    from .workflow import _run
+
+    workers = available_cpus()
+    cfg = {
+        "name": "scale",
+        "noise": {"white": 1e-5},
+        "tilt": {"convention": "body", "alpha": 0, "beta": {"dist": "normal", "sigma": 5}},
+        "sweep": {"tilt": {"angle": "alpha", "values": [10.0 * k for k in range(values)]}},
+        "monte_carlo": {"samples": samples, "budget": False},
+        "output": {"samples": False},
+        "decision": {"uncertainty_samples": 1000},
+    }
+    campaign = load_config(cfg)
+    acfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
+    problem = load_config(acfg).inference_problem()
+    rng = np.random.default_rng(5)
+    data = []
+    for k in range(units):
+        tilt = [4500.0] * 3 if k % 2 else [3.0] * 3
+        measured, _ = simulate_measurement(problem, problem.unit.reference, tilt, rng)
+        data.append(UnitData(f"S{k}", measured))
+    out: dict = {"sweep_values": values, "sweep_samples": samples, "fleet_units": units}
+
+    def timed(fn) -> float:
+        t0 = time.perf_counter()
+        fn()
+        return time.perf_counter() - t0
+
+    local = LocalExecutor(workers)
+    out["local_workers"] = workers
+    out["sweep_local_s"] = timed(lambda: _run(campaign, None, local))
+    out["fleet_local_s"] = timed(lambda: attribute(problem, data))
+    for w in (1, 2):
+        t0 = time.perf_counter()
+        with executor("dask", w) as ex:
+            out[f"dask{w}_startup_s"] = time.perf_counter() - t0
+            out[f"sweep_dask{w}_s"] = timed(lambda ex=ex: _run(campaign, None, ex))
+            out[f"fleet_dask{w}_s"] = timed(lambda ex=ex: attribute(problem, data, executor=ex))
+    blocks = -(-samples // BLOCK) - 1  # the first chunk runs in the parent
+    tasks_per_run = min(blocks, 4 * 2)
+    out["sweep_tasks"] = values * tasks_per_run
+    out["overhead_per_task_s"] = (out["sweep_dask2_s"] - out["sweep_local_s"]) / out["sweep_tasks"]
+    out["sweep_dask2_over_local"] = out["sweep_dask2_s"] / out["sweep_local_s"]
+    out["fleet_dask2_over_local"] = out["fleet_dask2_s"] / out["fleet_local_s"]
+    return out
+
+
 def run_bench(
     samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5, inference: bool = True
 ) -> dict:

@@ -142,6 +142,13 @@ def _cmd_reproduce(args) -> int:
 def _cmd_bench(args) -> int:
     from .bench import format_bench, run_bench
 
+    if args.scale:
+        import json
+
+        from .bench import bench_scale
+
+        print(json.dumps(bench_scale(), indent=None if args.json else 2))
+        return 0
     res = run_bench(
         samples=args.samples, naive_samples=args.naive_samples, inference=not args.no_inference
     )
@@ -294,15 +301,19 @@ def _cmd_design(args) -> int:
     out = args.output or str(campaign.output_dir) + "-design"
     check_writable(out)
     t0 = time.perf_counter()
-    result = design(
-        campaign,
-        names,
-        specs,
-        args.samples,
-        args.producer_risk,
-        args.consumer_risk,
-        resolve_workers(campaign.spec.inference.workers),
-    )
+    from .compute import from_spec
+
+    with from_spec(campaign.spec.compute, args.scheduler) as ex:
+        result = design(
+            campaign,
+            names,
+            specs,
+            args.samples,
+            args.producer_risk,
+            args.consumer_risk,
+            resolve_workers(campaign.spec.inference.workers),
+            executor=ex if ex.backend == "dask" else None,
+        )
     result["name"] = campaign.name
     result["config_sha256"] = campaign.sha256
     result["elapsed_s"] = round(time.perf_counter() - t0, 3)
@@ -392,6 +403,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--samples", type=int, default=2_000_000, help="engine calibrations")
     b.add_argument("--naive-samples", type=int, default=20_000, help="naive-loop calibrations")
     b.add_argument("--no-inference", action="store_true", help="skip the inference entry")
+    b.add_argument(
+        "--scale",
+        action="store_true",
+        help="a 25-value sweep and a 40-unit fleet on the local backend and on a Dask "
+        "LocalCluster of 1 and 2 workers (needs mcal[dask])",
+    )
     b.set_defaults(func=_cmd_bench)
 
     inf = sub.add_parser("infer", help="attribute tolerance failures: turntable or unit")
@@ -460,6 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dz.add_argument("--samples", type=int, default=100_000, metavar="N", help="per scheme and spec")
     dz.add_argument("--no-report", action="store_true", help="do not build design.pdf")
+    dz.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     dz.set_defaults(func=_cmd_design)
 
     rep = sub.add_parser("report", help="rebuild DIR/report.pdf from saved results")

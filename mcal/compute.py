@@ -37,8 +37,10 @@ class LocalExecutor:
 
     backend = "local"
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, keep: bool = False):
         self.workers = workers
+        self.keep = keep  # one pool for the executor's life (closed by close())
+        self._pool = None
 
     def imap(
         self,
@@ -48,9 +50,18 @@ class LocalExecutor:
         window: int | None = None,
     ) -> Iterator:
         """``fn`` over ``items`` in order (see the module docstring)."""
-        from .analysis.parallel import pimap
+        from .analysis.parallel import new_pool, pimap
 
-        return pimap(fn, items, self.workers, progress, window)
+        if self.keep and self.workers > 1 and self._pool is None:
+            self._pool = new_pool(self.workers)
+        return pimap(fn, items, self.workers, progress, window, pool=self._pool)
+
+    def close(self) -> None:
+        """Stop the kept pool, if any."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
 
 
 class DaskExecutor:
@@ -98,7 +109,11 @@ class DaskExecutor:
 def executor(backend: str = "local", workers: int = 1, address: str | None = None):
     """The executor of a ``compute`` section (a context: a LocalCluster is closed after)."""
     if backend == "local" and address is None:
-        yield LocalExecutor(workers)
+        ex = LocalExecutor(workers, keep=True)  # a run's engine calls share one pool
+        try:
+            yield ex
+        finally:
+            ex.close()
         return
     require_extra("dask", "compute.backend: dask")
     import logging

@@ -176,14 +176,21 @@ def design(
     producer=0.01,
     consumer=0.001,
     workers: int = 1,
+    executor=None,
 ) -> dict:
-    """The design study (module docstring) as a JSON-ready dict (design.json)."""
+    """The design study (module docstring) as a JSON-ready dict (design.json); the schemes'
+    curves run on ``workers`` processes or a :mod:`mcal.compute` executor (a Dask cluster),
+    with the same numbers.
+    """
     specs = tuple(sorted(float(s) for s in specs))
     tasks = [
         DesignTask(campaign, s, specs, samples, k, producer, consumer)
         for k, s in enumerate(schemes)
     ]
-    curves = pmap(scheme_curves, tasks, workers)
+    if executor is not None:
+        curves = list(executor.imap(scheme_curves, tasks))
+    else:
+        curves = pmap(scheme_curves, tasks, workers)
     convention = campaign.spec.tilt.convention
     out = {}
     for name, c in zip(schemes, curves, strict=True):

@@ -46,16 +46,23 @@ def pmap(
     return list(pimap(fn, items, workers, progress))
 
 
+def new_pool(workers: int):
+    """A worker pool of this platform's start method (workers ignore Ctrl-C)."""
+    return multiprocessing.get_context(start_method()).Pool(workers, initializer=_ignore_interrupts)
+
+
 def pimap(
     fn: Callable,
     items: Sequence,
     workers: int,
     progress: Callable[[int, int], None] | None = None,
     window: int | None = None,
+    pool=None,
 ) -> Iterator:
     """:func:`pmap` as an iterator, with at most ``window`` items in flight (default: all):
     results that are large (per-sample frames) are then consumed before more are made, so
-    memory stays bounded when this process is slower than the workers.
+    memory stays bounded when this process is slower than the workers. ``pool``: an open
+    pool to use (kept open after; a run's many engine calls share one).
     """
     items = list(items)
     n = min(workers, len(items))
@@ -73,7 +80,9 @@ def pimap(
                 gate.acquire()
             yield x
 
-    pool = multiprocessing.get_context(start_method()).Pool(n, initializer=_ignore_interrupts)
+    own = pool is None
+    if own:
+        pool = new_pool(n)
     try:
         for k, r in enumerate(pool.imap(fn, feed(), chunksize=1)):
             yield r
@@ -85,9 +94,11 @@ def pimap(
         pool.terminate()
         raise
     else:
-        pool.close()
+        if own:
+            pool.close()
     finally:
-        pool.join()
+        if own:
+            pool.join()
 
 
 def start_method() -> str:
