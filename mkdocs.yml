@@ -24,6 +24,7 @@ nav:
   - The seed paper: paper.md
   - Validation: validation.md
   - Performance: performance.md
+  - Beyond one machine (Dask): scale.md
   - Development: development.md
 hooks:
   - scripts/mkdocs_hooks.py

@@ -243,7 +243,7 @@ def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> 
     from .analysis.attribution import UnitData, attribute
     from .analysis.parallel import available_cpus
     from .analysis.validation import simulate_measurement
-    from .compute import LocalExecutor, executor
+    from .compute import executor
     from .config import load_config
     from .paper.xu2019 import data_path
     from .workflow import _run
@@ -274,9 +274,9 @@ def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> 
         fn()
         return time.perf_counter() - t0
 
-    local = LocalExecutor(workers)
     out["local_workers"] = workers
-    out["sweep_local_s"] = timed(lambda: _run(campaign, None, local))
+    with executor("local", workers) as local:  # as mcal run: one pool for the run
+        out["sweep_local_s"] = timed(lambda: _run(campaign, None, local))
     out["fleet_local_s"] = timed(lambda: attribute(problem, data))
     for w in (1, 2):
         t0 = time.perf_counter()
