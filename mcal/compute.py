@@ -140,7 +140,7 @@ def executor(backend: str = "local", workers: int = 1, address: str | None = Non
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never a clash with a running cluster
         host="127.0.0.1",
         silence_logs=logging.ERROR,
     )

@@ -29,7 +29,7 @@ def cluster():
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # a free port: never a clash with a running cluster
         host="127.0.0.1",
         silence_logs=logging.ERROR,
     )
@@ -124,3 +124,51 @@ def test_engine_tasks_carry_their_own_streams(cluster):
     for r in (b, c):
         assert np.array_equal(a.errors.std, r.errors.std)
         assert np.array_equal(a.errors.hist_counts, r.errors.hist_counts)
+
+
+def test_a_worker_killed_mid_fleet_changes_no_number():
+    """A worker process of a LocalCluster is killed (SIGKILL) while the fleet runs: Dask
+    reruns its task elsewhere and the verdicts equal the local run's (the unit's stream is its
+    spawn key, not the worker).
+    """
+    import logging
+    import os
+    import signal
+
+    import pandas as pd
+
+    from mcal.analysis.attribution import attribute
+    from mcal.compute import DaskExecutor
+    from mcal.config import load_config
+    from mcal.workflow import read_units
+
+    with open("configs/xu2019-attribution.yaml") as fh:
+        cfg = yaml.safe_load(fh)
+    problem = load_config(cfg).inference_problem()
+    measured = pd.read_csv("configs/xu2019-measured.csv", comment="#")
+    units = read_units(problem, measured)
+    local = [u.verdict for u in attribute(problem, units)]
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",  # a free port: never a clash with a running cluster
+        host="127.0.0.1",
+        silence_logs=logging.CRITICAL,
+    )
+    client = distributed.Client(cluster)
+    killed = []
+
+    def progress(done, total):
+        if not killed:
+            pids = list(client.run(os.getpid).values())
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+
+    try:
+        remote = [u.verdict for u in attribute(problem, units, progress, DaskExecutor(client, 2))]
+    finally:
+        client.close()
+        cluster.close()
+    assert killed
+    assert [v.model_dump() for v in remote] == [v.model_dump() for v in local]
