@@ -172,3 +172,40 @@ def test_a_worker_killed_mid_fleet_changes_no_number():
         cluster.close()
     assert killed
     assert [v.model_dump() for v in remote] == [v.model_dump() for v in local]
+
+
+def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_path):
+    """SIGINT while a fleet runs on the cluster: the futures are cancelled, one line, exit
+    130, no output folder.
+    """
+    import os
+    import signal
+
+    with open("configs/xu2019-attribution.yaml") as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["output"] = {"dir": str(tmp_path / "out")}
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "mcal",
+            "infer",
+            str(tmp_path / "c.yaml"),
+            "--measured",
+            "configs/xu2019-measured.csv",
+            "--scheduler",
+            cluster.scheduler_address,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    time.sleep(6.0)  # connected and the fits running (24 units take ~20 s on two workers)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "interrupted" in lines[0], err
+    assert not (tmp_path / "out").exists()
