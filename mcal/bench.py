@@ -174,23 +174,33 @@ def bench_inference() -> dict:
     }
 
 
-def bench_fleet(units: int = 6) -> dict:
-    """A fleet of the worked example's units attributed without reports, on the available
-    CPUs: units per second.
+def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
+    """The worked example's problem (configs/xu2019-attribution.yaml) and ``units`` simulated
+    units of it, alternately on a level table (3″) and one tilted by 4500″.
     """
-    from .analysis.attribution import UnitData, attribute
+    from .analysis.attribution import UnitData
     from .analysis.validation import simulate_measurement
     from .config import load_config
     from .paper.xu2019 import data_path
 
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
     problem = load_config(cfg).inference_problem()
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(seed)
     data = []
     for k in range(units):
         tilt = [4500.0] * 3 if k % 2 else [3.0] * 3
         measured, _ = simulate_measurement(problem, problem.unit.reference, tilt, rng)
-        data.append(UnitData(f"F{k}", measured))
+        data.append(UnitData(f"{prefix}{k}", measured))
+    return problem, data
+
+
+def bench_fleet(units: int = 6) -> dict:
+    """A fleet of the worked example's units attributed without reports, on the available
+    CPUs: units per second.
+    """
+    from .analysis.attribution import attribute
+
+    problem, data = worked_example_fleet(units, 11)
     t0 = time.perf_counter()
     attribute(problem, data)
     dt = time.perf_counter() - t0
@@ -240,12 +250,10 @@ def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> 
     LocalCluster of 1 and 2 workers, in one run. Cluster start-up is excluded (measured
     apart); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
     """
-    from .analysis.attribution import UnitData, attribute
+    from .analysis.attribution import attribute
     from .analysis.parallel import available_cpus
-    from .analysis.validation import simulate_measurement
     from .compute import executor
     from .config import load_config
-    from .paper.xu2019 import data_path
     from .workflow import _run
 
     workers = available_cpus()
@@ -259,14 +267,7 @@ def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> 
         "decision": {"uncertainty_samples": 1000},
     }
     campaign = load_config(cfg)
-    acfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
-    problem = load_config(acfg).inference_problem()
-    rng = np.random.default_rng(5)
-    data = []
-    for k in range(units):
-        tilt = [4500.0] * 3 if k % 2 else [3.0] * 3
-        measured, _ = simulate_measurement(problem, problem.unit.reference, tilt, rng)
-        data.append(UnitData(f"S{k}", measured))
+    problem, data = worked_example_fleet(units, 5, "S")
     out: dict = {"sweep_values": values, "sweep_samples": samples, "fleet_units": units}
 
     def timed(fn) -> float:

@@ -240,7 +240,7 @@ def _cmd_calibrate(args) -> int:
         tasks = [
             (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
         ]
-        data = pmap(certificate_pdf_task, tasks, resolve_workers("auto"))
+        data = pmap(certificate_pdf_task, tasks, resolve_workers(campaign.spec.compute.workers))
         certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
         summary = summary_pdf(result)
     outputs = write_calibration(result, campaign.output_dir, certificates, summary)

@@ -5,7 +5,8 @@ size, each a fresh process measured by GNU time (peak RSS of the largest process
 
 Runs (the paper's scheme, body convention, white noise, tilt normal 5″ per angle, budget off):
 1e5, 1e6 and 1e7 samples with and without the per-sample table, a 25-value tilt sweep at 1e6
-samples each (summary only), and with ``--fleet`` a 100-unit fleet attributed without reports.
+samples each (summary only), and with ``--fleet`` a 100-unit fleet of the worked example
+(``mcal.bench.worked_example_fleet``) attributed with and without the acceptance PDFs.
 """
 
 from __future__ import annotations
@@ -80,34 +81,18 @@ def main() -> None:
         t, mem = timed([*mcal, "run", c, "--no-report"])
         rows.append(("`mcal run` 25-value sweep × 1e6 samples", t, mem))
         if args.fleet:
-            import numpy as np
-
-            from mcal.analysis.validation import simulate_measurement
-            from mcal.config import load_config
+            from mcal.bench import worked_example_fleet
             from mcal.physics.coefficients import COEFFICIENTS
 
-            cfgp = ROOT / "configs" / "xu2019-attribution.yaml"
-            problem = load_config(cfgp).inference_problem()
-            rng = np.random.default_rng(3)
+            _, units = worked_example_fleet(100, 3)  # alternately level and at 4500″
             lines = ["unit," + ",".join(COEFFICIENTS)]
-            for k in range(100):
-                tilt = [4500.0] * 3 if k % 3 == 0 else [3.0] * 3
-                m, _ = simulate_measurement(problem, problem.unit.reference, tilt, rng)
-                lines.append(f"F{k:03d}," + ",".join(f"{v:.17g}" for v in m))
+            lines += [u.serial + "," + ",".join(f"{v:.17g}" for v in u.measured) for u in units]
             (tmp / "fleet.csv").write_text("\n".join(lines) + "\n")
-            t, mem = timed(
-                [
-                    *mcal,
-                    "infer",
-                    str(cfgp),
-                    "--measured",
-                    str(tmp / "fleet.csv"),
-                    "-o",
-                    str(tmp / "fleet"),
-                    "--no-report",
-                ]
-            )
-            rows.append(("`mcal infer` 100-unit fleet, no reports", t, mem))
+            cfgp = ROOT / "configs" / "xu2019-attribution.yaml"
+            for extra, label in (([], ", with PDFs"), (["--no-report"], ", no reports")):
+                cmd = [*mcal, "infer", str(cfgp), "--measured", str(tmp / "fleet.csv")]
+                t, mem = timed([*cmd, "-o", str(tmp / f"fleet{len(extra)}"), *extra])
+                rows.append((f"`mcal infer` 100-unit fleet{label}", t, mem))
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
     )

@@ -35,6 +35,16 @@ def base_config(**overrides) -> dict:
     return cfg
 
 
+def normal_tilt(convention: str, sigma: float, gamma=0) -> dict:
+    """A tilt section with α, β drawn N(0, sigma²) [arcsec] and γ as given."""
+    return {
+        "convention": convention,
+        "alpha": {"dist": "normal", "sigma": sigma},
+        "beta": {"dist": "normal", "sigma": sigma},
+        "gamma": gamma,
+    }
+
+
 @pytest.fixture
 def config_dict():
     return base_config()

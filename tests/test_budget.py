@@ -30,7 +30,7 @@ from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.workflow import run
 
-from .conftest import base_config
+from .conftest import base_config, normal_tilt
 
 ARCSEC = math.pi / 648000.0
 TABLE = {
@@ -121,7 +121,8 @@ def test_gravity_scales_the_response_exactly():
     true, est = simulate_arrays(m, 1000, 2)
     ratio = est[3] / true[3]
     assert np.all(np.abs(est[0] - true[0]) < 1e-8)
-    assert np.std(ratio - 1) == pytest.approx(1e-3 / 9.81, rel=0.1)  # 1000 draws: s.e. 2 %·√…
+    # 1000 draws: relative s.e. of a standard deviation 1/√(2·999) = 2.2 %; 0.1 is 4.5 of them
+    assert np.std(ratio - 1) == pytest.approx(1e-3 / 9.81, rel=0.1)
     b = budget(m, 20000, 1)
     g = b["coefficients"]["k1_x"]["budget"]["gravity"]
     assert g["sensitivity"] == pytest.approx(1.0, rel=1e-8)  # k1_x = 1.0 in base_config
@@ -133,12 +134,7 @@ def test_gravity_scales_the_response_exactly():
 
 def test_budget_white_noise_term_is_the_closed_form_and_the_sum_checks():
     cfg = base_config(
-        tilt={
-            "convention": "body",
-            "alpha": {"dist": "normal", "sigma": 10},
-            "beta": {"dist": "normal", "sigma": 10},
-            "gamma": 0,
-        },
+        tilt=normal_tilt("body", 10),
         noise={"white": 1e-5},
         turntable=TABLE,
     )
@@ -165,12 +161,7 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     second-order u equals the tilt-only Monte Carlo u (to 4 s.e.), and the GUM interval is
     not validated for k1 (one-sided distribution) while E (linear) is.
     """
-    tilt = {
-        "convention": "body",
-        "alpha": {"dist": "normal", "sigma": 100},
-        "beta": {"dist": "normal", "sigma": 100},
-        "gamma": {"dist": "normal", "sigma": 100},
-    }
+    tilt = normal_tilt("body", 100, gamma={"dist": "normal", "sigma": 100})
     cfg = base_config(tilt=tilt, noise={"white": 1e-7})
     m = load_config(cfg).simulation_model()
     n = 200_000
@@ -180,7 +171,8 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     assert k1["beta"]["sensitivity"] == pytest.approx(-1e-5, rel=1e-6)
     assert k1["beta"]["u_first"] < 0.05 * k1["beta"]["u_second"]
     theta = 100 * ARCSEC
-    assert k1["beta"]["u_second"] == pytest.approx(math.sqrt(0.5) * theta**2, rel=1e-3)
+    # closed form (k1_x = 1): central differences of step u/10 on cos β err by ~h²/12 ≈ 2e-10
+    assert k1["beta"]["u_second"] == pytest.approx(math.sqrt(0.5) * theta**2, rel=1e-6)
     assert k1["beta"]["u_mc"] == pytest.approx(k1["beta"]["u_second"], rel=4 / math.sqrt(2 * n))
     res = simulate(m, n, 6)
     g = gum_validation(b["_gum"], res.errors, 2, n)
@@ -405,8 +397,40 @@ def test_the_issues_body_convention_case_reproduces():
     e = run(cfg).summary["results"][0]["coefficients"]
     g = e["k1_x"]["gum"]
     exact = math.hypot(5e-4, 1000 * (100 * ARCSEC) ** 2)
-    assert g["u_first"] == pytest.approx(5.0e-4, rel=1e-3)
-    assert g["u_second"] == pytest.approx(exact, rel=1e-3)
+    # closed forms: σ√((AᵀA)⁻¹)₁₁ = 1e-3/2 (E = 0: no first-order tilt term), and the exact
+    # second-order term; the central differences err by ~1e-10 relative
+    assert g["u_first"] == pytest.approx(5.0e-4, rel=1e-9)
+    assert g["u_second"] == pytest.approx(exact, rel=1e-6)
     assert e["k1_x"]["std_err"] == pytest.approx(exact, rel=4 / math.sqrt(4e5))
     assert not g["validated"] and "asymmetry" in g["reason"]
     assert e["E_xy"]["gum"]["validated"] and e["k0_x"]["gum"]["validated"]
+
+
+def test_gum_validation_near_the_numerical_tolerance():
+    """JCGM 101 §8 at the edge: u = 2 (n_dig 2: δ = 0.05), 10⁶ samples (endpoint s.e.
+    √(0.025·0.975/n)/φ(1.96)·u = 0.0053). d = 0.9δ is validated; d = δ + 1 s.e. is *not
+    decided* (within twice the Monte Carlo's own standard error); d = δ + 5 s.e. is not
+    validated, with its reason.
+    """
+    from types import SimpleNamespace
+
+    u, n = 2.0, 10**6
+    U = 1.959963984540054 * u
+    se = math.sqrt(0.025 * 0.975 / n) / (
+        math.exp(-0.5 * 1.959963984540054**2) / math.sqrt(2 * math.pi) / u
+    )
+    delta = 0.05
+    d = np.zeros(12)
+    d[:3] = [0.9 * delta, delta + se, delta + 5 * se]
+    errors = SimpleNamespace(
+        mean=np.zeros(12),
+        std=np.full(12, u),
+        quantiles={0.025: np.full(12, -U), 0.975: U + d},
+    )
+    gum = {"estimate": np.zeros(12), "u_first": np.full(12, u), "u_second": np.full(12, u)}
+    g = gum_validation(gum, errors, 2, n)
+    k0x, k0y, k0z = (g[c] for c in ("k0_x", "k0_y", "k0_z"))
+    assert k0x["delta"] == pytest.approx(delta) and k0x["mc_endpoint_se"] == pytest.approx(se)
+    assert k0x["validated"] and k0x["reason"] == ""
+    assert not k0y["validated"] and k0y["reason"].startswith("not decided")
+    assert not k0z["validated"] and "asymmetry" in k0z["reason"]

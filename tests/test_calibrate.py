@@ -28,7 +28,7 @@ from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.workflow import calibrate
 
-from .conftest import base_config
+from .conftest import base_config, normal_tilt
 
 ARCSEC = math.pi / 648000.0
 
@@ -44,12 +44,7 @@ def demo_like(**over) -> dict:
             "E": {"xy": 2e-5, "xz": -1e-5, "yx": 1.5e-5, "yz": 5e-6, "zx": -2e-5, "zy": 1e-5},
         },
         scheme="twelve-90",
-        tilt={
-            "convention": "level",
-            "alpha": {"dist": "normal", "sigma": 5},
-            "beta": {"dist": "normal", "sigma": 5},
-            "gamma": 0,
-        },
+        tilt=normal_tilt("level", 5),
         noise={"white": 0.01},
         tolerances={"k0": {"abs": 5e-5}, "k1": {"rel": 5e-5}, "E": {"abs": 4e-5}},
         decision={"uncertainty_samples": 2000},
@@ -190,49 +185,47 @@ def test_normalised_form_propagation_agrees_with_uncertainties_package():
 # --- coverage over simulated units -----------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "conv,scheme,mode,noise",
-    [
-        ("level", "twelve-90", "joint", "residuals"),
-        ("level", "twentyfour", "joint", "model"),
-        ("level", "twelve-90", "budget", "model"),
-        ("body", "xu2019", "budget", "residuals"),
-        ("body", "six", "budget", "model"),
-    ],
-)
-def test_expanded_uncertainty_covers_the_generating_coefficients(conv, scheme, mode, noise):
+#: The coverage cases: (convention, scheme, tilt mode, noise term).
+CASES = [
+    ("level", "twelve-90", "joint", "residuals"),
+    ("level", "twentyfour", "joint", "model"),
+    ("level", "twelve-90", "budget", "model"),
+    ("body", "xu2019", "budget", "residuals"),
+    ("body", "six", "budget", "model"),
+]
+
+
+def coverage_run(case, n: int, seed: int, levelling: int):
+    """n simulated units of a coverage case (white 0.01, quantisation 1e-3, tilt N(0, 5″) per
+    angle as in the config's tilt section), calibrated: (result, inside[n, 12] — |estimate −
+    truth| ≤ U —, the true tilts [n, 2]).
+    """
+    conv, scheme, mode, noise = case
+    cfg = demo_like(
+        scheme=scheme,
+        tilt=normal_tilt(conv, 5),
+        calibration={"tilt": mode, "noise": noise, "levelling_samples": levelling},
+        noise={"white": 0.01, "quantization": 1e-3},
+    )
+    frame, tilts = simulate_units(cfg, n, seed, tilt_sigma=5.0, white=0.01, quantization=1e-3)
+    r = calibrate(cfg, frame, attribution=False)
+    truth = load_config(cfg).nominal
+    value = np.array([[u.coefficients[c].value for c in COEFFICIENTS] for u in r.units])
+    U = np.array([[u.coefficients[c].U for c in COEFFICIENTS] for u in r.units])
+    return r, np.abs(value - truth) <= U, tilts
+
+
+@pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
+def test_expanded_uncertainty_covers_the_generating_coefficients(case):
     """Over 300 units (white noise, quantisation 1e-3, tilt N(0, 5″) per angle from the same
     distributions as the config's tilt section), |estimate − truth| ≤ U for a fraction in the
     binomial 3.5σ band around p = 95.45 %, per coefficient and pooled. (Budgeting the tilt
     with the residual noise term on a scheme that identifies the tilt is conservative — the
     residuals hold the tilt too — and is said so in the checks; not a coverage case.)
     """
-    tilt = {
-        "convention": conv,
-        "alpha": {"dist": "normal", "sigma": 5},
-        "beta": {"dist": "normal", "sigma": 5},
-        "gamma": 0,
-    }
-    cfg = demo_like(
-        scheme=scheme,
-        tilt=tilt,
-        calibration={"tilt": mode, "noise": noise, "levelling_samples": 4000},
-        noise={"white": 0.01, "quantization": 1e-3},
-    )
     n = 300
-    frame, _ = simulate_units(cfg, n, 10, tilt_sigma=5.0, white=0.01, quantization=1e-3)
-    r = calibrate(cfg, frame, attribution=False)
-    assert {u.tilt.mode for u in r.units} == {mode}
-    truth = load_config(cfg).nominal
-    inside = np.array(
-        [
-            [
-                abs(u.coefficients[c].value - truth[i]) <= u.coefficients[c].U
-                for i, c in enumerate(COEFFICIENTS)
-            ]
-            for u in r.units
-        ]
-    )
+    r, inside, _ = coverage_run(case, n, 10, 4000)
+    assert {u.tilt.mode for u in r.units} == {case[2]}
     p = r.file.coverage_probability
     lo, hi = coverage_band(p, n)
     per = inside.mean(axis=0)
@@ -282,12 +275,7 @@ def test_levelling_term_is_the_campaigns_tilt_effect():
     with 20 000 draws: relative s.e. of an RMS ≈ 1/√(2N) = 0.5 %).
     """
     cfg = base_config(
-        tilt={
-            "convention": "body",
-            "alpha": {"dist": "normal", "sigma": 100},
-            "beta": {"dist": "normal", "sigma": 100},
-            "gamma": 0,
-        },
+        tilt=normal_tilt("body", 100),
         noise={"white": 1e-9},
         calibration={"levelling_samples": 20000},
     )
@@ -399,11 +387,15 @@ def test_time_series_layout_and_per_position_noise():
     st = r.stations["TS-1"]
     assert st.layout == "time-series"
     ratio = st.se / (sigma / math.sqrt(n))
-    assert 0.4 < ratio.mean() < 1.6 and abs(ratio.mean() - 1) < 0.15
+    # each of the 36 Allan estimates has 11 intervals (relative s.e. ≈ 1/√22 = 0.21): their
+    # mean is within 4 of its standard errors (0.21/6 = 0.036) of 1
+    assert abs(ratio.mean() - 1) < 0.15
     u = r.units[0]
     line = next(b for b in u.budget if b.short == "noise: per position")
     assert line.combined
-    assert u.coefficients["k0_x"].dof_eff < 200  # from the Allan intervals, not from n = 400
+    # Welch-Satterthwaite over 12 positions of 400 // 32 − 1 = 11 Allan degrees of freedom:
+    # at most 12 × 11 = 132 (equal parts), far below the 12 × 399 that n − 1 would give
+    assert u.coefficients["k0_x"].dof_eff <= 132 + 1e-9
 
 
 def test_per_position_layout_with_std_columns_and_codes():
@@ -418,8 +410,12 @@ def test_per_position_layout_with_std_columns_and_codes():
     u = calibrate(cfg, frame, attribution=False).units[0]
     line = next(b for b in u.budget if b.short == "noise: per position")
     S = load_config(cfg).scheme.AtA_inv
-    assert line.u["k0_x"] == pytest.approx(0.01 * math.sqrt(S[0, 0]) / 1000.0, rel=1e-3)
-    assert u.coefficients["k0_x"].dof_eff > 100
+    # se = 0.1/√100 at every position: H diag(se²) Hᵀ = 0.01²(AᵀA)⁻¹ exactly; divided by the
+    # fitted k1 (1000 to the noise's 1e-5 relative) for the normalised K0
+    assert line.u["k0_x"] == pytest.approx(0.01 * math.sqrt(S[0, 0]) / 1000.0, rel=1e-4)
+    # 12 equal parts of n − 1 = 99 degrees of freedom each: ν_eff = 12 × 99 (the joint tilt's
+    # term for K0 is 1e-10 of the noise's)
+    assert u.coefficients["k0_x"].dof_eff == pytest.approx(12 * 99, rel=1e-3)
 
 
 # --- decision near the limits -----------------------------------------------------------------
@@ -665,15 +661,6 @@ def test_dataframe_source_reads_as_the_file_would(tmp_path):
         assert a.units[1].coefficients[n].value == b.units[1].coefficients[n].value
 
 
-CASES = [
-    ("level", "twelve-90", "joint", "residuals"),
-    ("level", "twentyfour", "joint", "model"),
-    ("level", "twelve-90", "budget", "model"),
-    ("body", "xu2019", "budget", "residuals"),
-    ("body", "six", "budget", "model"),
-]
-
-
 @pytest.mark.slow
 def test_coverage_full_size(capsys):
     """docs/validation.md: 3000 units per case (white 0.01, quantisation 1e-3, tilt N(0, 5″)),
@@ -685,31 +672,9 @@ def test_coverage_full_size(capsys):
 
     n = 3000
     lines = []
-    for conv, scheme, mode, noise in CASES:
-        tilt = {
-            "convention": conv,
-            "alpha": {"dist": "normal", "sigma": 5},
-            "beta": {"dist": "normal", "sigma": 5},
-            "gamma": 0,
-        }
-        cfg = demo_like(
-            scheme=scheme,
-            tilt=tilt,
-            noise={"white": 0.01, "quantization": 1e-3},
-            calibration={"tilt": mode, "noise": noise, "levelling_samples": 20000},
-        )
-        frame, tilts = simulate_units(cfg, n, 100, tilt_sigma=5.0, white=0.01, quantization=1e-3)
-        r = calibrate(cfg, frame, attribution=False)
-        truth = load_config(cfg).nominal
-        inside = np.array(
-            [
-                [
-                    abs(u.coefficients[c].value - truth[i]) <= u.coefficients[c].U
-                    for i, c in enumerate(COEFFICIENTS)
-                ]
-                for u in r.units
-            ]
-        )
+    for case in CASES:
+        conv, scheme, mode, noise = case
+        r, inside, tilts = coverage_run(case, n, 100, 20000)
         per = inside.mean(axis=0)
         lo, hi = coverage_band(r.file.coverage_probability, n)
         assert np.all((per >= lo) & (per <= hi)), (scheme, mode, per)
@@ -727,3 +692,63 @@ def test_coverage_full_size(capsys):
         )
     with capsys.disabled():
         print("\n" + "\n".join(lines))
+
+
+# --- probabilities and statements near the limits -------------------------------------------------
+
+
+def test_conformance_probability_near_a_limit():
+    """p_c = P(T_L ≤ true value ≤ T_U | this measured value y, u_c, ν_eff): the specific
+    conformance probability of JCGM 106 §7 for a t measurement — conditional on the
+    measurement, with no prior on the coefficient. At a limit exactly it is ½ less the far
+    tail; one u inside and outside it is the t's own tail probability; checked against the
+    definition (scipy's t distribution) to 1e-12, and on a normal where ν is infinite.
+    """
+    from scipy import stats
+
+    from mcal.analysis.certify import conformance_t
+
+    lo, hi, u = -1.0, 1.0, 0.1
+    y = np.array([1.0, 0.9, 1.1, 0.0, -1.0])
+    for nu in (8.0, np.inf):
+        dist = stats.t(8.0) if np.isfinite(nu) else stats.norm()
+        pc = conformance_t(y, u, nu, lo, hi)
+        exact = dist.cdf((hi - y) / u) - dist.cdf((lo - y) / u)
+        np.testing.assert_allclose(pc, exact, rtol=1e-12, atol=1e-15)
+        assert pc[0] == pytest.approx(0.5, abs=1e-6) and pc[4] == pytest.approx(0.5, abs=1e-6)
+        assert pc[2] < pc[0] < pc[1] < pc[3]  # falls monotonically across the limit
+    # the t's heavier tails: one u outside the limit keeps more probability than a normal's
+    assert conformance_t(1.1, u, 8.0, lo, hi) > conformance_t(1.1, u, np.inf, lo, hi)
+
+
+def test_non_binary_statements_at_the_guard_band_edges():
+    """ILAC-G8 §4.2.3 with w = U = 0.2 on a tolerance ±1: pass inside ±0.8, conditional pass
+    up to the limit (inclusive), conditional fail up to limit + w (inclusive), fail beyond —
+    each checked just either side of its edge; the unit's statement is its worst.
+    """
+    from mcal.analysis.certify import decision_record, unit_decision
+    from mcal.conformity import DecisionRule
+
+    rule = DecisionRule(rule="non-binary", k=2.0, r=1.0)
+    lower, upper, U = np.full(12, -1.0), np.full(12, 1.0), np.full(12, 0.2)
+    y = np.zeros(12)
+    y[:7] = [0.79, 0.81, 1.0, 1.01, 1.2, 1.21, -1.21]
+    w, st = unit_decision(rule, y, U, lower, upper, [None] * 12, 2.0)
+    np.testing.assert_allclose(w, 0.2)
+    assert list(st[:7]) == [
+        "pass",
+        "conditional pass",
+        "conditional pass",
+        "conditional fail",
+        "conditional fail",
+        "fail",
+        "fail",
+    ]
+    d = decision_record(rule, st, "SN", None)
+    assert d.statement == "fail" and not d.conforms
+    assert d.failed == ["k1_z", "E_xy"]
+    assert d.conditional == ["k0_y", "k0_z", "k1_x", "k1_y"]
+    # only conditional statements: neither confirmed nor rejected
+    st2 = np.where(np.isin(st, ["fail"]), "pass", st)
+    d2 = decision_record(rule, st2, "SN", None)
+    assert not d2.conforms and not d2.failed and "neither confirmed nor rejected" in d2.text

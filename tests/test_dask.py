@@ -21,18 +21,23 @@ from .conftest import base_config
 distributed = pytest.importorskip("distributed")
 
 
-@pytest.fixture(scope="module")
-def cluster():
+def local_cluster():
+    """Two worker processes, one thread each, loopback only, the dashboard on a free port."""
     import logging
 
-    c = distributed.LocalCluster(
+    return distributed.LocalCluster(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=":0",  # a free port: never a clash with a running cluster
+        dashboard_address=":0",
         host="127.0.0.1",
-        silence_logs=logging.ERROR,
+        silence_logs=logging.CRITICAL,
     )
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = local_cluster()
     yield c
     c.close()
 
@@ -131,7 +136,6 @@ def test_a_worker_killed_mid_fleet_changes_no_number():
     reruns its task elsewhere and the verdicts equal the local run's (the unit's stream is its
     spawn key, not the worker).
     """
-    import logging
     import os
     import signal
 
@@ -148,14 +152,7 @@ def test_a_worker_killed_mid_fleet_changes_no_number():
     measured = pd.read_csv("configs/xu2019-measured.csv", comment="#")
     units = read_units(problem, measured)
     local = [u.verdict for u in attribute(problem, units)]
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: never a clash with a running cluster
-        host="127.0.0.1",
-        silence_logs=logging.CRITICAL,
-    )
+    cluster = local_cluster()  # its own: one of its workers is killed
     client = distributed.Client(cluster)
     killed = []
 

@@ -439,9 +439,7 @@ def attribute(
             progress(len(units), len(units))
         return out
     tasks = [(problem, u, k) for k, u in enumerate(units)]
-    if executor is not None and executor.backend == "dask":
-        # each unit's fit runs serially on its worker (one process per unit already)
-        tasks = [(problem.with_sampler(workers=1), u, k) for k, u in enumerate(units)]
+    if executor is not None:
         return list(executor.imap(attribute_task, tasks, progress))
     return pmap(attribute_task, tasks, problem.sampler.workers, progress)
 

@@ -45,7 +45,7 @@ from ..engine.simulate import (
     simulate,
 )
 from ..physics.coefficients import COEFFICIENTS, convert
-from .calibration import output_to_form_jacobian
+from .calibration import blocks_to_cov, output_to_form_jacobian
 
 #: Engine streams of the budget's runs (+ sweep index).
 BUDGET_STREAM = 3 << 24
@@ -227,8 +227,6 @@ def derivatives(inp: Inputs, source: str) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
     """The output-form estimate covariance [12, 12] of a (linear) noise source."""
-    from .calibration import ACC, COLUMN
-
     n = model.noise
     if source == "white":
         V = model.scheme.estimate_covariance(n.white)
@@ -236,11 +234,7 @@ def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
         V = model.scheme.estimate_covariance(n.quantization / math.sqrt(12.0))
     else:
         V = model.scheme.estimate_covariance(0.0, n.bias_drift)
-    return np.where(ACC[:, None] == ACC[None, :], V[COLUMN[:, None], COLUMN[None, :]], 0.0)
-
-
-def _one(x) -> float:
-    return float(x)
+    return blocks_to_cov(np.broadcast_to(V, (1, 3, 4, 4)))[0]
 
 
 def budget(

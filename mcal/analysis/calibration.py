@@ -41,8 +41,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..physics.coefficients import AXES, COEFFICIENTS, E_POSITIONS, convert
-from ..physics.model import CONVENTIONS, M_ROW, coefficients_from_M, specific_forces
+from ..physics.coefficients import AXES, convert
+from ..physics.model import (
+    CONVENTIONS,
+    M_ROW,
+    coefficients_from_M,
+    response_matrix,
+    specific_forces,
+)
 from ..physics.positions import all_right_handed, position_matrix, specific_force
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
@@ -238,13 +244,8 @@ def levelling_moments(
 
 
 def _response(c_out: np.ndarray) -> np.ndarray:
-    """K[U, 3, 3] of output-form coefficients c_out[U, 12]."""
-    K = np.empty((c_out.shape[0], 3, 3))
-    for i in range(3):
-        K[:, i, i] = c_out[:, 3 + i]
-    for name, (i, j) in E_POSITIONS.items():
-        K[:, i, j] = c_out[:, COEFFICIENTS.index(name)]
-    return K
+    """K[U, 3, 3] of output-form coefficients c_out[U, 12] (:func:`response_matrix`)."""
+    return np.moveaxis(response_matrix(c_out.T), -1, 0)
 
 
 def levelling_term(
@@ -386,7 +387,7 @@ def _joint_fit(scheme: Scheme, Y: np.ndarray, s: np.ndarray, x0=None):
     Jm = np.zeros((P, 3, 14))
     for j in range(12):
         Jm[:, ACC[j], j] = A[:, COLUMN[j]]
-    D = _tilt_effect(scheme, _response(c[None])[0], theta)  # [2, P, 3]
+    D = _tilt_effect(scheme, response_matrix(c), theta)  # [2, P, 3]
     Jm[:, :, 12] = D[0]
     Jm[:, :, 13] = D[1]
     Jw = (Jm * w[None, :, None]).reshape(3 * P, 14)
@@ -491,7 +492,7 @@ def _fit_codes(
     P = sch.n_positions
     if joint:
         fixed = Y - sch.A @ (sch.H @ Y)
-        K = _response(coefficients_from_M(sch.H @ Y)[None])[0]
+        K = response_matrix(coefficients_from_M(sch.H @ Y))
         start = linear_tilt_start(sch, K, fixed[None])[0]
         _, _, _, res = _joint_fit(sch, Y, np.ones(3), start)
         dof = P - 4.0 - 2.0 / 3.0
@@ -563,21 +564,53 @@ def orientation_search(
     return Finding("orientation", "warning", best[2])
 
 
+@dataclass(frozen=True)
+class LevelTests:
+    """The residual-level tests of a batch, computed once for all units (arrays [U, 3]):
+    χ² of s against the noise model's σ and F of s² against the within-position variance,
+    with their upper-tail p-values (nan where a test does not apply).
+    """
+
+    chi2: np.ndarray
+    chi2_p: np.ndarray
+    F: np.ndarray
+    F_p: np.ndarray
+
+
+def level_tests(s: np.ndarray, dof: float, sigma_model: float, ses, se_dofs) -> LevelTests:
+    """:class:`LevelTests` of residual standard deviations s[U, 3] on ``dof``."""
+    from scipy import stats
+
+    nan = np.full(s.shape, np.nan)
+    chi2, chi2_p, F, F_p = nan, nan, nan, nan
+    if sigma_model > 0 and dof > 0:
+        chi2 = dof * np.square(s) / sigma_model**2
+        chi2_p = stats.chi2.sf(chi2, dof)
+    if ses is not None and dof > 0:
+        within = np.mean(np.square(ses), axis=1)  # [U, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            F = np.where(within > 0, np.square(s) / within, np.nan)
+        d2 = np.sum(se_dofs, axis=1)[:, None]  # [U, 1]
+        F_p = stats.f.sf(F, dof, d2)
+    return LevelTests(chi2, chi2_p, F, F_p)
+
+
 def _checks(
     scheme: Scheme,
     Y: np.ndarray,
     t: np.ndarray,
+    z: np.ndarray,
     s: np.ndarray,
     dof: float,
     sigma_model: float,
-    se: np.ndarray | None,
-    se_dof: np.ndarray | None,
+    level: LevelTests,
+    u: int,
     limit: float,
     joint: bool = False,
 ) -> list[Finding]:
-    """Findings of one unit (t, s: its studentised residuals [P, 3] and s [3])."""
-    from scipy import stats
-
+    """Findings of unit ``u`` (t, z: its studentised residuals [P, 3] and their normal
+    equivalents; s [3]; ``level`` the batch's level tests).
+    """
     out: list[Finding] = []
     if dof < 2:
         out.append(
@@ -589,41 +622,34 @@ def _checks(
             )
         )
     flagged = []
-    z = normal_equivalent(t, dof - 1.0)
-    for p in range(scheme.n_positions):
-        for i in range(3):
-            if abs(z[p, i]) > limit:
-                out.append(
-                    Finding(
-                        "outlier",
-                        "warning",
-                        f"position {p + 1} ({scheme.codes[p]}), accelerometer {AXES[i]}: "
-                        f"studentised residual {t[p, i]:+.1f} (t on {dof - 1:.3g} degrees of "
-                        f"freedom, as improbable as {abs(z[p, i]):.1f}σ of a normal "
-                        f"distribution; limit {limit:g}σ)",
-                        p + 1,
-                        AXES[i],
-                    )
-                )
-                if p not in flagged:
-                    flagged.append(p)
-    if sigma_model > 0 and dof > 0:
-        for i in range(3):
-            chi2 = dof * s[i] ** 2 / sigma_model**2
-            pv = float(stats.chi2.sf(chi2, dof))
-            if pv < CHECK_P:
-                out.append(
-                    Finding(
-                        "noise-level",
-                        "warning",
-                        f"accelerometer {AXES[i]}: residual standard deviation {s[i]:.3g} is "
-                        f"{s[i] / sigma_model:.1f}× the noise model's {sigma_model:.3g} (χ² = "
-                        f"{chi2:.4g} on {dof:.3g} degrees of freedom, {_p(pv)}): an effect the "
-                        "noise model does not hold (outlier, position error, drift) or a noise "
-                        "model that is too optimistic",
-                        axis=AXES[i],
-                    )
-                )
+    for p, i in zip(*np.nonzero(np.abs(z) > limit), strict=True):
+        out.append(
+            Finding(
+                "outlier",
+                "warning",
+                f"position {p + 1} ({scheme.codes[p]}), accelerometer {AXES[i]}: "
+                f"studentised residual {t[p, i]:+.1f} (t on {dof - 1:.3g} degrees of "
+                f"freedom, as improbable as {abs(z[p, i]):.1f}σ of a normal "
+                f"distribution; limit {limit:g}σ)",
+                int(p) + 1,
+                AXES[i],
+            )
+        )
+        if p not in flagged:
+            flagged.append(int(p))
+    for i in np.flatnonzero(level.chi2_p[u] < CHECK_P):
+        out.append(
+            Finding(
+                "noise-level",
+                "warning",
+                f"accelerometer {AXES[i]}: residual standard deviation {s[i]:.3g} is "
+                f"{s[i] / sigma_model:.1f}× the noise model's {sigma_model:.3g} (χ² = "
+                f"{level.chi2[u, i]:.4g} on {dof:.3g} degrees of freedom, "
+                f"{_p(level.chi2_p[u, i])}): an effect the noise model does not hold (outlier, "
+                "position error, drift) or a noise model that is too optimistic",
+                axis=AXES[i],
+            )
+        )
     # Several wrong positions mask each other in the studentised residuals (each inflates the
     # others' deleted variance): a residual level far above the noise model also starts the
     # search, over every position.
@@ -633,26 +659,19 @@ def _checks(
         found = orientation_search(scheme, Y, candidates, limit, joint)
         if found is not None:
             out.insert(0, found)  # the most useful finding first
-    if se is not None and se_dof is not None and dof > 0:
-        for i in range(3):
-            within = float(np.mean(se[:, i] ** 2))
-            if within <= 0:
-                continue
-            F = s[i] ** 2 / within
-            d2 = float(np.sum(se_dof))
-            pv = float(stats.f.sf(F, dof, d2))
-            if pv < CHECK_P:
-                out.append(
-                    Finding(
-                        "between-within",
-                        "warning",
-                        f"accelerometer {AXES[i]}: the scatter between positions (s = "
-                        f"{s[i]:.3g}) is {math.sqrt(F):.1f}× the standard error within them "
-                        f"(F = {F:.4g}, {_p(pv)}): a systematic effect per position (tilt, "
-                        "position error, drift) that the per-position std does not see",
-                        axis=AXES[i],
-                    )
-                )
+    for i in np.flatnonzero(level.F_p[u] < CHECK_P):
+        F = level.F[u, i]
+        out.append(
+            Finding(
+                "between-within",
+                "warning",
+                f"accelerometer {AXES[i]}: the scatter between positions (s = "
+                f"{s[i]:.3g}) is {math.sqrt(F):.1f}× the standard error within them "
+                f"(F = {F:.4g}, {_p(level.F_p[u, i])}): a systematic effect per position "
+                "(tilt, position error, drift) that the per-position std does not see",
+                axis=AXES[i],
+            )
+        )
     return out
 
 
@@ -691,10 +710,12 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
     Y = np.stack([d.outputs for d in stations])  # [U, P, 3]
     M = np.einsum("qp,upi->uqi", sch.H, Y)
     c_out = M.reshape(n_units, 12)[:, M_ROW]
+    eq9 = convert(c_out.T, "output", setup.form).T  # the plain fit, kept when the tilt is fitted
     res = Y - np.einsum("pq,uqi->upi", sch.A, M)
     dof = P - 4
     s = np.sqrt(np.sum(np.square(res), axis=1) / max(dof, 1)) if dof > 0 else np.zeros((n_units, 3))
-    ident = identifiability(sch, setup.convention, _response(setup.nominal_out[None])[0])
+    K_nominal = response_matrix(setup.nominal_out)
+    ident = identifiability(sch, setup.convention, K_nominal)
     joint = setup.tilt_choice == "joint" or (setup.tilt_choice == "auto" and ident.identified)
     if joint and not ident.identified:
         from ..errors import ConfigError
@@ -714,7 +735,7 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
         # degrees of freedom: per-accelerometer weights from s_i with ~7 degrees of freedom
         # each made the tilt's uncertainty 20 % too small (z spread 1.24 over 400 units).
         nu_joint = 3.0 * P - 14.0
-        start = linear_tilt_start(sch, _response(setup.nominal_out[None])[0], res)
+        start = linear_tilt_start(sch, K_nominal, res)
         for u in range(n_units):
             c_u, th, cov_u, r_u = _joint_fit(sch, Y[u], np.ones(3), start[u])
             pooled = float(np.sum(np.square(r_u))) / nu_joint
@@ -728,7 +749,6 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
         s_fit = np.sqrt(np.sum(np.square(res_fit), axis=1) / (dof - 2.0 / 3.0))
     J = output_to_form_jacobian(c_out, setup.form)
     estimate = convert(c_out.T, "output", setup.form).T
-    eq9 = convert(M.reshape(n_units, 12)[:, M_ROW].T, "output", setup.form).T
 
     # --- output noise: three evaluations of one effect, one of them combined
     terms: list[Term] = []
@@ -847,24 +867,28 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
             "it: its signal is in the residuals as well, so the Type A noise term also holds "
             "part of the tilt and the budget is conservative",
         )
-    findings = []
-    for idx in range(n_units):
-        d = stations[idx]
-        findings.append(
-            _checks(
-                sch,
-                Y[idx],
-                t_res[idx],
-                s_fit[idx],
-                dof_acc,
-                setup.noise_white,
-                d.se,
-                _se_dof(d) if d.se is not None else None,
-                setup.outlier_limit,
-                joint,
-            )
-            + ([note] if note is not None else [])
+    # The tests' statistics for the whole batch at once; the loop only words the findings.
+    z_res = normal_equivalent(t_res, dof_acc - 1.0)
+    ses_all = np.stack(ses) if have_se else None
+    se_dofs = np.stack([_se_dof(d) for d in stations]) if have_se else None
+    level = level_tests(s_fit, dof_acc, setup.noise_white, ses_all, se_dofs)
+    findings = [
+        _checks(
+            sch,
+            Y[idx],
+            t_res[idx],
+            z_res[idx],
+            s_fit[idx],
+            dof_acc,
+            setup.noise_white,
+            level,
+            idx,
+            setup.outlier_limit,
+            joint,
         )
+        + ([note] if note is not None else [])
+        for idx in range(n_units)
+    ]
     return BatchFit(
         serials=list(serials),
         outputs=Y,

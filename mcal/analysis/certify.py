@@ -25,6 +25,7 @@ from .calibration_results import (
     TiltResult,
     UnitCalibration,
 )
+from .summary import _num
 
 STATEMENT_ORDER = ("accept", "pass", "conditional pass", "conditional fail", "reject", "fail")
 
@@ -37,11 +38,6 @@ def conformance_t(y, u, nu, lower, upper) -> np.ndarray:
     df = np.where(np.isfinite(nu), nu, 1e12)
     pc = stats.t.cdf(zu, df) - stats.t.cdf(zl, df)
     return np.where(u > 0, np.clip(pc, 0.0, 1.0), ((y >= lower) & (y <= upper)).astype(float))
-
-
-def _num(x) -> float | None:
-    x = float(x)
-    return x if np.isfinite(x) else None
 
 
 def unit_decision(rule, y, U, lower, upper, priors, k_cfg) -> tuple[np.ndarray, np.ndarray]:

@@ -539,9 +539,14 @@ def _run_chunks(
     return frames, first
 
 
+def _samples_of(chunks, n: int) -> int:
+    """Samples in the chunks ``[(b0, last), ...]`` of an n-sample run (the last block short)."""
+    return sum(min(last * BLOCK, n) - b0 * BLOCK for b0, last in chunks)
+
+
 def _worker_task(task):
-    """(model, n, seed, stream, chunks, keep_samples, empty stats) -> partial results of a
-    run's later chunks on a worker process (picklable, module level).
+    """(model, n, seed, stream, chunks, keep_samples, empty stats) -> (stats, counts, frames)
+    of a run's later chunks on a worker process (picklable, module level).
     """
     from threadpoolctl import threadpool_limits
 
@@ -552,8 +557,7 @@ def _worker_task(task):
     # path at 0.86× the single process; pinned, 1.86×.
     with tuned(), threadpool_limits(limits=1):
         frames, _ = _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts)
-    m = sum(min(BLOCK, n - b * BLOCK) for b0, last in chunks for b in range(b0, last))
-    return stats, counts, frames, m
+    return stats, counts, frames
 
 
 def _simulate(
@@ -570,35 +574,31 @@ def _simulate(
     frames, first = _run_chunks(
         model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink, True
     )
-    done = min(chunks[0][1] * BLOCK, n)
+    done = _samples_of(chunks[:1], n)
     if progress is not None:
         progress(done, n)
     rest = chunks[1:]
     if executor is not None:
         workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
-    if workers > 1 and err_stats._hist is not None:
+    if workers > 1 and err_stats.binned:
         from ..compute import LocalExecutor
 
         ex = executor if executor is not None else LocalExecutor(workers)
-
         k = max(1, -(-len(rest) // (4 * workers)))  # about four tasks per worker
         if keep_samples:  # the frames travel back: tasks of about four blocks bound the memory
             k = min(k, max(1, 4 // per_chunk))
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]
         tasks = [(model, n, seed, stream, g, keep_samples, err_stats.empty_like()) for g in groups]
+        sizes = [_samples_of(g, n) for g in groups]
         base = done
 
         def report(i, total):
             if progress is not None:
-                progress(min(base + sum(parts_m[:i]), n), n)
+                progress(base + sum(sizes[:i]), n)
 
-        parts_m = [
-            sum(min(BLOCK, n - b * BLOCK) for b0, last in g for b in range(b0, last))
-            for g in groups
-        ]
         window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
-        for st, ct, fr, m in ex.imap(_worker_task, tasks, report, window):
+        for st, ct, fr in ex.imap(_worker_task, tasks, report, window):
             err_stats.merge(st)
             counts.merge(ct)
             for f in fr:
@@ -606,14 +606,13 @@ def _simulate(
                     sink(f)
                 else:
                     frames.append(f)
-            done += m
     else:
         for c in rest:
             fr, _ = _run_chunks(
                 model, n, seed, stream, noise, [c], keep_samples, err_stats, counts, sink
             )
             frames.extend(fr)
-            done += min(c[1] * BLOCK, n) - c[0] * BLOCK
+            done += _samples_of([c], n)
             if progress is not None:
                 progress(done, n)
     samples = pd.concat(frames, ignore_index=True) if keep_samples and sink is None else None

@@ -60,6 +60,11 @@ class StreamingStats:
         self._scale: np.ndarray
         self._offsets = (np.arange(ncol) * (N_BINS + 2))[:, None]
 
+    @property
+    def binned(self) -> bool:
+        """Whether the pilot has set the histogram's bins (partials can then be merged)."""
+        return self._hist is not None
+
     def empty_like(self) -> StreamingStats:
         """A fresh accumulator with this one's histogram bins (set by its pilot): partial
         statistics of later blocks, computed elsewhere, that :meth:`merge` adds exactly.
