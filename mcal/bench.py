@@ -244,11 +244,16 @@ def bench_startup(repeats: int = 3) -> dict:
     }
 
 
-def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> dict:
+def bench_scale(
+    samples: int = 1_000_000, values: int = 25, units: int = 40, repeats: int = 2
+) -> dict:
     """``mcal bench --scale``: a ``values``-value tilt sweep at ``samples`` each and a fleet
     of ``units`` attributed, on the local backend (the available CPUs) and on a Dask
-    LocalCluster of 1 and 2 workers, in one run. Cluster start-up is excluded (measured
-    apart); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
+    LocalCluster of 1 and 2 workers, in one run. The local and 2-worker runs alternate,
+    ``repeats`` times, best of each kept (this machine's speed drifts by ~10 % over minutes).
+    Cluster start-up and the workers' first import of mcal are measured apart
+    (``dask{w}_startup_s``, ``dask{w}_worker_import_s``; the ``*_cold_over_local`` ratios add
+    the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
     """
     from .analysis.attribution import attribute
     from .analysis.parallel import available_cpus
@@ -269,29 +274,51 @@ def bench_scale(samples: int = 1_000_000, values: int = 25, units: int = 40) -> 
     campaign = load_config(cfg)
     problem, data = worked_example_fleet(units, 5, "S")
     out: dict = {"sweep_values": values, "sweep_samples": samples, "fleet_units": units}
+    out["local_workers"] = workers
+    out["repeats"] = repeats
 
     def timed(fn) -> float:
         t0 = time.perf_counter()
         fn()
         return time.perf_counter() - t0
 
-    out["local_workers"] = workers
-    with executor("local", workers) as local:  # as mcal run: one pool for the run
-        out["sweep_local_s"] = timed(lambda: _run(campaign, None, local))
-    out["fleet_local_s"] = timed(lambda: attribute(problem, data))
+    def local_sweep() -> None:
+        with executor("local", workers) as local:  # as mcal run: one pool for the run
+            _run(campaign, None, local)
+
+    def best(key: str, fn) -> None:
+        out[key] = min(out.get(key, np.inf), timed(fn))
+
     for w in (1, 2):
         t0 = time.perf_counter()
         with executor("dask", w) as ex:
             out[f"dask{w}_startup_s"] = time.perf_counter() - t0
-            out[f"sweep_dask{w}_s"] = timed(lambda ex=ex: _run(campaign, None, ex))
-            out[f"fleet_dask{w}_s"] = timed(lambda ex=ex: attribute(problem, data, executor=ex))
+            # Spawned Dask workers import mcal on their first task (local workers are forked
+            # from a process that has): timed apart, as a cold cluster's one-off cost.
+            out[f"dask{w}_worker_import_s"] = timed(lambda ex=ex: ex.client.run(_import_mcal))
+            for _ in range(repeats if w == 2 else 1):
+                if w == 2:
+                    best("sweep_local_s", local_sweep)
+                best(f"sweep_dask{w}_s", lambda ex=ex: _run(campaign, None, ex))
+                if w == 2:
+                    best("fleet_local_s", lambda: attribute(problem, data))
+                best(f"fleet_dask{w}_s", lambda ex=ex: attribute(problem, data, executor=ex))
     blocks = -(-samples // BLOCK) - 1  # the first chunk runs in the parent
     tasks_per_run = min(blocks, 4 * 2)
     out["sweep_tasks"] = values * tasks_per_run
     out["overhead_per_task_s"] = (out["sweep_dask2_s"] - out["sweep_local_s"]) / out["sweep_tasks"]
     out["sweep_dask2_over_local"] = out["sweep_dask2_s"] / out["sweep_local_s"]
     out["fleet_dask2_over_local"] = out["fleet_dask2_s"] / out["fleet_local_s"]
+    for job in ("sweep", "fleet"):  # the first job of a fresh cluster pays the imports
+        cold = out[f"{job}_dask2_s"] + out["dask2_worker_import_s"]
+        out[f"{job}_dask2_cold_over_local"] = cold / out[f"{job}_local_s"]
     return out
+
+
+def _import_mcal() -> None:
+    """What a Dask worker imports for mcal's tasks (engine and attribution)."""
+    import mcal.analysis.attribution  # noqa: F401
+    import mcal.engine.simulate  # noqa: F401
 
 
 def run_bench(

@@ -183,7 +183,8 @@ def _cmd_infer(args) -> int:
         from .report.acceptance import acceptance_pdf_task
 
         source = ", ".join(str(x) for x in (args.measured, args.raw) if x)
-        tasks = [(u, result.file, source) for u in result.units]
+        head = result.file.model_copy(update={"units": {}})  # a report needs only its unit
+        tasks = [(u, head, source) for u in result.units]
         data = pmap(acceptance_pdf_task, tasks, result.problem.sampler.workers)
         pdfs = {u.verdict.serial: d for u, d in zip(result.units, data, strict=True)}
     outputs = write_inference(result, campaign.output_dir, pdfs)

@@ -136,14 +136,21 @@ def executor(backend: str = "local", workers: int = 1, address: str | None = Non
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: never a clash with a running cluster
-        host="127.0.0.1",
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    # The nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's
+    # adaptive mmap threshold: every numpy temporary of more than 128 KB is then mapped and
+    # unmapped again, page faults each time — a fleet ran 17 % slower per unit than in a
+    # local worker (15.6 s against 18.3 s for 40 units here, unset against set).
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: never a clash with a running cluster
+            host="127.0.0.1",
+            silence_logs=logging.ERROR,
+        )
     client = Client(cluster)
     try:
         yield DaskExecutor(client, workers)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,8 @@ import mcal
 from mcal.cli import main
 
 from .conftest import base_config
+
+VALIDATION_LEVEL = Path(__file__).parents[1] / "configs" / "validation-level.yaml"
 
 distributed = pytest.importorskip("distributed")
 
@@ -78,6 +81,48 @@ def test_fleet_on_dask_equals_the_local_run(cluster):
     for d in (local, remote):
         d.pop("run_info")
     assert local == remote
+
+
+def test_validation_studies_on_dask_equal_the_local_run(cluster):
+    """The validation fleets (prior-predictive units, units near every limit, each with its
+    own problem) on the cluster: every record equal to the local run's."""
+    from mcal.analysis.validation import fleet, prior_predictive_study
+    from mcal.compute import executor
+
+    problem = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    problem = problem.with_sampler(importance_samples=4000, coefficient_draws=2000)
+    local = (prior_predictive_study(problem, 3, 21), fleet(problem, 1, 22))
+    with executor("dask", 2, cluster.scheduler_address) as ex:
+        remote = (
+            prior_predictive_study(problem, 3, 21, executor=ex),
+            fleet(problem, 1, 22, executor=ex),
+        )
+    assert local[0]["records"] == remote[0]["records"]
+    assert local[1]["records"] == remote[1]["records"]
+    assert len(local[1]["records"]) >= 4  # one unit of each family
+
+
+def test_bench_scale_reports_every_ratio_from_its_timings():
+    """``mcal bench --scale`` at toy sizes: every timing measured (positive), and the
+    ratios are the quotients of the reported timings."""
+    from mcal.bench import bench_scale
+
+    r = bench_scale(samples=40000, values=2, units=2, repeats=1)
+    for key in (
+        "sweep_local_s",
+        "sweep_dask1_s",
+        "sweep_dask2_s",
+        "fleet_local_s",
+        "fleet_dask1_s",
+        "fleet_dask2_s",
+        "dask2_startup_s",
+        "dask2_worker_import_s",
+    ):
+        assert r[key] > 0, key
+    assert r["sweep_dask2_over_local"] == r["sweep_dask2_s"] / r["sweep_local_s"]
+    assert r["fleet_dask2_over_local"] == r["fleet_dask2_s"] / r["fleet_local_s"]
+    cold = (r["fleet_dask2_s"] + r["dask2_worker_import_s"]) / r["fleet_local_s"]
+    assert r["fleet_dask2_cold_over_local"] == cold
 
 
 def test_unreachable_scheduler_is_one_line_before_any_work(tmp_path, capsys):
@@ -182,6 +227,12 @@ def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_pa
         cfg = yaml.safe_load(fh)
     cfg["output"] = {"dir": str(tmp_path / "out")}
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    # 80 copies of the measured file's three units (~2 minutes on two workers): still
+    # running when the signal comes, however fast the fits get.
+    lines = [ln for ln in Path("configs/xu2019-measured.csv").read_text().splitlines()]
+    lines = [ln for ln in lines if not ln.startswith("#")]
+    rows = [f"{k}-{ln}" for k in range(80) for ln in lines[1:]]
+    (tmp_path / "m.csv").write_text("\n".join([lines[0], *rows]) + "\n")
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -190,7 +241,7 @@ def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_pa
             "infer",
             str(tmp_path / "c.yaml"),
             "--measured",
-            "configs/xu2019-measured.csv",
+            str(tmp_path / "m.csv"),
             "--scheduler",
             cluster.scheduler_address,
         ],
@@ -199,7 +250,7 @@ def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_pa
         text=True,
         start_new_session=True,
     )
-    time.sleep(6.0)  # connected and the fits running (24 units take ~20 s on two workers)
+    time.sleep(6.0)  # connected and the fits running
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -229,6 +229,54 @@ def test_pattern_terms_equal_brute_force_gaussians(form, kind, convention, schem
     np.testing.assert_allclose(got.std(0), np.sqrt(np.diag(cov)), rtol=0.04)
 
 
+def test_pattern_terms_do_not_depend_on_the_batching(problem):
+    """The importance draws' terms are computed BATCH rows at a time: every row on its own, so
+    one call, batches and single rows agree bit for bit."""
+    from mcal.analysis.likelihood import BATCH
+    from mcal.analysis.posterior import _batched
+
+    lik = likelihood_of(problem, UnitData("x", problem.unit.reference))
+    theta = np.random.default_rng(1).normal(0, 300, (3 * BATCH + 7, 3))
+    whole = lik.pattern_terms(theta)
+    assert np.array_equal(_batched(lik.pattern_terms, theta), whole)
+    assert np.array_equal(
+        np.concatenate([lik.pattern_terms(t[None]) for t in theta[:9]]), whole[:9]
+    )
+
+
+def test_memoised_pattern_sums_equal_the_direct_marginal():
+    """The numbers of every prior variant reuse exp(terms − max) (posterior._pattern_sums):
+    log p(y | θ) and P(z | θ, y) against the direct log-sum-exp to 1e-12 — also where the
+    only likely pattern has prior probability 0 and every allowed one is 1000 below it (the
+    scaled sum underflows; those rows are summed exactly)."""
+    from types import SimpleNamespace
+
+    from mcal.analysis.likelihood import combine
+    from mcal.analysis.posterior import TiltFit, _pattern_posterior, draw_log_like
+
+    rng = np.random.default_rng(2)
+    terms = rng.normal(0, 30, (2, 500, 3, 16))
+    terms[0, :10, 1] = -1000.0
+    terms[0, :10, 1, 15] = 0.0
+    p = rng.uniform(0.05, 1, (3, 16))
+    p[1, 15] = 0.0
+    with np.errstate(divide="ignore"):
+        lpz = np.log(p / p.sum(-1, keepdims=True))
+    prior = SimpleNamespace(log_pattern_prior=lpz)
+    fit = TiltFit(chain=None, modes=None, theta=None, log_q=None, terms=terms)
+    want = combine(terms, lpz).sum(axis=0)
+    got = draw_log_like(fit, prior, "normal")
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    w = rng.dirichlet(np.ones(500))
+    idx = rng.integers(0, 500, 50)
+    mean, at = _pattern_posterior(fit, 0, prior, w, idx)
+    a = terms[0] + lpz
+    post = np.exp(a - logsumexp(a, axis=-1, keepdims=True))
+    np.testing.assert_allclose(at, post[idx], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(mean, np.einsum("n,niz->iz", w, post), rtol=1e-12)
+
+
 def test_normalised_prior_jacobian_matches_finite_differences(problem):
     c = problem.unit.reference.copy()
     J = output_jacobian(c, "normalised")

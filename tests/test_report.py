@@ -270,6 +270,14 @@ def test_acceptance_layout_from_a_real_attribution(tmp_path, attributed):
         assert part in text, part
     assert text.count("FAIL ✗") == 2  # E_xy = 0.0255 and E_yz = 0.0224 exceed 0.02
     assert all(embedded_fonts(reader).values())
+    # P(changed) is drawn as a bar per coefficient in the table (HTML, no figure): its
+    # width is the probability, the threshold and the prior marked on every bar.
+    v = unit.verdict
+    for name, c in v.coefficients.items():
+        assert f'style="width: {100 * c.p_changed:.2f}%"' in html, name
+    assert html.count(f'class="mark threshold" style="left: {100 * v.threshold:.2f}%"') == 12
+    assert html.count(f'class="mark prior" style="left: {100 * v.p_change:.2f}%"') == 12
+    assert html.count("<img") == 1  # the corner plot only
 
 
 def test_acceptance_markup_in_a_serial_is_text(attributed):

@@ -40,6 +40,10 @@ from .priors import UnitPrior, from_blocks, to_blocks
 
 ARCSEC = np.pi / 648000.0
 _LOG2PI = np.log(2.0 * np.pi)
+#: Tilts per vectorised evaluation of many pattern terms (the importance draws): the
+#: [n, 3, 16] temporaries then stay in the CPU cache (5.5 µs per tilt at 256, 10 µs at 4096,
+#: measured here). Every row is computed on its own: the terms do not depend on the batching.
+BATCH = 256
 
 
 # --- 4 × 4 symmetric positive definite systems, vectorised over a batch ---------------------
@@ -278,6 +282,7 @@ def pattern_posterior(terms: np.ndarray, log_pattern_prior: np.ndarray) -> np.nd
 
 __all__ = [
     "ARCSEC",
+    "BATCH",
     "Observation",
     "SpikeSlabLikelihood",
     "TiltDesign",

@@ -34,18 +34,15 @@ from ..seeds import child, generator
 from . import modes as modes_mod
 from . import sampling
 from .likelihood import (
+    BATCH,
     SpikeSlabLikelihood,
     TiltDesign,
     coefficient_observation,
-    combine,
-    pattern_posterior,
     raw_observation,
 )
 from .priors import PATTERNS, TiltPrior, UnitPrior, from_blocks, to_blocks
 from .problem import InferenceProblem
 
-#: Importance draws are processed in batches of this many (memory of the 16 patterns).
-BATCH = 4096
 _LOG2PI = np.log(2.0 * np.pi)
 
 
@@ -134,6 +131,9 @@ class TiltFit:
     map_terms: np.ndarray | None = None
     map_zeta: np.ndarray | None = None
     chain_zeta: np.ndarray | None = None
+    #: Per-fit memo of the pattern sums (closed form): the numbers of every prior variant
+    #: reuse ``exp(terms − max)`` and, for the same unit prior, the log-likelihood.
+    memo: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
 
 def _batched(fn, x: np.ndarray, axis: int = 0):
@@ -486,12 +486,51 @@ class Numbers:
     draws: np.ndarray  # [Nc, 12] posterior draws of the true coefficients, config form
 
 
-def log_weights(fit: TiltFit, tilt: TiltPrior, unit: UnitPrior, shape: str) -> np.ndarray:
-    """Importance log-weights of the draws, p(y | θ) π(θ) / q, for the given priors."""
-    log_like = draw_log_like(fit, unit, shape)
+def log_weights(
+    fit: TiltFit, tilt: TiltPrior, unit: UnitPrior, shape: str, log_like: np.ndarray | None = None
+) -> np.ndarray:
+    """Importance log-weights of the draws, p(y | θ) π(θ) / q, for the given priors
+    (``log_like``: :func:`draw_log_like` if already computed).
+    """
+    if log_like is None:
+        log_like = draw_log_like(fit, unit, shape)
     with np.errstate(invalid="ignore"):
         out = log_like + tilt.logpdf(fit.theta) - fit.log_q
     return np.where(np.isnan(out), -np.inf, out)
+
+
+def _scaled_terms(fit: TiltFit) -> tuple[np.ndarray, np.ndarray]:
+    """(exp(terms − m), m) with m the maximum over the patterns, [U, N, 3, 16] and [U, N, 3]."""
+    if "scaled" not in fit.memo:
+        assert fit.terms is not None
+        m = fit.terms.max(axis=-1)
+        fit.memo["scaled"] = (np.exp(fit.terms - m[..., None]), m)
+    return fit.memo["scaled"]
+
+
+def _pattern_sums(fit: TiltFit, unit: UnitPrior) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(π(z)·exp(terms − m) [U, N, 3, 16], their sum over z [U, N, 3], log Σ_z π(z) N_z
+    [U, N, 3]) for the unit prior's pattern probabilities, memoised per prior. Rows whose sum
+    underflows (every pattern the prior allows is more than ~700 below the best one it
+    forbids) are summed exactly.
+    """
+    lpz = unit.log_pattern_prior
+    key = lpz.tobytes()
+    if key not in fit.memo:
+        E, m = _scaled_terms(fit)
+        weighted = E * np.exp(lpz)
+        total = weighted.sum(axis=-1)
+        bad = ~(total > 0)
+        if bad.any():
+            assert fit.terms is not None
+            a = fit.terms[bad] + lpz[np.nonzero(bad)[2]]
+            top = a.max(axis=-1)
+            weighted[bad] = np.exp(a - top[:, None])
+            total[bad] = weighted[bad].sum(axis=-1)
+            m = m.copy()
+            m[bad] = top
+        fit.memo[key] = (weighted, total, np.log(total) + m)
+    return fit.memo[key]
 
 
 def draw_log_like(fit: TiltFit, unit: UnitPrior, shape: str) -> np.ndarray:
@@ -499,9 +538,22 @@ def draw_log_like(fit: TiltFit, unit: UnitPrior, shape: str) -> np.ndarray:
     unit of a shared fit), or log p(y, ζ | θ) (full path), [N].
     """
     if fit.terms is not None:
-        return combine(fit.terms, unit.log_pattern_prior).sum(axis=0)
+        return _pattern_sums(fit, unit)[2].sum(axis=(0, 2))
     assert fit.zeta is not None  # the full path keeps ζ
     return fit.log_like + zeta_log_prior(fit.zeta, unit, shape)
+
+
+def _pattern_posterior(
+    fit: TiltFit, k: int, unit: UnitPrior, w: np.ndarray, idx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit k's pattern posterior P(z | θ, y): averaged over the draws with weights ``w``
+    [3, 16], and at the resampled draws ``idx`` [Nc, 3, 16].
+    """
+    weighted, total, _ = _pattern_sums(fit, unit)
+    weighted, total = weighted[k], total[k]
+    scale = w[:, None] / total  # [N, 3]
+    mean = np.stack([scale[:, i] @ weighted[:, i] for i in range(weighted.shape[1])])
+    return mean, weighted[idx] / total[idx][..., None]
 
 
 def _log_ratio_se(log_w: np.ndarray, event: np.ndarray) -> float:
@@ -530,7 +582,7 @@ def numbers(
     data identify (posterior sd within the spec), or all free angles if none is.
     """
     log_like = draw_log_like(fit, unit, shape)
-    log_w = log_weights(fit, tilt, unit, shape)
+    log_w = log_weights(fit, tilt, unit, shape, log_like)
     ev = sampling.evidence(log_w)
     n = len(log_w)
     w = np.exp(log_w - np.max(log_w))
@@ -551,11 +603,9 @@ def numbers(
     z_in = logsumexp(np.where(inside_all, log_w, -np.inf)) - np.log(n) - np.log1p(-p)
     z_out = logsumexp(np.where(~inside_all, log_w, -np.inf)) - np.log(n) - np.log(p)
     if fit.terms is not None:
-        lpz = unit.log_pattern_prior
-        post_z = pattern_posterior(fit.terms[k], lpz)  # [N, 3, 16]
-        p_blocks = np.einsum("n,niz,zj->ij", w, post_z, PATTERNS.astype(float))
-        p_changed = np.clip(from_blocks(p_blocks), 0.0, 1.0)
-        cum = np.cumsum(post_z[idx], axis=-1)  # [Nc, 3, 16]
+        mean_z, post_z = _pattern_posterior(fit, k, unit, w, idx)  # [3, 16], [Nc, 3, 16]
+        p_changed = np.clip(from_blocks(mean_z @ PATTERNS.astype(float)), 0.0, 1.0)
+        cum = np.cumsum(post_z, axis=-1)  # [Nc, 3, 16]
         pat = np.minimum((cum < crn.pattern[..., None]).sum(axis=-1), 15)
         draws = liks[k].draw_coefficients(theta, pat, crn.eps)
     else:

@@ -141,8 +141,10 @@ class AngleDensity:
         wn, wp = self._sides
         m, s = self.inside_mass, self.spec
         x_in = -s + 2.0 * s * (v - wn) / m
-        tn = np.clip((wn - v) / wn, 0.0, 1.0)  # 0 at the spec, 1 at the bound
-        tp = np.clip((v - wn - m) / wp, 0.0, 1.0)
+        # 0 at the spec, 1 at the bound (minimum/maximum: np.clip's overhead is most of the
+        # cost on the sampler's 16-walker calls)
+        tn = np.minimum(np.maximum((wn - v) / wn, 0.0), 1.0)
+        tp = np.minimum(np.maximum((v - wn - m) / wp, 0.0), 1.0)
         if self.shape == "log-uniform":
             x_neg = -s * (-self.low / s) ** tn
             x_pos = s * (self.high / s) ** tp
@@ -260,6 +262,10 @@ class TiltPrior:
         """U [n, d] -> θ [n, 3] (fixed angles 0): θ_k = H_k⁻¹(expit(u_k))."""
         u = np.atleast_2d(u)
         th = np.zeros((len(u), 3))
+        h = [self.sampling[k] for k in self.free]
+        if all(x == h[0] for x in h):  # one call for all angles (elementwise: same values)
+            th[:, self.free] = h[0].ppf(expit(u))
+            return th
         for col, k in enumerate(self.free):
             th[:, k] = self.sampling[k].ppf(expit(u[:, col]))
         return th

@@ -40,9 +40,10 @@ from scipy.special import logsumexp
 
 from ..seeds import child, generator
 
-#: Steps between convergence checks: with τ ≈ 10 steps a chain stops within 100 steps of
-#: reaching 50 τ instead of at the next of fewer, longer batches.
-CHECK = 100
+#: Steps between convergence checks: with τ ≈ 10 steps a chain stops within 50 steps (5 τ)
+#: of reaching 50 τ (the worked example's units: 650 steps, where checks every 100 steps
+#: stopped at 700; an estimate of τ costs about a millisecond).
+CHECK = 50
 #: The autocorrelation estimate has settled when it moved by less than this fraction between
 #: two checks. Its own statistical error at 50 τ is 5-10 %, so a tighter criterion would only
 #: chase noise; past 100 τ the chain is accepted as it is.

@@ -72,17 +72,25 @@ __all__ = ["noise_free", "simulate_measurement"]
 PRIOR_STUDY, FLEET_STUDY = 1, 2
 
 
-def _attribute_all(problem: InferenceProblem, units: list, problems=None) -> list:
+def _attribute_all(problem: InferenceProblem, units: list, problems=None, executor=None) -> list:
     """Attribute units (each with its own problem when ``problems`` is given) on the
-    problem's workers; unit k is fitted from its own stream whatever the worker count.
+    problem's workers, or on ``executor`` (a :mod:`mcal.compute` executor: a Dask cluster);
+    unit k is fitted from its own stream whatever the worker count or backend.
     """
     problems = problems or [problem] * len(units)
     tasks = [(p, u, k) for k, (p, u) in enumerate(zip(problems, units, strict=True))]
+    if executor is not None:
+        return list(executor.imap(attribute_task, tasks))
     return pmap(attribute_task, tasks, problem.sampler.workers)
 
 
 def prior_predictive_study(
-    problem: InferenceProblem, n_units: int, seed: int, raw: bool = False, draws: int = 99
+    problem: InferenceProblem,
+    n_units: int,
+    seed: int,
+    raw: bool = False,
+    draws: int = 99,
+    executor=None,
 ) -> dict:
     """Units drawn from the model's own prior, attributed (module docstring).
 
@@ -90,7 +98,9 @@ def prior_predictive_study(
     probability p_change (spike or slab), a simulated calibration. Returns per unit the
     posterior P(beyond spec) with the truth of the same event, P(changed) per coefficient
     with the truth, and for each sampled angle the rank of the true angle among ``draws``
-    posterior draws and whether the credible interval holds it.
+    posterior draws and whether the credible interval holds it. ``executor``: where the
+    units are fitted (default this machine's ``inference.workers``; a Dask cluster gives the
+    same records).
     """
     prior = problem.unit
     units, truths = [], []
@@ -103,7 +113,7 @@ def prior_predictive_study(
         measured, outputs = simulate_measurement(problem, c, theta, rng, raw=raw)
         units.append(UnitData(f"prior-{k}", measured, outputs))
         truths.append((theta, changed))
-    results = _attribute_all(problem, units)
+    results = _attribute_all(problem, units, executor=executor)
     free = problem.tilt.free
     records = []
     for k, ((theta, changed), r) in enumerate(zip(truths, results, strict=True)):
@@ -302,9 +312,12 @@ def confidently_wrong(verdict: str, table_beyond: bool, unit_out: bool, qualifie
     return False
 
 
-def fleet(problem: InferenceProblem, per_family: int, seed: int, raw: bool = False) -> dict:
+def fleet(
+    problem: InferenceProblem, per_family: int, seed: int, raw: bool = False, executor=None
+) -> dict:
     """Units near every limit (:data:`FAMILIES`), attributed; the confusion matrix per family
-    against the true cause and the confident-wrong verdicts.
+    against the true cause and the confident-wrong verdicts (``executor`` as in
+    :func:`prior_predictive_study`).
     """
     units, truths, problems = [], [], []
     for f, family in enumerate(FAMILIES):
@@ -315,7 +328,7 @@ def fleet(problem: InferenceProblem, per_family: int, seed: int, raw: bool = Fal
             units.append(UnitData(f"{family}-{k}", measured, outputs))
             truths.append(truth)
             problems.append(prob)
-    results = _attribute_all(problem, units, problems)
+    results = _attribute_all(problem, units, problems, executor)
     records = []
     for t, r in zip(truths, results, strict=True):
         v = r.verdict

@@ -8,7 +8,7 @@ from __future__ import annotations
 from ..analysis.results import UnitVerdict
 from . import format as fmt
 from . import plots
-from .render import issued_now, png_data_url, render, svg_data_url
+from .render import issued_now, png_data_url, render
 from .wording import decision_rule, pct, recommendation, warnings
 
 TITLE = "Accelerometer acceptance report"
@@ -54,6 +54,7 @@ def _rows(v: UnitVerdict) -> list[dict]:
                     f"{fmt.sig(c.corrected.hi, 8)}]"
                 ),
                 "p_changed": pct(c.p_changed),
+                "bar": f"{100 * min(max(c.p_changed, 0.0), 1.0):.2f}%",
                 "changed": name in v.changed,
                 "p_within": pct(c.p_within_tolerance),
                 "U": f"{fmt.sig(c.U, 3)} (k = {c.k:g})" if c.U is not None else "—",
@@ -83,7 +84,10 @@ def context(unit, file=None, source: str = "") -> dict:
                 spec=v.turntable_spec_arcsec,
             )
         )
-    bars = svg_data_url(plots.changed_bars(v.p_changed, v.threshold, v.p_change))
+
+    def mark(p: float) -> str:  # a position on the P(changed) bars (HTML, no figure)
+        return f"{100 * min(max(p, 0.0), 1.0):.2f}%"
+
     return {
         "title": TITLE,
         "campaign_line": f"{file.name if file else ''} · unit {v.serial}",
@@ -97,7 +101,8 @@ def context(unit, file=None, source: str = "") -> dict:
         "warnings": v.warnings or warnings(v),
         "rows": _rows(v),
         "corner": corner,
-        "bars": bars,
+        "threshold_at": mark(v.threshold),
+        "prior_at": mark(v.p_change),
         "rule": decision_rule(v.threshold, v.turntable_spec_arcsec),
         "pct": pct,
         "sig": fmt.sig,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import io
+import re
 import shutil
 import subprocess
 import warnings
@@ -18,9 +19,11 @@ from pathlib import Path
 
 from ..io.atomic import atomic_outputs
 
+_CJK = re.compile("[\u3400-\u9fff\uf900-\ufaff]")
+
 
 def _has_cjk(text: str) -> bool:
-    return any("\u3400" <= ch <= "\u9fff" or "\uf900" <= ch <= "\ufaff" for ch in text)
+    return _CJK.search(text) is not None
 
 
 @functools.cache

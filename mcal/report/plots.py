@@ -43,10 +43,13 @@ BAR_COLOUR = "#2e6da4"
 AXIS_STYLES = {"x": ("#1f77b4", "o", "-"), "y": ("#2ca02c", "s", "--"), "z": ("#d62728", "^", ":")}
 
 
-def to_png(fig, dpi: int = 200) -> bytes:
-    """PNG bytes of a figure (for dense scatter plots); no timestamp in the metadata."""
+def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
+    """PNG bytes of a figure (for dense scatter plots); no timestamp in the metadata.
+    ``tight=False`` for a figure already laid out (tight_layout): one draw instead of two.
+    """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+    bbox = "tight" if tight else None
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches=bbox)
     return buf.getvalue()
 
 
@@ -264,29 +267,7 @@ def corner(
                 if lo - span <= s <= hi + span:  # only where it does not hide the data
                     ax.axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
         fig.tight_layout()
-        return to_png(fig)
-
-
-def changed_bars(p_changed: dict, threshold: float, prior: float) -> str:
-    """Horizontal bars of P(changed | data) per coefficient, with the decision threshold and
-    the prior probability p_change marked, as SVG.
-    """
-    names = list(p_changed)
-    values = [p_changed[n] for n in names]
-    with matplotlib.rc_context(_STYLE):
-        fig, ax = _subplots(figsize=(5.6, 2.9))
-        y = np.arange(len(names))[::-1]
-        colours = [LIMIT_COLOUR if v >= threshold else BAR_COLOUR for v in values]
-        ax.barh(y, values, color=colours, height=0.7)
-        ax.axvline(threshold, color="k", ls="--", lw=0.8, label=f"threshold {threshold:g}")
-        ax.axvline(prior, color="#777777", ls=":", lw=0.8, label=f"prior p_change {prior:g}")
-        ax.set_yticks(y, names)
-        ax.set_xlim(0, 1)
-        ax.set_xlabel("P(coefficient changed | data)")
-        ax.legend(loc="lower right")
-        ax.grid(axis="y", alpha=0)
-        fig.tight_layout()
-        return to_svg(fig)
+        return to_png(fig, tight=False)
 
 
 def risk_curves(curves: dict, targets: dict) -> str:
