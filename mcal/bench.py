@@ -16,9 +16,11 @@ rng_bound / full_rng_bound
     The time to draw, with the engine's generator and blocks, the variates each path needs:
     3 tilt + 12 estimate-noise values per calibration (fast), 3 tilt + 36 output-noise values
     (full). No engine drawing them can beat it.
-parallel_engine
-    The fast path on ``parallel_workers`` processes (the available CPUs); its numbers are
-    bit-identical to the single process's.
+parallel_engine / full_parallel_engine
+    Each path on ``parallel_workers`` processes (the available CPUs) of one pool started
+    before (as ``mcal run`` keeps one for a run; ``parallel_pool_start_s``); its numbers are
+    bit-identical to the single process's. ``parallel_cold_engine``: the fast path in a run
+    that starts its own pool (fork and the workers' first pages included).
 
 inference
     One unit attributed end to end (the worked example's unit at 4500″ tilt): seconds with the
@@ -32,6 +34,7 @@ resident set size.
 
 from __future__ import annotations
 
+import functools
 import platform
 import resource
 import time
@@ -335,17 +338,34 @@ def run_bench(
     workers = available_cpus()
     simulate(model, BLOCK, seed=0)  # warm up
     simulate(full, BLOCK, seed=0)
-    t = dict.fromkeys(("engine", "rng", "full", "full_rng", "parallel"), np.inf)
-    for _ in range(repeats):  # interleaved: every measurement sees the same machine state
-        t["engine"] = min(t["engine"], _best(lambda: simulate(model, samples, seed=0), 1))
-        t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
-        t["full"] = min(t["full"], _best(lambda: simulate(full, samples, seed=0), 1))
-        t["full_rng"] = min(t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1))
-        if workers > 1:
-            t["parallel"] = min(
-                t["parallel"],
-                _best(lambda: simulate(model, samples, seed=0, workers=workers), 1),
-            )
+    keys = ("engine", "rng", "full", "full_rng", "parallel", "full_parallel", "parallel_cold")
+    t = dict.fromkeys(keys, np.inf)
+    from .compute import LocalExecutor
+
+    # The pool of worker processes is started once, as `mcal run` keeps one for a run (its
+    # sweep values, budget runs): its start-up (fork, the workers' first pages) is measured
+    # apart, and "cold" is a run that starts its own pool.
+    pool = LocalExecutor(workers, keep=True)
+    t0 = time.perf_counter()
+    if workers > 1:
+        simulate(model, 4 * BLOCK * workers, seed=0, executor=pool)
+    pool_start = time.perf_counter() - t0
+    try:
+        for _ in range(repeats):  # interleaved: every measurement sees the same machine state
+            t["engine"] = min(t["engine"], _best(lambda: simulate(model, samples, seed=0), 1))
+            t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
+            t["full"] = min(t["full"], _best(lambda: simulate(full, samples, seed=0), 1))
+            t["full_rng"] = min(t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1))
+            if workers > 1:
+                for key, m in (("parallel", model), ("full_parallel", full)):
+                    run = functools.partial(simulate, m, samples, seed=0, executor=pool)
+                    t[key] = min(t[key], _best(run, 1))
+                cold = functools.partial(simulate, model, samples, seed=0, workers=workers)
+                t["parallel_cold"] = min(t["parallel_cold"], _best(cold, 1))
+    finally:
+        pool.close()
+    if workers <= 1:
+        t["parallel"], t["full_parallel"], t["parallel_cold"] = t["engine"], t["full"], t["engine"]
     t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
     t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
     r = {
@@ -355,7 +375,10 @@ def run_bench(
         "full_engine_per_s": samples / t["full"],
         "full_naive_per_s": naive_samples / t_full_naive,
         "full_rng_bound_per_s": samples / t["full_rng"],
-        "parallel_engine_per_s": samples / t["parallel"] if workers > 1 else samples / t["engine"],
+        "parallel_engine_per_s": samples / t["parallel"],
+        "full_parallel_engine_per_s": samples / t["full_parallel"],
+        "parallel_cold_engine_per_s": samples / t["parallel_cold"],
+        "parallel_pool_start_s": pool_start,
         "parallel_workers": workers,
     }
     r.update(
@@ -364,6 +387,8 @@ def run_bench(
         full_ratio_naive=r["full_engine_per_s"] / r["full_naive_per_s"],
         full_ratio_rng_bound=r["full_engine_per_s"] / r["full_rng_bound_per_s"],
         parallel_speedup=r["parallel_engine_per_s"] / r["engine_per_s"],
+        full_parallel_speedup=r["full_parallel_engine_per_s"] / r["full_engine_per_s"],
+        parallel_cold_speedup=r["parallel_cold_engine_per_s"] / r["engine_per_s"],
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     extra = {**bench_inference(), **bench_fleet()} if inference else {}
@@ -393,8 +418,12 @@ def format_bench(r: dict) -> str:
         f"  full path   {r['full_engine_per_s']:>12,.0f}  {r['full_naive_per_s']:>12,.0f}  "
         f"{r['full_rng_bound_per_s']:>12,.0f}  {r['full_ratio_naive']:>9.1f} (≥25)  "
         f"{r['full_ratio_rng_bound']:>6.2f} (≥0.5)",
-        f"  fast path on {r['parallel_workers']} workers: {r['parallel_engine_per_s']:,.0f} "
-        f"calibrations/s = {r['parallel_speedup']:.2f}× one worker (target ≥ 1.7 on 2 cores)",
+        f"  on {r['parallel_workers']} workers (one pool, started in "
+        f"{r['parallel_pool_start_s']:.2f} s): fast path {r['parallel_engine_per_s']:,.0f} "
+        f"calibrations/s = {r['parallel_speedup']:.2f}×, full path "
+        f"{r['full_parallel_engine_per_s']:,.0f} = {r['full_parallel_speedup']:.2f}× one worker "
+        f"(target ≥ 1.7 on 2 cores); a run starting its own pool "
+        f"{r['parallel_cold_speedup']:.2f}×",
         f"  start-up: mcal run --no-report (1000 samples) {r['startup_run_s']:.2f} s, bare "
         f"import of numpy/pandas/pydantic/yaml {r['startup_bare_s']:.2f} s: "
         f"+{r['startup_over_bare_s']:.2f} s (target <= 1.0)",

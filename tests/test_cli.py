@@ -136,12 +136,19 @@ def test_cli_bench_json_has_the_contract_keys():
         "full_rng_bound_per_s",
         "full_naive_per_s",
         "parallel_engine_per_s",
+        "full_parallel_engine_per_s",
+        "parallel_cold_engine_per_s",
+        "parallel_pool_start_s",
         "parallel_workers",
         "startup_over_bare_s",
     ):
         assert key in data
     assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
     assert data["ratio_rng_bound"] == pytest.approx(data["engine_per_s"] / data["rng_bound_per_s"])
+    assert data["parallel_speedup"] == data["parallel_engine_per_s"] / data["engine_per_s"]
+    assert data["full_parallel_speedup"] == (
+        data["full_parallel_engine_per_s"] / data["full_engine_per_s"]
+    )
     # What the numbers must mean, loose enough for a loaded CI machine: the vectorised engine
     # is far faster than the per-calibration loop (≈80× at this size here, ≈200× at the full
     # bench size; a per-sample engine would be ≈1×) and cannot beat the bare generation of

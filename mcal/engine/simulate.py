@@ -39,6 +39,11 @@ from .stats import ColumnStats, StreamingStats
 
 BLOCK = 16384
 PREVIEW = 5000
+#: Worker tasks per worker and run (whole groups of blocks). Each task carries the model and
+#: an empty quantile histogram and returns its statistics; measured at 4e6 samples on two
+#: workers, 4 gave 1.74-1.75× (full path) and 1.90-1.93× (fast), 8 gave 1.59-1.66× and
+#: 1.75-1.84×, 16 1.57-1.65× and 1.68-1.74×.
+TASKS_PER_WORKER = 4
 TILT_COLUMNS = ("tilt_alpha_arcsec", "tilt_beta_arcsec", "tilt_gamma_arcsec")
 
 
@@ -585,7 +590,7 @@ def _simulate(
         from ..compute import LocalExecutor
 
         ex = executor if executor is not None else LocalExecutor(workers)
-        k = max(1, -(-len(rest) // (4 * workers)))  # about four tasks per worker
+        k = max(1, -(-len(rest) // (TASKS_PER_WORKER * workers)))
         if keep_samples:  # the frames travel back: tasks of about four blocks bound the memory
             k = min(k, max(1, 4 // per_chunk))
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]
