@@ -31,6 +31,27 @@ from .errors import McalError, require_extra
 CONNECT_TIMEOUT = 10.0
 BACKENDS = ("local", "dask")
 
+#: Dask settings of the LocalCluster mcal starts (its workers get them from the nanny); the same
+#: keys belong in a cluster's own ``distributed.yaml`` (docs/scale.md). Measured on this 2-core
+#: machine, 40-unit fleet:
+#:
+#: - the nanny's ``MALLOC_TRIM_THRESHOLD_=65536`` fixes glibc's trim threshold at 64 kB. Before
+#:   mcal set its own thresholds in every task (engine.allocator) that made a fleet 17 % slower
+#:   per unit (18.3 s against 15.6 s); now mcal's setting overrides it (17.4 / 20.6 s with it,
+#:   17.2 / 20.0 s without, alternating) and it is left unset only as a precaution. (The nanny
+#:   also copies the variable into its parent's environment, where later clusters inherit it.)
+#: - the worker's statistical profiler (every 10 ms), its 20 ms event-loop tick and the 0.1 s /
+#:   0.5 s monitors took 0.8-1.1 s of the worker's main thread during the fleet (~5 % of its
+#:   compute thread, which must hand over the GIL for each); with these settings 0.2 s. They
+#:   feed only the dashboard and the event-loop warnings, which mcal's own cluster does not show.
+WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
 
 class LocalExecutor:
     """Worker processes on this machine."""
@@ -138,11 +159,7 @@ def executor(backend: str = "local", workers: int = 1, address: str | None = Non
         return
     import dask
 
-    # The nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's
-    # adaptive mmap threshold: every numpy temporary of more than 128 KB is then mapped and
-    # unmapped again, page faults each time — a fleet ran 17 % slower per unit than in a
-    # local worker (15.6 s against 18.3 s for 40 units here, unset against set).
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    with dask.config.set(WORKER_CONFIG):
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -167,4 +184,12 @@ def from_spec(compute, scheduler: str | None = None):
     return executor(backend, resolve_workers(compute.workers), scheduler or compute.address)
 
 
-__all__ = ["BACKENDS", "CONNECT_TIMEOUT", "DaskExecutor", "LocalExecutor", "executor", "from_spec"]
+__all__ = [
+    "BACKENDS",
+    "CONNECT_TIMEOUT",
+    "WORKER_CONFIG",
+    "DaskExecutor",
+    "LocalExecutor",
+    "executor",
+    "from_spec",
+]

@@ -125,6 +125,37 @@ def test_bench_scale_reports_every_ratio_from_its_timings():
     assert r["fleet_dask2_cold_over_local"] == cold
 
 
+def _worker_settings() -> dict:
+    import os
+
+    import dask
+
+    from mcal.compute import WORKER_CONFIG
+
+    out = {k: dask.config.get(k) for k in WORKER_CONFIG if "pre-spawn-environ" not in k}
+    out["MALLOC_TRIM_THRESHOLD_"] = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+    return out
+
+
+def test_the_cluster_mcal_starts_runs_its_workers_with_the_worker_config(monkeypatch):
+    """The LocalCluster of ``backend: dask`` without an address: its worker processes see
+    mcal.compute.WORKER_CONFIG (no profiler, slow ticks and monitors, glibc's adaptive mmap
+    threshold left on), not Dask's defaults."""
+    import dask
+
+    from mcal.compute import WORKER_CONFIG, executor
+
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # Dask's default
+    # A nanny copies its pre-spawn variables into its parent's environment (the module's
+    # default cluster has): removed here, as in a fresh `mcal` process.
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with executor("dask", 1) as ex:
+        (seen,) = ex.client.run(_worker_settings).values()
+    want = {k: v for k, v in WORKER_CONFIG.items() if "pre-spawn-environ" not in k}
+    assert {k: seen[k] for k in want} == want
+    assert seen["MALLOC_TRIM_THRESHOLD_"] is None
+
+
 def test_unreachable_scheduler_is_one_line_before_any_work(tmp_path, capsys):
     cfg = base_config(output={"dir": str(tmp_path / "out")})
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))

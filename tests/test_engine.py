@@ -194,6 +194,26 @@ def test_streaming_statistics_match_numpy_on_the_samples():
     np.testing.assert_array_equal(c.good_pass + c.good_fail + c.bad_pass + c.bad_fail, res.n)
 
 
+def test_an_empty_accumulator_travels_small_and_unpickles_equal():
+    """An engine task's empty accumulator (empty_like, all-zero histogram) pickles to a few kB
+    (its histogram as a shape; 200 kB before) and comes back with the same bins and a zero
+    histogram of the same dtype; a filled one round-trips unchanged."""
+    import pickle
+
+    rng = np.random.default_rng(3)
+    full = StreamingStats(12)
+    x = rng.normal(size=(12, 2 * PILOT))
+    full.update(x, np.array([PILOT, PILOT]))
+    empty = full.empty_like()
+    assert len(pickle.dumps(empty)) < 10_000 < len(pickle.dumps(full))
+    back = pickle.loads(pickle.dumps(empty))
+    assert back._hist.dtype == full._hist.dtype and not back._hist.any()
+    assert back._hist.shape == full._hist.shape
+    assert np.array_equal(back._lo, full._lo) and np.array_equal(back._scale, full._scale)
+    again = pickle.loads(pickle.dumps(full))
+    assert np.array_equal(again._hist, full._hist)
+
+
 def test_small_runs_use_exact_quantiles():
     s = StreamingStats(2)
     x = np.random.default_rng(0).normal(size=(2, PILOT - 1))
@@ -295,3 +315,18 @@ def test_workers_give_bit_identical_numbers(path):
         assert np.array_equal(a.pass_count, r.pass_count)
         assert np.array_equal(a.conformity.good_pass, r.conformity.good_pass)
     assert len(c.samples) == n
+
+
+def test_allocator_sets_glibcs_adaptive_ceiling_and_honours_the_opt_out(monkeypatch):
+    """engine.allocator: the thresholds are glibc's adaptive ceiling (32 MB mmap, 64 MB trim),
+    set by mallopt; MCAL_MALLOC_TUNING=0 sets nothing."""
+    from mcal.engine import allocator
+
+    calls = []
+    uncached = allocator._mallopt.__wrapped__  # reads MCAL_MALLOC_TUNING at each call
+    monkeypatch.setattr(allocator, "_mallopt", lambda: lambda p, v: calls.append((p, v)) or 1)
+    assert allocator.keep_freed_memory() is True
+    assert calls == [(-3, 32 * 1024 * 1024), (-1, 64 * 1024 * 1024)]  # <malloc.h> M_MMAP/M_TRIM
+    monkeypatch.setattr(allocator, "_mallopt", uncached)
+    monkeypatch.setenv("MCAL_MALLOC_TUNING", "0")
+    assert allocator.keep_freed_memory() is False

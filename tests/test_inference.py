@@ -244,6 +244,48 @@ def test_pattern_terms_do_not_depend_on_the_batching(problem):
     )
 
 
+FAULTS_SCRIPT = """
+import json, resource, sys
+from mcal.analysis.attribution import attribute_task
+from mcal.bench import bench_model, worked_example_fleet
+from mcal.engine import allocator
+from mcal.engine.simulate import simulate
+if sys.argv[1:] == ["fixed"]:  # the previous version's set-back after every run
+    allocator.THRESHOLDS = {-3: 131072, -1: 131072}
+problem, data = worked_example_fleet(3, 5, "S")
+simulate(bench_model(), 100_000, seed=0)  # an engine run first, as on a Dask worker after a sweep
+out = []
+for k, u in enumerate(data):
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    verdict = attribute_task((problem, u, k)).verdict.model_dump(mode="json")
+    out.append([resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0, verdict])
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in():
+    """engine.allocator's thresholds (glibc's adaptive ceiling, set at every run and fit and
+    kept): after an engine run, as on a Dask worker after a sweep, the second and third units
+    of a process fault in under 2000 pages each (~170 measured). With 128 kB fixed thresholds
+    — what the previous version set back after every run — each faults in ~110 000 (0.15 s of
+    system time; docs/performance.md), so the check can fail. The verdicts equal those with
+    glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the allocator changes none."""
+
+    def run(env, *args):
+        cmd = [sys.executable, "-c", FAULTS_SCRIPT, *args]
+        out = subprocess.run(cmd, env={**os.environ, **env}, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)
+
+    kept = run({})
+    assert all(faults < 2000 for faults, _ in kept[1:]), [f for f, _ in kept]
+    fixed = run({}, "fixed")
+    assert all(faults > 50_000 for faults, _ in fixed[1:]), [f for f, _ in fixed]
+    glibc = run({"MCAL_MALLOC_TUNING": "0"})
+    assert [v for _, v in glibc] == [v for _, v in kept] == [v for _, v in fixed]
+
+
 def test_memoised_pattern_sums_equal_the_direct_marginal():
     """The numbers of every prior variant reuse exp(terms − max) (posterior._pattern_sums):
     log p(y | θ) and P(z | θ, y) against the direct log-sum-exp to 1e-12 — also where the

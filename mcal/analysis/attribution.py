@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ..engine.allocator import keep_freed_memory
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
 from ..physics.model import lsq_estimate
 from ..seeds import ATTRIBUTION, SHARED, child, stream
@@ -403,6 +404,7 @@ def attribute_task(task) -> UnitAttribution:
     """
     problem, unit, k = task
     ss = stream(problem.seed, ATTRIBUTION, k)
+    keep_freed_memory()  # the fit's temporaries reuse the heap (engine.allocator)
     lik = likelihood_of(problem, unit)
     fit = _fit(problem, [lik], child(ss, 0))
     crn = CommonNumbers.draw(child(ss, 1), problem.sampler.coefficient_draws)
@@ -414,6 +416,7 @@ def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[U
     with its own change patterns.
     """
     ss = stream(problem.seed, ATTRIBUTION, SHARED)
+    keep_freed_memory()
     liks = [likelihood_of(problem, u) for u in units]
     fit = fit_closed_form(liks, problem.tilt, problem, child(ss, 0))
     out = []

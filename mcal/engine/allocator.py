@@ -1,20 +1,30 @@
-"""Keep glibc from returning the engine's chunk-sized work arrays to the OS after each chunk —
-for the duration of a run only.
+"""Keep glibc from returning mcal's work arrays to the OS after each use.
 
-The engine allocates and frees arrays of about 0.8 MB per chunk. glibc serves allocations above
-its mmap threshold (128 kB at start) with fresh ``mmap`` pages and trims the heap top on free,
-so every chunk pays page faults for memory it just released; measured here, two live 0.8 MB
-arrays cost 45 ns per sample instead of 9. :func:`tuned` raises the mmap threshold to 32 MB and
-the trim threshold to 64 MB while a run is in progress, so freed chunks are reused, and sets
-glibc's documented defaults (128 kB each) back when it ends. The one lasting effect: once set,
-glibc's own dynamic adjustment of the mmap threshold stays off in this process. Set the
-environment variable ``MCAL_MALLOC_TUNING=0`` to leave the allocator untouched. On other C
-libraries this does nothing.
+glibc serves allocations above its mmap threshold (128 kB at start) with fresh ``mmap`` pages
+and trims the heap top on free (trim threshold, also 128 kB at start), so code that allocates
+and frees the same large temporaries over and over pays page faults for memory it just
+released. glibc raises both thresholds by itself once a large array has been freed — up to 32
+MB and 64 MB — but the first ``mallopt`` call turns that adaptive rule off for good.
+
+:func:`keep_freed_memory` sets the two thresholds to that adaptive ceiling, 32 MB and 64 MB, at
+the start of every engine run and every attribution fit, and leaves them so. Measured here:
+
+- the engine allocates and frees arrays of about 0.8 MB per chunk: two live 0.8 MB arrays
+  cost 45 ns per sample with glibc's start values, 9 with these;
+- one unit's attribution (hundreds of temporaries of 0.1-8 MB; worked example, CPU time a unit,
+  interleaved runs): ~170 page faults and 0.74 s with these thresholds; 7 200 faults and
+  0.80 s with glibc's adaptive rule (``MCAL_MALLOC_TUNING=0``); 110 000 faults, 0.15 s of system
+  time and 0.96 s with 128 kB fixed thresholds — what the previous version set back after
+  every run, which left a Dask worker that had run a sweep slow for the fleet after it.
+  Peak RSS 248-252 MB in every case.
+
+The lasting effect on the process: up to 64 MB of freed heap kept for reuse, arrays of up to 32
+MB from the heap. Set the environment variable ``MCAL_MALLOC_TUNING=0`` to leave the allocator
+untouched. On other C libraries this does nothing. No number depends on it (tested).
 """
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import ctypes.util
 import functools
@@ -22,7 +32,9 @@ import os
 
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
-DEFAULT_THRESHOLD = 128 * 1024  # glibc's documented initial value of both
+MB = 1024 * 1024
+#: glibc's adaptive ceiling (DEFAULT_MMAP_THRESHOLD_MAX on 64-bit, trim twice it).
+THRESHOLDS = {M_MMAP_THRESHOLD: 32 * MB, M_TRIM_THRESHOLD: 64 * MB}
 
 
 @functools.cache
@@ -36,30 +48,15 @@ def _mallopt():
         return None
 
 
-def _set(mmap: int, trim: int) -> bool:
+def keep_freed_memory() -> bool:
+    """Set :data:`THRESHOLDS` in this process (cheap: called at the start of every run and
+    fit, in whatever process runs it — this one, a pool worker, a Dask worker). False where
+    nothing was set (``MCAL_MALLOC_TUNING=0``, not glibc).
+    """
     mallopt = _mallopt()
     if mallopt is None:
         return False
-    ok = mallopt(M_MMAP_THRESHOLD, mmap) == 1
-    return bool(mallopt(M_TRIM_THRESHOLD, trim) == 1 and ok)
+    return all([mallopt(param, value) == 1 for param, value in THRESHOLDS.items()])
 
 
-_depth = 0
-
-
-@contextlib.contextmanager
-def tuned():
-    """Raise the thresholds for the enclosed run (nested runs keep them), restore after."""
-    global _depth
-    if _depth == 0:
-        _set(32 * 1024 * 1024, 64 * 1024 * 1024)
-    _depth += 1
-    try:
-        yield
-    finally:
-        _depth -= 1
-        if _depth == 0:
-            _set(DEFAULT_THRESHOLD, DEFAULT_THRESHOLD)
-
-
-__all__ = ["tuned"]
+__all__ = ["THRESHOLDS", "keep_freed_memory"]

@@ -33,7 +33,7 @@ from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
 from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
-from .allocator import tuned
+from .allocator import keep_freed_memory
 from .distributions import Distribution, Fixed
 from .stats import ColumnStats, StreamingStats
 
@@ -495,10 +495,8 @@ def simulate(
     -------
     SimulationResult
     """
-    with tuned():
-        return _simulate(
-            model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor
-        )
+    keep_freed_memory()
+    return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor)
 
 
 #: The engine runs on worker processes only when each has at least this many blocks
@@ -560,7 +558,8 @@ def _worker_task(task):
     counts = _ConformityCounter()
     # One BLAS thread per worker: two processes with two OpenBLAS threads each ran the full
     # path at 0.86× the single process; pinned, 1.86×.
-    with tuned(), threadpool_limits(limits=1):
+    keep_freed_memory()
+    with threadpool_limits(limits=1):
         frames, _ = _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts)
     return stats, counts, frames
 
@@ -644,19 +643,19 @@ def simulate_arrays(
     """
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     true_parts, est_parts = [], []
-    with tuned():
-        for b in range(first_block, first_block + -(-n // BLOCK)):
-            m = min(BLOCK, n - (b - first_block) * BLOCK)
-            d = _draw_block(
-                model,
-                block_rng(seed, stream, b),
-                m,
-                noise,
-                functools.partial(_source_rng, seed, stream, b),
-            )
-            _, true, est = _chunk(model, d, m, noise)
-            true_parts.append(np.broadcast_to(true, est.shape))
-            est_parts.append(est)
+    keep_freed_memory()
+    for b in range(first_block, first_block + -(-n // BLOCK)):
+        m = min(BLOCK, n - (b - first_block) * BLOCK)
+        d = _draw_block(
+            model,
+            block_rng(seed, stream, b),
+            m,
+            noise,
+            functools.partial(_source_rng, seed, stream, b),
+        )
+        _, true, est = _chunk(model, d, m, noise)
+        true_parts.append(np.broadcast_to(true, est.shape))
+        est_parts.append(est)
     return np.concatenate(true_parts, axis=1), np.concatenate(est_parts, axis=1)
 
 

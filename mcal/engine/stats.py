@@ -60,6 +60,23 @@ class StreamingStats:
         self._scale: np.ndarray
         self._offsets = (np.arange(ncol) * (N_BINS + 2))[:, None]
 
+    def __getstate__(self) -> dict:
+        """The pickled state: an all-zero histogram as its shape and dtype. An engine task
+        carries an empty accumulator (:meth:`empty_like`) to a worker: 5 kB instead of 200.
+        """
+        state = self.__dict__.copy()
+        hist = state["_hist"]
+        if hist is not None and not hist.any():
+            state["_hist"] = ("zeros", hist.shape, hist.dtype.str)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """The accumulator of :meth:`__getstate__`'s state (the zero histogram rebuilt)."""
+        hist = state["_hist"]
+        if isinstance(hist, tuple):
+            state["_hist"] = np.zeros(hist[1], dtype=np.dtype(hist[2]))
+        self.__dict__.update(state)
+
     @property
     def binned(self) -> bool:
         """Whether the pilot has set the histogram's bins (partials can then be merged)."""
