@@ -43,7 +43,15 @@ import numpy as np
 import yaml
 
 from .engine.distributions import Normal, Uniform
-from .engine.simulate import BLOCK, Noise, SimulationModel, Tilt, block_rng, simulate
+from .engine.simulate import (
+    BLOCK,
+    Noise,
+    SimulationModel,
+    Tilt,
+    block_rng,
+    simulate,
+    task_chunks,
+)
 from .physics.coefficients import to_matrices
 from .physics.schemes import build_scheme
 
@@ -306,9 +314,8 @@ def bench_scale(
                 if w == 2:
                     best("fleet_local_s", lambda: attribute(problem, data))
                 best(f"fleet_dask{w}_s", lambda ex=ex: attribute(problem, data, executor=ex))
-    blocks = -(-samples // BLOCK) - 1  # the first chunk runs in the parent
-    tasks_per_run = min(blocks, 4 * 2)
-    out["sweep_tasks"] = values * tasks_per_run
+    blocks = -(-samples // BLOCK) - 1  # the first chunk (one block) runs in the parent
+    out["sweep_tasks"] = values * -(-blocks // task_chunks(blocks, 2, 1, False))
     out["overhead_per_task_s"] = (out["sweep_dask2_s"] - out["sweep_local_s"]) / out["sweep_tasks"]
     out["sweep_dask2_over_local"] = out["sweep_dask2_s"] / out["sweep_local_s"]
     out["fleet_dask2_over_local"] = out["fleet_dask2_s"] / out["fleet_local_s"]

@@ -330,3 +330,16 @@ def test_allocator_sets_glibcs_adaptive_ceiling_and_honours_the_opt_out(monkeypa
     monkeypatch.setattr(allocator, "_mallopt", uncached)
     monkeypatch.setenv("MCAL_MALLOC_TUNING", "0")
     assert allocator.keep_freed_memory() is False
+
+
+def test_worker_tasks_are_sized_by_count_and_by_a_minimum_of_blocks():
+    """simulate.task_chunks: about TASKS_PER_WORKER tasks a worker, none under
+    MIN_TASK_BLOCKS blocks (~0.1 s), at most four blocks when the samples travel back."""
+    from mcal.engine.simulate import MIN_TASK_BLOCKS, TASKS_PER_WORKER, task_chunks
+
+    assert (TASKS_PER_WORKER, MIN_TASK_BLOCKS) == (4, 16)
+    assert task_chunks(60, 2, 1, False) == 16  # 10⁶ samples: 4 tasks, not 8 of 7.5 blocks
+    assert task_chunks(243, 2, 1, False) == 31  # 4·10⁶ samples: 8 tasks of ~31 blocks
+    assert task_chunks(15, 2, 4, False) == 4  # 60 blocks in chunks of 4: 16 blocks a task
+    assert task_chunks(243, 2, 1, True) == 4
+    assert task_chunks(3, 2, 1, False) == 16  # fewer blocks than one task: one task

@@ -504,6 +504,26 @@ def simulate(
 MIN_BLOCKS_PER_WORKER = 8
 
 
+#: The smallest engine task, in blocks: 16 blocks are ~0.1 s on the fast path, a hundred times
+#: a Dask task's scheduling cost (~1 ms). Measured with a 25-value sweep at 10⁶ samples a value
+#: (60 blocks for 2 workers; best of 3 alternating runs): 8 tasks of 7.5 blocks (57 ms each)
+#: took 7.14 s on a 2-worker Dask cluster and 6.55 s locally, 4 tasks of 15 blocks 6.55 s and
+#: 6.39 s. From 2·10⁶ samples up TASKS_PER_WORKER sets the size.
+MIN_TASK_BLOCKS = 16
+
+
+def task_chunks(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool) -> int:
+    """Chunks in one worker task, for ``n_chunks`` chunks of ``per_chunk`` blocks on
+    ``workers``: about :data:`TASKS_PER_WORKER` tasks each, none under
+    :data:`MIN_TASK_BLOCKS` blocks — unless the samples are kept, whose frames travel back
+    (tasks of about four blocks bound the memory).
+    """
+    k = max(-(-n_chunks // (TASKS_PER_WORKER * workers)), -(-MIN_TASK_BLOCKS // per_chunk), 1)
+    if keep_samples:
+        k = min(k, max(1, 4 // per_chunk))
+    return k
+
+
 def _run_chunks(
     model, n, seed, stream, noise, chunks, keep_samples, stats, counts, sink=None, preview=False
 ):
@@ -589,9 +609,7 @@ def _simulate(
         from ..compute import LocalExecutor
 
         ex = executor if executor is not None else LocalExecutor(workers)
-        k = max(1, -(-len(rest) // (TASKS_PER_WORKER * workers)))
-        if keep_samples:  # the frames travel back: tasks of about four blocks bound the memory
-            k = min(k, max(1, 4 // per_chunk))
+        k = task_chunks(len(rest), workers, per_chunk, keep_samples)
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]
         tasks = [(model, n, seed, stream, g, keep_samples, err_stats.empty_like()) for g in groups]
         sizes = [_samples_of(g, n) for g in groups]
