@@ -269,8 +269,9 @@ def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in()
     kept): after an engine run, as on a Dask worker after a sweep, the second and third units
     of a process fault in under 2000 pages each (24-170 measured). With 128 kB fixed thresholds
     — what the previous version set back after every run — each faults in ~110 000 (0.15 s of
-    system time; scripts/allocator.py, docs/performance.md), so the check can fail. The verdicts equal those with
-    glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the allocator changes none."""
+    system time; scripts/allocator.py, docs/performance.md), so the check can fail. The
+    verdicts equal those with glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the
+    allocator changes none."""
 
     def run(env, *args):
         cmd = [sys.executable, "-c", FAULTS_SCRIPT, *args]
