@@ -83,6 +83,41 @@ def test_fleet_on_dask_equals_the_local_run(cluster):
     assert local == remote
 
 
+def _json_without_run_info(path: Path):
+    import json
+
+    d = json.loads(path.read_text())
+    d.pop("run_info", None)  # when, how long, on what
+    d.pop("elapsed_s", None)
+    return d
+
+
+def test_design_grid_on_dask_equals_the_local_run(cluster, tmp_path):
+    """mcal design (schemes × levelling specs): design.json equal with --scheduler."""
+    args = ["--schemes", "xu2019,twelve-90", "--samples", "20000", "--specs", "0,2000,4000"]
+    out = tmp_path / "out"  # the same -o for both: the output folder is part of the config
+    for name, extra in (("local", []), ("dask", ["--scheduler", cluster.scheduler_address])):
+        cmd = ["design", "configs/xu2019-attribution.yaml", "-o", str(out), *args, *extra]
+        assert main(cmd) == 0
+        out.rename(tmp_path / name)
+    local = _json_without_run_info(tmp_path / "local" / "design.json")
+    assert local == _json_without_run_info(tmp_path / "dask" / "design.json")
+    assert set(local["schemes"]) == {"xu2019", "twelve-90"}
+
+
+def test_calibration_on_dask_equals_the_local_run(cluster, tmp_path):
+    """mcal calibrate from the demo station's raw outputs, with the failing units attributed
+    on the cluster: calibration.json equal with --scheduler."""
+    out = tmp_path / "out"  # the same -o for both: the output folder is part of the config
+    for name, extra in (("local", []), ("dask", ["--scheduler", cluster.scheduler_address])):
+        cmd = ["calibrate", "configs/demo.yaml", "--raw", "configs/demo-station.csv"]
+        assert main([*cmd, "-o", str(out), "--no-report", *extra]) == 0
+        out.rename(tmp_path / name)
+    local = _json_without_run_info(tmp_path / "local" / "calibration.json")
+    assert local == _json_without_run_info(tmp_path / "dask" / "calibration.json")
+    assert len(local["units"]) == 5
+
+
 def test_validation_studies_on_dask_equal_the_local_run(cluster):
     """The validation fleets (prior-predictive units, units near every limit, each with its
     own problem) on the cluster: every record equal to the local run's."""
