@@ -118,6 +118,59 @@ def test_calibration_on_dask_equals_the_local_run(cluster, tmp_path):
     assert len(local["units"]) == 5
 
 
+def test_the_documented_cluster_recipe_runs_a_campaign_with_the_local_numbers(tmp_path):
+    """docs/scale.md's recipe, as processes: `dask scheduler`, `dask worker ADDRESS --nworkers
+    2 --nthreads 1`, then `mcal run --scheduler ADDRESS` (loopback only). summary.json equals
+    the local run's, and the run used the cluster's workers."""
+    import json
+
+    dask_cli = str(Path(sys.executable).parent / "dask")
+    info = tmp_path / "scheduler.json"
+    procs = [
+        subprocess.Popen(
+            [dask_cli, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(info)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+    ]  # fmt: skip
+    client = None
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        procs.append(
+            subprocess.Popen(
+                [dask_cli, "worker", address, "--nworkers", "2", "--nthreads", "1",
+                 "--host", "127.0.0.1", "--no-dashboard"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )
+        )  # fmt: skip
+        client = distributed.Client(address, timeout=30)
+        client.wait_for_workers(2, timeout=60)
+        cfg = base_config(
+            monte_carlo={"samples": 20 * 16384, "budget": False}, output={"samples": False}
+        )
+        path = tmp_path / "c.yaml"
+        outs = {}
+        for name, extra in (("local", []), ("dask", ["--scheduler", address])):
+            cfg["output"]["dir"] = str(tmp_path / "out")  # the same folder: part of the config
+            path.write_text(yaml.safe_dump(cfg))
+            assert main(["run", str(path), "--no-report", *extra]) == 0
+            outs[name] = json.loads((tmp_path / "out" / "summary.json").read_text())
+            (tmp_path / "out").rename(tmp_path / name)
+        assert _results(outs["local"]) == _results(outs["dask"])
+        ran = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
+        assert "worker_task" in ran  # the engine's blocks (simulate._worker_task) ran there
+    finally:
+        if client is not None:
+            client.close()
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+
+
 def test_validation_studies_on_dask_equal_the_local_run(cluster):
     """The validation fleets (prior-predictive units, units near every limit, each with its
     own problem) on the cluster: every record equal to the local run's."""
