@@ -205,6 +205,37 @@ def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
     return problem, data
 
 
+def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[dict]:
+    """Attribution after an engine run, as on a Dask worker after a sweep: ``units`` of the
+    worked example's fleet, each with its minor page faults, CPU and system seconds and its
+    verdict (JSON). ``thresholds``: glibc's (mmap, trim) thresholds in bytes to set instead of
+    :data:`mcal.engine.allocator.THRESHOLDS` — for a fresh process (scripts/allocator.py,
+    tests/test_inference.py).
+    """
+    from .analysis.attribution import attribute_task
+    from .engine import allocator
+
+    if thresholds is not None:
+        mmap, trim = thresholds
+        allocator.THRESHOLDS = {allocator.M_MMAP_THRESHOLD: mmap, allocator.M_TRIM_THRESHOLD: trim}
+    problem, data = worked_example_fleet(units, 5, "S")
+    simulate(bench_model(), 100_000, seed=0)
+    out = []
+    for k, unit in enumerate(data):
+        r0, c0 = resource.getrusage(resource.RUSAGE_SELF), time.process_time()
+        verdict = attribute_task((problem, unit, k)).verdict.model_dump(mode="json")
+        r1, c1 = resource.getrusage(resource.RUSAGE_SELF), time.process_time()
+        out.append(
+            {
+                "faults": r1.ru_minflt - r0.ru_minflt,
+                "cpu_s": c1 - c0,
+                "sys_s": r1.ru_stime - r0.ru_stime,
+                "verdict": verdict,
+            }
+        )
+    return out
+
+
 def bench_fleet(units: int = 6) -> dict:
     """A fleet of the worked example's units attributed without reports, on the available
     CPUs: units per second.

@@ -32,18 +32,19 @@ CONNECT_TIMEOUT = 10.0
 BACKENDS = ("local", "dask")
 
 #: Dask settings of the LocalCluster mcal starts (its workers get them from the nanny); the same
-#: keys belong in a cluster's own ``distributed.yaml`` (docs/scale.md). Measured on this 2-core
-#: machine, 40-unit fleet:
+#: keys belong in a cluster's own ``distributed.yaml`` (docs/scale.md). Measured by
+#: ``python scripts/dask_settings.py fleet`` (40-unit fleet, 2 workers, this 2-core machine):
 #:
-#: - the nanny's ``MALLOC_TRIM_THRESHOLD_=65536`` fixes glibc's trim threshold at 64 kB. Before
-#:   mcal set its own thresholds in every task (engine.allocator) that made a fleet 17 % slower
-#:   per unit (18.3 s against 15.6 s); now mcal's setting overrides it (17.4 / 20.6 s with it,
-#:   17.2 / 20.0 s without, alternating) and it is left unset only as a precaution. (The nanny
-#:   also copies the variable into its parent's environment, where later clusters inherit it.)
 #: - the worker's statistical profiler (every 10 ms), its 20 ms event-loop tick and the 0.1 s /
-#:   0.5 s monitors took 0.8-1.1 s of the worker's main thread during the fleet (~5 % of its
-#:   compute thread, which must hand over the GIL for each); with these settings 0.2 s. They
-#:   feed only the dashboard and the event-loop warnings, which mcal's own cluster does not show.
+#:   0.5 s monitors took 1.1-1.2 s of each worker's main thread during the fleet, every bit of
+#:   it taken from the compute thread through the GIL; with these settings 0.2 s (fleet 21.9 /
+#:   22.9 s against 19.4 / 20.3 s). They feed only the dashboard and the event-loop warnings,
+#:   which mcal's own cluster does not show.
+#: - the nanny's ``MALLOC_TRIM_THRESHOLD_=65536`` fixed glibc's trim threshold for the whole
+#:   worker; since mcal sets its own thresholds in every task (engine.allocator) it no longer
+#:   slows a fleet (17.2 / 18.0 s with it, in the same alternation), and it is left unset so
+#:   that a worker's allocator is what mcal sets, not the nanny. (A nanny also copies the
+#:   variable into its parent's environment, where later clusters inherit it.)
 WORKER_CONFIG = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,

@@ -1,8 +1,8 @@
 """The allocator table of docs/performance.md: one unit's attribution after an engine run (as
 on a Dask worker after a sweep), under three glibc malloc settings, each in a fresh process,
 alternating, ``--repeats`` times; medians of CPU seconds, minor page faults and system seconds
-a unit (units 2-6 of the worked example's fleet), the peak RSS, and the engine's CPU time
-for 2·10⁶ samples after the units.
+a unit (units 2-6 of the worked example's fleet, ``mcal.bench.heap_probe``), and then, in the
+same state, the engine and the random-number bound for 2·10⁶ calibrations (best of 3, wall).
 
     .venv/bin/python scripts/allocator.py [--repeats 4]     # prints a markdown table
 
@@ -21,29 +21,23 @@ import subprocess
 import sys
 
 CHILD = r"""
-import json, resource, sys, time
-from mcal.engine import allocator
-if sys.argv[1] != "mcal":  # mmap and trim thresholds in bytes
-    mmap, trim = map(int, sys.argv[1].split(","))
-    allocator.THRESHOLDS = {allocator.M_MMAP_THRESHOLD: mmap, allocator.M_TRIM_THRESHOLD: trim}
-from mcal.analysis.attribution import attribute_task
-from mcal.bench import bench_model, worked_example_fleet
+import json, resource, statistics, sys, time
+from mcal.bench import bench_model, heap_probe, rng_bound
 from mcal.engine.simulate import simulate
-problem, data = worked_example_fleet(6, 5, "S")
-simulate(bench_model(), 200_000, seed=0)
-tasks = [(problem, u, k) for k, u in enumerate(data)]
-attribute_task(tasks[0])
-r0, c0 = resource.getrusage(resource.RUSAGE_SELF), time.process_time()
-for t in tasks[1:]:
-    attribute_task(t)
-r1, c1 = resource.getrusage(resource.RUSAGE_SELF), time.process_time()
-n = len(tasks) - 1
-c2 = time.process_time()
-simulate(bench_model(), 2_000_000, seed=1)
-engine = time.process_time() - c2
-print(json.dumps({"cpu": (c1 - c0) / n, "faults": (r1.ru_minflt - r0.ru_minflt) / n,
-                  "sys": (r1.ru_stime - r0.ru_stime) / n, "rss": r1.ru_maxrss / 1024,
-                  "engine": engine}))
+thresholds = None if sys.argv[1] == "mcal" else tuple(map(int, sys.argv[1].split(",")))
+units = heap_probe(6, thresholds)[1:]  # the first unit pays the imports and first pages
+def best(fn):
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter(); fn(); times.append(time.perf_counter() - t0)
+    return min(times)
+engine = best(lambda: simulate(bench_model(), 2_000_000, seed=1))
+bound = best(lambda: rng_bound(2_000_000))
+print(json.dumps({"cpu": statistics.mean(u["cpu_s"] for u in units),
+                  "faults": statistics.mean(u["faults"] for u in units),
+                  "sys": statistics.mean(u["sys_s"] for u in units),
+                  "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "engine": engine, "bound": bound}))
 """
 
 SETTINGS = {
@@ -72,15 +66,15 @@ def main() -> None:
             runs[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
     print(
         "| setting | CPU a unit [s] | page faults a unit | system time a unit [s] | peak RSS "
-        "| engine, 2·10⁶ samples [s CPU] |"
+        "| engine, 2·10⁶ [s] | RNG bound, 2·10⁶ [s] |"
     )
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
         cpus = ", ".join(f"{r['cpu']:.2f}" for r in rs)
         print(
             f"| {name} | {med['cpu']:.2f} ({cpus}) | {med['faults']:,.0f} | "
-            f"{med['sys']:.3f} | {med['rss']:.0f} MB | {med['engine']:.2f} |"
+            f"{med['sys']:.3f} | {med['rss']:.0f} MB | {med['engine']:.2f} | {med['bound']:.3f} |"
         )
 
 

@@ -83,38 +83,38 @@ def test_fleet_on_dask_equals_the_local_run(cluster):
     assert local == remote
 
 
-def _json_without_run_info(path: Path):
+def _local_and_dask(tmp_path: Path, argv: list[str], address: str, result: str) -> tuple:
+    """The CLI's ``result`` file, without when and how long it ran, from ``argv`` run locally
+    and with ``--scheduler address``, both into the same folder (``-o``: the output folder is
+    part of the config and of its SHA-256)."""
     import json
 
-    d = json.loads(path.read_text())
-    d.pop("run_info", None)  # when, how long, on what
-    d.pop("elapsed_s", None)
-    return d
+    out, got = tmp_path / "out", []
+    for extra in ([], ["--scheduler", address]):
+        assert main([*argv, "-o", str(out), *extra]) == 0
+        d = json.loads((out / result).read_text())
+        d.pop("run_info", None)
+        d.pop("elapsed_s", None)
+        got.append(d)
+        out.rename(tmp_path / f"run{len(got)}")
+    return tuple(got)
 
 
 def test_design_grid_on_dask_equals_the_local_run(cluster, tmp_path):
     """mcal design (schemes × levelling specs): design.json equal with --scheduler."""
-    args = ["--schemes", "xu2019,twelve-90", "--samples", "20000", "--specs", "0,2000,4000"]
-    out = tmp_path / "out"  # the same -o for both: the output folder is part of the config
-    for name, extra in (("local", []), ("dask", ["--scheduler", cluster.scheduler_address])):
-        cmd = ["design", "configs/xu2019-attribution.yaml", "-o", str(out), *args, *extra]
-        assert main(cmd) == 0
-        out.rename(tmp_path / name)
-    local = _json_without_run_info(tmp_path / "local" / "design.json")
-    assert local == _json_without_run_info(tmp_path / "dask" / "design.json")
+    argv = ["design", "configs/xu2019-attribution.yaml", "--schemes", "xu2019,twelve-90"]
+    argv += ["--samples", "20000", "--specs", "0,2000,4000"]
+    local, dask = _local_and_dask(tmp_path, argv, cluster.scheduler_address, "design.json")
+    assert local == dask
     assert set(local["schemes"]) == {"xu2019", "twelve-90"}
 
 
 def test_calibration_on_dask_equals_the_local_run(cluster, tmp_path):
     """mcal calibrate from the demo station's raw outputs, with the failing units attributed
     on the cluster: calibration.json equal with --scheduler."""
-    out = tmp_path / "out"  # the same -o for both: the output folder is part of the config
-    for name, extra in (("local", []), ("dask", ["--scheduler", cluster.scheduler_address])):
-        cmd = ["calibrate", "configs/demo.yaml", "--raw", "configs/demo-station.csv"]
-        assert main([*cmd, "-o", str(out), "--no-report", *extra]) == 0
-        out.rename(tmp_path / name)
-    local = _json_without_run_info(tmp_path / "local" / "calibration.json")
-    assert local == _json_without_run_info(tmp_path / "dask" / "calibration.json")
+    argv = ["calibrate", "configs/demo.yaml", "--raw", "configs/demo-station.csv", "--no-report"]
+    local, dask = _local_and_dask(tmp_path, argv, cluster.scheduler_address, "calibration.json")
+    assert local == dask
     assert len(local["units"]) == 5
 
 
@@ -151,15 +151,10 @@ def test_the_documented_cluster_recipe_runs_a_campaign_with_the_local_numbers(tm
         cfg = base_config(
             monte_carlo={"samples": 20 * 16384, "budget": False}, output={"samples": False}
         )
-        path = tmp_path / "c.yaml"
-        outs = {}
-        for name, extra in (("local", []), ("dask", ["--scheduler", address])):
-            cfg["output"]["dir"] = str(tmp_path / "out")  # the same folder: part of the config
-            path.write_text(yaml.safe_dump(cfg))
-            assert main(["run", str(path), "--no-report", *extra]) == 0
-            outs[name] = json.loads((tmp_path / "out" / "summary.json").read_text())
-            (tmp_path / "out").rename(tmp_path / name)
-        assert _results(outs["local"]) == _results(outs["dask"])
+        (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+        argv = ["run", str(tmp_path / "c.yaml"), "--no-report"]
+        local, dask = _local_and_dask(tmp_path, argv, address, "summary.json")
+        assert _results(local) == _results(dask)
         ran = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
         assert "worker_task" in ran  # the engine's blocks (simulate._worker_task) ran there
     finally:

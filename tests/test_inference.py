@@ -244,25 +244,6 @@ def test_pattern_terms_do_not_depend_on_the_batching(problem):
     )
 
 
-FAULTS_SCRIPT = """
-import json, resource, sys
-from mcal.analysis.attribution import attribute_task
-from mcal.bench import bench_model, worked_example_fleet
-from mcal.engine import allocator
-from mcal.engine.simulate import simulate
-if sys.argv[1:] == ["fixed"]:  # the previous version's set-back after every run
-    allocator.THRESHOLDS = {-3: 131072, -1: 131072}
-problem, data = worked_example_fleet(3, 5, "S")
-simulate(bench_model(), 100_000, seed=0)  # an engine run first, as on a Dask worker after a sweep
-out = []
-for k, u in enumerate(data):
-    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    verdict = attribute_task((problem, u, k)).verdict.model_dump(mode="json")
-    out.append([resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0, verdict])
-print(json.dumps(out))
-"""
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in():
     """engine.allocator's thresholds (glibc's adaptive ceiling, set at every run and fit and
@@ -271,20 +252,26 @@ def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in()
     — what the previous version set back after every run — each faults in ~110 000 (0.15 s of
     system time; scripts/allocator.py, docs/performance.md), so the check can fail. The
     verdicts equal those with glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the
-    allocator changes none."""
+    allocator changes none. Each setting in a fresh process (mcal.bench.heap_probe)."""
 
-    def run(env, *args):
-        cmd = [sys.executable, "-c", FAULTS_SCRIPT, *args]
-        out = subprocess.run(cmd, env={**os.environ, **env}, capture_output=True, text=True)
+    def run(env, thresholds=None):
+        code = (
+            "import json; from mcal.bench import heap_probe; "
+            f"print(json.dumps(heap_probe(3, {thresholds})))"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", code], env={**os.environ, **env}, capture_output=True, text=True
+        )
         assert out.returncode == 0, out.stderr
         return json.loads(out.stdout)
 
     kept = run({})
-    assert all(faults < 2000 for faults, _ in kept[1:]), [f for f, _ in kept]
-    fixed = run({}, "fixed")
-    assert all(faults > 50_000 for faults, _ in fixed[1:]), [f for f, _ in fixed]
+    assert all(u["faults"] < 2000 for u in kept[1:]), [u["faults"] for u in kept]
+    fixed = run({}, (128 << 10, 128 << 10))
+    assert all(u["faults"] > 50_000 for u in fixed[1:]), [u["faults"] for u in fixed]
     glibc = run({"MCAL_MALLOC_TUNING": "0"})
-    assert [v for _, v in glibc] == [v for _, v in kept] == [v for _, v in fixed]
+    verdicts = [[u["verdict"] for u in r] for r in (glibc, kept, fixed)]
+    assert verdicts[0] == verdicts[1] == verdicts[2]
 
 
 def test_memoised_pattern_sums_equal_the_direct_marginal():

@@ -12,13 +12,14 @@ the start of every engine run and every attribution fit, and leaves them so. Mea
 - the engine allocates and frees arrays of about 0.8 MB per chunk: two live 0.8 MB arrays
   cost 45 ns per sample with glibc's start values, 9 with these;
 - one unit's attribution after an engine run (hundreds of temporaries of 0.1-8 MB; worked
-  example, ``scripts/allocator.py``, medians of 4 alternating runs, two runs of the script):
-  with fixed 128 kB thresholds — what the previous version set back after every engine run,
-  which left a Dask worker that had run a sweep slow for the fleet after it — 0.98-1.01 s CPU
-  a unit, 110 000-120 000 page faults and 0.15 s of system time; with these thresholds
-  0.81-0.87 s and ~30 faults; with glibc's own adaptive rule (``MCAL_MALLOC_TUNING=0``)
-  0.78-0.85 s and ~11 000 faults — the same as these within this machine's noise. Peak RSS
-  246-248 MB in every case.
+  example, ``python scripts/allocator.py``, medians of 4 alternating runs, three runs of the
+  script): with fixed 128 kB thresholds — what the previous version set back after every
+  engine run, which left a Dask worker that had run a sweep slow for the fleet after it —
+  0.98-1.07 s CPU a unit, ~110 000 page faults and 0.15 s of system time; with these
+  thresholds 0.81-0.87 s and 24-41 faults; with glibc's own adaptive rule
+  (``MCAL_MALLOC_TUNING=0``) 0.78-0.85 s and ~11 700 faults — the same as these within this
+  machine's noise. The random-number bound of the benchmark, 2·10⁶ calibrations: 0.362 s with
+  the fixed thresholds, 0.304 s with these. Peak RSS 245-247 MB in every case.
 
 The lasting effect on the process: up to 64 MB of freed heap kept for reuse, arrays of up to 32
 MB from the heap. Set the environment variable ``MCAL_MALLOC_TUNING=0`` to leave the allocator

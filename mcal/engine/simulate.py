@@ -505,11 +505,11 @@ MIN_BLOCKS_PER_WORKER = 8
 
 
 #: The smallest engine task, in blocks: 16 blocks are ~0.1 s on the fast path, a hundred times
-#: a Dask task's scheduling cost (~1 ms). Measured with a 25-value sweep at 10⁶ samples a value
-#: (60 blocks for 2 workers; best of 3 alternating runs): 8 tasks of 7.5 blocks (57 ms each)
-#: took 7.14 s on a 2-worker Dask cluster and 6.55 s locally, 4 tasks of 15 blocks 6.55 s and
-#: 6.39 s (this rule makes them 16, 16, 16 and 12; `mcal bench --scale` measured it, 1.04-1.06
-#: of local on Dask). From 2·10⁶ samples up TASKS_PER_WORKER sets the size.
+#: a Dask task's scheduling cost (~1 ms). At 10⁶ samples a value (60 blocks for 2 workers) it
+#: makes 4 tasks instead of 8 of 7.5 blocks (57 ms each); a 25-value sweep, 2 runs of
+#: ``python scripts/dask_settings.py sweep``: 6.15-6.19 s locally and 6.70-6.74 s on a 2-worker
+#: Dask cluster, against 6.69-6.84 s and 7.12-8.05 s with no minimum. From 2·10⁶ samples up
+#: TASKS_PER_WORKER sets the size.
 MIN_TASK_BLOCKS = 16
 
 
