@@ -27,7 +27,15 @@ from mcal.physics.model import (
     specific_forces,
 )
 from mcal.physics.positions import all_right_handed, position_matrix, specific_force
-from mcal.physics.rotations import rotation_matrix, rotation_soa, rx, ry, rz, tilt_magnitude
+from mcal.physics.rotations import (
+    _cos_sin,
+    rotation_matrix,
+    rotation_soa,
+    rx,
+    ry,
+    rz,
+    tilt_magnitude,
+)
 from mcal.physics.schemes import SCHEMES, build_scheme
 
 ARCSEC = np.pi / 648000
@@ -60,6 +68,27 @@ def test_rotation_is_the_product_rx_ry_rz_and_orthonormal():
         assert np.linalg.det(R[k]) == pytest.approx(1.0, abs=1e-14)
     # The engine's layout holds the same numbers with the matrix axes first.
     np.testing.assert_array_equal(np.transpose(rotation_soa(a, b, g), (2, 0, 1)), R)
+
+
+def test_half_angle_sines_and_cosines_are_within_a_few_ulp():
+    """The engine's rotation (half_angle=True) against numpy's sin and cos: for tilt-sized
+    angles cos to 1 ulp and sin to 3 ulp (measured against mpmath: cos correctly rounded,
+    sin ≤ 2 ulp); any angle to 2 ulp of 1 absolute (4.4e-16; against mpmath 3.6e-16).
+    """
+    rng = np.random.default_rng(3)
+    small = rng.normal(0.0, 5e-5, 20000)
+    c, s = _cos_sin(small)
+    assert np.all(np.abs(c - np.cos(small)) <= np.spacing(np.cos(small)))
+    assert np.all(np.abs(s - np.sin(small)) <= 3 * np.spacing(np.abs(np.sin(small))))
+    assert 1 - c[np.argmax(np.abs(small))] > 0  # the second-order term is kept
+    large = rng.uniform(-np.pi, np.pi, 20000)
+    c, s = _cos_sin(large)
+    assert np.abs(c - np.cos(large)).max() <= 2 * np.spacing(1.0)
+    assert np.abs(s - np.sin(large)).max() <= 2 * np.spacing(1.0)
+    a, b, g = rng.normal(0.0, 5e-5, (3, 100))
+    np.testing.assert_allclose(
+        rotation_soa(a, b, g, half_angle=True), rotation_soa(a, b, g), atol=2 * np.spacing(1.0)
+    )
 
 
 def test_paper_errata_element_31():

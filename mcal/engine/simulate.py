@@ -252,19 +252,33 @@ class SimulationResult:
     samples: pd.DataFrame | None = field(repr=False, default=None)
 
 
-def add_output_noise(u: np.ndarray, noise: Noise, white=None, drift=None) -> np.ndarray:
+def add_output_noise(
+    u: np.ndarray, noise: Noise, white=None, drift=None, in_quanta: bool = False
+) -> np.ndarray:
     """The full path's output noise on per-position outputs ``u[P, 3, ...]`` (in place).
 
     ``white`` and ``drift`` are standard normal draws of shape ``[P, 3, ...]`` and
-    ``[P − 1, 3, ...]`` (None where that noise is off): white noise σ per position, a bias
-    random walk of step σ_d from the second position on, then quantisation to the resolution.
+    ``[P − 1, 3, ...]`` (None where that noise is off; ``white`` is overwritten): white noise
+    σ per position, a bias random walk of step σ_d from the second position on, then
+    quantisation to the resolution q.
+
+    With ``in_quanta`` (quantisation on) u is given in quanta, u/q, and the result is the
+    integer pulse counts ``rint(u/q)`` — the caller multiplies by q (the engine folds it into
+    the estimator); otherwise the result is in output units, ``q·rint(u/q)``.
     """
+    q = noise.quantization
+    unit = 1.0 / q if in_quanta else 1.0
     if white is not None:
-        u += noise.white * white
+        white *= noise.white * unit
+        u += white
     if drift is not None:
-        u[1:] += noise.bias_drift * np.cumsum(drift, axis=0)
-    if noise.quantization > 0:
-        u = noise.quantization * np.rint(u / noise.quantization)
+        u[1:] += (noise.bias_drift * unit) * np.cumsum(drift, axis=0)
+    if q > 0:
+        if not in_quanta:
+            u /= q
+        np.rint(u, out=u)
+        if not in_quanta:
+            u *= q
     return u
 
 
@@ -414,7 +428,7 @@ def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | Non
             true[c] = model.nominal[c] + (offsets[c] if x is None else x)
     c_out = convert(true, model.form, "output")
 
-    R = rotation_soa(angles[0], angles[1], angles[2])
+    R = rotation_soa(angles[0], angles[1], angles[2], half_angle=True)
     conv = CONVENTIONS[model.tilt.convention]
     table = _table_draws(model, d)
     if model.resolved_path == "fast":
@@ -432,22 +446,27 @@ def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | Non
             walk = np.cumsum(d.zdrift, axis=0) * model.noise.bias_drift
             M += np.tensordot(model.scheme.H[:, 1:], walk, axes=(1, 0))
     else:
-        if table is None:
-            f = conv.forces(model.scheme, R)
-        else:
-            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
-        u = apply_response(c_out, f)  # [P, 3, n]
-        u += c_out[0:3][None]
         noise_model = model.noise
         if model.crn is not None and not model.active("quantization"):
             noise_model = Noise(noise_model.white, 0.0, noise_model.bias_drift)
+        q = noise_model.quantization
+        # Quantised, the outputs are formed in quanta (of coefficients scaled by 1/q, a
+        # [12]-vector) and the estimator takes q: M = (q H) rint(u/q) — no pass to scale u.
+        c_u = c_out / q if q > 0 else c_out
+        if table is None:
+            u = conv.outputs(c_u, model.scheme, R)  # [P, 3, n]
+        else:
+            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
+            u = apply_response(c_u, f)
+            u += c_u[0:3][None]
         u = add_output_noise(
             u,
             noise_model,
             d.white if model.active("white") else None,
             d.drift if model.active("bias_drift") else None,
+            in_quanta=q > 0,
         )
-        M = np.tensordot(model.scheme.H, u, axes=(1, 0))
+        M = np.tensordot(model.scheme.H * q if q > 0 else model.scheme.H, u, axes=(1, 0))
     est = convert(coefficients_from_M(M), "output", model.form)
     return angles, true, est
 
@@ -678,6 +697,13 @@ def simulate_arrays(
     return np.concatenate(true_parts, axis=1), np.concatenate(est_parts, axis=1)
 
 
+def _counts(ok: np.ndarray) -> np.ndarray:
+    """Trues per row of a mask [12, n] and samples true in every row: ndarray[13]."""
+    # count_nonzero of each row: 5× the speed of ok.sum(axis=1) at 16 384 samples.
+    rows = [np.count_nonzero(r) for r in ok]
+    return np.array([*rows, np.count_nonzero(ok.all(axis=0))], dtype=np.int64)
+
+
 class _ConformityCounter:
     """Pass counts and the good/pass contingency per coefficient and for all (index 12)."""
 
@@ -689,22 +715,21 @@ class _ConformityCounter:
         self.within_outer = np.zeros(13, dtype=np.int64)
         self.n = 0
 
-    def _within(self, model, which, x):
+    @staticmethod
+    def _within(model, which, x):
+        """(count per coefficient and of all [13], mask [12, n]) of x within the limits."""
         lo, hi = model.limits_for(which)
-        ok = (x >= lo[:, None]) & (x <= hi[:, None])
-        return np.append(ok.sum(axis=1), ok.all(axis=0).sum()), ok
+        ok = x >= lo[:, None]
+        ok &= x <= hi[:, None]
+        return _counts(ok), ok
 
     def update(self, model: SimulationModel, true: np.ndarray, est: np.ndarray):
-        lo, hi = model.lower[:, None], model.upper[:, None]
-        alo, ahi = model.limits_for("accept")
-        passed = (est >= alo[:, None]) & (est <= ahi[:, None])
-        p_all = passed.all(axis=0)
+        npass, passed = self._within(model, "accept", est)
         n = est.shape[1]
-        good = (true >= lo) & (true <= hi)
+        good = (true >= model.lower[:, None]) & (true <= model.upper[:, None])
         if model.accept_lower is not None:  # a guarded rule: count the statements too
             self.within_t += self._within(model, "tolerance", est)[0]
             self.within_outer += self._within(model, "outer", est)[0]
-        npass = np.append(passed.sum(axis=1), p_all.sum())
         self.passed += npass
         self.n += n
         if good.shape[1] == 1:  # fixed true coefficients: good is one flag per coefficient
@@ -712,10 +737,10 @@ class _ConformityCounter:
             self.good_pass += np.where(g, npass, 0)
             self.good += np.where(g, n, 0)
         else:
-            g_all = good.all(axis=0)
-            self.good_pass += np.append((good & passed).sum(axis=1), (g_all & p_all).sum())
-            self.good += np.append(good.sum(axis=1), g_all.sum())
-        return passed, p_all
+            good_pass = good & passed
+            self.good_pass += _counts(good_pass)
+            self.good += _counts(good)
+        return passed, passed.all(axis=0)
 
     def merge(self, other: _ConformityCounter) -> None:
         """Add another counter's counts (of other blocks)."""

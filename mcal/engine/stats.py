@@ -109,34 +109,37 @@ class StreamingStats:
 
     def update(self, x: np.ndarray, block_sizes: np.ndarray) -> None:
         """Add samples ``x`` (ndarray[ncol, n]) made of consecutive blocks of the given sizes."""
-        # reduceat sums each block on its own, in the same order whatever else is in the
-        # chunk: the per-block numbers do not depend on the chunking.
-        sizes = np.asarray(block_sizes)
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        means = np.add.reduceat(x, starts, axis=1) / sizes
-        # One block: broadcasting gives the same deviations as repeat, without the copy.
-        dev = x - (means if len(sizes) == 1 else np.repeat(means, sizes, axis=1))
-        np.square(dev, out=dev)
-        m2 = np.add.reduceat(dev, starts, axis=1)
-        self._counts.append(sizes.astype(float))
-        self._means.append(means)
-        self._m2.append(m2)
+        # Each block on its own, by the same operations whatever else is in the chunk: the
+        # per-block numbers do not depend on the chunking.
+        start = 0
+        for size in np.asarray(block_sizes).tolist():
+            self._update_block(x[:, start : start + size])
+            start += size
+
+    def _update_block(self, x: np.ndarray) -> None:
+        n = x.shape[1]
+        mean = x.sum(axis=1) / n
+        dev = x - mean[:, None]
+        self._counts.append(np.array([float(n)]))
+        self._means.append(mean[:, None])
+        self._m2.append(np.einsum("ij,ij->i", dev, dev)[:, None])
         lo, hi = x.min(axis=1), x.max(axis=1)
         np.minimum(self._min, lo, out=self._min)
         np.maximum(self._max, hi, out=self._max)
-        self._quantile_update(x, lo, hi)
+        self._quantile_update(x, lo, hi, dev)
 
-    def _quantile_update(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    def _quantile_update(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, scratch) -> None:
         if self._hist is None:
             take = min(PILOT - self._n_pilot, x.shape[1])
             self._pilot.append(np.array(x[:, :take]))
             self._n_pilot += take
-            x = x[:, take:]
+            x, scratch = x[:, take:], scratch[:, take:]
             if self._n_pilot < PILOT:
                 return
             self._start_histogram()
         if x.shape[1]:
-            self._bin(x, inside=bool(np.all(lo >= self._lo) and np.all(hi < self._hi)))
+            inside = bool(np.all(lo >= self._lo) and np.all(hi < self._hi))
+            self._bin(x, inside, scratch)
 
     def _start_histogram(self) -> None:
         pilot = np.concatenate(self._pilot, axis=1)
@@ -153,12 +156,14 @@ class StreamingStats:
         self._hist = np.zeros(self.ncol * (N_BINS + 2), dtype=np.int64)
         self._bin(pilot)
 
-    def _bin(self, x: np.ndarray, inside: bool = False) -> None:
-        """Add x to the histogram. ``inside``: every value is known to lie in the range."""
+    def _bin(self, x: np.ndarray, inside: bool = False, out: np.ndarray | None = None) -> None:
+        """Add x to the histogram. ``inside``: every value is known to lie in the range;
+        ``out``: a scratch array of x's shape for the indices.
+        """
         # Index = column offset + 1 + floor((x − lo) · scale), computed as x·scale + shift;
         # everything is >= its column's offset so truncation is floor. Slot 0 of a column is
         # its underflow, slot N_BINS + 1 its overflow.
-        idx = x * self._scale[:, None]
+        idx = np.multiply(x, self._scale[:, None], out=out)
         idx += self._shift
         if not inside:
             np.clip(idx, self._first, self._last, out=idx)

@@ -49,7 +49,7 @@ def response_matrix(c: np.ndarray) -> np.ndarray:
     return K
 
 
-def apply_response(c: np.ndarray, F: np.ndarray) -> np.ndarray:
+def apply_response(c: np.ndarray, F: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``out[q, i] = Σ_j K[i, j] F[q, j]`` for the K of ``c``.
 
     Parameters
@@ -58,13 +58,15 @@ def apply_response(c: np.ndarray, F: np.ndarray) -> np.ndarray:
         Output-form coefficients (one unit for all samples, or one per sample).
     F : ndarray[Q, 3, n] or ndarray[Q, 3]
         Specific forces (Q = P positions) or their least-squares image (Q = 4).
+    out : ndarray of the result's shape, optional
+        Where to write the result.
     """
     K = response_matrix(c)
     if F.ndim == 2:  # no sample axis
-        return F @ K.reshape(3, 3).T
+        return np.matmul(F, K.reshape(3, 3).T, out=out)
     if K.ndim == 2 or K.shape[2] == 1:  # one K for all samples: a BLAS product
-        return np.matmul(np.ascontiguousarray(K.reshape(3, 3)), F)
-    out = F[:, 0:1] * K[None, :, 0]
+        return np.matmul(np.ascontiguousarray(K.reshape(3, 3)), F, out=out)
+    out = np.multiply(F[:, 0:1], K[None, :, 0], out=out)
     out += F[:, 1:2] * K[None, :, 1]
     out += F[:, 2:3] * K[None, :, 2]
     return out
@@ -102,9 +104,9 @@ def _level_projection(scheme: Scheme, R: np.ndarray) -> np.ndarray:
 def _body_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
     # H U = [0; I] for any full-rank scheme: F[0] = 0 and F[1 + l, j] = R[l, j], so
     # M[0] = k0 and M[1 + l] = K R[l] (K̂ = K Rᵀ).
-    M = np.empty((4, 3) + R.shape[2:])
+    M = np.empty((4, 3) + np.broadcast_shapes(R.shape[2:], c.shape[1:]))
     M[0] = _bias(c, R)
-    M[1:] = apply_response(c, R)
+    apply_response(c, R, out=M[1:])
     return M
 
 
@@ -112,6 +114,19 @@ def _level_image(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
     M = apply_response(c, _level_projection(scheme, R))
     M[0] += _bias(c, R)
     return M
+
+
+def _body_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    # u_p = k0 + K Rᵀ u_p is linear in the position's gravity direction u_p: with the design
+    # row A_p = [1, u_pᵀ] and the image M = [k0; (K Rᵀ)ᵀ], u_p = A_p M — one product for all
+    # positions, instead of forming every f_p and applying K to it.
+    return np.tensordot(scheme.A, _body_image(c, scheme, R), axes=(1, 0))
+
+
+def _level_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    u = apply_response(c, _level_forces(scheme, R))
+    u += _bias(c, R)[None]
+    return u
 
 
 @dataclass(frozen=True)
@@ -122,6 +137,11 @@ class Convention:
 
     Attributes
     ----------
+    forces, projection, image, outputs : callable
+        Of R ``[3, 3, ...]``: the specific forces f_p ``[P, 3, ...]``, their least-squares image
+        ``H f`` ``[4, 3, ...]``, and — of output-form coefficients c as well — the noise-free
+        estimate M ``[4, 3, ...]`` and the noise-free outputs ``u_p = k0 + K f_p``
+        ``[P, 3, ...]``.
     free_angles : tuple[int, ...]
         The angles (0 α, 1 β, 2 γ) that change the data and are inferred by attribution;
         the others are fixed at 0 there.
@@ -136,6 +156,7 @@ class Convention:
     forces: Callable[[Scheme, np.ndarray], np.ndarray]
     projection: Callable[[Scheme, np.ndarray], np.ndarray]
     image: Callable[[np.ndarray, Scheme, np.ndarray], np.ndarray]
+    outputs: Callable[[np.ndarray, Scheme, np.ndarray], np.ndarray]
     free_angles: tuple[int, ...] = (0, 1, 2)
     angle_words: str = ""
     fixed_angle_note: str = ""
@@ -148,6 +169,7 @@ CONVENTIONS: dict[str, Convention] = {
         _body_forces,
         _body_projection,
         _body_image,
+        _body_outputs,
         free_angles=(0, 1, 2),
         angle_words="α, β, γ: rotations about the body's x, y, z axes, the same in every "
         "position (indistinguishable from a mounting rotation)",
@@ -159,6 +181,7 @@ CONVENTIONS: dict[str, Convention] = {
         _level_forces,
         _level_projection,
         _level_image,
+        _level_outputs,
         free_angles=(0, 1),
         angle_words="α about East, β about North: the base's tilt from local level; γ an "
         "azimuth offset that enters only at second order",

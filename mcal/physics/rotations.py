@@ -37,21 +37,51 @@ def rz(c):
     return rotation_matrix(0.0, 0.0, c)
 
 
-def rotation_soa(alpha, beta, gamma) -> np.ndarray:
+def _np_cos_sin(x) -> tuple[np.ndarray, np.ndarray]:
+    return np.cos(x), np.sin(x)
+
+
+def _cos_sin(x) -> tuple[np.ndarray, np.ndarray]:
+    """Cosine and sine of x from one tangent of the half angle, t = tan(x/2):
+    ``cos x = 1 − 2t²/(1 + t²)``, ``sin x = 2t/(1 + t²)``.
+
+    Against mpmath on 20 000 tilt-sized angles (normal, σ = 5e-5 rad): cos correctly rounded
+    (the form 1 − small keeps 1 − cos, the second-order term, to full precision), sin within
+    2 ulp (mean 0.4); on 20 000 angles uniform in [−π, π] within 3.6e-16 absolute. It is there
+    for speed: numpy's float64 ``tan`` is vectorised here where ``sin`` and ``cos`` are not,
+    and one transcendental instead of two took the engine's rotation from 0.57 to 0.36 ms a
+    block of 16 384 samples (``python scripts/engine_profile.py``).
+    """
+    t = np.tan(np.multiply(x, 0.5))
+    t2 = np.square(t)
+    d = 1.0 / (1.0 + t2)
+    d *= 2.0
+    t *= d  # 2t/(1 + t²)
+    t2 *= -d
+    t2 += 1.0  # 1 − 2t²/(1 + t²)
+    return t2, t
+
+
+def rotation_soa(alpha, beta, gamma, half_angle: bool = False) -> np.ndarray:
     """R = Rx(α) Ry(β) Rz(γ) with the matrix axes first.
 
     Parameters
     ----------
     alpha, beta, gamma : array_like
         Angles [rad], broadcast together to a shape S.
+    half_angle : bool
+        Sines and cosines from the tangent of the half angle (:func:`_cos_sin`: cos correctly
+        rounded, sin within 2 ulp, for tilt-sized angles) instead of numpy's sin and cos —
+        the engine's choice, for speed on large arrays.
 
     Returns
     -------
     ndarray[3, 3, *S]
     """
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    cb, sb = np.cos(beta), np.sin(beta)
-    cc, sc = np.cos(gamma), np.sin(gamma)
+    cos_sin = _cos_sin if half_angle else _np_cos_sin
+    ca, sa = cos_sin(alpha)
+    cb, sb = cos_sin(beta)
+    cc, sc = cos_sin(gamma)
     shape = np.broadcast_shapes(np.shape(ca), np.shape(cb), np.shape(cc))
     R = np.empty((3, 3) + shape)
     # Written into R in place: the engine calls this on every chunk.
