@@ -49,8 +49,8 @@ def _cos_sin(x) -> tuple[np.ndarray, np.ndarray]:
     (the form 1 − small keeps 1 − cos, the second-order term, to full precision), sin within
     2 ulp (mean 0.4); on 20 000 angles uniform in [−π, π] within 3.6e-16 absolute. It is there
     for speed: numpy's float64 ``tan`` is vectorised here where ``sin`` and ``cos`` are not,
-    and one transcendental instead of two took the engine's rotation from 0.57 to 0.36 ms a
-    block of 16 384 samples (``python scripts/engine_profile.py``).
+    and with one transcendental instead of two the rotation of a block of 16 384 samples
+    takes 0.40-0.54 ms instead of 0.58-0.92 ms (``python scripts/engine_profile.py``, two runs).
     """
     t = np.tan(np.multiply(x, 0.5))
     t2 = np.square(t)
