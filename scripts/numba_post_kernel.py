@@ -8,7 +8,9 @@ Prints (1) whether the kernel's errors, histogram, extremes and pass flags equal
 the bit on one block, (2) the kernel and the numpy steps it replaces, ms a block, and (3) the
 engine (``simulate(bench_model(), 2e6)``, best of 4) and its random-number bound with numpy
 and with the kernel patched into the engine's chunk loop, in alternating fresh processes.
-The conformity counts still run in numpy in (3) (the kernel's counts are checked in (1)).
+Modes in (3): ``numpy``; ``numba`` (the conformity counts still in numpy); ``numba+counts``
+(the bench campaign's counts — fixed true coefficients, simple acceptance — from the kernel's
+pass flags).
 """
 
 from __future__ import annotations
@@ -119,12 +121,23 @@ ENGINE = KERNEL + textwrap.dedent(
         stats._m2.append(np.einsum("ij,ij->i", dev, dev)[:, None])
         np.minimum(stats._min, mn, out=stats._min)
         np.maximum(stats._max, mx, out=stats._max)
-        counts.update(model, true, est)
+        if COUNTS and true.shape[1] == 1 and model.accept_lower is None:
+            # _ConformityCounter.update's fixed-true, simple-acceptance case, from the flags
+            npass13 = np.append(npass, np.count_nonzero(passed.all(axis=0)))
+            good = (true[:, 0] >= model.lower) & (true[:, 0] <= model.upper)
+            g = np.append(good, good.all())
+            counts.passed += npass13
+            counts.n += m
+            counts.good_pass += np.where(g, npass13, 0)
+            counts.good += np.where(g, m, 0)
+        else:
+            counts.update(model, true, est)
         return [], None
 
     model = bench_model()
     S.simulate(model, 16384, seed=0)
-    if sys.argv[1] == "numba":
+    COUNTS = sys.argv[1] == "numba+counts"
+    if sys.argv[1] != "numpy":
         S._run_chunks = patched
         S.simulate(model, 200_000, seed=0)  # compiles
     engine = bound = float("inf")
@@ -158,7 +171,7 @@ def main() -> None:
         f"one block: identical to numpy {check['identical']}; kernel {check['kernel_ms']:.2f} ms,"
         f" the numpy steps it replaces {check['numpy_ms']:.2f} ms"
     )
-    runs: dict[str, list[dict]] = {"numpy": [], "numba": []}
+    runs: dict[str, list[dict]] = {"numpy": [], "numba": [], "numba+counts": []}
     for _ in range(args.repeats):
         for mode in runs:
             runs[mode].append(child(ENGINE, mode))
