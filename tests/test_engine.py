@@ -343,3 +343,80 @@ def test_worker_tasks_are_sized_by_count_and_by_a_minimum_of_blocks():
     assert task_chunks(15, 2, 4, False) == 4  # 60 blocks in chunks of 4: 16 blocks a task
     assert task_chunks(243, 2, 1, True) == 4
     assert task_chunks(3, 2, 1, False) == 16  # fewer blocks than one task: one task
+
+
+@pytest.mark.parametrize("drawn_true", [False, True])
+def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
+    """The engine's counts (simulate._ConformityCounter) on estimates and true values placed
+    exactly on every limit and one ulp beyond it, under a guarded rule (acceptance T ∓ w,
+    outer T ± w), against each count's definition evaluated sample by sample in Python:
+    passed = estimate within the acceptance limits (inclusive); good = true value within the
+    tolerance (inclusive); good_pass = the joint event good ∧ passed; index 12 the same events
+    jointly over all 12 coefficients; within_tolerance / within_outer = estimate within T / T ± w.
+    Exact integer counts: nothing to tolerate."""
+    from dataclasses import replace
+
+    from mcal.bench import bench_model
+    from mcal.engine.simulate import _ConformityCounter
+
+    base = bench_model()
+    lo, hi = base.lower, base.upper
+    w = 0.1 * (hi - lo)
+    m = replace(
+        base, accept_lower=lo + w, accept_upper=hi - w, outer_lower=lo - w, outer_upper=hi + w
+    )
+
+    def edges(a, b):  # every limit, one ulp either side, and the middle
+        pts = [a, b, (a + b) / 2]
+        return pts + [np.nextafter(a, -np.inf), np.nextafter(b, np.inf)]
+
+    cand = [
+        edges(lo[c] + w[c], hi[c] - w[c]) + edges(lo[c], hi[c]) + edges(lo[c] - w[c], hi[c] + w[c])
+        for c in range(12)
+    ]
+    k = len(cand[0])
+    n = 4 * k
+    rng = np.random.default_rng(7)
+    est = np.array([[cand[c][(j + 3 * c) % k] for j in range(n)] for c in range(12)])
+    # most samples pass every coefficient, so the joint (index 12) counts are not all zero
+    est[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
+    if drawn_true:
+        true = np.array([[cand[c][int(rng.integers(k))] for _ in range(n)] for c in range(12)])
+        true[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
+    else:
+        true = base.nominal[:, None].copy()
+    counter = _ConformityCounter()
+    passed, p_all = counter.update(m, true, est)
+    res = counter.result(m)
+
+    def inside(x, a, b):
+        return a <= x <= b
+
+    t = np.broadcast_to(true, est.shape)
+    ok_pass = [[inside(est[c, j], lo[c] + w[c], hi[c] - w[c]) for j in range(n)] for c in range(12)]
+    ok_good = [[inside(t[c, j], lo[c], hi[c]) for j in range(n)] for c in range(12)]
+    ok_tol = [[inside(est[c, j], lo[c], hi[c]) for j in range(n)] for c in range(12)]
+    ok_out = [[inside(est[c, j], lo[c] - w[c], hi[c] + w[c]) for j in range(n)] for c in range(12)]
+
+    def count(rows):
+        per = [sum(r) for r in rows]
+        return np.array(per + [sum(all(r[j] for r in rows) for j in range(n))])
+
+    joint = [
+        [a and b for a, b in zip(p, g, strict=True)] for p, g in zip(ok_pass, ok_good, strict=True)
+    ]
+    np.testing.assert_array_equal(counter.passed, count(ok_pass))
+    np.testing.assert_array_equal(counter.good, count(ok_good))
+    np.testing.assert_array_equal(res.good_pass, count(joint))
+    # index 12: good on every coefficient ∧ passed on every coefficient, counted directly
+    g_all = [all(ok_good[c][j] for c in range(12)) for j in range(n)]
+    p_all_ref = [all(ok_pass[c][j] for c in range(12)) for j in range(n)]
+    assert res.good_pass[12] == sum(a and b for a, b in zip(g_all, p_all_ref, strict=True))
+    np.testing.assert_array_equal(res.within_tolerance, count(ok_tol))
+    np.testing.assert_array_equal(res.within_outer, count(ok_out))
+    np.testing.assert_array_equal(res.bad_pass, count(ok_pass) - count(joint))
+    np.testing.assert_array_equal(passed, np.array(ok_pass))
+    np.testing.assert_array_equal(p_all, np.array(p_all_ref))
+    assert 0 < counter.passed[12] < n  # the edges bite: neither every sample nor none
+    if drawn_true:  # and both wrong decisions occur
+        assert res.bad_pass[:12].sum() > 0 and res.good_fail[:12].sum() > 0

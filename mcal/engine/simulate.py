@@ -30,7 +30,7 @@ import pandas as pd
 
 from ..physics import turntable
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
-from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M
+from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M, response_outputs
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
 from .allocator import keep_freed_memory
@@ -456,9 +456,9 @@ def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | Non
         if table is None:
             u = conv.outputs(c_u, model.scheme, R)  # [P, 3, n]
         else:
-            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
-            u = apply_response(c_u, f)
-            u += c_u[0:3][None]
+            u = response_outputs(
+                c_u, turntable.forces(model.scheme, R, model.tilt.convention, table)
+            )
         u = add_output_noise(
             u,
             noise_model,
@@ -697,11 +697,14 @@ def simulate_arrays(
     return np.concatenate(true_parts, axis=1), np.concatenate(est_parts, axis=1)
 
 
-def _counts(ok: np.ndarray) -> np.ndarray:
-    """Trues per row of a mask [12, n] and samples true in every row: ndarray[13]."""
+def _counts(ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Trues per row of a mask [12, n] and of the samples true in every row (ndarray[13]),
+    and that all-rows mask [n].
+    """
     # count_nonzero of each row: 5× the speed of ok.sum(axis=1) at 16 384 samples.
+    every = np.asarray(ok.all(axis=0))
     rows = [np.count_nonzero(r) for r in ok]
-    return np.array([*rows, np.count_nonzero(ok.all(axis=0))], dtype=np.int64)
+    return np.array([*rows, np.count_nonzero(every)], dtype=np.int64), every
 
 
 class _ConformityCounter:
@@ -717,14 +720,17 @@ class _ConformityCounter:
 
     @staticmethod
     def _within(model, which, x):
-        """(count per coefficient and of all [13], mask [12, n]) of x within the limits."""
+        """(count per coefficient and of all [13], mask [12, n], all-rows mask [n]) of x
+        within the limits (inclusive).
+        """
         lo, hi = model.limits_for(which)
         ok = x >= lo[:, None]
         ok &= x <= hi[:, None]
-        return _counts(ok), ok
+        counts, every = _counts(ok)
+        return counts, ok, every
 
     def update(self, model: SimulationModel, true: np.ndarray, est: np.ndarray):
-        npass, passed = self._within(model, "accept", est)
+        npass, passed, p_all = self._within(model, "accept", est)
         n = est.shape[1]
         good = (true >= model.lower[:, None]) & (true <= model.upper[:, None])
         if model.accept_lower is not None:  # a guarded rule: count the statements too
@@ -737,10 +743,9 @@ class _ConformityCounter:
             self.good_pass += np.where(g, npass, 0)
             self.good += np.where(g, n, 0)
         else:
-            good_pass = good & passed
-            self.good_pass += _counts(good_pass)
-            self.good += _counts(good)
-        return passed, passed.all(axis=0)
+            self.good_pass += _counts(good & passed)[0]
+            self.good += _counts(good)[0]
+        return passed, p_all
 
     def merge(self, other: _ConformityCounter) -> None:
         """Add another counter's counts (of other blocks)."""

@@ -128,7 +128,9 @@ class StreamingStats:
         np.maximum(self._max, hi, out=self._max)
         self._quantile_update(x, lo, hi, dev)
 
-    def _quantile_update(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, scratch) -> None:
+    def _quantile_update(
+        self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, scratch: np.ndarray
+    ) -> None:
         if self._hist is None:
             take = min(PILOT - self._n_pilot, x.shape[1])
             self._pilot.append(np.array(x[:, :take]))

@@ -123,10 +123,18 @@ def _body_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
     return np.tensordot(scheme.A, _body_image(c, scheme, R), axes=(1, 0))
 
 
-def _level_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
-    u = apply_response(c, _level_forces(scheme, R))
-    u += _bias(c, R)[None]
+def response_outputs(c: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Noise-free outputs ``u_p = k0 + K f_p`` [P, 3, n] of forces ``f[P, 3, n]``, K applied
+    by :func:`apply_response` (a BLAS product for one K) — the engine's form of
+    :func:`outputs`, which attribution's simulations keep (their numbers stay bit-identical).
+    """
+    u = apply_response(c, f)
+    u += c[0:3].reshape((1, 3) + (1,) * (f.ndim - 2)) if c.ndim == 1 else c[0:3][None]
     return u
+
+
+def _level_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
+    return response_outputs(c, _level_forces(scheme, R))
 
 
 @dataclass(frozen=True)
