@@ -31,6 +31,7 @@ class MissingExtra(McalError):
 EXTRAS = {
     "report": ("matplotlib", "jinja2", "weasyprint", "corner"),
     "dask": ("dask", "distributed"),
+    "fast": ("numba",),
 }
 
 

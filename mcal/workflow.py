@@ -136,12 +136,12 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
 
 
 def _add_budget(
-    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, ex=None
+    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, ex=None, kernel=None
 ) -> None:
     """The budget and the GUM validation of one run, into its summary entry."""
     from .analysis.budget import budget, gum_validation
 
-    b = budget(model, n, seed, index, executor=ex)
+    b = budget(model, n, seed, index, executor=ex, kernel=kernel)
     g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
     entry["budget_sources"] = b["sources"]
     entry["budget_samples"] = b["samples"]
@@ -254,6 +254,7 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
             workers=workers,
             sink=None if store is None else _sink(store, value),
             executor=ex,
+            kernel=spec.compute.kernel,
         )
         done_before += n_run
         runs.append(res)
@@ -263,7 +264,15 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
         )
         if mc.budget:
             _add_budget(
-                entry, model, res, min(mc.budget_samples, n_run), spec.seed, k, mc.n_dig, ex
+                entry,
+                model,
+                res,
+                min(mc.budget_samples, n_run),
+                spec.seed,
+                k,
+                mc.n_dig,
+                ex,
+                spec.compute.kernel,
             )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 
 
@@ -48,3 +49,41 @@ def normal_tilt(convention: str, sigma: float, gamma=0) -> dict:
 @pytest.fixture
 def config_dict():
     return base_config()
+
+
+def limit_edge_case(drawn_true: bool, seed: int = 7):
+    """(model, true [12, n] or [12, 1], est [12, n]) of the bench campaign under a guarded rule
+    (acceptance T ∓ w, outer T ± w, w a tenth of the tolerance interval), with estimates — and,
+    ``drawn_true``, true values — exactly on every limit, one ulp beyond and in the middle;
+    half the samples in the middle of every interval, so the joint counts are not all zero.
+    """
+    from dataclasses import replace
+
+    from mcal.bench import bench_model
+
+    base = bench_model()
+    lo, hi = base.lower, base.upper
+    w = 0.1 * (hi - lo)
+    m = replace(
+        base, accept_lower=lo + w, accept_upper=hi - w, outer_lower=lo - w, outer_upper=hi + w
+    )
+
+    def edges(a, b):  # every limit, one ulp either side, and the middle
+        pts = [a, b, (a + b) / 2]
+        return pts + [np.nextafter(a, -np.inf), np.nextafter(b, np.inf)]
+
+    cand = [
+        edges(lo[c] + w[c], hi[c] - w[c]) + edges(lo[c], hi[c]) + edges(lo[c] - w[c], hi[c] + w[c])
+        for c in range(12)
+    ]
+    k = len(cand[0])
+    n = 4 * k
+    rng = np.random.default_rng(seed)
+    est = np.array([[cand[c][(j + 3 * c) % k] for j in range(n)] for c in range(12)])
+    est[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
+    if drawn_true:
+        true = np.array([[cand[c][int(rng.integers(k))] for _ in range(n)] for c in range(12)])
+        true[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
+    else:
+        true = base.nominal[:, None].copy()
+    return m, true, est

@@ -19,7 +19,7 @@ from mcal.physics.model import lsq_estimate, outputs, specific_forces
 from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import SCHEMES, build_scheme
 
-from .conftest import base_config
+from .conftest import base_config, limit_edge_case
 
 ARCSEC = np.pi / 648000
 NOMINAL = np.array([1e-3, -2e-3, 5e-4, 1.0, 1.01, 0.99, 2e-5, -1e-5, 1.5e-5, 5e-6, -2e-5, 1e-5])
@@ -354,37 +354,12 @@ def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
     tolerance (inclusive); good_pass = the joint event good ∧ passed; index 12 the same events
     jointly over all 12 coefficients; within_tolerance / within_outer = estimate within T / T ± w.
     Exact integer counts: nothing to tolerate."""
-    from dataclasses import replace
-
-    from mcal.bench import bench_model
     from mcal.engine.simulate import _ConformityCounter
 
-    base = bench_model()
-    lo, hi = base.lower, base.upper
-    w = 0.1 * (hi - lo)
-    m = replace(
-        base, accept_lower=lo + w, accept_upper=hi - w, outer_lower=lo - w, outer_upper=hi + w
-    )
-
-    def edges(a, b):  # every limit, one ulp either side, and the middle
-        pts = [a, b, (a + b) / 2]
-        return pts + [np.nextafter(a, -np.inf), np.nextafter(b, np.inf)]
-
-    cand = [
-        edges(lo[c] + w[c], hi[c] - w[c]) + edges(lo[c], hi[c]) + edges(lo[c] - w[c], hi[c] + w[c])
-        for c in range(12)
-    ]
-    k = len(cand[0])
-    n = 4 * k
-    rng = np.random.default_rng(7)
-    est = np.array([[cand[c][(j + 3 * c) % k] for j in range(n)] for c in range(12)])
-    # most samples pass every coefficient, so the joint (index 12) counts are not all zero
-    est[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
-    if drawn_true:
-        true = np.array([[cand[c][int(rng.integers(k))] for _ in range(n)] for c in range(12)])
-        true[:, rng.random(n) < 0.5] = ((lo + hi) / 2)[:, None]
-    else:
-        true = base.nominal[:, None].copy()
+    m, true, est = limit_edge_case(drawn_true)
+    lo, hi = m.lower, m.upper
+    alo, ahi, olo, ohi = m.accept_lower, m.accept_upper, m.outer_lower, m.outer_upper
+    n = est.shape[1]
     counter = _ConformityCounter()
     passed, p_all = counter.update(m, true, est)
     res = counter.result(m)
@@ -393,10 +368,10 @@ def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
         return a <= x <= b
 
     t = np.broadcast_to(true, est.shape)
-    ok_pass = [[inside(est[c, j], lo[c] + w[c], hi[c] - w[c]) for j in range(n)] for c in range(12)]
+    ok_pass = [[inside(est[c, j], alo[c], ahi[c]) for j in range(n)] for c in range(12)]
     ok_good = [[inside(t[c, j], lo[c], hi[c]) for j in range(n)] for c in range(12)]
     ok_tol = [[inside(est[c, j], lo[c], hi[c]) for j in range(n)] for c in range(12)]
-    ok_out = [[inside(est[c, j], lo[c] - w[c], hi[c] + w[c]) for j in range(n)] for c in range(12)]
+    ok_out = [[inside(est[c, j], olo[c], ohi[c]) for j in range(n)] for c in range(12)]
 
     def count(rows):
         per = [sum(r) for r in rows]

@@ -238,7 +238,13 @@ def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
 
 
 def budget(
-    model: SimulationModel, n: int, seed: int, index: int = 0, workers: int = 1, executor=None
+    model: SimulationModel,
+    n: int,
+    seed: int,
+    index: int = 0,
+    workers: int = 1,
+    executor=None,
+    kernel: str | None = None,
 ) -> dict:
     """The budget of one run (see the module docstring) as JSON-ready dicts.
 
@@ -251,11 +257,16 @@ def budget(
     sources = present_sources(model)
     stream = BUDGET_STREAM + index
     runs = {}
+
+    def run(m):
+        res = simulate(m, n, seed, stream, workers=workers, executor=executor, kernel=kernel)
+        return res.errors
+
     for s in sources:
         one = replace(model, crn=frozenset({s}))
-        runs[s] = simulate(one, n, seed, stream, workers=workers, executor=executor).errors
+        runs[s] = run(one)
     every = replace(model, crn=frozenset(sources))
-    allrun = simulate(every, n, seed, stream, workers=workers, executor=executor).errors
+    allrun = run(every)
     inp = Inputs(model)
     nominal_out = convert(model.nominal, model.form, "output")
     J = output_to_form_jacobian(nominal_out[None], model.form)[0]

@@ -526,6 +526,13 @@ class ComputeSpec(_Model):
     with a LocalCluster its workers). The numbers are bit-identical for any number and either
     backend (each block and unit has its own random stream).
     """
+    kernel: Literal["auto", "numpy", "numba"] = "auto"
+    """The engine's post-estimate work (errors, statistics, conformity counts): 'numpy', or
+    'numba', one compiled pass (``pip install 'mcal[fast]'``; about 20 % less engine time on
+    the fast path); 'auto': numba when installed and the run is long enough to repay loading
+    it (mcal.engine.kernel), or the environment's ``MCAL_KERNEL``. The numbers are the same to
+    the bit either way.
+    """
 
 
 class CalibrationSpec(_Model):

@@ -33,6 +33,7 @@ from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
 from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M, response_outputs
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
+from . import kernel as _kernel
 from .allocator import keep_freed_memory
 from .distributions import Distribution, Fixed
 from .stats import ColumnStats, StreamingStats
@@ -482,6 +483,7 @@ def simulate(
     workers: int = 1,
     sink: Callable[[pd.DataFrame], None] | None = None,
     executor=None,
+    kernel: str | None = None,
 ) -> SimulationResult:
     """Run ``n`` calibrations of ``model`` and accumulate their statistics.
 
@@ -509,13 +511,21 @@ def simulate(
         made (streamed to disk) instead of keeping them: ``samples`` is then None.
     executor : a :mod:`mcal.compute` executor, optional
         Where the chunks run (a Dask cluster); default ``workers`` local processes.
+    kernel : {'auto', 'numpy', 'numba'}, optional
+        The post-estimate work in numpy or compiled (:mod:`.kernel`; ``compute.kernel``):
+        the same numbers, only the time differs. Default 'auto'.
 
     Returns
     -------
     SimulationResult
     """
     keep_freed_memory()
-    return _simulate(model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor)
+    used = _kernel.resolve(kernel, -(-n // BLOCK))
+    if keep_samples:
+        used = "numpy"  # the per-sample table needs numpy's per-sample flags
+    return _simulate(
+        model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor, used
+    )
 
 
 #: The engine runs on worker processes only when each has at least this many blocks
@@ -545,11 +555,23 @@ def task_chunks(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool)
 
 
 def _run_chunks(
-    model, n, seed, stream, noise, chunks, keep_samples, stats, counts, sink=None, preview=False
+    model,
+    n,
+    seed,
+    stream,
+    noise,
+    chunks,
+    keep_samples,
+    stats,
+    counts,
+    sink=None,
+    preview=False,
+    kernel="numpy",
 ):
     """Feed the chunks ``[(b0, last), ...]`` through the engine into ``stats`` and
     ``counts``; returns the per-sample frames (when kept, unless ``sink`` takes each as it is
-    made) and, with ``preview``, the first :data:`PREVIEW` samples as a frame.
+    made) and, with ``preview``, the first :data:`PREVIEW` samples as a frame. With
+    ``kernel`` 'numba' the blocks after the pilot go through :func:`.kernel.update_block`.
     """
     frames, first = [], None
     for b0, last in chunks:
@@ -568,6 +590,14 @@ def _run_chunks(
         )
         m = int(sizes.sum())
         angles, true, est = _chunk(model, draws, m, noise)
+        if kernel == "numba" and stats.binned and not keep_samples and not preview:
+            start = 0
+            for size in sizes.tolist():
+                cut = slice(start, start + size)
+                t = true if true.shape[1] == 1 else true[:, cut]
+                _kernel.update_block(stats, counts, model, t, est[:, cut])
+                start += size
+            continue
         err = est - true
         stats.update(err, sizes)
         passed, p_all = counts.update(model, true, est)
@@ -593,19 +623,31 @@ def _worker_task(task):
     """
     from threadpoolctl import threadpool_limits
 
-    model, n, seed, stream, chunks, keep_samples, stats = task
+    model, n, seed, stream, chunks, keep_samples, stats, kernel = task
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     counts = _ConformityCounter()
     # One BLAS thread per worker: two processes with two OpenBLAS threads each ran the full
     # path at 0.86× the single process; pinned, 1.86×.
     keep_freed_memory()
     with threadpool_limits(limits=1):
-        frames, _ = _run_chunks(model, n, seed, stream, noise, chunks, keep_samples, stats, counts)
+        frames, _ = _run_chunks(
+            model, n, seed, stream, noise, chunks, keep_samples, stats, counts, kernel=kernel
+        )
     return stats, counts, frames
 
 
 def _simulate(
-    model, n, seed, stream, chunk, keep_samples, progress, workers=1, sink=None, executor=None
+    model,
+    n,
+    seed,
+    stream,
+    chunk,
+    keep_samples,
+    progress,
+    workers=1,
+    sink=None,
+    executor=None,
+    kernel="numpy",
 ):
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     per_chunk = max(1, chunk // BLOCK)
@@ -625,13 +667,18 @@ def _simulate(
     if executor is not None:
         workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
+    if kernel == "numba":
+        _kernel.load()  # here, before any worker is forked: the workers inherit it
     if workers > 1 and err_stats.binned:
         from ..compute import LocalExecutor
 
         ex = executor if executor is not None else LocalExecutor(workers)
         k = task_chunks(len(rest), workers, per_chunk, keep_samples)
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]
-        tasks = [(model, n, seed, stream, g, keep_samples, err_stats.empty_like()) for g in groups]
+        tasks = [
+            (model, n, seed, stream, g, keep_samples, err_stats.empty_like(), kernel)
+            for g in groups
+        ]
         sizes = [_samples_of(g, n) for g in groups]
         base = done
 
@@ -651,7 +698,17 @@ def _simulate(
     else:
         for c in rest:
             fr, _ = _run_chunks(
-                model, n, seed, stream, noise, [c], keep_samples, err_stats, counts, sink
+                model,
+                n,
+                seed,
+                stream,
+                noise,
+                [c],
+                keep_samples,
+                err_stats,
+                counts,
+                sink,
+                kernel=kernel,
             )
             frames.extend(fr)
             done += _samples_of([c], n)
@@ -746,6 +803,15 @@ class _ConformityCounter:
             self.good_pass += _counts(good & passed)[0]
             self.good += _counts(good)[0]
         return passed, p_all
+
+    def add(self, n: int, passed, good, good_pass, within_t, within_outer) -> None:
+        """Add the counts ([13] each) of n samples (from :func:`.kernel.update_block`)."""
+        self.passed += passed
+        self.good += good
+        self.good_pass += good_pass
+        self.within_t += within_t
+        self.within_outer += within_outer
+        self.n += n
 
     def merge(self, other: _ConformityCounter) -> None:
         """Add another counter's counts (of other blocks)."""

@@ -3,7 +3,9 @@
 Samples arrive in *blocks* (the engine's random-stream units). For each block the count, mean
 and sum of squared deviations are kept; they are merged at the end with the exact parallel
 formula (Chan et al. 1979), so the result does not depend on how blocks were grouped into
-chunks, and is free of the cancellation of ``E[x²] − E[x]²``.
+chunks, and is free of the cancellation of ``E[x²] − E[x]²``. A block's sums are
+:func:`tree_sum`'s, an order of additions written down here rather than numpy's internal one,
+so that the optional compiled kernel (:mod:`.kernel`) reproduces them to the bit.
 
 Quantiles: while fewer than :data:`PILOT` samples have been seen they are exact; beyond that a
 histogram of :data:`N_BINS` bins per column is used, its range fixed by the first PILOT samples
@@ -22,6 +24,29 @@ import numpy as np
 PILOT = 8192
 N_BINS = 2048
 QUANTILES = (0.025, 0.5, 0.975)
+
+
+def tree_sum(x: np.ndarray) -> np.ndarray:
+    """Row sums of ``x`` [ncol, n] by pairwise halving, in this order: with m values left,
+    ``t[j] = t[j] + t[j + h]`` for j < h = m // 2, then, m odd, ``t[h − 1] = t[h − 1] + t[2h]``;
+    until one value is left. As accurate as numpy's pairwise sum (error O(log n) ulp), but
+    each addition is specified, so :mod:`.kernel` gives the same bits.
+    """
+    m = x.shape[1]
+    if m == 1:
+        return x[:, 0].copy()
+    h = m // 2
+    t = np.add(x[:, :h], x[:, h : 2 * h])
+    if m % 2:
+        t[:, h - 1] += x[:, 2 * h]
+    m = h
+    while m > 1:
+        h = m // 2
+        np.add(t[:, :h], t[:, h : 2 * h], out=t[:, :h])
+        if m % 2:
+            t[:, h - 1] += t[:, 2 * h]
+        m = h
+    return t[:, 0].copy()
 
 
 @dataclass(frozen=True)
@@ -118,15 +143,34 @@ class StreamingStats:
 
     def _update_block(self, x: np.ndarray) -> None:
         n = x.shape[1]
-        mean = x.sum(axis=1) / n
-        dev = x - mean[:, None]
+        mean = tree_sum(x) / n
+        lo, hi = x.min(axis=1), x.max(axis=1)
+        buf = np.empty_like(x)
+        self._quantile_update(x, lo, hi, buf)  # the histogram indices, then the deviations
+        np.subtract(x, mean[:, None], out=buf)
+        np.square(buf, out=buf)
+        self.add_moments(n, mean, tree_sum(buf), lo, hi)
+
+    def add_moments(
+        self, n: int, mean: np.ndarray, m2: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> None:
+        """Add one block's count, mean, sum of squared deviations and extremes ([ncol] each)
+        — computed here or by :mod:`.kernel`, which also adds its values to :meth:`bins`'
+        histogram.
+        """
         self._counts.append(np.array([float(n)]))
         self._means.append(mean[:, None])
-        self._m2.append(np.einsum("ij,ij->i", dev, dev)[:, None])
-        lo, hi = x.min(axis=1), x.max(axis=1)
+        self._m2.append(m2[:, None])
         np.minimum(self._min, lo, out=self._min)
         np.maximum(self._max, hi, out=self._max)
-        self._quantile_update(x, lo, hi, dev)
+
+    def bins(self) -> tuple[np.ndarray, ...]:
+        """(scale, shift, first, last, histogram) of :meth:`_bin`: a value x of column c goes
+        to slot ``int(clip(x·scale[c] + shift[c], first[c], last[c]))`` of the flat histogram
+        (two roundings: the product, then the sum). Only once the pilot has set the bins.
+        """
+        assert self._hist is not None, "the pilot has not set the bins yet"
+        return self._scale, self._shift[:, 0], self._first[:, 0], self._last[:, 0], self._hist
 
     def _quantile_update(
         self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, scratch: np.ndarray

@@ -1,0 +1,116 @@
+"""The engine's post-estimate work, in numpy or as one compiled pass (numba, optional).
+
+After a block's estimates are formed, the engine computes the errors ``est − true``, their
+moments, extremes and quantile histogram (:class:`~.stats.StreamingStats`) and the
+conformity counts — a dozen numpy passes over [12, 16 384] arrays, half the fast path's own
+work. With ``pip install 'mcal[fast]'`` the ``numba`` kernel does them in one compiled pass per
+coefficient (:mod:`._numba_post`). **The numbers are the same to the bit** either way (every
+operation in the same order; tested on both paths, fixed and drawn true values, simple and
+guarded rules, values on the limits); only the time differs.
+
+Choosing (``compute.kernel`` in the config, or ``MCAL_KERNEL`` in the environment when the
+config says ``auto``):
+
+``numpy``
+    Always numpy.
+``numba``
+    The compiled kernel for every block after the first chunk (the first chunk sets the
+    histogram's bins and the preview in numpy); an error if numba is not installed.
+``auto`` (default)
+    ``numba`` when numba is installed and either the kernel is already loaded in this process
+    or the run has at least :data:`MIN_BLOCKS` blocks; ``numpy`` otherwise. Loading costs a
+    process about 0.7 s (numba's import and initialisation, the kernel from numba's on-disk
+    cache; compiling it the first time, about 5 s, is cached), against about 1 ms saved a
+    block; runs with the per-sample table kept use numpy (its flags are per sample).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+import numpy as np
+
+from ..errors import ConfigError, require_extra
+
+KERNELS = ("auto", "numpy", "numba")
+#: Blocks of 16 384 samples from which ``auto`` loads the kernel (about 8.4·10⁶ samples):
+#: loading costs about 0.7 s a process, the kernel saves about 1 ms a block.
+MIN_BLOCKS = 512
+_post = None
+
+
+def installed() -> bool:
+    """Whether numba can be imported (checked without importing it)."""
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def loaded() -> bool:
+    """Whether this process has loaded the compiled kernel."""
+    return _post is not None
+
+
+def resolve(kernel: str | None, n_blocks: int) -> str:
+    """'numpy' or 'numba' for a run of ``n_blocks`` blocks (see the module docstring)."""
+    name = kernel or "auto"
+    source = "compute.kernel"
+    if name == "auto" and os.environ.get("MCAL_KERNEL"):
+        name, source = os.environ["MCAL_KERNEL"], "MCAL_KERNEL"
+    if name not in KERNELS:
+        raise ConfigError(f"{source} = {name!r}: allowed: 'auto', 'numpy' or 'numba'")
+    if name == "numba":
+        require_extra("fast", f"{source}: numba")
+        return "numba"
+    if name == "auto":
+        return "numba" if installed() and (loaded() or n_blocks >= MIN_BLOCKS) else "numpy"
+    return "numpy"
+
+
+def load():
+    """The compiled kernel (imported, and compiled or read from numba's cache, once)."""
+    global _post
+    if _post is None:
+        from . import _numba_post
+
+        _warm(_numba_post.post)
+        _post = _numba_post.post
+    return _post
+
+
+def _warm(post) -> None:
+    """Compile (or load) the kernel's signatures: fixed and drawn true values."""
+    n = 3
+    est = np.zeros((2, n))
+    limits = np.zeros((6, 2))
+    for true in (np.zeros((2, 1)), np.zeros((2, n))):
+        post(
+            est, true, np.ones(2), np.ones(2), np.zeros(2), np.full(2, 4.0), limits, True,
+            np.zeros(8, np.int64), np.empty((2, n)), np.empty(2), np.empty(2),
+            np.zeros((5, 3), np.int64), np.empty((5, n), np.uint8),
+        )  # fmt: skip
+
+
+def update_block(stats, counts, model, true: np.ndarray, est: np.ndarray) -> None:
+    """``stats.update(est − true, [n])`` and ``counts.update(model, true, est)`` of one block
+    in the compiled kernel (the same numbers; no per-sample flags).
+    """
+    post = load()
+    ncol, n = est.shape
+    scale, shift, first, last, hist = stats.bins()
+    limits = np.stack(
+        [*model.limits_for("accept"), *model.limits_for("tolerance"), *model.limits_for("outer")]
+    )
+    err = np.empty_like(est)
+    mean, m2 = np.empty(ncol), np.empty(ncol)
+    k = np.zeros((5, ncol + 1), np.int64)
+    post(
+        np.ascontiguousarray(est), np.ascontiguousarray(true), scale,
+        np.ascontiguousarray(shift), np.ascontiguousarray(first), np.ascontiguousarray(last),
+        limits, model.accept_lower is not None, hist, err, mean, m2, k,
+        np.empty((5, n), np.uint8),
+    )  # fmt: skip
+    stats.add_moments(n, mean, m2, err.min(axis=1), err.max(axis=1))
+    counts.add(n, *k)
