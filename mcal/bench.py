@@ -16,6 +16,11 @@ rng_bound / full_rng_bound
     The time to draw, with the engine's generator and blocks, the variates each path needs:
     3 tilt + 12 estimate-noise values per calibration (fast), 3 tilt + 36 output-noise values
     (full). No engine drawing them can beat it.
+numpy_engine / full_numpy_engine, engine_kernel
+    With numba installed (``mcal[fast]``) the engine rows use the compiled post-estimate
+    kernel (:mod:`mcal.engine.kernel`; ``engine_kernel`` says which) and these are the same
+    engine in numpy, for ``kernel_speedup`` = numba / numpy (the same numbers either way).
+    Without numba both are the numpy engine.
 parallel_engine / full_parallel_engine
     Each path on ``parallel_workers`` processes (the available CPUs) of one pool started
     before (as ``mcal run`` keeps one for a run; ``parallel_pool_start_s``); its numbers are
@@ -369,14 +374,19 @@ def run_bench(
     from dataclasses import replace
 
     from .analysis.parallel import available_cpus
+    from .engine import kernel as engine_kernel
 
     model = bench_model()
     full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")
     P = model.scheme.n_positions
     workers = available_cpus()
-    simulate(model, BLOCK, seed=0)  # warm up
-    simulate(full, BLOCK, seed=0)
-    keys = ("engine", "rng", "full", "full_rng", "parallel", "full_parallel", "parallel_cold")
+    k = "numba" if engine_kernel.installed() else "numpy"
+    for m in (model, full):  # warm up (and load the kernel before the pool forks)
+        simulate(m, 2 * BLOCK, seed=0, kernel=k)
+    keys = (
+        "engine", "rng", "full", "full_rng", "parallel", "full_parallel", "parallel_cold",
+        "numpy", "full_numpy",
+    )  # fmt: skip
     t = dict.fromkeys(keys, np.inf)
     from .compute import LocalExecutor
 
@@ -386,24 +396,32 @@ def run_bench(
     pool = LocalExecutor(workers, keep=True)
     t0 = time.perf_counter()
     if workers > 1:
-        simulate(model, 4 * BLOCK * workers, seed=0, executor=pool)
+        simulate(model, 4 * BLOCK * workers, seed=0, executor=pool, kernel=k)
     pool_start = time.perf_counter() - t0
+
+    def engine(m, kernel=k, **kw):
+        return functools.partial(simulate, m, samples, seed=0, kernel=kernel, **kw)
+
     try:
         for _ in range(repeats):  # interleaved: every measurement sees the same machine state
-            t["engine"] = min(t["engine"], _best(lambda: simulate(model, samples, seed=0), 1))
+            t["engine"] = min(t["engine"], _best(engine(model), 1))
             t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
-            t["full"] = min(t["full"], _best(lambda: simulate(full, samples, seed=0), 1))
+            t["full"] = min(t["full"], _best(engine(full), 1))
             t["full_rng"] = min(t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1))
+            if k != "numpy":
+                t["numpy"] = min(t["numpy"], _best(engine(model, "numpy"), 1))
+                t["full_numpy"] = min(t["full_numpy"], _best(engine(full, "numpy"), 1))
             if workers > 1:
                 for key, m in (("parallel", model), ("full_parallel", full)):
-                    run = functools.partial(simulate, m, samples, seed=0, executor=pool)
-                    t[key] = min(t[key], _best(run, 1))
-                cold = functools.partial(simulate, model, samples, seed=0, workers=workers)
+                    t[key] = min(t[key], _best(engine(m, executor=pool), 1))
+                cold = engine(model, workers=workers)
                 t["parallel_cold"] = min(t["parallel_cold"], _best(cold, 1))
     finally:
         pool.close()
     if workers <= 1:
         t["parallel"], t["full_parallel"], t["parallel_cold"] = t["engine"], t["full"], t["engine"]
+    if k == "numpy":
+        t["numpy"], t["full_numpy"] = t["engine"], t["full"]
     t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
     t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
     r = {
@@ -418,6 +436,9 @@ def run_bench(
         "parallel_cold_engine_per_s": samples / t["parallel_cold"],
         "parallel_pool_start_s": pool_start,
         "parallel_workers": workers,
+        "engine_kernel": k,
+        "numpy_engine_per_s": samples / t["numpy"],
+        "full_numpy_engine_per_s": samples / t["full_numpy"],
     }
     r.update(
         ratio_naive=r["engine_per_s"] / r["naive_per_s"],
@@ -427,6 +448,10 @@ def run_bench(
         parallel_speedup=r["parallel_engine_per_s"] / r["engine_per_s"],
         full_parallel_speedup=r["full_parallel_engine_per_s"] / r["full_engine_per_s"],
         parallel_cold_speedup=r["parallel_cold_engine_per_s"] / r["engine_per_s"],
+        kernel_speedup=r["engine_per_s"] / r["numpy_engine_per_s"],
+        full_kernel_speedup=r["full_engine_per_s"] / r["full_numpy_engine_per_s"],
+        numpy_ratio_rng_bound=r["numpy_engine_per_s"] / r["rng_bound_per_s"],
+        full_numpy_ratio_rng_bound=r["full_numpy_engine_per_s"] / r["full_rng_bound_per_s"],
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     extra = {**bench_inference(), **bench_fleet()} if inference else {}
@@ -456,6 +481,14 @@ def format_bench(r: dict) -> str:
         f"  full path   {r['full_engine_per_s']:>12,.0f}  {r['full_naive_per_s']:>12,.0f}  "
         f"{r['full_rng_bound_per_s']:>12,.0f}  {r['full_ratio_naive']:>9.1f} (≥25)  "
         f"{r['full_ratio_rng_bound']:>6.2f} (≥0.5)",
+        f"  post-estimate kernel: {r['engine_kernel']}"
+        + (
+            f" — {r['kernel_speedup']:.2f}× / {r['full_kernel_speedup']:.2f}× the numpy engine "
+            f"(fast / full path; in numpy {r['numpy_ratio_rng_bound']:.2f} / "
+            f"{r['full_numpy_ratio_rng_bound']:.2f} of the bound), the same numbers"
+            if r["engine_kernel"] != "numpy"
+            else " (pip install 'mcal[fast]' for the compiled one)"
+        ),
         f"  on {r['parallel_workers']} workers (one pool, started in "
         f"{r['parallel_pool_start_s']:.2f} s): fast path {r['parallel_engine_per_s']:,.0f} "
         f"calibrations/s = {r['parallel_speedup']:.2f}×, full path "

@@ -3,6 +3,7 @@ revision — the figures of docs/performance.md's "engine/bound" section.
 
     .venv/bin/python scripts/engine_profile.py                  # stage table, ms a block
     .venv/bin/python scripts/engine_profile.py --against REV    # + engine A/B with REV
+    .venv/bin/python scripts/engine_profile.py --kernels        # + numpy against numba
 
 Stages: one block of 16 384 samples of ``mcal.bench.bench_model()`` (fast path) and of its
 full-path variant (quantum 1e-7), each stage timed alone on the block's own inputs, median of
@@ -11,7 +12,8 @@ uses (``rotations._cos_sin``) and with numpy's sin and cos.
 
 A/B: ``simulate(bench_model(), 2e6)`` and its full path, with their random-number bounds (best
 of 3 each), in fresh processes alternating between this tree and a ``git worktree`` of REV,
-``--repeats`` times; the table gives the medians and the engine/bound ratios.
+``--repeats`` times; the table gives the medians and the engine/bound ratios. ``--kernels``:
+the same runs on this tree, alternating ``MCAL_KERNEL=numpy`` and ``numba`` (mcal[fast]).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ def stage_times(model, repeats: int) -> dict[str, float]:
 
     import numpy as np
 
+    from mcal.engine import kernel
     from mcal.engine import simulate as S
     from mcal.physics.model import CONVENTIONS, coefficients_from_M
     from mcal.physics.rotations import rotation_soa
@@ -80,6 +83,14 @@ def stage_times(model, repeats: int) -> dict[str, float]:
     st.update(err, np.array([n]))
     counts = S._ConformityCounter()
     sizes = np.array([n])
+
+    def numpy_post():
+        st.update(est - true, sizes)
+        counts.update(model, true, est)
+
+    def numba_post():
+        kernel.update_block(st, counts, model, true, est)
+
     if noise is not None:
         image = functools.partial(conv.image, c, model.scheme, R)
     else:
@@ -93,6 +104,8 @@ def stage_times(model, repeats: int) -> dict[str, float]:
         "coefficients from M": ms(lambda: coefficients_from_M(np.empty((4, 3, n)))),
         "statistics": ms(lambda: st.update(err, sizes)),
         "conformity counts": ms(lambda: counts.update(model, true, est)),
+        "post-estimate in numpy (errors, statistics, counts)": ms(numpy_post),
+        "post-estimate in the numba kernel": ms(numba_post) if kernel.installed() else np.nan,
     }
 
 
@@ -109,6 +122,27 @@ def stages(repeats: int) -> list[tuple[str, float, float]]:
     return [(k, f[k], g[k]) for k in f]
 
 
+def _child(where: Path, **env: str) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD],
+        env={**os.environ, "PYTHONPATH": str(where), **env},
+        cwd=where,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return json.loads(out.stdout)
+
+
+def kernels(repeats: int) -> dict[str, list[dict]]:
+    """The kernel A/B runs on this tree: {'numpy': [...], 'numba': [...]}."""
+    runs: dict[str, list[dict]] = {"numpy": [], "numba": []}
+    for _ in range(repeats):
+        for name in runs:
+            runs[name].append(_child(ROOT, MCAL_KERNEL=name))
+    return runs
+
+
 def against(rev: str, repeats: int) -> dict[str, list[dict]]:
     """The A/B runs: {'this tree': [...], rev: [...]}."""
     runs: dict[str, list[dict]] = {"this tree": [], rev: []}
@@ -119,16 +153,7 @@ def against(rev: str, repeats: int) -> dict[str, list[dict]]:
         try:
             for _ in range(repeats):
                 for name, where in (("this tree", ROOT), (rev, tree)):
-                    env = {**os.environ, "PYTHONPATH": str(where)}
-                    out = subprocess.run(
-                        [sys.executable, "-c", CHILD],
-                        env=env,
-                        cwd=where,
-                        check=True,
-                        capture_output=True,
-                        text=True,
-                    )
-                    runs[name].append(json.loads(out.stdout))
+                    runs[name].append(_child(where))
         finally:
             subprocess.run([*git, "remove", "--force", str(tree)], check=True)
     return runs
@@ -138,13 +163,18 @@ def main() -> None:
     """Print the stage table and, with --against, the A/B table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", metavar="REV", help="an earlier revision to compare with")
+    ap.add_argument("--kernels", action="store_true", help="numpy against the numba kernel")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     print("| stage, ms a block of 16 384 | fast path | full path |\n|---|---|---|")
     for name, f, g in stages(args.repeats):
         print(f"| {name} | {f:.3f} | {g:.3f} |")
-    if args.against:
-        runs = against(args.against, args.repeats)
+    for runs in (
+        against(args.against, args.repeats) if args.against else None,
+        kernels(args.repeats) if args.kernels else None,
+    ):
+        if runs is None:
+            continue
         print(
             "\n| tree | fast s | bound s | fast/bound | full s | bound s | full/bound |"
             "\n|---|---|---|---|---|---|---|"

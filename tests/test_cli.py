@@ -141,8 +141,14 @@ def test_cli_bench_json_has_the_contract_keys():
         "parallel_pool_start_s",
         "parallel_workers",
         "startup_over_bare_s",
+        "numpy_engine_per_s",
+        "full_numpy_engine_per_s",
     ):
         assert key in data
+    # numba is in the test extras: the engine rows are the compiled kernel's, the numpy rows
+    # the same engine without it
+    assert data["engine_kernel"] == "numba"
+    assert data["kernel_speedup"] == data["engine_per_s"] / data["numpy_engine_per_s"]
     assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
     assert data["ratio_rng_bound"] == pytest.approx(data["engine_per_s"] / data["rng_bound_per_s"])
     assert data["parallel_speedup"] == data["parallel_engine_per_s"] / data["engine_per_s"]
