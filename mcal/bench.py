@@ -436,7 +436,6 @@ def run_bench(
         "parallel_cold_engine_per_s": samples / t["parallel_cold"],
         "parallel_pool_start_s": pool_start,
         "parallel_workers": workers,
-        "engine_kernel": k,
         "numpy_engine_per_s": samples / t["numpy"],
         "full_numpy_engine_per_s": samples / t["full_numpy"],
     }
@@ -459,6 +458,7 @@ def run_bench(
         **extra,
         **bench_startup(),
         **r,
+        "engine_kernel": k,
         "peak_rss_mb": peak,
         "samples": samples,
         "naive_samples": naive_samples,

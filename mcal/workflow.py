@@ -20,7 +20,8 @@ import pandas as pd
 from . import __version__
 from .analysis.summary import summarise_run
 from .config.campaign import Campaign
-from .engine.simulate import SimulationResult, simulate
+from .engine.kernel import resolve as resolve_kernel
+from .engine.simulate import BLOCK, SimulationResult, simulate
 
 if TYPE_CHECKING:
     from .analysis.calibration_results import CalibrationFile
@@ -209,6 +210,8 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
     auto = mc.samples == "auto"
     n = mc.max_samples if auto else int(mc.samples)
     total = n * len(values)
+    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs
+    kernel = resolve_kernel(spec.compute.kernel, -(-total // BLOCK))
     t0 = time.perf_counter()
     runs, previews, entries = [], [], []
     store = None
@@ -254,7 +257,7 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
             workers=workers,
             sink=None if store is None else _sink(store, value),
             executor=ex,
-            kernel=spec.compute.kernel,
+            kernel=kernel,
         )
         done_before += n_run
         runs.append(res)
@@ -272,7 +275,7 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
                 k,
                 mc.n_dig,
                 ex,
-                spec.compute.kernel,
+                kernel,
             )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)

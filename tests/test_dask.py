@@ -273,7 +273,7 @@ def test_dask_backend_without_the_extra_names_it():
 def test_engine_tasks_carry_their_own_streams(cluster):
     """The engine's numbers come from (seed, stream, block) spawn keys: the same on the
     cluster whatever the worker that ran each task (checked twice, with the cluster's own
-    scheduling).
+    scheduling), and with the compiled kernel on the workers.
     """
     from mcal.compute import executor
     from mcal.config import load_config
@@ -281,13 +281,16 @@ def test_engine_tasks_carry_their_own_streams(cluster):
 
     m = load_config(base_config()).simulation_model()
     n = 20 * 16384
-    a = simulate(m, n, 5)
+    a = simulate(m, n, 5, kernel="numpy")
     with executor("dask", 2, cluster.scheduler_address) as ex:
         b = simulate(m, n, 5, executor=ex)
         c = simulate(m, n, 5, executor=ex)
-    for r in (b, c):
+        # the compiled kernel (mcal[fast], in the test extras) loaded on the workers themselves
+        d = simulate(m, n, 5, executor=ex, kernel="numba")
+    for r in (b, c, d):
         assert np.array_equal(a.errors.std, r.errors.std)
         assert np.array_equal(a.errors.hist_counts, r.errors.hist_counts)
+        assert np.array_equal(a.conformity.good_pass, r.conformity.good_pass)
 
 
 def test_a_worker_killed_mid_fleet_changes_no_number():

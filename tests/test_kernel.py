@@ -196,3 +196,29 @@ def test_an_unknown_kernel_in_the_config_is_a_one_line_error():
     allowed = "allowed: 'auto', 'numpy' or 'numba'$"
     with pytest.raises(ConfigError, match=r"compute\.kernel = 'fortran': " + allowed):
         load_config(cfg)
+
+
+@needs_numba
+def test_a_campaign_with_the_kernel_writes_the_numpy_summary(tmp_path):
+    """mcal.run of a two-value sweep with its budgets under compute.kernel: numba against
+    numpy: the summaries equal except the run's timing and the hash of the config's text
+    (every statistic, risk and budget term to the bit, and the config's SHA-256)."""
+    import mcal
+
+    from .conftest import base_config
+
+    def run(kernel):
+        cfg = base_config(
+            monte_carlo={"samples": 3 * BLOCK + 10, "budget_samples": 2 * BLOCK},
+            sweep={"tilt": {"angle": "alpha", "values": [5, 40]}},
+            compute={"kernel": kernel},
+        )
+        cfg["output"] = {"dir": str(tmp_path / "out"), "samples": False}
+        del cfg["tilt"]["alpha"]
+        summary = mcal.run(cfg).summary
+        # the source's hash covers the compute section; the config's leaves it out
+        return {k: v for k, v in summary.items() if k not in ("run_info", "source_sha256")}
+
+    a, b = run("numpy"), run("numba")
+    assert a == b
+    assert len(a["results"]) == 2 and "budget" in a["results"][0]["coefficients"]["k1_x"]

@@ -20,8 +20,8 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _tree(t, m):  # pragma: no cover - compiled; tested against stats.tree_sum
-    """tree_sum of t[:m] (t is overwritten)."""
+def _tree_rest(t, m):  # pragma: no cover - compiled; tested against stats.tree_sum
+    """tree_sum's levels after the first, on its first level's m values t[:m] (overwritten)."""
     while m > 1:
         h = m // 2
         for j in range(h):
@@ -30,6 +30,36 @@ def _tree(t, m):  # pragma: no cover - compiled; tested against stats.tree_sum
             t[h - 1] = t[h - 1] + t[2 * h]
         m = h
     return t[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _sum(x, t, n):  # pragma: no cover - compiled
+    """tree_sum of x[:n], the first level written into the scratch t."""
+    if n == 1:
+        return x[0]
+    h = n // 2
+    for j in range(h):
+        t[j] = x[j] + x[j + h]
+    if n % 2:
+        t[h - 1] = t[h - 1] + x[2 * h]
+    return _tree_rest(t, h)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sum_sq_dev(x, mu, t, n):  # pragma: no cover - compiled
+    """tree_sum of (x[:n] − mu)², the squares formed in the first level."""
+    if n == 1:
+        d = x[0] - mu
+        return d * d
+    h = n // 2
+    for j in range(h):
+        a = x[j] - mu
+        b = x[j + h] - mu
+        t[j] = a * a + b * b
+    if n % 2:
+        d = x[2 * h] - mu
+        t[h - 1] = t[h - 1] + d * d
+    return _tree_rest(t, h)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -77,8 +107,7 @@ def post(
         for i in range(n):
             v = x[i] * s
             v = v + sh
-            v = min(max(v, f), la)
-            idx[i] = np.intp(v)
+            idx[i] = np.intp(min(max(v, f), la))
         for i in range(n):
             hist[idx[i]] += 1
         k_pass = _within(e_row, limits[0, c], limits[1, c], passed, n)
@@ -103,14 +132,9 @@ def post(
         if guarded:
             counts[3, c] += _within(e_row, limits[2, c], limits[3, c], flags[3], n)
             counts[4, c] += _within(e_row, limits[4, c], limits[5, c], flags[4], n)
-        for i in range(n):
-            tmp[i] = x[i]
-        mu = _tree(tmp, n) / n
-        for i in range(n):
-            d = x[i] - mu
-            tmp[i] = d * d
+        mu = _sum(x, tmp, n) / n
         mean[c] = mu
-        m2[c] = _tree(tmp, n)
+        m2[c] = _sum_sq_dev(x, mu, tmp, n)
     a, b, ab, wt, wo = 0, 0, 0, 0, 0
     for i in range(n):
         a += passed[i]

@@ -18,10 +18,12 @@ config says ``auto``):
     histogram's bins and the preview in numpy); an error if numba is not installed.
 ``auto`` (default)
     ``numba`` when numba is installed and either the kernel is already loaded in this process
-    or the run has at least :data:`MIN_BLOCKS` blocks; ``numpy`` otherwise. Loading costs a
-    process about 0.7 s (numba's import and initialisation, the kernel from numba's on-disk
-    cache; compiling it the first time, about 5 s, is cached), against about 1 ms saved a
-    block; runs with the per-sample table kept use numpy (its flags are per sample).
+    or the run has at least :data:`MIN_BLOCKS` blocks (``mcal run``: the campaign's runs
+    together, every sweep value); ``numpy`` otherwise. Loading costs a process 0.4-0.5 s
+    (numba's initialisation and the kernel from numba's on-disk cache; compiling it, the first
+    time or with the cache unwritable, 2.0-2.4 s), against about 1.1 ms saved a block on the
+    fast path and 0.9 ms on the full path. Runs that keep the per-sample table use numpy (its
+    flags are per sample).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ from ..errors import ConfigError, require_extra
 
 KERNELS = ("auto", "numpy", "numba")
 #: Blocks of 16 384 samples from which ``auto`` loads the kernel (about 8.4·10⁶ samples):
-#: loading costs about 0.7 s a process, the kernel saves about 1 ms a block.
+#: loading costs 0.4-0.5 s a process, the kernel saves about 1 ms a block (break-even about
+#: 400 blocks; ``python scripts/engine_profile.py --kernels``).
 MIN_BLOCKS = 512
 _post = None
 
@@ -93,24 +96,35 @@ def _warm(post) -> None:
         )  # fmt: skip
 
 
-def update_block(stats, counts, model, true: np.ndarray, est: np.ndarray) -> None:
-    """``stats.update(est − true, [n])`` and ``counts.update(model, true, est)`` of one block
-    in the compiled kernel (the same numbers; no per-sample flags).
-    """
-    post = load()
-    ncol, n = est.shape
+def _constants(stats, model) -> tuple:
+    """The kernel's per-run arguments: the histogram's bins and the six limits [6, 12]."""
     scale, shift, first, last, hist = stats.bins()
     limits = np.stack(
         [*model.limits_for("accept"), *model.limits_for("tolerance"), *model.limits_for("outer")]
     )
-    err = np.empty_like(est)
+    contiguous = np.ascontiguousarray
+    return (
+        contiguous(scale), contiguous(shift), contiguous(first), contiguous(last), limits,
+        model.accept_lower is not None, hist,
+    )  # fmt: skip
+
+
+_last: tuple = (None, None, None)  # (stats, model, constants) of the previous block
+
+
+def update_block(stats, counts, model, true: np.ndarray, est: np.ndarray) -> None:
+    """``stats.update(est − true, [n])`` and ``counts.update(model, true, est)`` of one block
+    in the compiled kernel (the same numbers; no per-sample flags).
+    """
+    global _last
+    post = load()
+    if _last[0] is not stats or _last[1] is not model:
+        _last = (stats, model, _constants(stats, model))
+    ncol, n = est.shape
+    err = np.empty((ncol, n))
     mean, m2 = np.empty(ncol), np.empty(ncol)
     k = np.zeros((5, ncol + 1), np.int64)
-    post(
-        np.ascontiguousarray(est), np.ascontiguousarray(true), scale,
-        np.ascontiguousarray(shift), np.ascontiguousarray(first), np.ascontiguousarray(last),
-        limits, model.accept_lower is not None, hist, err, mean, m2, k,
-        np.empty((5, n), np.uint8),
-    )  # fmt: skip
+    est, true = np.ascontiguousarray(est), np.ascontiguousarray(true)
+    post(est, true, *_last[2], err, mean, m2, k, np.empty((5, n), np.uint8))
     stats.add_moments(n, mean, m2, err.min(axis=1), err.max(axis=1))
     counts.add(n, *k)
