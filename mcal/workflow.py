@@ -211,7 +211,7 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
     n = mc.max_samples if auto else int(mc.samples)
     total = n * len(values)
     # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs
-    kernel = resolve_kernel(spec.compute.kernel, -(-total // BLOCK))
+    kernel = resolve_kernel(spec.compute.kernel, -(-total // BLOCK), ex.workers)
     t0 = time.perf_counter()
     runs, previews, entries = [], [], []
     store = None

@@ -176,7 +176,7 @@ def main() -> None:
         if runs is None:
             continue
         print(
-            "\n| tree | fast s | bound s | fast/bound | full s | bound s | full/bound |"
+            "\n| run | fast s | bound s | fast/bound | full s | bound s | full/bound |"
             "\n|---|---|---|---|---|---|---|"
         )
         for name, rs in runs.items():

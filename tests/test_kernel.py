@@ -160,8 +160,8 @@ def test_kept_samples_run_in_numpy_with_the_same_numbers():
 
 
 def test_the_kernel_choice_follows_its_rule(monkeypatch):
-    """auto: numba when installed and loaded or at least MIN_BLOCKS blocks; MCAL_KERNEL when
-    the config says auto; a one-line error for an unknown kernel or numba missing."""
+    """auto: numba when installed and loaded or at least MIN_BLOCKS blocks a worker; MCAL_KERNEL
+    when the config says auto; a one-line error for an unknown kernel or numba missing."""
     monkeypatch.delenv("MCAL_KERNEL", raising=False)
     monkeypatch.setattr(kernel, "_post", None)
     assert kernel.resolve("numpy", 10**6) == "numpy"
@@ -169,6 +169,8 @@ def test_the_kernel_choice_follows_its_rule(monkeypatch):
     assert kernel.resolve("auto", kernel.MIN_BLOCKS - 1) == "numpy"
     expect = "numba" if kernel.installed() else "numpy"
     assert kernel.resolve("auto", kernel.MIN_BLOCKS) == expect
+    assert kernel.resolve("auto", 2 * kernel.MIN_BLOCKS - 1, workers=2) == "numpy"
+    assert kernel.resolve("auto", 2 * kernel.MIN_BLOCKS, workers=2) == expect
     monkeypatch.setattr(kernel, "_post", object())  # loaded in this process: any size
     assert kernel.resolve("auto", 1) == expect
     monkeypatch.setenv("MCAL_KERNEL", "numpy")

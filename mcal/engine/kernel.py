@@ -18,12 +18,13 @@ config says ``auto``):
     histogram's bins and the preview in numpy); an error if numba is not installed.
 ``auto`` (default)
     ``numba`` when numba is installed and either the kernel is already loaded in this process
-    or the run has at least :data:`MIN_BLOCKS` blocks (``mcal run``: the campaign's runs
-    together, every sweep value); ``numpy`` otherwise. Loading costs a process 0.4-0.5 s
-    (numba's initialisation and the kernel from numba's on-disk cache; compiling it, the first
-    time or with the cache unwritable, 2.0-2.4 s), against about 1.1 ms saved a block on the
-    fast path and 0.9 ms on the full path. Runs that keep the per-sample table use numpy (its
-    flags are per sample).
+    or the run has at least :data:`MIN_BLOCKS` blocks a worker process (``mcal run``: the
+    campaign's runs together, every sweep value); ``numpy`` otherwise. Loading costs a
+    process 0.4-0.5 s (numba's initialisation and the kernel from numba's on-disk cache;
+    compiling it, the first time or with the cache unwritable, 2.0-2.4 s), against about
+    1.1 ms saved a block on the fast path and 0.9 ms on the full path, each worker saving it on
+    its share of the blocks. Runs that keep the per-sample table use numpy (its flags are per
+    sample).
 """
 
 from __future__ import annotations
@@ -36,9 +37,10 @@ import numpy as np
 from ..errors import ConfigError, require_extra
 
 KERNELS = ("auto", "numpy", "numba")
-#: Blocks of 16 384 samples from which ``auto`` loads the kernel (about 8.4·10⁶ samples):
-#: loading costs 0.4-0.5 s a process, the kernel saves about 1 ms a block (break-even about
-#: 400 blocks; ``python scripts/engine_profile.py --kernels``).
+#: Blocks of 16 384 samples a worker from which ``auto`` loads the kernel (8.4·10⁶ samples on
+#: one process): loading costs 0.4-0.5 s, the kernel saves about 1 ms a block, and on W
+#: workers each saves it on 1/W of the blocks (break-even about 400 blocks a worker; measured
+#: with ``scripts/scaling.py``: 10⁷ samples on 2 workers 3.9 s with the kernel, 3.3 s without).
 MIN_BLOCKS = 512
 _post = None
 
@@ -56,8 +58,10 @@ def loaded() -> bool:
     return _post is not None
 
 
-def resolve(kernel: str | None, n_blocks: int) -> str:
-    """'numpy' or 'numba' for a run of ``n_blocks`` blocks (see the module docstring)."""
+def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
+    """'numpy' or 'numba' for a run of ``n_blocks`` blocks on ``workers`` processes (see the
+    module docstring).
+    """
     name = kernel or "auto"
     source = "compute.kernel"
     if name == "auto" and os.environ.get("MCAL_KERNEL"):
@@ -68,7 +72,8 @@ def resolve(kernel: str | None, n_blocks: int) -> str:
         require_extra("fast", f"{source}: numba")
         return "numba"
     if name == "auto":
-        return "numba" if installed() and (loaded() or n_blocks >= MIN_BLOCKS) else "numpy"
+        enough = n_blocks >= MIN_BLOCKS * max(workers, 1)
+        return "numba" if installed() and (loaded() or enough) else "numpy"
     return "numpy"
 
 

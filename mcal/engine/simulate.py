@@ -520,7 +520,9 @@ def simulate(
     SimulationResult
     """
     keep_freed_memory()
-    used = _kernel.resolve(kernel, -(-n // BLOCK))
+    used = _kernel.resolve(
+        kernel, -(-n // BLOCK), executor.workers if executor is not None else workers
+    )
     if keep_samples:
         used = "numpy"  # the per-sample table needs numpy's per-sample flags
     return _simulate(
