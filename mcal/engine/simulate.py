@@ -669,7 +669,7 @@ def _simulate(
     if executor is not None:
         workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
-    if kernel == "numba":
+    if kernel == "numba" and rest:
         _kernel.load()  # here, before any worker is forked: the workers inherit it
     if workers > 1 and err_stats.binned:
         from ..compute import LocalExecutor
