@@ -168,7 +168,8 @@ def test_the_kernel_choice_follows_its_rule(monkeypatch):
     assert kernel.resolve(None, 10) == "numpy"
     assert kernel.resolve("auto", kernel.MIN_BLOCKS - 1) == "numpy"
     expect = "numba" if kernel.installed() else "numpy"
-    assert kernel.resolve("auto", kernel.MIN_BLOCKS) == expect
+    assert kernel.resolve("auto", kernel.MIN_BLOCKS) == expect  # (loads it)
+    monkeypatch.setattr(kernel, "_post", None)
     assert kernel.resolve("auto", 2 * kernel.MIN_BLOCKS - 1, workers=2) == "numpy"
     assert kernel.resolve("auto", 2 * kernel.MIN_BLOCKS, workers=2) == expect
     monkeypatch.setattr(kernel, "_post", object())  # loaded in this process: any size
@@ -224,3 +225,23 @@ def test_a_campaign_with_the_kernel_writes_the_numpy_summary(tmp_path):
     a, b = run("numpy"), run("numba")
     assert a == b
     assert len(a["results"]) == 2 and "budget" in a["results"][0]["coefficients"]["k1_x"]
+
+
+def test_an_installed_numba_that_does_not_load_is_said_once_and_numpy_runs(monkeypatch):
+    """numba importable but its kernel failing to load (a numpy it does not support, say):
+    'auto' warns once and runs numpy (the same numbers); an explicit 'numba' is one line."""
+
+    def broken():
+        raise ImportError("Numba needs NumPy 2.3 or less")
+
+    monkeypatch.delenv("MCAL_KERNEL", raising=False)
+    monkeypatch.setattr(kernel, "_post", None)
+    monkeypatch.setattr(kernel, "_broken", False)
+    monkeypatch.setattr(kernel, "installed", lambda: True)
+    monkeypatch.setattr(kernel, "load", broken)
+    with pytest.warns(UserWarning, match=r"numba's kernel does not load \(ImportError: Numba"):
+        assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
+    assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"  # no second attempt, no warning
+    monkeypatch.setitem(__import__("mcal.errors").errors.EXTRAS, "fast", ("numpy",))
+    with pytest.raises(MissingExtra, match=r"^compute.kernel: numba is installed but its kernel"):
+        kernel.resolve("numba", 1)

@@ -31,10 +31,11 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import warnings
 
 import numpy as np
 
-from ..errors import ConfigError, require_extra
+from ..errors import ConfigError, MissingExtra, require_extra
 
 KERNELS = ("auto", "numpy", "numba")
 #: Blocks of 16 384 samples a worker from which ``auto`` loads the kernel (8.4·10⁶ samples on
@@ -43,6 +44,7 @@ KERNELS = ("auto", "numpy", "numba")
 #: with ``scripts/scaling.py``: 10⁷ samples on 2 workers 3.9 s with the kernel, 3.3 s without).
 MIN_BLOCKS = 512
 _post = None
+_broken = False  # auto found numba installed but its kernel did not load (warned once)
 
 
 def installed() -> bool:
@@ -62,6 +64,7 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
     """'numpy' or 'numba' for a run of ``n_blocks`` blocks on ``workers`` processes (see the
     module docstring).
     """
+    global _broken
     name = kernel or "auto"
     source = "compute.kernel"
     if name == "auto" and os.environ.get("MCAL_KERNEL"):
@@ -70,10 +73,30 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
         raise ConfigError(f"{source} = {name!r}: allowed: 'auto', 'numpy' or 'numba'")
     if name == "numba":
         require_extra("fast", f"{source}: numba")
+        try:
+            load()
+        except Exception as exc:  # an installed numba that does not work here
+            raise MissingExtra(
+                f"{source}: numba is installed but its kernel does not load "
+                f"({type(exc).__name__}: {exc}); use numpy, or reinstall 'mcal[fast]'"
+            ) from exc
         return "numba"
     if name == "auto":
         enough = n_blocks >= MIN_BLOCKS * max(workers, 1)
-        return "numba" if installed() and (loaded() or enough) else "numpy"
+        if _broken or not (installed() and (loaded() or enough)):
+            return "numpy"
+        try:
+            load()
+        except Exception as exc:  # the same numbers without it: say so once, go on in numpy
+            if not _broken:
+                warnings.warn(
+                    f"compute.kernel auto: numba's kernel does not load ({type(exc).__name__}: "
+                    f"{exc}); the engine runs in numpy (the same numbers)",
+                    stacklevel=2,
+                )
+            _broken = True
+            return "numpy"
+        return "numba"
     return "numpy"
 
 
