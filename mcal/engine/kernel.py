@@ -24,7 +24,8 @@ config says ``auto``):
     compiling it, the first time or with the cache unwritable, 2.0-2.4 s), against about
     1.1 ms saved a block on the fast path and 0.9 ms on the full path, each worker saving it on
     its share of the blocks. Runs that keep the per-sample table use numpy (its flags are per
-    sample).
+    sample). An installed numba whose kernel does not load (a numpy it does not support, say):
+    ``auto`` warns once and runs numpy, an explicit ``numba`` is a one-line error.
 """
 
 from __future__ import annotations
