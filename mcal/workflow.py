@@ -210,8 +210,10 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
     auto = mc.samples == "auto"
     n = mc.max_samples if auto else int(mc.samples)
     total = n * len(values)
-    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs
-    kernel = resolve_kernel(spec.compute.kernel, -(-total // BLOCK), ex.workers)
+    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
+    # blocks (none when the per-sample table is kept: those runs are numpy's)
+    blocks = 0 if spec.output.samples else -(-total // BLOCK)
+    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
     t0 = time.perf_counter()
     runs, previews, entries = [], [], []
     store = None

@@ -89,7 +89,9 @@ def stage_times(model, repeats: int) -> dict[str, float]:
         counts.update(model, true, est)
 
     def numba_post():
-        kernel.update_block(st, counts, model, true, est)
+        block_pass.update(counts, true, est)
+
+    block_pass = kernel.BlockPass(st, model) if kernel.installed() else None
 
     if noise is not None:
         image = functools.partial(conv.image, c, model.scheme, R)

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from mcal import errors
 from mcal.engine import kernel
 from mcal.engine.distributions import Normal, Uniform
 from mcal.engine.simulate import BLOCK, Noise, TableErrors, _ConformityCounter, simulate
@@ -127,7 +128,7 @@ def test_numba_kernel_on_workers_gives_the_single_process_numbers():
 @needs_numba
 @pytest.mark.parametrize("drawn_true", [False, True])
 def test_numba_kernel_counts_on_the_limits_are_numpys(drawn_true):
-    """kernel.update_block on estimates and true values exactly on every limit and one ulp
+    """kernel.BlockPass on estimates and true values exactly on every limit and one ulp
     beyond (tests/conftest.limit_edge_case; numpy's counts there are checked against their
     definitions in test_engine) and, for the histogram's clipping, outside the pilot's range:
     the same counts, moments, extremes and histogram as numpy's update."""
@@ -139,7 +140,7 @@ def test_numba_kernel_counts_on_the_limits_are_numpys(drawn_true):
     ca, cb = _ConformityCounter(), _ConformityCounter()
     a.update(est - true, np.array([est.shape[1]]))
     ca.update(m, true, est)
-    kernel.update_block(b, cb, m, true, est)
+    kernel.BlockPass(b, m).update(cb, true, est)
     ra, rb = a.result(), b.result()
     assert ra.hist_counts[:, 0].sum() > 0 and ra.hist_counts[:, -1].sum() > 0  # clipped
     for name in ("mean", "std", "minimum", "maximum"):
@@ -183,7 +184,7 @@ def test_the_kernel_choice_follows_its_rule(monkeypatch):
     with pytest.raises(ConfigError, match=r"^MCAL_KERNEL = 'fortran': " + allowed):
         kernel.resolve("auto", 1)
     monkeypatch.delenv("MCAL_KERNEL")
-    monkeypatch.setitem(__import__("mcal.errors").errors.EXTRAS, "fast", ("no_such_module_x",))
+    monkeypatch.setitem(errors.EXTRAS, "fast", ("no_such_module_x",))
     with pytest.raises(MissingExtra, match=r"compute.kernel: numba needs no_such_module_x.*"):
         kernel.resolve("numba", 1)
 
@@ -242,6 +243,6 @@ def test_an_installed_numba_that_does_not_load_is_said_once_and_numpy_runs(monke
     with pytest.warns(UserWarning, match=r"numba's kernel does not load \(ImportError: Numba"):
         assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
     assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"  # no second attempt, no warning
-    monkeypatch.setitem(__import__("mcal.errors").errors.EXTRAS, "fast", ("numpy",))
+    monkeypatch.setitem(errors.EXTRAS, "fast", ("numpy",))
     with pytest.raises(MissingExtra, match=r"^compute.kernel: numba is installed but its kernel"):
         kernel.resolve("numba", 1)

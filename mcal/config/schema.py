@@ -528,10 +528,10 @@ class ComputeSpec(_Model):
     """
     kernel: Literal["auto", "numpy", "numba"] = "auto"
     """The engine's post-estimate work (errors, statistics, conformity counts): 'numpy', or
-    'numba', one compiled pass (``pip install 'mcal[fast]'``; about 20 % less engine time on
-    the fast path); 'auto': numba when installed and the run is long enough to repay loading
-    it (mcal.engine.kernel), or the environment's ``MCAL_KERNEL``. The numbers are the same to
-    the bit either way.
+    'numba', one compiled pass (``pip install 'mcal[fast]'``; 15-23 % less engine time on the
+    fast path in ``mcal bench`` and ``scripts/engine_profile.py --kernels``); 'auto': numba
+    when installed and the run is long enough to repay loading it (mcal.engine.kernel), or the
+    environment's ``MCAL_KERNEL``. The numbers are the same to the bit either way.
     """
 
 

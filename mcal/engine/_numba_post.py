@@ -63,15 +63,30 @@ def _sum_sq_dev(x, mu, t, n):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _within(x, lo, hi, flags, n):  # pragma: no cover - compiled
-    """Count of x[:n] within [lo, hi]; ``flags[i] &= within``."""
+def _mark(x, lo, hi, row, n):  # pragma: no cover - compiled
+    """``row[i] = lo <= x[i] <= hi`` (uint8) for i < n; returns how many are."""
     k = 0
     for i in range(n):
         v = x[i]
         ok = np.uint8((v >= lo) & (v <= hi))
+        row[i] = ok
         k += ok
-        flags[i] &= ok
     return k
+
+
+@numba.njit(cache=True, nogil=True)
+def _joint(a, b, n):  # pragma: no cover - compiled
+    """How many i < n have both flags a[i] and b[i]."""
+    k = 0
+    for i in range(n):
+        k += a[i] & b[i]
+    return k
+
+
+@numba.njit(cache=True, nogil=True)
+def _and_into(acc, row, n):  # pragma: no cover - compiled
+    for i in range(n):
+        acc[i] &= row[i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -83,16 +98,18 @@ def post(
     values ``true`` [c, n] or [c, 1].
 
     ``limits`` [6, c]: acceptance low/high, tolerance low/high, outer (T ± w) low/high;
-    counts rows: passed, good, good ∧ passed, within tolerance, within T ± w (the last two
-    only when ``guarded``); column c is the samples with every coefficient so. ``flags``
-    [5, n] uint8 is scratch.
+    counts rows: passed, good, good ∧ passed (the joint event), within tolerance, within
+    T ± w (the last two only when ``guarded``); column c counts the samples where the event
+    holds for every coefficient. ``flags`` [6, n] uint8 is scratch: rows 0-3 those events
+    for every coefficient so far (passed, good, within T, within T ± w), rows 4-5 one
+    coefficient's event.
     """
     ncol, n = est.shape
     fixed = true.shape[1] == 1
-    flags[:] = 1
+    flags[:4] = 1
     tmp = np.empty(n)
     idx = np.empty(n, np.intp)
-    passed, good = flags[0], flags[1]
+    row, row_good = flags[4], flags[5]
     for c in range(ncol):
         e_row, x = est[c], err[c]
         if fixed:
@@ -110,41 +127,25 @@ def post(
             idx[i] = np.intp(min(max(v, f), la))
         for i in range(n):
             hist[idx[i]] += 1
-        k_pass = _within(e_row, limits[0, c], limits[1, c], passed, n)
-        lo, hi = limits[2, c], limits[3, c]
-        if fixed:
-            tv = true[c, 0]
-            if (tv >= lo) & (tv <= hi):
-                k_good, k_gp = n, k_pass
-            else:
-                k_good, k_gp = 0, 0
-                good[:] = 0
+        counts[0, c] += _mark(e_row, limits[0, c], limits[1, c], row, n)
+        if fixed:  # one true value: good is the same flag for every sample
+            row_good[:] = np.uint8((true[c, 0] >= limits[2, c]) & (true[c, 0] <= limits[3, c]))
+            counts[1, c] += n * row_good[0]
         else:
-            k_good = _within(true[c], lo, hi, good, n)
-            k_gp = 0
-            t_row = true[c]
-            for i in range(n):
-                v, e = t_row[i], e_row[i]
-                k_gp += ((v >= lo) & (v <= hi)) & ((e >= limits[0, c]) & (e <= limits[1, c]))
-        counts[0, c] += k_pass
-        counts[1, c] += k_good
-        counts[2, c] += k_gp
-        if guarded:
-            counts[3, c] += _within(e_row, limits[2, c], limits[3, c], flags[3], n)
-            counts[4, c] += _within(e_row, limits[4, c], limits[5, c], flags[4], n)
+            counts[1, c] += _mark(true[c], limits[2, c], limits[3, c], row_good, n)
+        counts[2, c] += _joint(row, row_good, n)
+        _and_into(flags[0], row, n)
+        _and_into(flags[1], row_good, n)
+        if guarded:  # the estimate within T (limits rows 2-3) and within T ± w (rows 4-5)
+            for k in (3, 4):
+                counts[k, c] += _mark(e_row, limits[2 * k - 4, c], limits[2 * k - 3, c], row, n)
+                _and_into(flags[k - 1], row, n)
         mu = _sum(x, tmp, n) / n
         mean[c] = mu
         m2[c] = _sum_sq_dev(x, mu, tmp, n)
-    a, b, ab, wt, wo = 0, 0, 0, 0, 0
-    for i in range(n):
-        a += passed[i]
-        b += good[i]
-        ab += passed[i] & good[i]
-        wt += flags[3, i]
-        wo += flags[4, i]
-    counts[0, ncol] += a
-    counts[1, ncol] += b
-    counts[2, ncol] += ab
+    counts[0, ncol] += _joint(flags[0], flags[0], n)
+    counts[1, ncol] += _joint(flags[1], flags[1], n)
+    counts[2, ncol] += _joint(flags[0], flags[1], n)
     if guarded:
-        counts[3, ncol] += wt
-        counts[4, ncol] += wo
+        counts[3, ncol] += _joint(flags[2], flags[2], n)
+        counts[4, ncol] += _joint(flags[3], flags[3], n)

@@ -63,7 +63,8 @@ def loaded() -> bool:
 
 def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
     """'numpy' or 'numba' for a run of ``n_blocks`` blocks on ``workers`` processes (see the
-    module docstring).
+    module docstring). 'numba' is loaded here, in the calling process, so that worker
+    processes forked after it inherit it.
     """
     global _broken
     name = kernel or "auto"
@@ -107,53 +108,46 @@ def load():
     if _post is None:
         from . import _numba_post
 
-        _warm(_numba_post.post)
+        n = 3  # one call compiles (or loads) it: every argument has one type
+        _numba_post.post(
+            np.zeros((2, n)), np.zeros((2, 1)), np.ones(2), np.ones(2), np.zeros(2),
+            np.full(2, 4.0), np.zeros((6, 2)), True, np.zeros(8, np.int64), np.empty((2, n)),
+            np.empty(2), np.empty(2), np.zeros((5, 3), np.int64), np.empty((6, n), np.uint8),
+        )  # fmt: skip
         _post = _numba_post.post
     return _post
 
 
-def _warm(post) -> None:
-    """Compile (or load) the kernel's signatures: fixed and drawn true values."""
-    n = 3
-    est = np.zeros((2, n))
-    limits = np.zeros((6, 2))
-    for true in (np.zeros((2, 1)), np.zeros((2, n))):
-        post(
-            est, true, np.ones(2), np.ones(2), np.zeros(2), np.full(2, 4.0), limits, True,
-            np.zeros(8, np.int64), np.empty((2, n)), np.empty(2), np.empty(2),
-            np.zeros((5, 3), np.int64), np.empty((5, n), np.uint8),
-        )  # fmt: skip
-
-
-def _constants(stats, model) -> tuple:
-    """The kernel's per-run arguments: the histogram's bins and the six limits [6, 12]."""
-    scale, shift, first, last, hist = stats.bins()
-    limits = np.stack(
-        [*model.limits_for("accept"), *model.limits_for("tolerance"), *model.limits_for("outer")]
-    )
-    contiguous = np.ascontiguousarray
-    return (
-        contiguous(scale), contiguous(shift), contiguous(first), contiguous(last), limits,
-        model.accept_lower is not None, hist,
-    )  # fmt: skip
-
-
-_last: tuple = (None, None, None)  # (stats, model, constants) of the previous block
-
-
-def update_block(stats, counts, model, true: np.ndarray, est: np.ndarray) -> None:
-    """``stats.update(est − true, [n])`` and ``counts.update(model, true, est)`` of one block
-    in the compiled kernel (the same numbers; no per-sample flags).
+class BlockPass:
+    """The kernel for the blocks of one run: ``stats`` (its bins set) and ``model``'s limits,
+    taken once.
     """
-    global _last
-    post = load()
-    if _last[0] is not stats or _last[1] is not model:
-        _last = (stats, model, _constants(stats, model))
-    ncol, n = est.shape
-    err = np.empty((ncol, n))
-    mean, m2 = np.empty(ncol), np.empty(ncol)
-    k = np.zeros((5, ncol + 1), np.int64)
-    est, true = np.ascontiguousarray(est), np.ascontiguousarray(true)
-    post(est, true, *_last[2], err, mean, m2, k, np.empty((5, n), np.uint8))
-    stats.add_moments(n, mean, m2, err.min(axis=1), err.max(axis=1))
-    counts.add(n, *k)
+
+    def __init__(self, stats, model):
+        self.post = load()
+        self.stats = stats
+        scale, shift, first, last, self.hist = stats.bins()
+        self.bins = tuple(np.ascontiguousarray(a) for a in (scale, shift, first, last))
+        self.limits = np.stack(
+            [
+                *model.limits_for("accept"),
+                *model.limits_for("tolerance"),
+                *model.limits_for("outer"),
+            ]
+        )
+        self.guarded = model.accept_lower is not None
+
+    def update(self, counts, true: np.ndarray, est: np.ndarray) -> None:
+        """``stats.update(est − true, [n])`` and ``counts.update(model, true, est)`` of one
+        block, in one compiled pass (the same numbers; no per-sample flags).
+        """
+        ncol, n = est.shape
+        err = np.empty((ncol, n))
+        mean, m2 = np.empty(ncol), np.empty(ncol)
+        k = np.zeros((5, ncol + 1), np.int64)
+        self.post(
+            np.ascontiguousarray(est), np.ascontiguousarray(true), *self.bins, self.limits,
+            self.guarded, self.hist, err, mean, m2, k, np.empty((6, n), np.uint8),
+        )  # fmt: skip
+        self.stats.add_moments(n, mean, m2, err.min(axis=1), err.max(axis=1))
+        counts.add(n, *k)

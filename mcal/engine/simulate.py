@@ -36,7 +36,7 @@ from ..physics.schemes import Scheme
 from . import kernel as _kernel
 from .allocator import keep_freed_memory
 from .distributions import Distribution, Fixed
-from .stats import ColumnStats, StreamingStats
+from .stats import ColumnStats, StreamingStats, block_slices
 
 BLOCK = 16384
 PREVIEW = 5000
@@ -520,11 +520,11 @@ def simulate(
     SimulationResult
     """
     keep_freed_memory()
-    used = _kernel.resolve(
-        kernel, -(-n // BLOCK), executor.workers if executor is not None else workers
-    )
+    # the per-sample table needs numpy's per-sample flags: no block of such a run is the kernel's
+    blocks = 0 if keep_samples else -(-n // BLOCK)
+    used = _kernel.resolve(kernel, blocks, executor.workers if executor is not None else workers)
     if keep_samples:
-        used = "numpy"  # the per-sample table needs numpy's per-sample flags
+        used = "numpy"
     return _simulate(
         model, n, seed, stream, chunk, keep_samples, progress, workers, sink, executor, used
     )
@@ -573,9 +573,10 @@ def _run_chunks(
     """Feed the chunks ``[(b0, last), ...]`` through the engine into ``stats`` and
     ``counts``; returns the per-sample frames (when kept, unless ``sink`` takes each as it is
     made) and, with ``preview``, the first :data:`PREVIEW` samples as a frame. With
-    ``kernel`` 'numba' the blocks after the pilot go through :func:`.kernel.update_block`.
+    ``kernel`` 'numba' the blocks after the pilot go through :class:`.kernel.BlockPass`.
     """
     frames, first = [], None
+    block_pass = None  # the compiled kernel, once the bins are set
     for b0, last in chunks:
         sizes = np.array([min(BLOCK, n - b * BLOCK) for b in range(b0, last)])
         draws = _Draws.join(
@@ -593,12 +594,10 @@ def _run_chunks(
         m = int(sizes.sum())
         angles, true, est = _chunk(model, draws, m, noise)
         if kernel == "numba" and stats.binned and not keep_samples and not preview:
-            start = 0
-            for size in sizes.tolist():
-                cut = slice(start, start + size)
-                t = true if true.shape[1] == 1 else true[:, cut]
-                _kernel.update_block(stats, counts, model, t, est[:, cut])
-                start += size
+            if block_pass is None:
+                block_pass = _kernel.BlockPass(stats, model)
+            for cut in block_slices(sizes):
+                block_pass.update(counts, true if true.shape[1] == 1 else true[:, cut], est[:, cut])
             continue
         err = est - true
         stats.update(err, sizes)
@@ -669,8 +668,6 @@ def _simulate(
     if executor is not None:
         workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
-    if kernel == "numba" and rest:
-        _kernel.load()  # here, before any worker is forked: the workers inherit it
     if workers > 1 and err_stats.binned:
         from ..compute import LocalExecutor
 
@@ -807,7 +804,7 @@ class _ConformityCounter:
         return passed, p_all
 
     def add(self, n: int, passed, good, good_pass, within_t, within_outer) -> None:
-        """Add the counts ([13] each) of n samples (from :func:`.kernel.update_block`)."""
+        """Add the counts ([13] each) of n samples (from :class:`.kernel.BlockPass`)."""
         self.passed += passed
         self.good += good
         self.good_pass += good_pass

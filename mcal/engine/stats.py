@@ -49,6 +49,12 @@ def tree_sum(x: np.ndarray) -> np.ndarray:
     return t[:, 0].copy()
 
 
+def block_slices(block_sizes) -> list[slice]:
+    """The column slices of consecutive blocks of the given sizes in a chunk."""
+    ends = np.cumsum(np.asarray(block_sizes)).tolist()
+    return [slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+
+
 @dataclass(frozen=True)
 class ColumnStats:
     """Statistics of ``ncol`` columns over ``n`` samples (arrays of shape ``[ncol]``)."""
@@ -136,10 +142,8 @@ class StreamingStats:
         """Add samples ``x`` (ndarray[ncol, n]) made of consecutive blocks of the given sizes."""
         # Each block on its own, by the same operations whatever else is in the chunk: the
         # per-block numbers do not depend on the chunking.
-        start = 0
-        for size in np.asarray(block_sizes).tolist():
-            self._update_block(x[:, start : start + size])
-            start += size
+        for cut in block_slices(block_sizes):
+            self._update_block(x[:, cut])
 
     def _update_block(self, x: np.ndarray) -> None:
         n = x.shape[1]

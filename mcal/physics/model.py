@@ -73,7 +73,9 @@ def apply_response(c: np.ndarray, F: np.ndarray, out: np.ndarray | None = None) 
 
 
 def _bias(c: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """k0 of c, shaped to broadcast against ``ndarray[3, ...]`` of R's sample shape."""
+    """k0 of c, shaped to broadcast against ``ndarray[3, ...]`` of the sample shape of R
+    ``[3, 3, ...]`` or of forces f ``[P, 3, ...]`` (two leading axes either way).
+    """
     return c[0:3].reshape((3,) + (1,) * (R.ndim - 2)) if c.ndim == 1 else c[0:3]
 
 
@@ -129,7 +131,7 @@ def response_outputs(c: np.ndarray, f: np.ndarray) -> np.ndarray:
     :func:`outputs`, which attribution's simulations keep (their numbers stay bit-identical).
     """
     u = apply_response(c, f)
-    u += c[0:3].reshape((1, 3) + (1,) * (f.ndim - 2)) if c.ndim == 1 else c[0:3][None]
+    u += _bias(c, f)
     return u
 
 
