@@ -7,18 +7,53 @@ Python API::
     result = mcal.run(campaign)
     result.samples      # pandas DataFrame (DESIGN §3 columns), None if output.samples is false
     result.summary      # dict, the content of summary.json
+
+The names below are loaded on first use (PEP 562), so that ``import mcal.cli`` — and with
+it ``mcal --help`` — does not pay for numpy, pandas, scipy and pydantic.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from __future__ import annotations
 
-try:
-    __version__ = version("mcal")  # one place: pyproject.toml
-except PackageNotFoundError:  # a source tree that is not installed
-    __version__ = "0+unknown"
+import importlib
+from typing import TYPE_CHECKING
 
-from .config import Campaign, load_config  # noqa: E402
-from .errors import ConfigError, InputError, McalError  # noqa: E402
-from .workflow import CalibrationResult, CampaignResult, attribute, calibrate, infer, run  # noqa: E402
+from ._version import __version__
+
+#: Public name -> the module that defines it.
+_LAZY = {
+    "Campaign": "mcal.config",
+    "load_config": "mcal.config",
+    "ConfigError": "mcal.errors",
+    "InputError": "mcal.errors",
+    "McalError": "mcal.errors",
+    "CalibrationResult": "mcal.workflow",
+    "CampaignResult": "mcal.workflow",
+    "attribute": "mcal.workflow",
+    "calibrate": "mcal.workflow",
+    "infer": "mcal.workflow",
+    "run": "mcal.workflow",
+}
+
+if TYPE_CHECKING:
+    from .config import Campaign, load_config
+    from .errors import ConfigError, InputError, McalError
+    from .workflow import CalibrationResult, CampaignResult, attribute, calibrate, infer, run
+
+
+def __getattr__(name: str):
+    """Load a public name of the API on first use."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mcal' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups do not come back here
+    return value
+
+
+def __dir__() -> list[str]:
+    """The module's names, the lazy ones included."""
+    return sorted({*globals(), *_LAZY})
+
 
 __all__ = [
     "CalibrationResult",

@@ -62,6 +62,14 @@ from .physics.schemes import build_scheme
 
 ARCSEC = np.pi / 648000.0
 
+#: ``mcal bench``: a quick pass (under a minute on a 2-core machine) and ``--full``, the
+#: complete set behind the figures in docs/performance.md.
+QUICK = {"samples": 1_000_000, "naive_samples": 10_000, "repeats": 3, "fleet_units": 4}
+FULL = {"samples": 2_000_000, "naive_samples": 20_000, "repeats": 5, "fleet_units": 6}
+#: ``mcal bench --scale``: quick, and ``--full`` (the figures of docs/scale.md).
+SCALE_QUICK = {"samples": 1_000_000, "values": 8, "units": 12, "repeats": 1}
+SCALE_FULL = {"samples": 1_000_000, "values": 25, "units": 40, "repeats": 2}
+
 
 def bench_model() -> SimulationModel:
     """The benchmark's campaign as an engine model."""
@@ -241,7 +249,7 @@ def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[di
     return out
 
 
-def bench_fleet(units: int = 6) -> dict:
+def bench_fleet(units: int = FULL["fleet_units"]) -> dict:
     """A fleet of the worked example's units attributed without reports, on the available
     CPUs: units per second.
     """
@@ -256,8 +264,9 @@ def bench_fleet(units: int = 6) -> dict:
 
 def bench_startup(repeats: int = 3) -> dict:
     """Start-up: ``mcal run --no-report`` of a 1000-sample config against a bare
-    ``python -c "import numpy, pandas, pydantic, yaml"``, each a fresh interpreter, best of
-    ``repeats``, measured in the same run.
+    ``python -c "import numpy, pandas, pydantic, yaml"``, and ``mcal --help`` / ``mcal run
+    --help`` against ``python -c pass``, each a fresh interpreter, best of ``repeats``,
+    measured in the same run.
     """
     import subprocess
     import sys
@@ -265,7 +274,7 @@ def bench_startup(repeats: int = 3) -> dict:
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = {
+        cfg: dict = {
             "name": "startup",
             "noise": {"white": 1e-5},
             "tilt": {"convention": "body", "alpha": {"dist": "normal", "sigma": 5}},
@@ -277,6 +286,9 @@ def bench_startup(repeats: int = 3) -> dict:
         cmds = {
             "bare": [sys.executable, "-c", "import numpy, pandas, pydantic, yaml"],
             "run": [sys.executable, "-m", "mcal", "run", str(path), "--no-report"],
+            "python": [sys.executable, "-c", "pass"],
+            "help": [sys.executable, "-m", "mcal", "--help"],
+            "run_help": [sys.executable, "-m", "mcal", "run", "--help"],
         }
         best = dict.fromkeys(cmds, np.inf)
         for _ in range(repeats):
@@ -288,11 +300,17 @@ def bench_startup(repeats: int = 3) -> dict:
         "startup_run_s": best["run"],
         "startup_bare_s": best["bare"],
         "startup_over_bare_s": best["run"] - best["bare"],
+        "help_s": max(best["help"], best["run_help"]),
+        "python_s": best["python"],
+        "help_over_python_s": max(best["help"], best["run_help"]) - best["python"],
     }
 
 
 def bench_scale(
-    samples: int = 1_000_000, values: int = 25, units: int = 40, repeats: int = 2
+    samples: int = SCALE_FULL["samples"],
+    values: int = SCALE_FULL["values"],
+    units: int = SCALE_FULL["units"],
+    repeats: int = SCALE_FULL["repeats"],
 ) -> dict:
     """``mcal bench --scale``: a ``values``-value tilt sweep at ``samples`` each and a fleet
     of ``units`` attributed, on the local backend (the available CPUs) and on a Dask
@@ -368,9 +386,26 @@ def _import_mcal() -> None:
 
 
 def run_bench(
-    samples: int = 2_000_000, naive_samples: int = 20_000, repeats: int = 5, inference: bool = True
+    samples: int = FULL["samples"],
+    naive_samples: int = FULL["naive_samples"],
+    repeats: int = FULL["repeats"],
+    inference: bool = True,
+    fleet_units: int = FULL["fleet_units"],
+    progress=None,
 ) -> dict:
-    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object."""
+    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object.
+    ``progress(done, total)`` is called after each stage (the interleaved repeats, the naive
+    loops, the inference, the start-up).
+    """
+    stages = repeats + 2 + (2 if inference else 0) + 1
+    done = 0
+
+    def stage() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, stages)
+
     from dataclasses import replace
 
     from .analysis.parallel import available_cpus
@@ -416,6 +451,7 @@ def run_bench(
                     t[key] = min(t[key], _best(engine(m, executor=pool), 1))
                 cold = engine(model, workers=workers)
                 t["parallel_cold"] = min(t["parallel_cold"], _best(cold, 1))
+            stage()
     finally:
         pool.close()
     if workers <= 1:
@@ -423,7 +459,9 @@ def run_bench(
     if k == "numpy":
         t["numpy"], t["full_numpy"] = t["engine"], t["full"]
     t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
+    stage()
     t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
+    stage()
     r = {
         "engine_per_s": samples / t["engine"],
         "naive_per_s": naive_samples / t_naive,
@@ -453,10 +491,17 @@ def run_bench(
         full_numpy_ratio_rng_bound=r["full_numpy_engine_per_s"] / r["full_rng_bound_per_s"],
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    extra = {**bench_inference(), **bench_fleet()} if inference else {}
+    extra: dict = {}
+    if inference:
+        extra.update(bench_inference())
+        stage()
+        extra.update(bench_fleet(fleet_units))
+        stage()
+    startup = bench_startup()
+    stage()
     return {
         **extra,
-        **bench_startup(),
+        **startup,
         **r,
         "engine_kernel": k,
         "peak_rss_mb": peak,
@@ -497,7 +542,9 @@ def format_bench(r: dict) -> str:
         f"{r['parallel_cold_speedup']:.2f}×",
         f"  start-up: mcal run --no-report (1000 samples) {r['startup_run_s']:.2f} s, bare "
         f"import of numpy/pandas/pydantic/yaml {r['startup_bare_s']:.2f} s: "
-        f"+{r['startup_over_bare_s']:.2f} s (target <= 1.0)",
+        f"+{r['startup_over_bare_s']:.2f} s (target <= 1.0); mcal --help {r['help_s']:.2f} s, "
+        f"python -c pass {r['python_s']:.2f} s: +{r['help_over_python_s']:.2f} s "
+        "(target <= 0.5)",
         f"  peak RSS {r['peak_rss_mb']:.0f} MB   [{r['machine']}]",
     ]
     if "inference_s" in r:

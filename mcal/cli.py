@@ -7,38 +7,71 @@ exit status 1 (the traceback only with ``--debug``).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 import time
 from typing import Any
 
-from . import __version__
+from ._version import __version__
 from .errors import McalError
-from .io.atomic import check_writable
+
+#: ``--quiet``: no progress bars (set once per invocation by :func:`main`).
+QUIET = False
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that a run unwinds as on Ctrl-C (its staging
+    area and lock removed, its workers stopped) and exits with 143.
+    """
 
 
 class Progress:
-    """A progress bar (tqdm) on stderr, shown only on a terminal and only after ``delay``
-    seconds; called as ``progress(done, total)`` by the engine and the attribution.
+    """A progress bar (tqdm) on stderr, shown only on a terminal, only after ``delay``
+    seconds and never with ``--quiet``; called as ``progress(done, total)`` by the engine,
+    the calibration, the attribution, the design study and the report builders.
     """
 
-    def __init__(self, label: str, delay: float = 1.0, stream=None):
+    def __init__(self, label: str, delay: float = 1.0, stream=None, unit: str = "it"):
         self.label = label
         self.delay = delay
         self.stream = stream or sys.stderr
+        self.unit = unit
         self.bar: Any = None  # a tqdm bar once the total is known
 
     def __call__(self, done: int, total: int) -> None:
         """Report that ``done`` of ``total`` items are finished."""
+        if QUIET:
+            return
         from tqdm import tqdm
 
         if self.bar is None:
             # disable=None: off when the stream is not a terminal (logs, pipes, CI).
             self.bar = tqdm(
-                total=total, desc=self.label, delay=self.delay, file=self.stream, disable=None
+                total=total,
+                desc=self.label,
+                delay=self.delay,
+                file=self.stream,
+                disable=None,
+                unit=self.unit,
+                unit_scale=self.unit == "calibrations",
             )
         self.bar.update(done - self.bar.n)
         if done >= total:
             self.bar.close()
+
+
+def _say(text: str) -> None:
+    """A one-line note on stderr (leftovers of an interrupted run removed, …)."""
+    print(f"mcal: {text}", file=sys.stderr)
+
+
+def _claim(path, command: str, args):
+    """Claim an output folder for ``command`` (:mod:`mcal.io.folder`) before any work."""
+    from .io.folder import claim
+
+    return claim(path, command, replace=getattr(args, "replace", False), say=_say)
 
 
 def _cmd_run(args) -> int:
@@ -52,14 +85,15 @@ def _cmd_run(args) -> int:
         output_dir=args.output,
         keep_samples=False if args.no_samples else None,
     )
-    check_writable(campaign.output_dir)
-    result = run(campaign, progress=Progress(f"mcal run {campaign.name}"), scheduler=args.scheduler)
-    extra = None
-    if not args.no_report:
-        from .report import campaign_report_writer
+    with _claim(campaign.folder("run"), "run", args) as folder:
+        progress = Progress(f"mcal run {campaign.name}", unit="calibrations")
+        result = run(campaign, progress=progress, scheduler=args.scheduler, staging=folder.staging)
+        extra = None
+        if not args.no_report:
+            from .report import campaign_report_writer
 
-        extra = campaign_report_writer(result)
-    outputs = write_results(result, campaign.output_dir, extra=extra)
+            extra = campaign_report_writer(result)
+        outputs = write_results(result, folder, extra=extra)
     _print_run(result, outputs)
     return 0
 
@@ -127,30 +161,39 @@ def _cmd_schemes(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .paper.xu2019 import format_comparison, reproduce_table1
 
-    if args.output:
-        check_writable(args.output)
-    rep = reproduce_table1()
-    print(format_comparison(rep))
-    if args.output:
-        from .report import write_reproduction_report
+    with contextlib.ExitStack() as stack:
+        folder = (
+            stack.enter_context(_claim(args.output, "reproduce", args)) if args.output else None
+        )
+        rep = reproduce_table1()
+        print(format_comparison(rep))
+        if folder is not None:
+            from .report import write_reproduction_report
 
-        path = write_reproduction_report(rep, args.output)
-        print(f"wrote:\n  {path}")
+            path = write_reproduction_report(rep, folder)
+            print(f"wrote:\n  {path}")
     return 0
 
 
 def _cmd_bench(args) -> int:
-    from .bench import format_bench, run_bench
+    from .bench import FULL, QUICK, format_bench, run_bench
 
     if args.scale:
         import json
 
-        from .bench import bench_scale
+        from .bench import SCALE_FULL, SCALE_QUICK, bench_scale
 
-        print(json.dumps(bench_scale(), indent=None if args.json else 2))
+        result = bench_scale(**(SCALE_FULL if args.full else SCALE_QUICK))
+        print(json.dumps(result, indent=None if args.json else 2))
         return 0
+    preset = FULL if args.full else QUICK
     res = run_bench(
-        samples=args.samples, naive_samples=args.naive_samples, inference=not args.no_inference
+        samples=args.samples or preset["samples"],
+        naive_samples=args.naive_samples or preset["naive_samples"],
+        repeats=preset["repeats"],
+        inference=not args.no_inference,
+        fleet_units=preset["fleet_units"],
+        progress=Progress("mcal bench", unit="stages"),
     )
     if args.json:
         import json
@@ -166,28 +209,33 @@ def _cmd_infer(args) -> int:
     from .io.verdicts import write_inference
     from .workflow import infer
 
-    campaign = load_config(args.config).with_overrides(output_dir=args.output)
+    campaign = load_config(args.config)
     if args.measured is None and args.raw is None:
         raise McalError("mcal infer needs --measured FILE, --raw FILE or both")
-    check_writable(campaign.output_dir)
-    result = infer(
-        campaign,
-        args.measured,
-        args.raw,
-        progress=Progress(f"mcal infer {campaign.name}"),
-        scheduler=args.scheduler,
-    )
-    pdfs = None
-    if not args.no_report:
-        from .analysis.parallel import pmap
-        from .report.acceptance import acceptance_pdf_task
+    with _claim(args.output or campaign.folder("infer"), "infer", args) as folder:
+        result = infer(
+            campaign,
+            args.measured,
+            args.raw,
+            progress=Progress(f"mcal infer {campaign.name}", unit="units"),
+            scheduler=args.scheduler,
+        )
+        pdfs = None
+        if not args.no_report:
+            from .analysis.parallel import pmap
+            from .report.acceptance import acceptance_pdf_task
 
-        source = ", ".join(str(x) for x in (args.measured, args.raw) if x)
-        head = result.file.model_copy(update={"units": {}})  # a report needs only its unit
-        tasks = [(u, head, source) for u in result.units]
-        data = pmap(acceptance_pdf_task, tasks, result.problem.sampler.workers)
-        pdfs = {u.verdict.serial: d for u, d in zip(result.units, data, strict=True)}
-    outputs = write_inference(result, campaign.output_dir, pdfs)
+            source = ", ".join(str(x) for x in (args.measured, args.raw) if x)
+            head = result.file.model_copy(update={"units": {}})  # a report needs only its unit
+            tasks = [(u, head, source) for u in result.units]
+            data = pmap(
+                acceptance_pdf_task,
+                tasks,
+                result.problem.sampler.workers,
+                Progress("acceptance reports", unit="PDFs"),
+            )
+            pdfs = {u.verdict.serial: d for u, d in zip(result.units, data, strict=True)}
+        outputs = write_inference(result, folder, pdfs)
     source = args.measured or args.raw
     print(
         f"{campaign.name}: {len(result.units)} unit(s) from {source}, "
@@ -221,30 +269,36 @@ def _cmd_calibrate(args) -> int:
     from .io.calibration import write_calibration
     from .workflow import calibrate
 
-    campaign = load_config(args.config).with_overrides(output_dir=args.output)
+    campaign = load_config(args.config)
     lab = _lab_options(args.lab)
-    check_writable(campaign.output_dir)
-    result = calibrate(
-        campaign,
-        args.raw,
-        lab=lab,
-        attribution=False if args.no_attribution else None,
-        progress=Progress(f"mcal calibrate {campaign.name} (attribution)"),
-        scheduler=args.scheduler,
-    )
-    certificates = summary = None
-    if not args.no_report:
-        from .analysis.parallel import pmap, resolve_workers
-        from .report.certificate import certificate_pdf_task, summary_pdf
+    with _claim(args.output or campaign.folder("calibrate"), "calibrate", args) as folder:
+        result = calibrate(
+            campaign,
+            args.raw,
+            lab=lab,
+            attribution=False if args.no_attribution else None,
+            progress=Progress(f"mcal calibrate {campaign.name} (attribution)", unit="units"),
+            scheduler=args.scheduler,
+            fit_progress=Progress(f"mcal calibrate {campaign.name} (fit)", unit="units"),
+        )
+        certificates = summary = None
+        if not args.no_report:
+            from .analysis.parallel import pmap, resolve_workers
+            from .report.certificate import certificate_pdf_task, summary_pdf
 
-        config_yaml = campaign.resolved_yaml()
-        tasks = [
-            (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
-        ]
-        data = pmap(certificate_pdf_task, tasks, resolve_workers(campaign.spec.compute.workers))
-        certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
-        summary = summary_pdf(result)
-    outputs = write_calibration(result, campaign.output_dir, certificates, summary)
+            config_yaml = campaign.resolved_yaml()
+            tasks = [
+                (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
+            ]
+            data = pmap(
+                certificate_pdf_task,
+                tasks,
+                resolve_workers(campaign.spec.compute.workers),
+                Progress("certificates", unit="PDFs"),
+            )
+            certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
+            summary = summary_pdf(result)
+        outputs = write_calibration(result, folder, certificates, summary)
     units = result.units
     ok = sum(u.decision.conforms for u in units)
     print(
@@ -299,36 +353,36 @@ def _cmd_design(args) -> int:
             ) from None
         if any(x < 0 or x != x for x in specs):
             raise McalError(f"--specs = {args.specs!r}: a levelling spec must be >= 0 arcsec")
-    out = args.output or str(campaign.output_dir) + "-design"
-    check_writable(out)
-    t0 = time.perf_counter()
-    from .compute import from_spec
+    with _claim(args.output or campaign.folder("design"), "design", args) as folder:
+        t0 = time.perf_counter()
+        from .compute import from_spec
 
-    with from_spec(campaign.spec.compute, args.scheduler) as ex:
-        result = design(
-            campaign,
-            names,
-            specs,
-            args.samples,
-            args.producer_risk,
-            args.consumer_risk,
-            resolve_workers(campaign.spec.inference.workers),
-            executor=ex if ex.backend == "dask" else None,
-        )
-    result["name"] = campaign.name
-    result["config_sha256"] = campaign.sha256
-    result["elapsed_s"] = round(time.perf_counter() - t0, 3)
-    pdf = None
-    if not args.no_report:
-        from .report.design import render_design
-        from .report.pdf import pdf_bytes
+        with from_spec(campaign.spec.compute, args.scheduler, folder.staging) as ex:
+            result = design(
+                campaign,
+                names,
+                specs,
+                args.samples,
+                args.producer_risk,
+                args.consumer_risk,
+                resolve_workers(campaign.spec.inference.workers),
+                executor=ex if ex.backend == "dask" else None,
+                progress=Progress(f"mcal design {campaign.name}", unit="schemes"),
+            )
+        result["name"] = campaign.name
+        result["config_sha256"] = campaign.sha256
+        result["elapsed_s"] = round(time.perf_counter() - t0, 3)
+        pdf = None
+        if not args.no_report:
+            from .report.design import render_design
+            from .report.pdf import pdf_bytes
 
-        pdf = pdf_bytes(render_design(result, campaign.name, campaign.sha256))
-    run_id = {"command": "design", "name": campaign.name, "config_sha256": campaign.sha256}
-    with atomic_outputs(out, run_id) as temp:
-        temp("design.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
-        if pdf is not None:
-            temp("design.pdf").write_bytes(pdf)
+            pdf = pdf_bytes(render_design(result, campaign.name, campaign.sha256))
+        run_id = {"command": "design", "name": campaign.name, "config_sha256": campaign.sha256}
+        with atomic_outputs(folder, run_id) as temp:
+            temp("design.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+            if pdf is not None:
+                temp("design.pdf").write_bytes(pdf)
     print(
         f"{campaign.name}: design over {len(names)} scheme(s) × {len(specs)} levelling specs × "
         f"{args.samples:,} calibrations, {result['elapsed_s']:.1f} s"
@@ -350,13 +404,20 @@ def _cmd_design(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    from .io.results import read_results
     from .report import rebuild_campaign_report
 
-    path = rebuild_campaign_report(args.dir)
+    read_results(args.dir)  # a folder without saved results: one line before the claim
+    with _claim(args.dir, "report", args) as folder:
+        path = rebuild_campaign_report(folder)
     print(f"wrote:\n  {path}")
     return 0
 
 
+REPLACE_HELP = (
+    "write into DIR even if it holds another command's results (they are removed); without "
+    "it such a folder is refused before any work"
+)
 SCHEDULER_HELP = (
     "run on the Dask scheduler at ADDRESS (tcp://host:8786; implies compute.backend: dask; "
     "needs mcal[dask])"
@@ -371,11 +432,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"mcal {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars (they show only on a terminal)"
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="run a campaign: summary.json, samples.parquet, report.pdf")
     r.add_argument("config", help="campaign YAML file")
-    r.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    r.add_argument(
+        "-o", "--output", metavar="DIR", help="output folder (default: output.dir, reports/NAME)"
+    )
+    r.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     r.add_argument("--samples", type=int, metavar="N", help="override monte_carlo.samples")
     r.add_argument("--seed", type=int, metavar="S", help="override seed")
     r.add_argument("--no-report", action="store_true", help="do not build report.pdf")
@@ -397,18 +464,28 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="reproduce the seed paper's Table 1")
     rp.add_argument("paper", choices=["xu2019"])
     rp.add_argument("-o", "--output", metavar="DIR", help="also write DIR/report.pdf")
+    rp.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     rp.set_defaults(func=_cmd_reproduce)
 
     b = sub.add_parser("bench", help="engine speed against a naive loop and the RNG bound")
     b.add_argument("--json", action="store_true", help="print one JSON object")
-    b.add_argument("--samples", type=int, default=2_000_000, help="engine calibrations")
-    b.add_argument("--naive-samples", type=int, default=20_000, help="naive-loop calibrations")
+    b.add_argument(
+        "--full",
+        action="store_true",
+        help="the complete set behind docs/performance.md (2e6 samples, 5 repeats, a 6-unit "
+        "fleet; a few minutes) instead of the quick pass (1e6, 3 repeats, 4 units)",
+    )
+    b.add_argument("--samples", type=int, help="engine calibrations (1e6; --full 2e6)")
+    b.add_argument(
+        "--naive-samples", type=int, help="naive-loop calibrations (10 000; --full 20 000)"
+    )
     b.add_argument("--no-inference", action="store_true", help="skip the inference entry")
     b.add_argument(
         "--scale",
         action="store_true",
-        help="a 25-value sweep and a 40-unit fleet on the local backend and on a Dask "
-        "LocalCluster of 1 and 2 workers (needs mcal[dask])",
+        help="a tilt sweep and a fleet on the local backend and on a Dask LocalCluster of 1 "
+        "and 2 workers (needs mcal[dask]): 8 values × 1e6 and 12 units; --full: 25 values "
+        "and 40 units, best of 2",
     )
     b.set_defaults(func=_cmd_bench)
 
@@ -425,7 +502,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="CSV of per-position outputs: unit, position, out_x, out_y, out_z (alone: the "
         "coefficients are fitted; with --measured: they must agree)",
     )
-    inf.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    inf.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="output folder (default: output.attribution_dir, reports/NAME-attribution)",
+    )
+    inf.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     inf.add_argument("--no-report", action="store_true", help="do not build acceptance PDFs")
     inf.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     inf.set_defaults(func=_cmd_infer)
@@ -443,7 +526,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="CSV: unit, position, out_x, out_y, out_z [, n, std_x, std_y, std_z][, time], or a "
         "time series unit, position, t, out_x, out_y, out_z",
     )
-    cal.add_argument("-o", "--output", metavar="DIR", help="output folder (default: output.dir)")
+    cal.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="output folder (default: output.calibration_dir, reports/NAME-calibration)",
+    )
+    cal.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     cal.add_argument(
         "--lab",
         metavar="KEY=VALUE",
@@ -464,8 +553,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dz.add_argument("config", help="campaign YAML file (unit, noise, tolerances, decision)")
     dz.add_argument(
-        "-o", "--output", metavar="DIR", help="output folder (default: output.dir-design)"
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="output folder (default: output.design_dir, reports/NAME-design)",
     )
+    dz.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     dz.add_argument("--schemes", metavar="A,B,...", help="schemes to compare (default: all named)")
     dz.add_argument(
         "--specs", metavar="S1,S2,...", help="levelling specs [arcsec] (default: 0 and 0.5-7200)"
@@ -512,23 +605,59 @@ def cli_reference() -> str:
     return "\n".join(out)
 
 
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _signal_handlers():
+    """SIGTERM raises :class:`Terminated` and SIGINT :class:`KeyboardInterrupt` in the main
+    thread for the command's run (the previous handlers restored after). A SIGINT that the
+    parent set to be ignored (a background job of a script) stays ignored.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old_term = signal.signal(signal.SIGTERM, _raise_terminated)
+    old_int = signal.getsignal(signal.SIGINT)
+    if old_int is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
+
+
+def _interrupted(e: BaseException, status: int, what: str) -> int:
+    notes = getattr(e, "__notes__", None) or ["no output was written"]
+    print(f"mcal: {what}; {notes[-1]}", file=sys.stderr)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status (0, or 1 on a :class:`McalError`)."""
+    """Run the command line; return the exit status: 0, 1 on a :class:`McalError` (one line,
+    the traceback only with ``--debug``), 130 on Ctrl-C (SIGINT), 143 on SIGTERM.
+    """
+    global QUIET
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except McalError as e:
-        if args.debug:
-            raise
-        print(f"mcal: error: {e}", file=sys.stderr)
-        return 1
-    except BrokenPipeError:  # e.g. `mcal schemes | head`
-        sys.stderr.close()
-        return 0
-    except KeyboardInterrupt:
-        print("mcal: interrupted; no output was written", file=sys.stderr)
-        return 130
+    QUIET = args.quiet
+    with _signal_handlers():
+        try:
+            return args.func(args)
+        except McalError as e:
+            if args.debug:
+                raise
+            print(f"mcal: error: {e}", file=sys.stderr)
+            return 1
+        except BrokenPipeError:  # e.g. `mcal schemes | head`
+            sys.stderr.close()
+            return 0
+        except KeyboardInterrupt as e:
+            return _interrupted(e, 130, "interrupted")
+        except Terminated as e:
+            return _interrupted(e, 143, "terminated (SIGTERM)")
 
 
 if __name__ == "__main__":

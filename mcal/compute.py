@@ -27,6 +27,8 @@ from collections.abc import Callable, Iterator, Sequence
 
 from .errors import McalError, require_extra
 
+#: The only address mcal's own LocalCluster listens on.
+LOOPBACK = "127.0.0.1"
 #: Seconds to wait for a scheduler before giving up (one line, no work done).
 CONNECT_TIMEOUT = 10.0
 BACKENDS = ("local", "dask")
@@ -79,10 +81,9 @@ class LocalExecutor:
         return pimap(fn, items, self.workers, progress, window, pool=self._pool)
 
     def close(self) -> None:
-        """Stop the kept pool, if any."""
+        """Stop the kept pool, if any (its workers are idle between the run's calls)."""
         if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
+            self._pool.close()
             self._pool = None
 
 
@@ -128,8 +129,30 @@ class DaskExecutor:
 
 
 @contextlib.contextmanager
-def executor(backend: str = "local", workers: int = 1, address: str | None = None):
-    """The executor of a ``compute`` section (a context: a LocalCluster is closed after)."""
+def executor(
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    local_directory: str | None = None,
+    dashboard: bool = False,
+):
+    """The executor of a ``compute`` section (a context: a LocalCluster is closed after).
+
+    Parameters
+    ----------
+    backend : {'local', 'dask'}
+    workers : int
+        Processes (local) or LocalCluster workers (dask without an address).
+    address : str, optional
+        A running Dask scheduler's address.
+    local_directory : str, optional
+        The LocalCluster workers' scratch folder (``mcal run``: its output folder's staging
+        area, removed on every exit); Dask's default (the system's temporary folder) if None.
+    dashboard : bool
+        Serve the LocalCluster's dashboard, on 127.0.0.1:8787 (or the next free port). Every
+        socket of mcal's LocalCluster — scheduler, workers, nannies, their HTTP servers —
+        listens on 127.0.0.1 only.
+    """
     if backend == "local" and address is None:
         ex = LocalExecutor(workers, keep=True)  # a run's engine calls share one pool
         try:
@@ -161,15 +184,22 @@ def executor(backend: str = "local", workers: int = 1, address: str | None = Non
     import dask
 
     with dask.config.set(WORKER_CONFIG):
+        # Loopback only: ":0" would serve the scheduler's HTTP routes on 0.0.0.0. With the
+        # dashboard off the HTTP server still runs (health routes), on a free loopback port.
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":0",  # a free port: never a clash with a running cluster
-            host="127.0.0.1",
+            host=LOOPBACK,
+            dashboard_address=f"{LOOPBACK}:{8787 if dashboard else 0}",
+            scheduler_kwargs={"dashboard": dashboard},
+            worker_dashboard_address=None,
+            local_directory=local_directory,
             silence_logs=logging.ERROR,
         )
     client = Client(cluster)
+    if dashboard:
+        logging.getLogger("mcal").warning("Dask dashboard: %s", client.dashboard_link)
     try:
         yield DaskExecutor(client, workers)
     finally:
@@ -177,12 +207,20 @@ def executor(backend: str = "local", workers: int = 1, address: str | None = Non
         cluster.close()
 
 
-def from_spec(compute, scheduler: str | None = None):
-    """The executor context of a config's ``compute`` section (``--scheduler`` overrides)."""
+def from_spec(compute, scheduler: str | None = None, local_directory=None):
+    """The executor context of a config's ``compute`` section (``--scheduler`` overrides);
+    ``local_directory``: see :func:`executor`.
+    """
     from .analysis.parallel import resolve_workers
 
     backend = "dask" if scheduler else compute.backend
-    return executor(backend, resolve_workers(compute.workers), scheduler or compute.address)
+    return executor(
+        backend,
+        resolve_workers(compute.workers),
+        scheduler or compute.address,
+        None if local_directory is None else str(local_directory),
+        compute.dashboard,
+    )
 
 
 __all__ = [

@@ -11,12 +11,75 @@ from __future__ import annotations
 
 from typing import Annotated, Any, ClassVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(allow_inf_nan=False, ge=0)]
 Positive = Annotated[float, Field(allow_inf_nan=False, gt=0)]
+
+
+#: The longest serial mcal accepts (it names files: acceptance_<serial>.pdf, …).
+SERIAL_MAX = 64
+#: The longest one-line text field (a lab's name, address, …).
+LINE_MAX = 500
+
+
+#: Names of the control characters that have none in the Unicode database.
+_CONTROL_NAMES = {
+    "\0": "a NUL",
+    "\t": "a TAB",
+    "\n": "a LINE FEED (newline)",
+    "\r": "a CARRIAGE RETURN",
+    "\x1b": "an ESC",
+    "\x7f": "a DELETE",
+}
+
+
+def text_problem(value: str, multiline: bool = False, max_length: int | None = None) -> str:
+    """What is wrong with a user-supplied text that reaches the reports and files ('' when
+    nothing): a control character (a newline too, unless ``multiline``; the Unicode format
+    characters such as the right-to-left override), or more than ``max_length`` characters.
+    """
+    import unicodedata
+
+    for k, ch in enumerate(value):
+        if multiline and ch in "\n\t":
+            continue
+        cat = unicodedata.category(ch)
+        if cat in ("Cc", "Cf", "Zl", "Zp"):
+            name = _CONTROL_NAMES.get(ch) or unicodedata.name(ch, "a control character")
+            return f"holds {name} (U+{ord(ch):04X}) at position {k + 1}; " + (
+                "give text, newlines and tabs only" if multiline else "give one line of text"
+            )
+    if max_length is not None and len(value) > max_length:
+        return f"is {len(value)} characters long; at most {max_length} are allowed"
+    return ""
+
+
+def _text_check(multiline: bool, max_length: int | None):
+    def check(v: str) -> str:
+        problem = text_problem(v, multiline, max_length)
+        if problem:
+            raise PydanticCustomError("bad_text", problem)
+        return v
+
+    return AfterValidator(check)
+
+
+#: One line of user text (lab fields, serials, prefixes): no control characters.
+Line = Annotated[str, _text_check(False, LINE_MAX)]
+#: A unit's serial: one line of at most :data:`SERIAL_MAX` characters.
+Serial = Annotated[str, _text_check(False, SERIAL_MAX)]
+#: Free text over several lines (a description): newlines and tabs, no other control character.
+Text = Annotated[str, _text_check(True, 20 * LINE_MAX)]
 
 
 def integral(v: Any) -> Any:
@@ -58,4 +121,18 @@ class StrictModel(BaseModel):
         return data
 
 
-__all__ = ["Count", "Finite", "NonNegative", "Positive", "Probability", "StrictModel", "integral"]
+__all__ = [
+    "LINE_MAX",
+    "SERIAL_MAX",
+    "Count",
+    "Finite",
+    "Line",
+    "NonNegative",
+    "Positive",
+    "Probability",
+    "Serial",
+    "StrictModel",
+    "Text",
+    "integral",
+    "text_problem",
+]

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from . import __version__
+from ._repr import compact
+from ._version import __version__
 from .analysis.summary import summarise_run
 from .config.campaign import Campaign
 from .engine.kernel import resolve as resolve_kernel
@@ -54,6 +55,21 @@ class CampaignResult:
     store: SampleStore | None = field(repr=False)
     preview: pd.DataFrame = field(repr=False)
     record: CampaignSummary = field(repr=False)
+
+    def __repr__(self) -> str:
+        """One line: the campaign, its calibrations and the pass rate of each run."""
+        rates = [f"{r.pass_all.rate:.4f}" for r in self.record.results]
+        return compact(
+            "CampaignResult",
+            self.campaign.name,
+            samples=self.record.samples,
+            runs=len(self.runs),
+            pass_rate=", ".join(rates[:4]) + (" …" if len(rates) > 4 else ""),
+        )
+
+    def _repr_html_(self) -> str:
+        """In a notebook: the tidy coefficient table."""
+        return self.coefficients.to_html(index=False, float_format=lambda x: f"{x:.4g}")
 
     @property
     def samples(self) -> pd.DataFrame | None:
@@ -101,20 +117,24 @@ class CampaignResult:
                 )
         return pd.DataFrame(rows)
 
-    def save(self, folder=None, report: bool = True) -> list:
+    def save(self, folder=None, report: bool = True, replace: bool = False):
         """Write exactly what ``mcal run`` writes (summary.json, config.yaml, preview.parquet,
         samples.parquet, report.pdf, manifest.json) into ``folder`` (default the campaign's
-        output folder); returns the paths.
+        output folder); returns the :class:`~mcal.io.atomic.Outputs` (written, removed and
+        foreign files). A folder holding another command's results is refused unless
+        ``replace`` (:mod:`mcal.io.folder`).
         """
+        from .io.folder import claim
         from .io.results import write_results
 
         out = Path(folder) if folder is not None else self.campaign.output_dir
-        extra = None
-        if report:
-            from .report import campaign_report_writer
+        with claim(out, "run", replace=replace) as claimed:
+            extra = None
+            if report:
+                from .report import campaign_report_writer
 
-            extra = campaign_report_writer(self)
-        return write_results(self, out, extra=extra)
+                extra = campaign_report_writer(self)
+            return write_results(self, claimed, extra=extra)
 
 
 def _sink(store, value):
@@ -176,7 +196,10 @@ def _adaptive_record(a, n_dig: int) -> dict:
 
 
 def run(
-    campaign, progress: Callable[[int, int], None] | None = None, scheduler: str | None = None
+    campaign,
+    progress: Callable[[int, int], None] | None = None,
+    scheduler: str | None = None,
+    staging: str | Path | None = None,
 ) -> CampaignResult:
     """Run every calibration of a campaign.
 
@@ -188,6 +211,10 @@ def run(
         Called after each chunk with the calibrations done so far, over all sweep values.
     scheduler : str, optional
         A Dask scheduler's address (implies ``compute.backend: dask``).
+    staging : str or Path, optional
+        Where the per-sample table is streamed while the run goes (``mcal run``: its claimed
+        output folder's staging area, :mod:`mcal.io.folder`); the system's temporary folder
+        if None.
 
     Returns
     -------
@@ -199,11 +226,43 @@ def run(
         from .config import load_config
 
         campaign = load_config(campaign)
-    with from_spec(campaign.spec.compute, scheduler) as ex:
-        return _run(campaign, progress, ex)
+    _check_disk(campaign, staging)
+    with from_spec(campaign.spec.compute, scheduler, staging) as ex:
+        return _run(campaign, progress, ex, staging)
 
 
-def _run(campaign: Campaign, progress, ex) -> CampaignResult:
+def _check_disk(campaign: Campaign, staging) -> None:
+    """Refuse a run whose per-sample table would not fit where it is staged (at most 90 %
+    of the free space): one line naming monte_carlo.samples.
+    """
+    import shutil
+    import tempfile
+
+    from .errors import ConfigError
+
+    need = campaign.sample_table_bytes
+    if not need:
+        return
+    where = Path(staging) if staging is not None else Path(tempfile.gettempdir())
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        return
+    if need > 0.9 * free:
+        mc = campaign.spec.monte_carlo
+        n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
+        runs = len(campaign.sweep_values)
+        most = int(0.9 * free / (need / n))
+        raise ConfigError(
+            f"monte_carlo.samples = {n}"
+            + (f" × {runs} sweep values" if runs > 1 else "")
+            + f": keeping the per-sample table needs about {need / 1e9:.1f} GB of disk but "
+            f"{free / 1e9:.1f} GB is free in {where.parent if staging is not None else where}; "
+            f"set output.samples: false (--no-samples) or use at most {most} samples"
+        )
+
+
+def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
     spec = campaign.spec
     mc = spec.monte_carlo
     values = campaign.sweep_values
@@ -220,7 +279,7 @@ def _run(campaign: Campaign, progress, ex) -> CampaignResult:
     if spec.output.samples:
         from .io.samples import SampleStore
 
-        store = SampleStore(campaign.output_dir.parent)
+        store = SampleStore(Path(staging) if staging is not None else None)
     lower, upper = campaign.limits
     rule = campaign.decision_rule
     done_before = 0
@@ -349,6 +408,18 @@ class InferenceResult:
     units: list = field(repr=False)
     file: VerdictFile = field(repr=False)
 
+    def __repr__(self) -> str:
+        """One line: the problem and the units' verdicts."""
+        counts: dict[str, int] = {}
+        for v in self.verdicts:
+            counts[v.verdict] = counts.get(v.verdict, 0) + 1
+        return compact(
+            "InferenceResult",
+            self.problem.name,
+            units=len(self.units),
+            verdicts=", ".join(f"{k} {n}" for k, n in counts.items()),
+        )
+
     @property
     def verdicts(self) -> list:
         """The units' :class:`~mcal.analysis.results.UnitVerdict`, in order."""
@@ -428,7 +499,8 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     from .analysis.attribution import UnitData, coefficients_from_raw
     from .errors import InputError
     from .io.measured import as_source, read_measured
-    from .io.station import raw_outputs
+    from .io.station import output_limit, raw_outputs
+    from .physics.coefficients import convert
 
     if measured is None and raw is None:
         raise InputError("give the measured coefficients (--measured) or the raw outputs (--raw)")
@@ -436,16 +508,18 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     m_src = as_source(measured, "<measured DataFrame>") if measured is not None else None
     r_src = as_source(raw, "<raw DataFrame>") if raw is not None else None
     codes = problem.scheme.codes
+    limit = output_limit(convert(problem.unit.reference, problem.form, "output"))
     units = []
     if m_src is not None:
         rows = read_measured(m_src, problem.form, reference, scale)
-        raws = raw_outputs(r_src, codes, [r[0] for r in rows], str(m_src)) if r_src else {}
+        serials = [r[0] for r in rows]
+        raws = raw_outputs(r_src, codes, serials, str(m_src), limit) if r_src else {}
         for serial, values, _ in rows:
             if serial in raws:
                 _raw_agreement(problem, serial, values, raws[serial], (m_src, r_src))
             units.append(UnitData(serial, values, raws.get(serial)))
         return units
-    for serial, outputs in raw_outputs(r_src, codes).items():
+    for serial, outputs in raw_outputs(r_src, codes, limit=limit).items():
         units.append(UnitData(serial, coefficients_from_raw(problem, outputs), outputs))
     return units
 
@@ -602,6 +676,11 @@ class CalibrationResult:
     attributions: dict = field(repr=False)
     raw_bytes: bytes = field(repr=False, default=b"")
 
+    def __repr__(self) -> str:
+        """One line: the campaign, the units and how many meet the specification."""
+        ok = sum(u.decision.conforms for u in self.units)
+        return compact("CalibrationResult", self.campaign.name, units=len(self.units), conform=ok)
+
     @property
     def units(self) -> list:
         """The units' :class:`~mcal.analysis.calibration_results.UnitCalibration`, in order."""
@@ -652,7 +731,13 @@ class CalibrationResult:
 
 
 def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
-    """The lab section with ``--lab key=value`` overrides; unknown keys are an error."""
+    """The lab section with ``--lab key=value`` overrides, each checked as the config's own
+    value would be (one line naming ``--lab key``: unknown items, a levelling spec that is
+    not a positive number, control characters or newlines in a text).
+    """
+    from pydantic import ValidationError
+
+    from .config.loading import describe_error
     from .config.schema import LabSpec
     from .errors import InputError
 
@@ -668,6 +753,10 @@ def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
                 value = float(value)
             except ValueError:
                 raise InputError(f"--lab levelling_spec={value}: not a number (arcsec)") from None
+        try:
+            LabSpec.model_validate({key: value})
+        except ValidationError as e:
+            raise InputError(f"--lab {describe_error(e.errors()[0])}") from None
         data[key] = value
     if data.get("levelling_spec") is None:
         data["levelling_spec"] = float(
@@ -683,6 +772,7 @@ def calibrate(
     attribution: bool | None = None,
     progress: Callable[[int, int], None] | None = None,
     scheduler: str | None = None,
+    fit_progress: Callable[[int, int], None] | None = None,
 ) -> CalibrationResult:
     """Calibrate every unit of a raw-outputs file (``mcal calibrate`` without the files).
 
@@ -697,6 +787,10 @@ def calibrate(
         Attribute the failing units (default ``calibration.attribution``).
     progress : callable(done, total), optional
         Called as the failing units' attributions finish.
+    scheduler : str, optional
+        A Dask scheduler's address for the attributions.
+    fit_progress : callable(done, total), optional
+        Called as the units' fits finish.
     """
     import hashlib
 
@@ -704,17 +798,17 @@ def calibrate(
     from .analysis.calibration_results import CalibrationFile
     from .analysis.certify import unit_records
     from .io.measured import as_source
-    from .io.station import read_station
+    from .io.station import output_limit, read_station
 
     campaign = config if isinstance(config, Campaign) else _load(config)
     t0 = time.perf_counter()
     details = lab_details(campaign, lab)
     src = as_source(raw, "<raw DataFrame>")
-    raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
-    stations = read_station(src, campaign.scheme.codes)
     setup = campaign.calibration_setup()
+    stations = read_station(src, campaign.scheme.codes, limit=output_limit(setup.nominal_out))
+    raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
     serials = list(stations)
-    fit = calibrate_batch(setup, serials, [stations[s] for s in serials])
+    fit = calibrate_batch(setup, serials, [stations[s] for s in serials], fit_progress)
     date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d")
     records = unit_records(
         fit,

@@ -479,7 +479,7 @@ def calibrated(tmp_path_factory):
             "turntable": "TT-3 (three-axis)",
             "authorised_by": "A. Metrologist, head of lab",
         },
-        output={"dir": str(tmp / "out")},
+        output={"calibration_dir": str(tmp / "out")},
     )
     (tmp / "c.yaml").write_text(yaml.safe_dump(cfg))
     frame, _ = simulate_units(cfg, 3, 14)
@@ -605,7 +605,7 @@ BAD = [
 
 @pytest.mark.parametrize("name,mutate,message", BAD, ids=[b[0] for b in BAD])
 def test_bad_raw_input_is_one_line_and_writes_nothing(tmp_path, capsys, name, mutate, message):
-    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    cfg = demo_like(output={"calibration_dir": str(tmp_path / "out")})
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     frame, _ = simulate_units(cfg, 1, 15)
     mutate(frame).to_csv(tmp_path / "raw.csv", index=False)
@@ -618,7 +618,7 @@ def test_bad_raw_input_is_one_line_and_writes_nothing(tmp_path, capsys, name, mu
 
 
 def test_time_series_with_one_sample_per_position_is_refused(tmp_path, capsys):
-    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    cfg = demo_like(output={"calibration_dir": str(tmp_path / "out")})
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     frame, _ = simulate_units(cfg, 1, 16)
     frame.insert(2, "t", np.arange(len(frame), dtype=float))
@@ -630,7 +630,7 @@ def test_time_series_with_one_sample_per_position_is_refused(tmp_path, capsys):
 
 
 def test_unknown_lab_item_is_refused(tmp_path, capsys):
-    cfg = demo_like(output={"dir": str(tmp_path / "out")})
+    cfg = demo_like(output={"calibration_dir": str(tmp_path / "out")})
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     frame, _ = simulate_units(cfg, 1, 17)
     frame.to_csv(tmp_path / "raw.csv", index=False)

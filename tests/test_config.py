@@ -79,7 +79,6 @@ CASES = [
     ("monte_carlo.samples", 0, ["monte_carlo.samples", "0", ">= 1"]),
     ("monte_carlo.samples", -5, ["monte_carlo.samples", ">= 1"]),
     ("monte_carlo.samples", 2.5, ["monte_carlo.samples", "2.5", "integer"]),
-    ("monte_carlo.samples", 10**12, ["monte_carlo.samples", "output.samples: false"]),
     (
         "monte_carlo.chunk",
         Several(
@@ -150,20 +149,27 @@ def test_missing_file_and_non_mapping(tmp_path):
         load_config(p)
 
 
-def test_disk_check_counts_sweep_values(monkeypatch):
-    """The per-sample table streams to disk: kept samples are checked against the free disk
-    beside the output folder (× the sweep values), not against memory.
+def test_disk_check_counts_sweep_values_and_only_what_the_run_keeps(monkeypatch, tmp_path):
+    """The per-sample table streams to disk: kept samples (× the sweep values) are checked
+    against the free disk where the run stages them, when the run starts — not at loading,
+    so a command that keeps no samples (calibrate, infer) is never refused for them.
     """
-    import mcal.config.campaign as campaign_module
+    import shutil
+    from collections import namedtuple
+
+    import mcal
+    from mcal.config.campaign import SAMPLE_BYTES
 
     cfg = base_config(sweep={"tilt": [1, 2, 3]}, tilt={"equal": 0}, monte_carlo={"samples": 10**6})
-    c = load_config(cfg)  # fits this machine
-    c._check_memory(available=10**9)  # 1 GB of memory is enough: nothing is held
-    monkeypatch.setattr(campaign_module, "_free_disk", lambda folder: 10**9)
-    with pytest.raises(ConfigError, match=r"× 3 sweep values.*of disk"):
-        c._check_memory(available=10**12)
+    c = load_config(cfg)  # loading checks no disk
+    assert c.sample_table_bytes == 3 * 10**6 * SAMPLE_BYTES
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**12, 0, 10**9))
+    with pytest.raises(ConfigError, match=r"× 3 sweep values.*of disk.*--no-samples"):
+        mcal.run(c, staging=tmp_path)
+    assert list(tmp_path.iterdir()) == []
     cfg["output"] = {"samples": False}
-    load_config(cfg)._check_memory(available=10**9)  # summary only: no limit on samples
+    assert load_config(cfg).sample_table_bytes == 0
 
 
 def _cli(*args, cwd):

@@ -182,11 +182,34 @@ def test_existing_report_is_replaced_atomically(tmp_path, monkeypatch):
     assert "second" in pdf_text(target)[0][0]
 
 
-def test_reports_build_offline():
-    from weasyprint.urls import FatalURLFetchingError
+def test_reports_build_offline_and_open_no_url(monkeypatch):
+    """Only data: URLs are opened: file:, http: and https: resources are refused before
+    anything is opened, and the report still renders (without them)."""
+    import urllib.request
 
-    with pytest.raises(FatalURLFetchingError):
-        pdf_bytes('<p>x</p><img src="http://example.invalid/logo.png">')
+    from mcal.report.pdf import data_only_fetcher
+
+    opened = []
+    real_open = urllib.request.OpenerDirector.open
+
+    def spy(self, req, *a, **kw):
+        opened.append(getattr(req, "full_url", req))
+        return real_open(self, req, *a, **kw)
+
+    monkeypatch.setattr(urllib.request.OpenerDirector, "open", spy)
+    html = (
+        '<style>p { background: url("file:///etc/passwd") }</style><p>x</p>'
+        '<img src="http://example.invalid/logo.png"><img src="https://example.invalid/a.png">'
+        '<img src="file:///etc/hostname">'
+    )
+    data = pdf_bytes(html)
+    assert data.startswith(b"%PDF")
+    assert not [u for u in opened if not str(u).startswith("data:")]
+    fetcher = data_only_fetcher()
+    for url in ("file:///etc/passwd", "http://example.invalid/", "https://example.invalid/"):
+        with pytest.raises(ValueError, match="open no URL"):
+            fetcher.fetch(url)
+    assert fetcher.fetch("data:text/plain;base64,eA==").read() == b"x"
 
 
 def test_plots_are_deterministic():

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from .._repr import compact
 from ..engine.allocator import keep_freed_memory
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
 from ..physics.model import lsq_estimate
@@ -88,6 +89,10 @@ class UnitAttribution:
     posterior: pd.DataFrame = field(repr=False)  # tilt samples: alpha/beta/gamma_arcsec
     corner: np.ndarray = field(repr=False)  # [n, d] free angles, thinned, for the corner plot
     corner_labels: tuple[str, ...] = ()
+
+    def __repr__(self) -> str:
+        """One line: the verdict's (the posterior samples are not printed)."""
+        return compact("UnitAttribution", repr(self.verdict), posterior_samples=len(self.posterior))
 
 
 def odds_scaled(p, factor: float):

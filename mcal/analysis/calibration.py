@@ -697,12 +697,16 @@ class CalibrationSetup:
     outlier_limit: float
 
 
-def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list) -> BatchFit:
+def calibrate_batch(
+    setup: CalibrationSetup, serials: list[str], stations: list, progress=None
+) -> BatchFit:
     """Calibrate a batch of units (see the module docstring).
 
     Parameters
     ----------
     stations : list of :class:`~mcal.io.station.StationData`
+    progress : callable(done, total), optional
+        Called as the units' joint fits (the tilt with the coefficients) finish.
     """
     sch = setup.scheme
     P = sch.n_positions
@@ -745,6 +749,8 @@ def calibrate_batch(setup: CalibrationSetup, serials: list[str], stations: list)
             fixed = np.linalg.inv(np.linalg.inv(cov_u)[:12, :12])
             fixed_cov[u] = fixed
             tilt_extra[u] = cov_u[:12, :12] - fixed
+            if progress is not None:
+                progress(u + 1, n_units)
         dof_fit = nu_joint
         s_fit = np.sqrt(np.sum(np.square(res_fit), axis=1) / (dof - 2.0 / 3.0))
     J = output_to_form_jacobian(c_out, setup.form)

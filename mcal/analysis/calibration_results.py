@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict
 
+from .._repr import compact, scalar_fields
 from .results import UnitVerdict
 
 SCHEMA_VERSION = 1
@@ -20,6 +21,10 @@ SCHEMA_VERSION = 1
 
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+    def __repr__(self) -> str:
+        """One line: the type and its first scalar fields (:mod:`mcal._repr`)."""
+        return compact(type(self).__name__, **scalar_fields(self))
 
 
 class BudgetLine(_Frozen):
@@ -116,6 +121,16 @@ class UnitCalibration(_Frozen):
     decision: DecisionResult
     verdict: UnitVerdict | None = None
     input_sha256: str
+
+    def __repr__(self) -> str:
+        """One line: serial, certificate and the decision."""
+        return compact(
+            "UnitCalibration",
+            self.serial,
+            self.certificate_id,
+            conforms=self.decision.conforms,
+            failed=", ".join(self.decision.failed) or "none",
+        )
 
 
 class CalibrationFile(_Frozen):

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .._repr import compact, scalar_fields
+
 SCHEMA_VERSION = 2
 
 
@@ -28,6 +30,10 @@ class _Frozen(BaseModel):
     @classmethod
     def from_json(cls, text: str):
         return cls.model_validate_json(text)
+
+    def __repr__(self) -> str:
+        """One line: the type and its first scalar fields (:mod:`mcal._repr`)."""
+        return compact(type(self).__name__, **scalar_fields(self))
 
 
 class Rate(_Frozen):

@@ -113,7 +113,7 @@ def _budget(terms: list[Term], u: int) -> list[BudgetLine]:
 
 def certificate_id(prefix: str, date: str, serial: str, sha: str) -> str:
     """A unique certificate id: prefix-date-serial-first 6 hex digits of the input's SHA-256."""
-    from ..io.verdicts import file_stem
+    from ..io.text import file_stem
 
     return f"{prefix}-{date.replace('-', '')}-{file_stem(serial)}-{sha[:6]}"
 

@@ -177,10 +177,11 @@ def design(
     consumer=0.001,
     workers: int = 1,
     executor=None,
+    progress=None,
 ) -> dict:
     """The design study (module docstring) as a JSON-ready dict (design.json); the schemes'
     curves run on ``workers`` processes or a :mod:`mcal.compute` executor (a Dask cluster),
-    with the same numbers.
+    with the same numbers; ``progress(done, total)`` is called as schemes finish.
     """
     specs = tuple(sorted(float(s) for s in specs))
     tasks = [
@@ -188,9 +189,9 @@ def design(
         for k, s in enumerate(schemes)
     ]
     if executor is not None:
-        curves = list(executor.imap(scheme_curves, tasks))
+        curves = list(executor.imap(scheme_curves, tasks, progress))
     else:
-        curves = pmap(scheme_curves, tasks, workers)
+        curves = pmap(scheme_curves, tasks, workers, progress)
     convention = campaign.spec.tilt.convention
     out = {}
     for name, c in zip(schemes, curves, strict=True):

@@ -1,21 +1,34 @@
-"""Independent posterior fits spread over the machine's cores.
+"""Independent pieces of work spread over the machine's cores, and stopped at once.
 
 The fits of one attribution (one per unit of a measured file, one per simulated unit of a
-validation) are independent: each has its own random stream, so the results are the same
-whatever the number of workers (tests/test_inference.py). Workers are a ``multiprocessing``
-pool: forked on Linux (no re-import, about 10 ms to start), started by ``forkserver`` or
-``spawn`` elsewhere (fork is unsafe on macOS, absent on Windows); with one worker the fits run
-in this process.
+validation), the engine's blocks and the reports are independent: each has its own random
+stream, so the results are the same whatever the number of workers (tests/test_inference.py).
+With one worker they run in this process.
+
+Workers are processes of :class:`WorkerPool`: forked on Linux (no re-import, about 10 ms to
+start), started by ``forkserver`` or ``spawn`` elsewhere (fork is unsafe on macOS, absent on
+Windows). Each worker has a pipe of its own to this process and nothing else in common with
+it or with the other workers. That is what lets an interrupted run stop its workers at once:
+``multiprocessing.Pool`` shares one task queue and one result queue between all workers, each
+guarded by a lock that a worker holds while it waits for a task or sends a result. A worker
+killed while holding one (SIGTERM to the process group does that), or the pool's task thread
+waiting for a bounded window, left ``Pool.terminate`` waiting forever (seen: ``mcal run``
+alive 60-120 s after Ctrl-C). Here a stopped pool's workers are simply killed: no lock, no
+half-written message can outlive them. A worker that dies on its own is an error naming it,
+not a hang.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import signal
 import sys
-import threading
+import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
+from multiprocessing.connection import wait
 
 
 def available_cpus() -> int:
@@ -31,6 +44,155 @@ def resolve_workers(workers: int | str) -> int:
     return available_cpus() if workers == "auto" else int(workers)
 
 
+class WorkerError(RuntimeError):
+    """A task that raised in a worker whose exception could not be sent back as it was."""
+
+
+def _serve(conn) -> None:
+    """A worker's loop: receive ``(fn, item)``, send back ``(True, fn(item))`` or
+    ``(False, exception)``; ``None`` or a closed pipe ends it.
+    """
+    _ignore_interrupts()
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            break
+        if task is None:
+            break
+        fn, item = task
+        try:
+            reply = (True, fn(item))
+        except Exception as e:  # noqa: BLE001 - sent to the parent, raised there
+            e.add_note("in a worker process:\n" + "".join(traceback.format_exception(e)))
+            reply = (False, e)
+        try:
+            try:
+                conn.send(reply)
+            except (pickle.PicklingError, TypeError, AttributeError):
+                text = "".join(traceback.format_exception(reply[1])) if not reply[0] else ""
+                conn.send((False, WorkerError(text or "a task's result could not be pickled")))
+        except (BrokenPipeError, EOFError, OSError):  # the parent is gone
+            break
+    conn.close()
+
+
+class WorkerPool:
+    """``workers`` processes, each with a pipe of its own (module docstring).
+
+    Parameters
+    ----------
+    workers : int
+        Processes to start (now).
+    """
+
+    def __init__(self, workers: int):
+        ctx = multiprocessing.get_context(start_method())
+        self._procs = []
+        self._conns = []
+        try:
+            for _ in range(workers):
+                here, there = ctx.Pipe(duplex=True)
+                p = ctx.Process(target=_serve, args=(there,), daemon=True)
+                p.start()
+                there.close()
+                self._procs.append(p)
+                self._conns.append(here)
+        except BaseException:
+            self.abort()
+            raise
+        self.workers = workers
+        self.broken = False
+
+    def __repr__(self) -> str:
+        """``WorkerPool(2 workers)``."""
+        return f"WorkerPool({len(self._procs)} workers{', stopped' if self.broken else ''})"
+
+    def imap(
+        self,
+        fn: Callable,
+        items: Sequence,
+        progress: Callable[[int, int], None] | None = None,
+        window: int | None = None,
+    ) -> Iterator:
+        """``fn(x)`` for every item, yielded in the items' order; at most ``window`` items
+        submitted and not yet yielded (default: every worker busy, results kept until their
+        turn). On any exception (Ctrl-C, SIGTERM, a task's error) the pool is stopped.
+        """
+        if self.broken:
+            raise RuntimeError("this worker pool was stopped; start a new one")
+        items = list(items)
+        n = len(items)
+        idle = deque(range(len(self._procs)))
+        busy: dict = {}  # connection -> (worker, item index)
+        done: dict[int, object] = {}
+        submitted = yielded = 0
+        try:
+            while yielded < n:
+                while idle and submitted < n and (window is None or submitted - yielded < window):
+                    w = idle.popleft()
+                    self._conns[w].send((fn, items[submitted]))
+                    busy[self._conns[w]] = (w, submitted)
+                    submitted += 1
+                if yielded in done:
+                    yield done.pop(yielded)
+                    yielded += 1
+                    if progress is not None:
+                        progress(yielded, n)
+                    continue
+                sentinels = {self._procs[w].sentinel: w for w, _ in busy.values()}
+                for ready in wait([*busy, *sentinels]):
+                    if ready in sentinels:
+                        w = sentinels[ready]
+                        if self._conns[w] in busy and not self._conns[w].poll():
+                            code = self._procs[w].exitcode
+                            raise RuntimeError(
+                                f"worker process {self._procs[w].pid} ended (exit code {code}) "
+                                "during a task; see its message above"
+                            )
+                        continue
+                    w, k = busy.pop(ready)
+                    ok, value = ready.recv()
+                    if not ok:
+                        raise value
+                    done[k] = value
+                    idle.append(w)
+        except BaseException:
+            self.abort()
+            raise
+
+    def close(self) -> None:
+        """Stop the workers after their current task (``None`` to each), then join them."""
+        if self.broken:
+            return
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        self._close_pipes()
+
+    def abort(self) -> None:
+        """Stop every worker now (SIGKILL: nothing they share can be left locked)."""
+        self.broken = True
+        for p in self._procs:
+            if p.exitcode is None:
+                p.kill()
+        for p in self._procs:
+            p.join()
+        self._close_pipes()
+
+    def _close_pipes(self) -> None:
+        self.broken = True
+        for conn in self._conns:
+            conn.close()
+
+
 def pmap(
     fn: Callable,
     items: Sequence,
@@ -40,15 +202,15 @@ def pmap(
     """``[fn(x) for x in items]``, in order, on up to ``workers`` processes.
 
     ``fn`` must be a module-level function; items and results are pickled. ``progress(done,
-    total)`` is called as results arrive. On Ctrl-C (or any error) the workers are stopped at
-    once — they ignore SIGINT themselves, so only this process reports it.
+    total)`` is called as results arrive. On Ctrl-C, SIGTERM or any error the workers are
+    stopped at once — they ignore SIGINT themselves, so only this process reports it.
     """
     return list(pimap(fn, items, workers, progress))
 
 
-def new_pool(workers: int):
-    """A worker pool of this platform's start method (workers ignore Ctrl-C)."""
-    return multiprocessing.get_context(start_method()).Pool(workers, initializer=_ignore_interrupts)
+def new_pool(workers: int) -> WorkerPool:
+    """A started pool of ``workers`` processes (this platform's start method)."""
+    return WorkerPool(workers)
 
 
 def pimap(
@@ -57,12 +219,13 @@ def pimap(
     workers: int,
     progress: Callable[[int, int], None] | None = None,
     window: int | None = None,
-    pool=None,
+    pool: WorkerPool | None = None,
 ) -> Iterator:
-    """:func:`pmap` as an iterator, with at most ``window`` items in flight (default: all):
-    results that are large (per-sample frames) are then consumed before more are made, so
-    memory stays bounded when this process is slower than the workers. ``pool``: an open
-    pool to use (kept open after; a run's many engine calls share one).
+    """:func:`pmap` as an iterator, with at most ``window`` items submitted and not yet
+    yielded (default: no bound but one task per worker at a time): results that are large
+    (per-sample frames) are then consumed before more are made, so memory stays bounded when
+    this process is slower than the workers. ``pool``: an open pool to use (kept open after;
+    a run's many engine calls share one).
     """
     items = list(items)
     n = min(workers, len(items))
@@ -72,33 +235,14 @@ def pimap(
             if progress is not None:
                 progress(k + 1, len(items))
         return
-    gate = threading.Semaphore(window) if window else None
-
-    def feed():
-        for x in items:
-            if gate is not None:
-                gate.acquire()
-            yield x
-
     own = pool is None
-    if own:
-        pool = new_pool(n)
+    if pool is None:
+        pool = WorkerPool(n)
     try:
-        for k, r in enumerate(pool.imap(fn, feed(), chunksize=1)):
-            yield r
-            if gate is not None:
-                gate.release()
-            if progress is not None:
-                progress(k + 1, len(items))
-    except BaseException:
-        pool.terminate()
-        raise
-    else:
-        if own:
-            pool.close()
+        yield from pool.imap(fn, items, progress, window)
     finally:
         if own:
-            pool.join()
+            pool.close()
 
 
 def start_method() -> str:
@@ -110,8 +254,22 @@ def start_method() -> str:
 
 
 def _ignore_interrupts() -> None:
-    """Workers leave Ctrl-C to the parent, which stops them (no traceback from each)."""
+    """Workers leave Ctrl-C to the parent, which stops them (no traceback from each), and
+    end at once on SIGTERM (the default action: nothing they share with the parent or each
+    other can be left locked; a forked worker would otherwise inherit the ``mcal`` command
+    line's handler).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-__all__ = ["available_cpus", "pimap", "pmap", "resolve_workers", "start_method"]
+__all__ = [
+    "WorkerError",
+    "WorkerPool",
+    "available_cpus",
+    "new_pool",
+    "pimap",
+    "pmap",
+    "resolve_workers",
+    "start_method",
+]

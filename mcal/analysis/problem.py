@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._repr import compact
 from ..physics.coefficients import COEFFICIENTS
 from ..physics.schemes import Scheme
 from .priors import ANGLES, TiltPrior, UnitPrior
@@ -84,6 +85,16 @@ class InferenceProblem:
     #: The decision rule applied to the coefficients (u from the campaign's own simulation);
     #: None: simple acceptance with no uncertainty stated.
     acceptance: Acceptance | None = None
+
+    def __repr__(self) -> str:
+        """One line: name, scheme, convention and the turntable's spec."""
+        return compact(
+            "InferenceProblem",
+            self.name,
+            scheme=self.scheme.name,
+            convention=self.convention,
+            spec_arcsec=self.spec_arcsec,
+        )
 
     @property
     def spec_arcsec(self) -> float:

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict
 
+from .._repr import compact, scalar_fields
+
 SCHEMA_VERSION = 2
 
 
@@ -31,6 +33,10 @@ class _Frozen(BaseModel):
     @classmethod
     def from_json(cls, text: str):
         return cls.model_validate_json(text)
+
+    def __repr__(self) -> str:
+        """One line: the type and its first scalar fields (:mod:`mcal._repr`)."""
+        return compact(type(self).__name__, **scalar_fields(self))
 
 
 class Interval(_Frozen):
@@ -160,6 +166,17 @@ class UnitVerdict(_Frozen):
     measured: dict[str, float]
     recommendation: str | None = None
     warnings: list[str] = []
+
+    def __repr__(self) -> str:
+        """One line: serial, verdict and the two probabilities behind it."""
+        return compact(
+            "UnitVerdict",
+            self.serial,
+            self.verdict,
+            p_tilt_beyond_spec=self.p_tilt_beyond_spec,
+            p_out_of_tolerance=self.p_out_of_tolerance.get("any", float("nan")),
+            changed=", ".join(self.changed) or "none",
+        )
 
 
 class DecisionRecord(_Frozen):

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 from pydantic import ValidationError
 
+from .._repr import compact
 from ..analysis.acceptance import Tolerance, expand, limits
 from ..analysis.parallel import resolve_workers
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
@@ -78,19 +79,6 @@ def _available_memory() -> int | None:
         return None
 
 
-def _free_disk(folder: Path) -> int | None:
-    """Free bytes on the file system of ``folder`` (its nearest existing ancestor)."""
-    import shutil
-
-    p = Path(folder).absolute()
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    try:
-        return shutil.disk_usage(p).free
-    except OSError:
-        return None
-
-
 def _gb(n: float) -> str:
     return f"{n / 1e9:.1f} GB"
 
@@ -113,6 +101,18 @@ class Campaign:
     source: str = "<mapping>"
     source_sha256: str = ""
     overrides: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        """One line: name, source, scheme and samples (the spec is in ``.spec``)."""
+        mc = self.spec.monte_carlo
+        return compact(
+            "Campaign",
+            self.spec.name,
+            source=self.source,
+            scheme=self.spec.scheme if isinstance(self.spec.scheme, str) else "custom",
+            convention=self.spec.tilt.convention,
+            samples=mc.samples,
+        )
 
     # --- identity ------------------------------------------------------------------------
 
@@ -143,8 +143,35 @@ class Campaign:
 
     @property
     def output_dir(self) -> Path:
-        """The output folder (config ``output.dir``, default ``reports/<name>``)."""
+        """``mcal run``'s output folder (config ``output.dir``, default ``reports/<name>``)."""
         return Path(self.spec.output.dir or f"reports/{self.spec.name}")
+
+    def folder(self, command: str) -> Path:
+        """The default output folder of ``command`` (run, calibrate, infer, design): the
+        config's ``output.dir``, ``output.calibration_dir``, ``output.attribution_dir`` and
+        ``output.design_dir``, by default ``reports/<name>`` and that with the suffixes
+        ``-calibration``, ``-attribution`` and ``-design``.
+        """
+        out = self.spec.output
+        own = {
+            "run": (out.dir, ""),
+            "calibrate": (out.calibration_dir, "-calibration"),
+            "infer": (out.attribution_dir, "-attribution"),
+            "design": (out.design_dir, "-design"),
+        }
+        given, suffix = own[command]
+        return Path(given) if given else Path(f"{self.output_dir}{suffix}")
+
+    @property
+    def sample_table_bytes(self) -> int:
+        """Disk the per-sample table of ``mcal run`` needs at most (0 when it is not kept):
+        samples × sweep values × :data:`SAMPLE_BYTES`.
+        """
+        if not self.spec.output.samples:
+            return 0
+        mc = self.spec.monte_carlo
+        n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
+        return n * len(self.sweep_values) * SAMPLE_BYTES
 
     def with_overrides(
         self,
@@ -603,7 +630,6 @@ class Campaign:
 
     def _check_memory(self, available: int) -> None:
         mc = self.spec.monte_carlo
-        runs = len(self.sweep_values)
         # The engine works in whole blocks: a chunk is rounded down to them, at least one.
         chunk = max(BLOCK, mc.chunk // BLOCK * BLOCK)
         n_samples = mc.max_samples if mc.samples == "auto" else int(mc.samples)
@@ -614,20 +640,6 @@ class Campaign:
                 f"about {_gb(chunk_need)} but {_gb(available)} is available; use a chunk of at "
                 f"most {int(0.5 * available / CHUNK_BYTES_PER_SAMPLE)}"
             )
-        if self.spec.output.samples:
-            # The table streams to disk (samples.parquet, row group by row group): what it
-            # needs is disk space beside the output folder, not memory.
-            need = n_samples * runs * SAMPLE_BYTES
-            free = _free_disk(self.output_dir)
-            if free is not None and need > 0.9 * free:
-                most = int(0.9 * free / (SAMPLE_BYTES * runs))
-                raise ConfigError(
-                    f"config error in {self.source}: monte_carlo.samples = {n_samples}"
-                    + (f" × {runs} sweep values" if runs > 1 else "")
-                    + f": keeping the per-sample table needs about {_gb(need)} of disk but "
-                    f"{_gb(free)} is free beside {self.output_dir}; set output.samples: false "
-                    f"(summary only) or use at most {most} samples"
-                )
 
 
 def _validated(data: dict, source: str, sha: str, overrides: dict | None = None) -> Campaign:

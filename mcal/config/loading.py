@@ -22,10 +22,50 @@ class DuplicateKey(yaml.YAMLError):
         self.key, self.line, self.first = key, line, first
 
 
+#: The largest config file read [bytes]: configs are a few kilobytes.
+MAX_BYTES = 10_000_000
+#: The deepest nesting of mappings and lists in a config (mcal's own schema needs 4).
+MAX_DEPTH = 50
+#: The most values a config may hold once its aliases (``*name``) are expanded: a handful of
+#: aliases for repeated distributions is fine; an alias bomb (each alias doubling the last)
+#: is refused before Python builds it.
+MAX_NODES = 100_000
+
+
+class TooLarge(yaml.YAMLError):
+    """A document nested too deep or too large once its aliases are expanded."""
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e-5`` (no dot) as a float, as engineers write it, and
-    refuses a key given twice in one mapping (PyYAML keeps the last one silently).
+    """SafeLoader that also reads ``1e-5`` (no dot) as a float, as engineers write it,
+    refuses a key given twice in one mapping (PyYAML keeps the last one silently), and bounds
+    the nesting depth and the size with aliases expanded (:data:`MAX_DEPTH`,
+    :data:`MAX_NODES`) before any Python object is built.
     """
+
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise TooLarge(
+                    f"nested more than {MAX_DEPTH} levels deep at line {mark.line + 1}; a "
+                    "config needs a few"
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_document(self, node):
+        expanded = _expanded_size(node)
+        if expanded > MAX_NODES:
+            raise TooLarge(
+                f"its aliases (*name) expand to {expanded:.3g} values, more than "
+                f"{MAX_NODES:,}; write the values out or use fewer aliases"
+            )
+        return super().construct_document(node)
 
     def construct_mapping(self, node, deep=False):
         seen = {}
@@ -40,6 +80,33 @@ class _Loader(yaml.SafeLoader):
                 raise DuplicateKey(key, line, seen[key])
             seen[key] = line
         return super().construct_mapping(node, deep=deep)
+
+
+def _expanded_size(root) -> int:
+    """The number of nodes of a composed YAML graph with its aliases expanded (shared nodes
+    counted at each use), in time linear in the graph (memoised per node).
+    """
+    memo: dict[int, int] = {}
+    # Iterative post-order over the graph (a node is finished when its children are).
+    stack = [(root, False)]
+    while stack:
+        node, ready = stack.pop()
+        if id(node) in memo:
+            continue
+        if isinstance(node, yaml.ScalarNode):
+            memo[id(node)] = 1
+            continue
+        children = (
+            [c for pair in node.value for c in pair]
+            if isinstance(node, yaml.MappingNode)
+            else list(node.value)
+        )
+        if ready:
+            memo[id(node)] = 1 + sum(memo[id(c)] for c in children)
+            continue
+        stack.append((node, True))
+        stack.extend((c, False) for c in children if id(c) not in memo)
+    return memo[id(root)]
 
 
 _Loader.add_implicit_resolver(
@@ -59,11 +126,31 @@ _Loader.add_implicit_resolver(
 def read_yaml(path: str | Path) -> tuple[Any, str]:
     """Parse a YAML file with ``safe_load`` semantics; returns (data, text)."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"config file {str(path)!r} is a folder; give the YAML file in it")
     if not p.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
-    text = p.read_text(encoding="utf-8")
+    try:
+        size = p.stat().st_size
+        if size > MAX_BYTES:
+            raise ConfigError(
+                f"{path}: {size / 1e6:.1f} MB; a config is a YAML file of a few kilobytes (at "
+                f"most {MAX_BYTES / 1e6:g} MB)"
+            )
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot be read ({e.strerror or e})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {e.start}: {raw[e.start : e.start + 1]!r}); save the "
+            "config as UTF-8"
+        ) from None
     try:
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    except TooLarge as e:
+        raise ConfigError(f"{path}: not read: {e}") from None
     except DuplicateKey as e:
         raise ConfigError(
             f"{path}: key {e.key!r} is given twice, at line {e.first} and at line {e.line}; "
@@ -194,6 +281,8 @@ def describe_error(err: Any) -> str:
         )
     else:
         msg = err["msg"].removeprefix("Value error, ")
+    if not parts:  # a check across sections: its message names the keys
+        return msg
     return f"{path} = {_show(err['input'])}: {msg}"
 
 

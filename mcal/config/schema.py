@@ -9,6 +9,7 @@ nominal, the memory a sample count needs) are made in :mod:`.campaign`.
 from __future__ import annotations
 
 import re
+from pathlib import PurePath
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeAlias, Union
 
 from pydantic import (
@@ -28,10 +29,13 @@ from ..physics.model import CONVENTIONS
 from ..specbase import (  # noqa: F401 - re-exported for the config modules
     Count,
     Finite,
+    Line,
     NonNegative,
     Positive,
     Probability,
+    Serial,
     StrictModel,
+    Text,
     integral,
 )
 
@@ -129,8 +133,8 @@ def _check_names(value: dict, what: str) -> dict:
 class UnitSpec(_Model):
     """The unit under calibration: nominal coefficients, their form and their spread."""
 
-    serial: str | None = None
-    """The unit's serial number, printed on the reports."""
+    serial: Serial | None = None
+    """The unit's serial number, printed on the reports (one line, at most 64 characters)."""
     form: Literal["output", "normalised"] = "output"
     """The form of the coefficients: 'output' (output units, E in output/g) or 'normalised' (K0 =
     k0/k1 in g, E/k1 in rad).
@@ -165,6 +169,13 @@ else:
     ConventionName = Literal[tuple(CONVENTIONS)]  # the registry's names
 
 
+#: The largest tilt value or distribution parameter the config accepts [°]: any angle is
+#: within ±180°; a value beyond it is a typo or a unit mistake, not a turntable.
+MAX_TILT_DEG = 180
+#: One degree in each tilt unit.
+DEG_IN = {"arcsec": 3600.0, "deg": 1.0, "rad": 3.141592653589793 / 180.0}
+
+
 class TiltSpec(_Model):
     """Turntable tilt: convention, unit and a distribution (or value) per angle."""
 
@@ -182,6 +193,27 @@ class TiltSpec(_Model):
     """Tilt about y (body) or North (level): a number or a distribution; missing = 0."""
     gamma: DistSpec | None = None
     """Tilt about z (body) or Up (level): a number or a distribution; missing = 0."""
+
+    @field_validator("equal", "alpha", "beta", "gamma")
+    @classmethod
+    def _an_angle(cls, v, info):
+        if v is None:
+            return v
+        unit = info.data.get("unit", "arcsec")
+        bound = MAX_TILT_DEG * DEG_IN[unit]
+        values = (
+            [v]
+            if isinstance(v, int | float)
+            else [x for x in v.model_dump().values() if isinstance(x, int | float)]
+        )
+        if any(abs(x) > bound for x in values):
+            raise PydanticCustomError(
+                "no_such_tilt",
+                "a tilt beyond ±{deg}° ({bound} {unit}) is not an angle a turntable has; "
+                "give the tilt in tilt.unit ({unit})",
+                {"deg": MAX_TILT_DEG, "bound": f"{bound:g}", "unit": unit},
+            )
+        return v
 
     @model_validator(mode="after")
     def _equal_or_angles(self):
@@ -300,12 +332,41 @@ class SweepSpec(_Model):
 
 
 class OutputSpec(_Model):
-    """What a run writes: its folder and whether samples.parquet is kept."""
+    """Where each command writes, and whether samples.parquet is kept. Each command owns its
+    folder (its manifest.json names the command): one command never removes another's
+    results.
+    """
 
     dir: str | None = None
-    """Output folder; default reports/<name>."""
+    """``mcal run``'s folder; default reports/<name>. The other folders default to it with a
+    suffix.
+    """
+    calibration_dir: str | None = None
+    """``mcal calibrate``'s folder; default <dir>-calibration."""
+    attribution_dir: str | None = None
+    """``mcal infer``'s folder; default <dir>-attribution."""
+    design_dir: str | None = None
+    """``mcal design``'s folder; default <dir>-design."""
     samples: bool = True
     """Keep the per-sample table samples.parquet; false keeps memory flat for large runs."""
+
+    @model_validator(mode="after")
+    def _distinct(self) -> OutputSpec:
+        given = {
+            k: v
+            for k in ("dir", "calibration_dir", "attribution_dir", "design_dir")
+            if (v := getattr(self, k)) is not None
+        }
+        seen: dict[str, str] = {}
+        for key, value in given.items():
+            norm = str(PurePath(value))
+            if norm in seen:
+                raise ValueError(
+                    f"{key} and {seen[norm]} are both {value!r}; each command needs a folder "
+                    "of its own"
+                )
+            seen[norm] = key
+        return self
 
 
 class ReferenceSpec(_Model):
@@ -526,6 +587,10 @@ class ComputeSpec(_Model):
     with a LocalCluster its workers). The numbers are bit-identical for any number and either
     backend (each block and unit has its own random stream).
     """
+    dashboard: bool = False
+    """Serve the Dask dashboard of the LocalCluster mcal starts (on 127.0.0.1:8787 only; its
+    link is printed). Every socket of that cluster listens on 127.0.0.1.
+    """
     kernel: Literal["auto", "numpy", "numba"] = "auto"
     """The engine's post-estimate work (errors, statistics, conformity counts): 'numpy', or
     'numba', one compiled pass (``pip install 'mcal[fast]'``; 15-23 % less engine time on the
@@ -567,39 +632,39 @@ class LabSpec(_Model):
     ``mcal calibrate --lab key=value``.
     """
 
-    name: str | None = None
+    name: Line | None = None
     """The laboratory's name."""
-    address: str | None = None
+    address: Line | None = None
     """The laboratory's address."""
-    location: str | None = None
+    location: Line | None = None
     """Where the calibration was performed, if not at the laboratory's address."""
-    customer: str | None = None
+    customer: Line | None = None
     """The customer's name and contact."""
-    item: str | None = None
+    item: Line | None = None
     """Description of the item calibrated (type, manufacturer)."""
-    condition: str | None = None
+    condition: Line | None = None
     """The item's condition on receipt."""
-    received: str | None = None
+    received: Line | None = None
     """Date of receipt of the item."""
-    measured: str | None = None
+    measured: Line | None = None
     """Date(s) of the calibration."""
-    method: str | None = None
+    method: Line | None = None
     """The method's reference (the laboratory's procedure); the scheme and model are added."""
-    deviations: str | None = None
+    deviations: Line | None = None
     """Deviations from, additions to or exclusions from the method."""
-    environment: str | None = None
+    environment: Line | None = None
     """Environmental conditions during the calibration (temperature, humidity)."""
-    turntable: str | None = None
+    turntable: Line | None = None
     """Identification of the turntable."""
     levelling_spec: Positive | None = None
     """The turntable's levelling spec [arcsec]; default inference.turntable_spec."""
-    station: str | None = None
+    station: Line | None = None
     """Identification of the test station (data acquisition)."""
-    traceability: str | None = None
+    traceability: Line | None = None
     """Metrological traceability of the results (local gravity, angle standards)."""
-    authorised_by: str | None = None
+    authorised_by: Line | None = None
     """Name and function of the person authorising the certificate."""
-    certificate_prefix: str = "CAL"
+    certificate_prefix: Line = "CAL"
     """Prefix of the unique certificate id (prefix-date-serial)."""
 
 
@@ -611,8 +676,10 @@ class CampaignSpec(_Model):
 
     name: str
     """The campaign's name: letters, digits, - and _ (names the output folder)."""
-    description: str = ""
-    """Free text, any language, printed on the report."""
+    description: Text = ""
+    """Free text, any language, printed on the report (newlines allowed, no other control
+    characters).
+    """
     seed: Annotated[int, Field(ge=0)] = 0
     """Seed of every random stream (integer ≥ 0): same seed, same numbers, whatever the chunk size
     or workers.
@@ -658,6 +725,26 @@ class CampaignSpec(_Model):
                 "bad_name", "use only letters, digits, - and _ (it names files and folders)"
             )
         return v
+
+    @model_validator(mode="after")
+    def _sweep_angles(self):
+        if self.sweep is not None:
+            unit = self.tilt.unit
+            bound = MAX_TILT_DEG * DEG_IN[unit]
+            bad = [x for x in self.sweep.values if abs(x) > bound]
+            if bad:
+                raise PydanticCustomError(
+                    "no_such_tilt",
+                    "sweep.tilt: {value} {unit} is beyond ±{deg}° ({bound} {unit}), not an angle "
+                    "a turntable has; give the values in tilt.unit ({unit})",
+                    {
+                        "value": f"{bad[0]:g}",
+                        "unit": unit,
+                        "deg": MAX_TILT_DEG,
+                        "bound": f"{bound:g}",
+                    },
+                )
+        return self
 
     @field_validator("tolerances")
     @classmethod

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from .._repr import compact
 from ..physics import turntable
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
 from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M, response_outputs
@@ -251,6 +252,10 @@ class SimulationResult:
     conformity: Conformity
     preview: pd.DataFrame = field(repr=False)
     samples: pd.DataFrame | None = field(repr=False, default=None)
+
+    def __repr__(self) -> str:
+        """One line: calibrations, path and the all-coefficient pass count."""
+        return compact("SimulationResult", n=self.n, path=self.path, passed_all=self.pass_all_count)
 
 
 def add_output_noise(

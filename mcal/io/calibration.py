@@ -6,25 +6,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import InputError
 from .atomic import atomic_outputs
-from .verdicts import file_stem
+from .folder import OutputFolder
+from .text import file_stem, safe_frame
 
 
 def write_calibration(
-    result, folder: str | Path, certificates: dict[str, bytes] | None = None, summary_pdf=None
+    result,
+    folder: OutputFolder | str | Path,
+    certificates: dict[str, bytes] | None = None,
+    summary_pdf=None,
 ):
-    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF."""
-    folder = Path(folder)
-    stems: dict[str, str] = {}
-    for u in result.units:
-        stem = file_stem(u.serial)
-        if stem in stems:
-            raise InputError(
-                f"units {stems[stem]!r} and {u.serial!r} give the same file name {stem!r}; make "
-                "their serials differ in letters or digits"
-            )
-        stems[stem] = u.serial
+    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF.
+    The serials were checked as they were read (one file name each, :mod:`mcal.io.text`); the
+    CSV files' text cells are neutralised against spreadsheet formulas.
+    """
     run = {
         "command": "calibrate",
         "name": result.file.name,
@@ -35,10 +31,12 @@ def write_calibration(
         temp("calibration.json").write_text(
             result.file.model_dump_json(indent=2) + "\n", encoding="utf-8"
         )
-        result.coefficients_frame().to_csv(
+        safe_frame(result.coefficients_frame()).to_csv(
             temp("coefficients.csv"), index=False, float_format="%.17g"
         )
-        result.summary_frame().to_csv(temp("summary.csv"), index=False, float_format="%.10g")
+        safe_frame(result.summary_frame()).to_csv(
+            temp("summary.csv"), index=False, float_format="%.10g"
+        )
         if certificates is not None:
             for u in result.units:
                 temp(f"certificate_{file_stem(u.serial)}.pdf").write_bytes(certificates[u.serial])

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..physics.coefficients import COEFFICIENTS, convert
+from .text import check_serial, restore
 
 
 class Source:
@@ -50,6 +51,8 @@ def _rows(path, what: str) -> tuple[list[str], list[tuple[int, dict]]]:
     if isinstance(path, Source):
         text = path.text
     else:
+        if path.is_dir():
+            raise InputError(f"{path}: a folder, not a {what} file (CSV)")
         if not path.is_file():
             raise InputError(f"{path}: no such {what} file")
         try:
@@ -74,7 +77,8 @@ def _rows(path, what: str) -> tuple[list[str], list[tuple[int, dict]]]:
             raise InputError(
                 f"{path}, line {number}: {len(values)} fields but the header has {len(header)}"
             )
-        rows.append((number, dict(zip(header, (v.strip() for v in values), strict=True))))
+        cells = (restore(v.strip()) for v in values)  # undo mcal's own CSV neutralising
+        rows.append((number, dict(zip(header, cells, strict=True))))
     if not rows:
         raise InputError(f"{path}: no data rows after the header")
     return header, rows
@@ -121,11 +125,11 @@ def read_measured(
         )
     out: list = []
     seen: dict[str, int] = {}
+    stems: dict[str, str] = {}
     other = "output" if form == "normalised" else "normalised"
     for line, row in rows:
         serial = row["unit"]
-        if not serial:
-            raise InputError(f"{path}, line {line}, column unit: empty serial")
+        check_serial(f"{path}, line {line}, column unit", serial, stems)
         if serial in seen:
             raise InputError(
                 f"{path}, line {line}, column unit: serial {serial!r} is repeated "
@@ -140,8 +144,26 @@ def read_measured(
         values = np.array([_number(path, line, c, row[c]) for c in COEFFICIENTS])
         if reference is not None and scale is not None:
             _check_form(path, line, values, form, other, reference, scale)
+            _check_plausible(path, line, values, reference, scale)
         out.append((serial, values, line))
     return out
+
+
+#: A measured coefficient this many changed-coefficient scales (the tolerance half-width by
+#: default) from its reference is no measurement of this unit: a typo, another unit's file,
+#: an overflow.
+PLAUSIBLE_SCALES = 1e6
+
+
+def _check_plausible(path, line, values, reference, scale) -> None:
+    far = np.abs(values - reference) / scale
+    if far.max() > PLAUSIBLE_SCALES:
+        k = int(np.argmax(far))
+        raise InputError(
+            f"{path}, line {line}, column {COEFFICIENTS[k]}: {values[k]:g} is not a plausible "
+            f"value: {far[k]:.3g} times inference.changed_sigma ({scale[k]:g}) from the "
+            f"reference {reference[k]:g} (at most {PLAUSIBLE_SCALES:g})"
+        )
 
 
 def _check_form(path, line, values, form, other, reference, scale) -> None:

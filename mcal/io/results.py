@@ -11,6 +11,7 @@ import pandas as pd
 
 from ..errors import InputError
 from .atomic import atomic_outputs
+from .folder import OutputFolder
 
 SUMMARY = "summary.json"
 SAMPLES = "samples.parquet"
@@ -36,15 +37,15 @@ def identity(campaign, command: str) -> dict:
     }
 
 
-def write_results(result, folder: str | Path, extra=None):
-    """Write a :class:`mcal.workflow.CampaignResult` into ``folder``, atomically, with its
-    manifest; files of the folder's previous run that this one does not write are removed.
+def write_results(result, folder: OutputFolder | str | Path, extra=None):
+    """Write a :class:`mcal.workflow.CampaignResult` into ``folder`` (claimed by
+    :func:`mcal.io.folder.claim`, or a path claimed here), atomically, with its manifest;
+    files of the folder's previous run that this one does not write are removed.
 
     ``extra`` is an optional callable ``extra(temp)`` writing more files (the report) in the
     same atomic step. Returns the :class:`~mcal.io.atomic.Outputs` (written, removed,
     foreign files).
     """
-    folder = Path(folder)
     store = getattr(result, "store", None)
     with atomic_outputs(folder, identity(result.campaign, "run")) as temp:
         temp(SUMMARY).write_text(summary_json(result.record), encoding="utf-8")
@@ -64,7 +65,7 @@ def write_results(result, folder: str | Path, extra=None):
             extra(temp)
     if moved:
         assert store is not None
-        store.settle(folder / SAMPLES)
+        store.settle(temp.folder / SAMPLES)
     return temp
 
 

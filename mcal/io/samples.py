@@ -1,8 +1,10 @@
 """The per-sample table streamed to disk: ``samples.parquet`` written row group by row group
 as the engine's chunks finish (pyarrow ``ParquetWriter``), never whole in memory.
 
-A run writes into a temporary file beside its output folder; saving the results moves it into
-place in the same atomic step as the other files (:func:`mcal.io.results.write_results`).
+A run writes into a temporary file in its output folder's staging area (``mcal run``: the
+claimed folder's ``.mcal/staging-*``, removed on every exit; the API without a folder: the
+system's temporary folder); saving the results moves it into place in the same atomic step
+as the other files (:func:`mcal.io.results.write_results`).
 ``CampaignResult.samples`` reads it back on demand (the whole table, when asked for).
 """
 
@@ -22,15 +24,13 @@ class SampleStore:
 
     Parameters
     ----------
-    near : path
-        A folder whose file system should hold the temporary file (the output folder's
-        parent, so that saving is a rename); the system's temporary folder if it does not
-        exist.
+    near : path, optional
+        The folder to hold the temporary file (the claimed output folder's staging area, so
+        that saving is a rename); the system's temporary folder if None.
     """
 
     def __init__(self, near: Path | None = None):
-        base = near if near is not None and Path(near).is_dir() else None
-        self._dir = Path(tempfile.mkdtemp(prefix=".mcal-samples-", dir=base))
+        self._dir = Path(tempfile.mkdtemp(prefix=".samples-", dir=near))
         self.path: Path = self._dir / "samples.parquet"
         self._writer: Any = None
         self._schema: Any = None

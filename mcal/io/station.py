@@ -27,15 +27,24 @@ column; nothing is returned half-read.
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError
+from ..physics.coefficients import to_matrices
 from ..physics.positions import all_right_handed
 from .measured import Source, _number, _rows
+from .text import check_serial
 
+#: Why a zero spread of a position's samples is refused (identical readings: the spread is
+#: below the output's resolution and says nothing of the noise).
+ZERO_SPREAD = (
+    "a standard deviation of 0 (identical readings) gives no noise estimate; give the "
+    "resolution as noise.quantization and leave out the std columns, or average more finely"
+)
 OUT = ("out_x", "out_y", "out_z")
 STD = ("std_x", "std_y", "std_z")
 PER_POSITION = ("unit", "position", *OUT)
@@ -111,8 +120,35 @@ def _position_index(path, line, text: str, codes: tuple[str, ...], used: dict) -
     return where[k]
 
 
+def output_limit(nominal_out) -> float:
+    """The largest output magnitude read as a measurement [output units]: a million times
+    the largest output the nominal unit gives at 1 g (|k0| + Σ|K row|). Beyond it a value is
+    a typo, an overflow or another instrument's file.
+    """
+    k0, K = to_matrices(np.abs(np.asarray(nominal_out, dtype=float)))
+    return 1e6 * float(np.max(k0 + K.sum(axis=1)))
+
+
+def _time_stamp(path, line, text: str) -> str | None:
+    """The ``time`` cell: empty, or an ISO 8601 time stamp (checked, kept as written)."""
+    if not text:
+        return None
+    try:
+        _dt.datetime.fromisoformat(text)
+    except ValueError:
+        raise InputError(
+            f"{path}, line {line}, column time: {text[:40]!r} is not a time; give an ISO 8601 "
+            "time stamp (2026-12-10T08:00:00+00:00) or leave the cell empty"
+        ) from None
+    return text
+
+
 def read_station(
-    path, codes: tuple[str, ...], serials: list[str] | None = None, other_name: str = ""
+    path,
+    codes: tuple[str, ...],
+    serials: list[str] | None = None,
+    other_name: str = "",
+    limit: float | None = None,
 ) -> dict[str, StationData]:
     """Every unit's station outputs, in the order the units first appear.
 
@@ -123,7 +159,20 @@ def read_station(
         The scheme's position codes, in order.
     serials : list of str, optional
         Allowed serials (those of a measured file, named ``other_name`` in messages).
+    limit : float, optional
+        The largest output magnitude accepted (:func:`output_limit`) [output units].
     """
+
+    def output(line, column, text) -> float:
+        v = _number(path, line, column, text)
+        if limit is not None and abs(v) > limit:
+            raise InputError(
+                f"{path}, line {line}, column {column}: {v:g} is not a plausible output of this "
+                f"unit (the config's nominal coefficients give at most {limit / 1e6:.6g} at "
+                f"1 g; accepted up to ±{limit:.3g})"
+            )
+        return v
+
     header, rows = _rows(path, "raw outputs")
     cols = set(header)
     required: tuple[str, ...]
@@ -155,10 +204,11 @@ def read_station(
             )
     header_line = ",".join(header)
     units: dict[str, dict] = {}
+    stems: dict[str, str] = {}
     for line, row in rows:
         serial = row["unit"]
-        if not serial:
-            raise InputError(f"{path}, line {line}, column unit: empty serial")
+        if serial not in units:
+            check_serial(f"{path}, line {line}, column unit", serial, stems)
         if serials is not None and serial not in serials:
             raise InputError(f"{path}, line {line}, column unit: {serial!r} is not in {other_name}")
         u = units.setdefault(serial, {"rows": {}, "used": {}, "lines": [header_line]})
@@ -175,7 +225,7 @@ def read_station(
                     "series names its positions by number"
                 )
             t = _number(path, line, "t", row["t"])
-            vals = [_number(path, line, c, row[c]) for c in OUT]
+            vals = [output(line, c, row[c]) for c in OUT]
             u["rows"].setdefault(p, []).append((t, vals, line))
             continue
         p = _position_index(path, line, row["position"], codes, u["used"])
@@ -184,7 +234,7 @@ def read_station(
                 f"{path}, line {line}, column position: position {p + 1} ({codes[p]}) of "
                 f"{serial!r} is listed twice (first on line {u['rows'][p]['line']})"
             )
-        entry = {"line": line, "out": [_number(path, line, c, row[c]) for c in OUT]}
+        entry = {"line": line, "out": [output(line, c, row[c]) for c in OUT]}
         if "n" in cols:
             n = _number(path, line, "n", row["n"])
             if not n.is_integer() or n < 1:
@@ -197,13 +247,16 @@ def read_station(
                 bad = next((c for c, s in zip(STD, std, strict=True) if s < 0), None)
                 if bad:
                     raise InputError(f"{path}, line {line}, column {bad}: a standard deviation < 0")
+                zero = next((c for c, s in zip(STD, std, strict=True) if s == 0), None)
+                if zero:
+                    raise InputError(f"{path}, line {line}, column {zero}: {ZERO_SPREAD}")
                 if int(n) < 2:
                     raise InputError(
                         f"{path}, line {line}, column n: n = 1 with std columns; a standard "
                         "deviation needs n >= 2 samples"
                     )
                 entry["std"] = std
-        entry["time"] = row.get("time") or None
+        entry["time"] = _time_stamp(path, line, row.get("time", ""))
         u["rows"][p] = entry
     out: dict[str, StationData] = {}
     P = len(codes)
@@ -286,6 +339,12 @@ def _averaged(path, serial: str, rows: dict, P: int, lines: tuple) -> StationDat
         rate = 1.0 / float(np.median(dt))
         outputs[p] = x.mean(axis=0)
         std[p] = x.std(axis=0, ddof=1)
+        if np.any(std[p] == 0):
+            a = int(np.flatnonzero(std[p] == 0)[0])
+            raise InputError(
+                f"{path}, line {samples[0][2]}: unit {serial!r}, position {p + 1}, {OUT[a]}: "
+                f"all {len(x)} samples are equal; {ZERO_SPREAD}"
+            )
         n[p] = len(x)
         for a in range(3):
             if len(x) >= 16:
@@ -298,10 +357,22 @@ def _averaged(path, serial: str, rows: dict, P: int, lines: tuple) -> StationDat
 
 
 def raw_outputs(
-    path, codes: tuple[str, ...], serials: list[str] | None = None, other_name: str = ""
+    path,
+    codes: tuple[str, ...],
+    serials: list[str] | None = None,
+    other_name: str = "",
+    limit: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Only the averaged outputs [P, 3] per serial (what attribution uses)."""
-    return {s: d.outputs for s, d in read_station(path, codes, serials, other_name).items()}
+    stations = read_station(path, codes, serials, other_name, limit)
+    return {s: d.outputs for s, d in stations.items()}
 
 
-__all__ = ["StationData", "allan_standard_error", "raw_outputs", "read_station", "Source"]
+__all__ = [
+    "Source",
+    "StationData",
+    "allan_standard_error",
+    "output_limit",
+    "raw_outputs",
+    "read_station",
+]

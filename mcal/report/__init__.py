@@ -8,6 +8,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import require_extra
+from ..io.atomic import atomic_outputs
+from ..io.folder import OutputFolder
 
 require_extra("report", "the PDF reports")
 
@@ -32,17 +34,27 @@ def campaign_report_writer(result):
     return write
 
 
-def rebuild_campaign_report(folder: str | Path) -> Path:
-    """``mcal report DIR``: rebuild DIR/report.pdf from the saved results."""
-    rep = from_folder(folder)
-    return write_pdf(render_campaign(rep), Path(folder) / REPORT)
+def rebuild_campaign_report(folder: OutputFolder | str | Path) -> Path:
+    """``mcal report DIR``: rebuild DIR/report.pdf from the saved results (added to the run's
+    manifest; ``folder`` claimed by :func:`mcal.io.folder.claim`, or a path claimed here).
+    """
+    path = folder.path if isinstance(folder, OutputFolder) else Path(folder)
+    data = pdf_bytes(render_campaign(from_folder(path)))
+    with atomic_outputs(folder, {"command": "report"}, merge=True) as temp:
+        temp(REPORT).write_bytes(data)
+    return temp.folder / REPORT
 
 
-def write_reproduction_report(reproduction, folder: str | Path) -> Path:
-    """Write the seed-paper reproduction report to ``folder/report.pdf``."""
+def write_reproduction_report(reproduction, folder: OutputFolder | str | Path) -> Path:
+    """Write the seed-paper reproduction report to ``folder/report.pdf`` (the folder is
+    ``mcal reproduce``'s: claimed, or a path claimed here).
+    """
     from .reproduction import render_reproduction
 
-    return write_pdf(render_reproduction(reproduction), Path(folder) / REPORT)
+    data = pdf_bytes(render_reproduction(reproduction))
+    with atomic_outputs(folder, {"command": "reproduce", "paper": "xu2019"}) as temp:
+        temp(REPORT).write_bytes(data)
+    return temp.folder / REPORT
 
 
 __all__ = [

@@ -1,10 +1,14 @@
 """HTML -> PDF with WeasyPrint, offline, written atomically.
 
-Only ``data:`` URLs are fetched (the figures are embedded as data URLs); any other URL stops
-the build, so a report never reaches the network. Fonts come from the system through
-fontconfig: DejaVu Sans for Latin and Greek text, WenQuanYi Micro Hei for Chinese (both
-installed by ``make fonts`` where missing). WenQuanYi is chosen over Noto Sans CJK because
-WeasyPrint subsets it in under a second where Noto's 16 MB CFF font takes 3-5 s per face.
+Only ``data:`` URLs are fetched (the figures are embedded as data URLs). Every other URL —
+``file:``, ``http:``, ``https:`` … — is refused without being opened, and the report renders
+without that resource: a report never reads a local file or reaches the network, whatever text
+a user put into it (user text reaches the templates only as autoescaped element content).
+
+Fonts come from the system through fontconfig: DejaVu Sans for Latin and Greek text,
+WenQuanYi Micro Hei for Chinese (both installed by ``make fonts`` where missing). WenQuanYi is
+chosen over Noto Sans CJK because WeasyPrint subsets it in under a second where Noto's 16 MB
+CFF font takes 3-5 s per face.
 """
 
 from __future__ import annotations
@@ -35,6 +39,23 @@ def cjk_font_available() -> bool:
     return bool(out.stdout.strip())
 
 
+def data_only_fetcher():
+    """WeasyPrint's URL fetcher, for ``data:`` URLs only (the figures); any other URL raises
+    ``ValueError`` before anything is opened, and WeasyPrint renders without the resource.
+    """
+    from weasyprint.urls import URLFetcher
+
+    class DataOnlyFetcher(URLFetcher):
+        def fetch(self, url, headers=None):
+            if not url[:5].lower() == "data:":
+                raise ValueError(
+                    f"mcal's reports open no URL ({url[:60]!r}); figures are embedded as data:"
+                )
+            return super().fetch(url, headers)
+
+    return DataOnlyFetcher(allowed_protocols={"data"}, fail_on_errors=False)
+
+
 def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
     """Render an HTML string (from :mod:`.render`) to PDF bytes.
 
@@ -47,7 +68,6 @@ def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
         (``Source``, ``Data``, ``Supplement``…).
     """
     from weasyprint import HTML
-    from weasyprint.urls import URLFetcher
 
     if _has_cjk(html) and not cjk_font_available():
         warnings.warn(
@@ -55,7 +75,7 @@ def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
             "boxes (install fonts-wqy-microhei, or run 'make fonts')",
             stacklevel=2,
         )
-    fetcher = URLFetcher(allowed_protocols={"data"}, fail_on_errors=True)
+    fetcher = data_only_fetcher()
     options: dict = {}
     if variant is not None:
         options["pdf_variant"] = variant
@@ -89,10 +109,11 @@ def _unique_associated_files(document, pdf) -> None:
 
 def write_pdf(html: str, path: str | Path, identity: dict | None = None) -> Path:
     """Write ``html`` as a PDF to ``path``, replacing any old file atomically (added to the
-    folder's manifest; the folder's other files are kept).
+    folder's manifest; the folder's other files are kept). ``identity`` names the writing
+    command (default ``report``, which may add a report to a ``mcal run`` folder).
     """
     path = Path(path)
     data = pdf_bytes(html)
-    with atomic_outputs(path.parent, identity, replace=False) as temp:
+    with atomic_outputs(path.parent, identity or {"command": "report"}, merge=True) as temp:
         temp(path.name).write_bytes(data)
     return path

@@ -12,7 +12,7 @@ import functools
 
 import jinja2
 
-from .. import __version__
+from .._version import __version__
 from . import format as fmt
 
 

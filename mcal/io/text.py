@@ -1,0 +1,87 @@
+"""User text at the file edge: serials as file names, and CSV cells a spreadsheet will not
+run as formulas.
+
+Serials come from the measured and raw files (the ``unit`` column) and the config
+(``unit.serial``). Each is one line of at most :data:`~mcal.specbase.SERIAL_MAX` characters
+without control characters, and two serials of one file must not name the same output file
+(``acceptance_<stem>.pdf``): both are checked as the file is read, before any computation.
+
+CSV cells (OWASP, "CSV injection"): a text cell that begins with ``=``, ``+``, ``-``, ``@``,
+a tab or a carriage return is written with a leading ``'``, so that a spreadsheet shows it as
+text instead of evaluating it; numbers stay numbers (a negative number is not text). mcal's
+readers take the ``'`` off again, so ``coefficients.csv`` still chains into ``mcal infer``.
+"""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
+
+from ..errors import InputError
+from ..specbase import SERIAL_MAX, text_problem
+
+#: The first characters a spreadsheet reads as the start of a formula.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def file_stem(serial: str) -> str:
+    """A serial as a safe file-name part (letters, digits, ., -, _)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", serial) or "_"
+
+
+def check_serial(where: str, serial: str, stems: dict[str, str]) -> None:
+    """Raise a one-line :class:`InputError` (``where``: the file, line and column) unless
+    ``serial`` is a usable serial whose file name no other serial of ``stems`` (stem ->
+    serial, updated) already has.
+    """
+    if not serial:
+        raise InputError(f"{where}: empty serial")
+    problem = text_problem(serial, max_length=SERIAL_MAX)
+    if problem:
+        raise InputError(f"{where}: the serial {serial[:40]!r} {problem}")
+    stem = file_stem(serial)
+    other = stems.get(stem)
+    if other is not None and other != serial:
+        raise InputError(
+            f"{where}: serials {other!r} and {serial!r} give the same file name {stem!r}; "
+            "make them differ in letters or digits"
+        )
+    stems[stem] = serial
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def neutralise(cell):
+    """A CSV cell as it is written: text that a spreadsheet would run as a formula gets a
+    leading ``'``; everything else (numbers, other text) is unchanged.
+    """
+    if isinstance(cell, str) and cell.startswith(FORMULA_START) and not _is_number(cell):
+        return "'" + cell
+    return cell
+
+
+def restore(cell: str) -> str:
+    """The inverse of :func:`neutralise`, for a cell read back."""
+    if cell.startswith("'") and cell[1:].startswith(FORMULA_START):
+        return cell[1:]
+    return cell
+
+
+def safe_frame(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with every text cell neutralised (numeric columns untouched)."""
+    out = frame.copy()
+    for column in out.columns:
+        kind = out[column].dtype
+        if pd.api.types.is_object_dtype(kind) or pd.api.types.is_string_dtype(kind):
+            out[column] = out[column].map(neutralise)
+    return out
+
+
+__all__ = ["FORMULA_START", "check_serial", "file_stem", "neutralise", "restore", "safe_frame"]
