@@ -23,6 +23,8 @@ Dask's ~1 ms per task.
 from __future__ import annotations
 
 import contextlib
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 
 from .errors import McalError, require_extra
@@ -183,7 +185,10 @@ def executor(
         return
     import dask
 
-    with dask.config.set(WORKER_CONFIG):
+    settings = dict(WORKER_CONFIG)
+    if local_directory is not None:  # every scratch folder of the cluster in the staging area
+        settings["temporary-directory"] = local_directory
+    with dask.config.set(settings), _workers_leave_sigint_to_us():
         # Loopback only: ":0" would serve the scheduler's HTTP routes on 0.0.0.0. With the
         # dashboard off the HTTP server still runs (health routes), on a free loopback port.
         cluster = LocalCluster(
@@ -200,11 +205,45 @@ def executor(
     client = Client(cluster)
     if dashboard:
         logging.getLogger("mcal").warning("Dask dashboard: %s", client.dashboard_link)
+    interrupted = False
     try:
         yield DaskExecutor(client, workers)
+    except BaseException as e:
+        interrupted = not isinstance(e, Exception)  # Ctrl-C, SIGTERM: stop now
+        raise
     finally:
-        client.close()
-        cluster.close()
+        if interrupted:
+            _kill_cluster_processes()
+        client.close(timeout=2 if interrupted else None)
+        cluster.close(timeout=2 if interrupted else None)
+
+
+@contextlib.contextmanager
+def _workers_leave_sigint_to_us():
+    """SIGINT ignored while the LocalCluster starts its worker processes: they inherit it
+    (an ignored signal stays ignored across exec, and Python then installs no handler), so a
+    Ctrl-C at the terminal reaches only mcal, which stops the cluster — instead of every
+    worker printing its own KeyboardInterrupt traceback.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _kill_cluster_processes() -> None:
+    """The LocalCluster's worker processes killed at once (their nannies live in this
+    process; what the workers hold is lost anyway on an interrupt).
+    """
+    import multiprocessing
+
+    for p in multiprocessing.active_children():
+        if p.name.startswith("Dask"):
+            p.kill()
 
 
 def from_spec(compute, scheduler: str | None = None, local_directory=None):

@@ -25,14 +25,15 @@ distributed = pytest.importorskip("distributed")
 
 
 def local_cluster():
-    """Two worker processes, one thread each, loopback only, the dashboard on a free port."""
+    """Two worker processes, one thread each, loopback only (the dashboard on a free loopback
+    port: ":0" alone would listen on 0.0.0.0)."""
     import logging
 
     return distributed.LocalCluster(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=":0",
+        dashboard_address="127.0.0.1:0",
         host="127.0.0.1",
         silence_logs=logging.CRITICAL,
     )
@@ -374,3 +375,68 @@ def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_pa
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and "interrupted" in lines[0], err
     assert not (tmp_path / "out").exists()
+
+
+def _process_tree(pid: int) -> list[int]:
+    out = [pid]
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid:
+            out += _process_tree(int(stat.parent.name))
+    return out
+
+
+def _listening(pids: list[int]) -> list[tuple[str, int]]:
+    """(address, port) of every listening TCP socket the processes hold (/proc/net)."""
+    import ipaddress
+    import os
+
+    inodes = set()
+    for pid in pids:
+        for fd in Path(f"/proc/{pid}/fd").glob("*"):
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    found = []
+    for table, width in (("/proc/net/tcp", 4), ("/proc/net/tcp6", 16)):
+        for line in Path(table).read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] != "0A" or cols[9] not in inodes:  # 0A: LISTEN
+                continue
+            hex_ip, hex_port = cols[1].split(":")
+            raw = bytes.fromhex(hex_ip)
+            # /proc prints each 32-bit word in host (little-endian) order
+            raw = b"".join(raw[k : k + 4][::-1] for k in range(0, len(raw), 4))
+            found.append((str(ipaddress.ip_address(raw[:width])), int(hex_port, 16)))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("dashboard", [False, True])
+def test_every_socket_of_mcals_local_cluster_listens_on_loopback(dashboard):
+    """Scheduler, nannies, workers and their HTTP servers: every listening socket of the
+    processes of mcal's own LocalCluster is on 127.0.0.1; the dashboard is served only when
+    asked for (compute.dashboard)."""
+    import os
+    import urllib.error
+    import urllib.request
+
+    from mcal.compute import executor
+
+    with executor("dask", 2, dashboard=dashboard) as ex:
+        ex.client.run(os.getpid)  # every worker up
+        sockets = _listening(_process_tree(os.getpid()))
+        http = ex.client.cluster.scheduler.http_server.port
+        try:
+            status = urllib.request.urlopen(f"http://127.0.0.1:{http}/status", timeout=10).status
+        except urllib.error.HTTPError as e:
+            status = e.code
+    assert len(sockets) >= 5  # the scheduler's comm and HTTP, two workers and two nannies
+    assert {addr for addr, _ in sockets} == {"127.0.0.1"}, sockets
+    assert (status == 200) is dashboard

@@ -1,0 +1,236 @@
+"""Interrupts and concurrent runs (issue 21, items 2 and 7), with real processes.
+
+Each command runs as the console script does, in a process group of its own; the signal goes
+to the whole group, as a terminal's Ctrl-C does. Then, within 2 s: exit status 130 (SIGINT)
+or 143 (SIGTERM), no process of the group left, the output folder exactly as it was, and no
+temporary file anywhere (TMPDIR is a fresh folder that must stay empty).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+
+def _default_sigint() -> None:
+    # A child of a non-interactive shell may inherit SIGINT ignored; a terminal's is default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _start(args: list[str], cwd: Path, tmpdir: Path) -> subprocess.Popen:
+    env = {**os.environ, "TMPDIR": str(tmpdir)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "mcal", "--quiet", *args],
+        cwd=cwd,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _tree(folder: Path) -> dict[str, int]:
+    if not folder.exists():
+        return {}
+    return {str(p.relative_to(folder)): p.stat().st_size for p in folder.rglob("*")}
+
+
+def _alive_in_group(pgid: int) -> list[int]:
+    """Processes of the group that still run (a zombie waiting for init to reap it has
+    ended: it runs nothing and holds no file).
+    """
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        state, group = fields[0], int(fields[3])
+        if group == pgid and state != "Z":
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+def _group_gone(pgid: int, within: float = 2.0) -> bool:
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        if not _alive_in_group(pgid):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _wait_until(predicate, timeout: float, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"the command ended before the signal (status {proc.returncode}): {err}")
+        time.sleep(0.05)
+    pytest.fail("the command never started its work")
+
+
+def _staging(out: Path):
+    return lambda: any((out / ".mcal").glob("staging-*"))
+
+
+def _run_config(tmp_path: Path, backend: str = "local") -> Path:
+    cfg = yaml.safe_load((CONFIGS / "demo.yaml").read_text())
+    cfg["compute"] = {"workers": 2, "backend": backend}
+    cfg["output"] = {"dir": str(tmp_path / "out"), "samples": backend == "local"}
+    path = tmp_path / "run.yaml"
+    path.write_text(yaml.safe_dump(cfg, allow_unicode=True))
+    return path
+
+
+def _command(name: str, tmp_path: Path) -> tuple[list[str], float]:
+    """The command line of ``name`` writing into tmp_path/out, and how long after it has
+    claimed its folder to send the signal (well inside its work).
+    """
+    out = str(tmp_path / "out")
+    demo, xu = str(CONFIGS / "demo.yaml"), str(CONFIGS / "xu2019-attribution.yaml")
+    return {
+        "run": (["run", str(_run_config(tmp_path)), "--samples", "4000000"], 2.0),
+        "infer": (
+            ["infer", xu, "--measured", str(CONFIGS / "xu2019-measured.csv"), "-o", out],
+            1.0,
+        ),
+        "calibrate": (
+            ["calibrate", demo, "--raw", str(CONFIGS / "demo-station.csv"), "-o", out],
+            1.5,
+        ),
+        "design": (["design", demo, "-o", out], 2.0),
+        "reproduce": (["reproduce", "xu2019", "-o", out], 0.5),
+        "bench": (["bench", "--json"], 4.0),
+        "dask": (["run", str(_run_config(tmp_path, backend="dask")), "--samples", "30000000"], 2.0),
+    }[name]
+
+
+CASES = [
+    ("run", signal.SIGINT),
+    ("run", signal.SIGTERM),
+    ("infer", signal.SIGINT),
+    ("infer", signal.SIGTERM),
+    ("calibrate", signal.SIGINT),
+    ("calibrate", signal.SIGTERM),
+    ("design", signal.SIGINT),
+    ("reproduce", signal.SIGINT),
+    ("bench", signal.SIGINT),
+    ("bench", signal.SIGTERM),
+    ("dask", signal.SIGINT),  # a LocalCluster's worker processes: no traceback from each
+    ("dask", signal.SIGTERM),
+]
+
+
+@pytest.mark.parametrize(("command", "sig"), CASES, ids=[f"{c}-{s.name}" for c, s in CASES])
+def test_a_signal_stops_the_command_within_2_s_leaving_nothing(command, sig, tmp_path):
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    out = tmp_path / "out"
+    if command == "run":  # an earlier run's results, which must stay exactly as they are
+        out.mkdir()
+        (out / "notes.txt").write_text("an engineer's own file\n")
+    before = _tree(out)
+    args, delay = _command(command, tmp_path)
+    proc = _start(args, tmp_path, tmpdir)
+    if command == "bench":
+        time.sleep(delay)
+    elif command == "dask":  # the cluster's scratch folder: its workers are up
+        _wait_until(lambda: any(out.glob(".mcal/staging-*/dask-scratch-space/*")), 60, proc)
+        time.sleep(delay)
+    else:
+        _wait_until(_staging(out), 60, proc)
+        time.sleep(delay)
+    assert proc.poll() is None, "the command ended before the signal"
+    t0 = time.monotonic()
+    os.killpg(proc.pid, sig)
+    try:
+        _, err = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail(f"mcal {command} did not stop within 10 s of {sig.name}")
+    elapsed = time.monotonic() - t0
+    assert proc.returncode == 128 + sig, err
+    assert elapsed < 2.0, f"{elapsed:.2f} s"
+    assert _group_gone(proc.pid), "a process of the command's group survived"
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and ("interrupted" in lines[0] or "terminated" in lines[0]), err
+    assert _tree(out) == before  # nothing new in the output folder, no staging, no lock
+    assert list(tmpdir.iterdir()) == []  # no temporary file anywhere
+
+
+def test_after_a_sigkill_the_next_run_cleans_up_and_says_so(tmp_path):
+    """SIGKILL leaves the staging area (the per-sample table being streamed) and the lock
+    file; the next run into the folder takes the dead run's lock over, removes what it left
+    and says both, one line each; its own results are then complete.
+    """
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    out = tmp_path / "out"
+    args, delay = _command("run", tmp_path)
+    proc = _start(args, tmp_path, tmpdir)
+    _wait_until(_staging(out), 60, proc)
+    time.sleep(delay)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    assert _group_gone(proc.pid)
+    left = list((out / ".mcal").iterdir())
+    assert any(p.name.startswith("staging-run-") for p in left) and (out / ".mcal/lock").exists()
+    r = subprocess.run(
+        [sys.executable, "-m", "mcal", "run", args[1], "--samples", "20000", "--no-report"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "TMPDIR": str(tmpdir)},
+    )
+    assert r.returncode == 0, r.stderr
+    notes = [ln for ln in r.stderr.splitlines() if ln.startswith("mcal: ")]
+    assert len(notes) == 2, r.stderr
+    assert "took over the lock" in notes[0] and f"pid {proc.pid}" in notes[0]
+    assert "removed" in notes[1] and "MB" in notes[1] and f"mcal run, pid {proc.pid}" in notes[1]
+    assert not (out / ".mcal").exists()
+    assert (out / "summary.json").exists() and (out / "samples.parquet").exists()
+    assert list(tmpdir.iterdir()) == []
+
+
+def test_a_second_run_into_a_busy_folder_is_refused_in_one_line(tmp_path):
+    """Two runs into one folder at once: the second is refused before any work, naming the
+    first (its pid and command); the first is not disturbed and ends normally.
+    """
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    out = tmp_path / "out"
+    args, _ = _command("run", tmp_path)
+    first = _start([*args[:2], "--samples", "1500000", "--no-report"], tmp_path, tmpdir)
+    _wait_until(_staging(out), 60, first)
+    t0 = time.monotonic()
+    second = subprocess.run(
+        [sys.executable, "-m", "mcal", "run", args[1], "--samples", "1000"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert second.returncode == 1
+    lines = second.stderr.strip().splitlines()
+    assert len(lines) == 1 and "another mcal is writing into this folder" in lines[0]
+    assert f"pid {first.pid}" in lines[0] and "mcal run" in lines[0]
+    assert time.monotonic() - t0 < 10
+    _, err = first.communicate(timeout=120)
+    assert first.returncode == 0, err
+    assert (out / "summary.json").exists() and not (out / ".mcal").exists()
