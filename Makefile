@@ -39,7 +39,7 @@ demo: $(VENV)/.installed fonts
 	$(MCAL) run configs/demo.yaml
 	$(MCAL) reproduce xu2019 -o reports/xu2019
 	$(MCAL) infer configs/xu2019-attribution.yaml --measured configs/xu2019-measured.csv
-	$(MCAL) calibrate configs/demo.yaml --raw configs/demo-station.csv -o reports/demo-calibration \
+	$(MCAL) calibrate configs/demo.yaml --raw configs/demo-station.csv \
 	  --lab customer="ACME Navigation" --lab authorised_by="A. Metrologist, head of laboratory"
 	@echo
 	@echo "Outputs:"
@@ -79,4 +79,5 @@ lint: $(VENV)/.installed-dev
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) reports/demo reports/demo-calibration reports/xu2019 reports/xu2019-attribution .pytest_cache site
+	rm -rf $(VENV) reports/demo reports/demo-calibration reports/demo-design reports/xu2019 \
+	  reports/xu2019-attribution reports/xu2019-units reports/budget-navgrade .pytest_cache site

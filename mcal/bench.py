@@ -67,7 +67,7 @@ ARCSEC = np.pi / 648000.0
 QUICK = {"samples": 1_000_000, "naive_samples": 10_000, "repeats": 3, "fleet_units": 4}
 FULL = {"samples": 2_000_000, "naive_samples": 20_000, "repeats": 5, "fleet_units": 6}
 #: ``mcal bench --scale``: quick, and ``--full`` (the figures of docs/scale.md).
-SCALE_QUICK = {"samples": 1_000_000, "values": 8, "units": 12, "repeats": 1}
+SCALE_QUICK = {"samples": 1_000_000, "values": 4, "units": 6, "repeats": 1}
 SCALE_FULL = {"samples": 1_000_000, "values": 25, "units": 40, "repeats": 2}
 
 

@@ -484,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scale",
         action="store_true",
         help="a tilt sweep and a fleet on the local backend and on a Dask LocalCluster of 1 "
-        "and 2 workers (needs mcal[dask]): 8 values × 1e6 and 12 units; --full: 25 values "
+        "and 2 workers (needs mcal[dask]): 4 values × 1e6 and 6 units; --full: 25 values "
         "and 40 units, best of 2",
     )
     b.set_defaults(func=_cmd_bench)

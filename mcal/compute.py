@@ -26,8 +26,12 @@ import contextlib
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any
 
 from .errors import McalError, require_extra
+
+if TYPE_CHECKING:
+    from .analysis.parallel import WorkerPool
 
 #: The only address mcal's own LocalCluster listens on.
 LOOPBACK = "127.0.0.1"
@@ -66,7 +70,7 @@ class LocalExecutor:
     def __init__(self, workers: int, keep: bool = False):
         self.workers = workers
         self.keep = keep  # one pool for the executor's life (closed by close())
-        self._pool = None
+        self._pool: WorkerPool | None = None
 
     def imap(
         self,
@@ -170,7 +174,7 @@ def executor(
     logging.getLogger("distributed").setLevel(logging.ERROR)
     if address:
         try:
-            client = Client(address, timeout=CONNECT_TIMEOUT)
+            remote = Client(address, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as e:
             raise McalError(
                 f"compute.address / --scheduler {address}: no Dask scheduler answered within "
@@ -178,35 +182,38 @@ def executor(
                 "and its workers with 'dask worker ADDRESS'"
             ) from None
         try:
-            n = max(1, len(client.scheduler_info().get("workers", {})))
-            yield DaskExecutor(client, n)
+            n = max(1, len(remote.scheduler_info().get("workers", {})))
+            yield DaskExecutor(remote, n)
         finally:
-            client.close()
+            remote.close()
         return
     import dask
 
     settings = dict(WORKER_CONFIG)
     if local_directory is not None:  # every scratch folder of the cluster in the staging area
         settings["temporary-directory"] = local_directory
-    with dask.config.set(settings), _workers_leave_sigint_to_us():
-        # Loopback only: ":0" would serve the scheduler's HTTP routes on 0.0.0.0. With the
-        # dashboard off the HTTP server still runs (health routes), on a free loopback port.
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host=LOOPBACK,
-            dashboard_address=f"{LOOPBACK}:{8787 if dashboard else 0}",
-            scheduler_kwargs={"dashboard": dashboard},
-            worker_dashboard_address=None,
-            local_directory=local_directory,
-            silence_logs=logging.ERROR,
-        )
-    client = Client(cluster)
-    if dashboard:
-        logging.getLogger("mcal").warning("Dask dashboard: %s", client.dashboard_link)
+    cluster: Any = None
+    client: Any = None
     interrupted = False
     try:
+        with dask.config.set(settings), _workers_leave_sigint_to_us():
+            # Loopback only: ":0" would serve the scheduler's HTTP routes on 0.0.0.0. With the
+            # dashboard off the HTTP server still runs (health routes), on a free loopback
+            # port.
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host=LOOPBACK,
+                dashboard_address=f"{LOOPBACK}:{8787 if dashboard else 0}",
+                scheduler_kwargs={"dashboard": dashboard},
+                worker_dashboard_address=None,
+                local_directory=local_directory,
+                silence_logs=logging.ERROR,
+            )
+            client = Client(cluster)
+        if dashboard:
+            logging.getLogger("mcal").warning("Dask dashboard: %s", client.dashboard_link)
         yield DaskExecutor(client, workers)
     except BaseException as e:
         interrupted = not isinstance(e, Exception)  # Ctrl-C, SIGTERM: stop now
@@ -214,8 +221,10 @@ def executor(
     finally:
         if interrupted:
             _kill_cluster_processes()
-        client.close(timeout=2 if interrupted else None)
-        cluster.close(timeout=2 if interrupted else None)
+        if client is not None:
+            client.close(timeout=2 if interrupted else None)
+        if cluster is not None:
+            cluster.close(timeout=2 if interrupted else None)
 
 
 @contextlib.contextmanager
@@ -223,7 +232,9 @@ def _workers_leave_sigint_to_us():
     """SIGINT ignored while the LocalCluster starts its worker processes: they inherit it
     (an ignored signal stays ignored across exec, and Python then installs no handler), so a
     Ctrl-C at the terminal reaches only mcal, which stops the cluster — instead of every
-    worker printing its own KeyboardInterrupt traceback.
+    worker printing its own KeyboardInterrupt traceback. (A blocked mask would be held
+    instead of lost, but spawned processes do not inherit it.) The cost: a Ctrl-C during the
+    cluster's start, 1-3 s, is not seen; SIGTERM is.
     """
     if threading.current_thread() is not threading.main_thread():
         yield

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,3 +93,46 @@ def limit_edge_case(drawn_true: bool, seed: int = 7):
     else:
         true = base.nominal[:, None].copy()
     return m, true, est
+
+
+@contextlib.contextmanager
+def dask_processes(folder: Path, workers: int = 2):
+    """docs/scale.md's recipe as processes on loopback: ``dask scheduler`` and ``dask worker
+    ADDRESS --nworkers N --nthreads 1``; yields the scheduler's address once the workers are
+    up, stops both after.
+    """
+    import distributed
+
+    dask_cli = str(Path(sys.executable).parent / "dask")
+    info = Path(folder) / "scheduler.json"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [
+        subprocess.Popen(
+            [dask_cli, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(info)],
+            **quiet,
+        )
+    ]  # fmt: skip
+    client = None
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        procs.append(
+            subprocess.Popen(
+                [dask_cli, "worker", address, "--nworkers", str(workers), "--nthreads", "1",
+                 "--host", "127.0.0.1", "--no-dashboard"],
+                **quiet,
+            )
+        )  # fmt: skip
+        client = distributed.Client(address, timeout=30)
+        client.wait_for_workers(workers, timeout=60)
+        yield address, client
+    finally:
+        if client is not None:
+            client.close()
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)

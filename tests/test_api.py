@@ -294,3 +294,40 @@ def test_citation_and_license_match_the_package_metadata():
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
     paper = cff["references"][0]
     assert paper["year"] == 2019 and paper["authors"][0]["family-names"] == "Xu"
+
+
+def test_every_result_object_prints_in_one_short_line(small, tmp_path):
+    """repr of the result objects (issue 21): one line, at most 160 characters, whatever
+    they hold; the content stays in the attributes."""
+    from mcal._repr import WIDTH
+
+    campaign = mcal.load_config(small[0])
+    run = mcal.run(campaign)
+    cfg = ROOT / "configs" / "xu2019-attribution.yaml"
+    measured = ROOT / "configs" / "xu2019-measured.csv"
+    inferred = mcal.infer(cfg, measured)
+    calibrated = mcal.calibrate(
+        ROOT / "configs" / "demo.yaml", ROOT / "configs" / "demo-station.csv", attribution=False
+    )
+    objects = [
+        campaign,
+        run,
+        run.record,
+        run.runs[0],
+        inferred,
+        inferred.problem,
+        inferred.units[0],
+        inferred.verdicts[0],
+        inferred.file,
+        calibrated,
+        calibrated.units[0],
+        calibrated.file,
+        run.save(tmp_path / "out", report=False),
+    ]
+    for obj in objects:
+        text = repr(obj)
+        assert "\n" not in text and len(text) <= WIDTH, (type(obj).__name__, text)
+        assert type(obj).__name__ in text
+    assert "SN-A" in repr(inferred.verdicts[0]) and inferred.verdicts[0].verdict in repr(
+        inferred.verdicts[0]
+    )

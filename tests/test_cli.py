@@ -6,6 +6,7 @@ import io
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -224,3 +225,84 @@ def test_a_run_imports_no_sampler_stats_or_pdf_engine():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]", r.stdout
+
+
+def test_quiet_turns_the_bar_off(monkeypatch):
+    import mcal.cli
+
+    tty = _Terminal()
+    monkeypatch.setattr(mcal.cli, "QUIET", True)
+    bar = mcal.cli.Progress("mcal run x", delay=0.0, stream=tty)
+    for done in (0, 5, 10):
+        bar(done, 10)
+    assert tty.getvalue() == ""
+
+
+def test_the_command_line_loads_only_its_parser_until_a_command_runs():
+    """`mcal --help` (issue 21: within 0.5 s of a bare interpreter): importing the CLI and
+    building its parser imports none of numpy, pandas, scipy, pydantic or yaml."""
+    code = (
+        "import sys, mcal.cli\n"
+        "mcal.cli.build_parser()\n"
+        "print([m for m in ('numpy', 'pandas', 'scipy', 'pydantic', 'yaml') if m in sys.modules])"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]", r.stdout
+
+
+def test_every_help_is_within_half_a_second_of_a_bare_interpreter():
+    """Best of 3 fresh processes each; the bound is the issue's 0.5 s, generous for what the
+    parser costs (0.09 s more than `python -c pass` in mcal bench)."""
+    import time
+
+    def best(cmd):
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    bare = best([sys.executable, "-c", "pass"])
+    commands = ["", "run", "infer", "calibrate", "design", "bench", "reproduce", "validate"]
+    for name in commands:
+        cmd = [sys.executable, "-m", "mcal", *([name] if name else []), "--help"]
+        assert best(cmd) - bare < 0.5, name
+
+
+def _on_a_terminal(args: list[str], cwd) -> str:
+    """What a command prints on a real pseudo-terminal of 30 × 100 characters."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: the command, its stdout and stderr on the terminal
+        os.chdir(cwd)
+        os.execv(sys.executable, [sys.executable, "-m", "mcal", *args])
+    fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    out = b""
+    while True:
+        try:
+            data = os.read(fd, 65536)
+        except OSError:
+            break
+        if not data:
+            break
+        out += data
+    os.waitpid(pid, 0)
+    return out.decode(errors="replace")
+
+
+def test_a_long_command_draws_its_bar_on_a_terminal_and_quiet_silences_it(tmp_path):
+    """mcal design over three schemes (several seconds): its bar on a terminal, none with
+    --quiet (the bar's label and tqdm's percentage are the evidence)."""
+    root = Path(__file__).resolve().parents[1]
+    args = ["design", str(root / "configs/demo.yaml"), "--schemes", "xu2019,twelve-180,six"]
+    args += ["--samples", "30000", "--no-report"]
+    shown = _on_a_terminal([*args, "-o", str(tmp_path / "a")], tmp_path)
+    assert "mcal design demo" in shown and "100%" in shown, shown[-500:]
+    quiet = _on_a_terminal(["--quiet", *args, "-o", str(tmp_path / "b")], tmp_path)
+    assert "mcal design demo" not in quiet and "recommended" in quiet

@@ -17,7 +17,7 @@ import yaml
 import mcal
 from mcal.cli import main
 
-from .conftest import base_config
+from .conftest import base_config, dask_processes
 
 VALIDATION_LEVEL = Path(__file__).parents[1] / "configs" / "validation-level.yaml"
 
@@ -123,32 +123,7 @@ def test_the_documented_cluster_recipe_runs_a_campaign_with_the_local_numbers(tm
     """docs/scale.md's recipe, as processes: `dask scheduler`, `dask worker ADDRESS --nworkers
     2 --nthreads 1`, then `mcal run --scheduler ADDRESS` (loopback only). summary.json equals
     the local run's, and the run used the cluster's workers."""
-    import json
-
-    dask_cli = str(Path(sys.executable).parent / "dask")
-    info = tmp_path / "scheduler.json"
-    procs = [
-        subprocess.Popen(
-            [dask_cli, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(info)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )
-    ]  # fmt: skip
-    client = None
-    try:
-        deadline = time.monotonic() + 60
-        while not info.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(info.read_text())["address"]
-        procs.append(
-            subprocess.Popen(
-                [dask_cli, "worker", address, "--nworkers", "2", "--nthreads", "1",
-                 "--host", "127.0.0.1", "--no-dashboard"],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            )
-        )  # fmt: skip
-        client = distributed.Client(address, timeout=30)
-        client.wait_for_workers(2, timeout=60)
+    with dask_processes(tmp_path) as (address, client):
         cfg = base_config(
             monte_carlo={"samples": 20 * 16384, "budget": False}, output={"samples": False}
         )
@@ -158,13 +133,6 @@ def test_the_documented_cluster_recipe_runs_a_campaign_with_the_local_numbers(tm
         assert _results(local) == _results(dask)
         ran = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
         assert "worker_task" in ran  # the engine's blocks (simulate._worker_task) ran there
-    finally:
-        if client is not None:
-            client.close()
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
 
 
 def test_validation_studies_on_dask_equal_the_local_run(cluster):
@@ -424,19 +392,17 @@ def test_every_socket_of_mcals_local_cluster_listens_on_loopback(dashboard):
     processes of mcal's own LocalCluster is on 127.0.0.1; the dashboard is served only when
     asked for (compute.dashboard)."""
     import os
-    import urllib.error
-    import urllib.request
+    from urllib.parse import urlparse
 
     from mcal.compute import executor
 
     with executor("dask", 2, dashboard=dashboard) as ex:
         ex.client.run(os.getpid)  # every worker up
         sockets = _listening(_process_tree(os.getpid()))
-        http = ex.client.cluster.scheduler.http_server.port
-        try:
-            status = urllib.request.urlopen(f"http://127.0.0.1:{http}/status", timeout=10).status
-        except urllib.error.HTTPError as e:
-            status = e.code
+        link = urlparse(ex.client.dashboard_link).port
     assert len(sockets) >= 5  # the scheduler's comm and HTTP, two workers and two nannies
     assert {addr for addr, _ in sockets} == {"127.0.0.1"}, sockets
-    assert (status == 200) is dashboard
+    # The scheduler's HTTP server is one of those sockets: on 8787 (Dask's dashboard port)
+    # when the dashboard is asked for, on a free port otherwise.
+    assert link in {p for _, p in sockets}
+    assert (link == 8787) is dashboard

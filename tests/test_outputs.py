@@ -91,3 +91,88 @@ def test_an_unwritable_output_folder_is_one_line_before_any_computation(tmp_path
         assert "Traceback" not in r.stderr
         assert time.perf_counter() - t0 < 5.0  # refused before the 10⁷ calibrations
     assert not (tmp_path / "out").exists()
+
+
+def test_a_full_or_read_only_folder_names_the_path_and_the_systems_reason(
+    tmp_path, capsys, monkeypatch
+):
+    """The claim's probe write fails as on a full disk (ENOSPC) or a read-only mount
+    (EROFS): one line with the -o path and the system's text, never blamed on
+    monte_carlo.samples; nothing is left behind."""
+    import errno
+    import os
+
+    import mcal.io.folder as folder_module
+
+    cfg = _config(tmp_path)
+    out = tmp_path / "full"
+    for code in (errno.ENOSPC, errno.EROFS, errno.EACCES):
+
+        def refuse(fd, code=code):
+            raise OSError(code, os.strerror(code))
+
+        monkeypatch.setattr(folder_module.os, "fsync", refuse)
+        assert main(["run", str(cfg), "-o", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"-o {out}: cannot write there ({os.strerror(code)})" in err
+        assert "monte_carlo" not in err
+        assert not out.exists()
+
+
+def test_the_disk_check_is_mcal_runs_alone(tmp_path, capsys, monkeypatch):
+    """Only `mcal run` keeps samples, so only it is refused for their disk space — after
+    the folder's claim, naming monte_carlo.samples; `mcal calibrate` of the same config
+    (samples: 100000 kept by its runs) is not refused."""
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**12, 0, 10**6))
+    demo = "configs/demo.yaml"
+    out = tmp_path / "cal"
+    args = ["--raw", "configs/demo-station.csv", "-o", str(out), "--no-report"]
+    assert main(["calibrate", demo, *args, "--no-attribution"]) == 0
+    assert (out / "calibration.json").exists()
+    capsys.readouterr()
+    assert main(["run", demo, "-o", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "monte_carlo.samples = 100000" in err and "--no-samples" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_another_commands_folder_is_refused_before_any_work_and_replace_takes_it(tmp_path, capsys):
+    """A folder that `mcal run` wrote is refused to `mcal calibrate` (one line naming the
+    command, -o and --replace), and nothing of it changes; with --replace the run's files
+    are removed once the calibration's are in place."""
+    cfg = _config(tmp_path, monte_carlo={"samples": 2000})
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--no-report"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    demo = ["calibrate", "configs/demo.yaml", "--raw", "configs/demo-station.csv"]
+    demo += ["-o", str(out), "--no-report", "--no-attribution"]
+    t0 = time.perf_counter()
+    assert main(demo) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds the results of 'mcal run'" in err
+    assert "-o DIR" in err and "--replace" in err
+    assert time.perf_counter() - t0 < 5
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert main([*demo, "--replace"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert "calibration.json" in names and "summary.json" not in names
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["run"]["command"] == "calibrate"
+
+
+def test_report_may_rebuild_a_runs_report_but_reproduce_may_not_take_its_folder(tmp_path, capsys):
+    cfg = _config(tmp_path, monte_carlo={"samples": 2000})
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--no-report"]) == 0
+    assert main(["report", str(out)]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["run"]["command"] == "run" and "report.pdf" in m["files"]
+    assert m["rebuilt"]["command"] == "report"
+    capsys.readouterr()
+    assert main(["reproduce", "xu2019", "-o", str(out)]) == 1
+    assert "holds the results of 'mcal run'" in capsys.readouterr().err

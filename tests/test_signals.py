@@ -92,7 +92,7 @@ def _run_config(tmp_path: Path, backend: str = "local") -> Path:
     cfg = yaml.safe_load((CONFIGS / "demo.yaml").read_text())
     cfg["compute"] = {"workers": 2, "backend": backend}
     cfg["output"] = {"dir": str(tmp_path / "out"), "samples": backend == "local"}
-    path = tmp_path / "run.yaml"
+    path = tmp_path / f"run-{backend}.yaml"
     path.write_text(yaml.safe_dump(cfg, allow_unicode=True))
     return path
 
@@ -149,8 +149,9 @@ def test_a_signal_stops_the_command_within_2_s_leaving_nothing(command, sig, tmp
     proc = _start(args, tmp_path, tmpdir)
     if command == "bench":
         time.sleep(delay)
-    elif command == "dask":  # the cluster's scratch folder: its workers are up
-        _wait_until(lambda: any(out.glob(".mcal/staging-*/dask-scratch-space/*")), 60, proc)
+    elif command == "dask":  # the workers' scratch folders: the cluster has started
+        workers = ".mcal/staging-*/dask-scratch-space/worker-*"
+        _wait_until(lambda: len(list(out.glob(workers))) == 2, 60, proc)
         time.sleep(delay)
     else:
         _wait_until(_staging(out), 60, proc)

@@ -29,6 +29,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
+from typing import Any
 
 
 def available_cpus() -> int:
@@ -87,9 +88,9 @@ class WorkerPool:
     """
 
     def __init__(self, workers: int):
-        ctx = multiprocessing.get_context(start_method())
-        self._procs = []
-        self._conns = []
+        ctx: Any = multiprocessing.get_context(start_method())
+        self._procs: list = []
+        self._conns: list = []
         try:
             for _ in range(workers):
                 here, there = ctx.Pipe(duplex=True)
@@ -124,7 +125,7 @@ class WorkerPool:
         items = list(items)
         n = len(items)
         idle = deque(range(len(self._procs)))
-        busy: dict = {}  # connection -> (worker, item index)
+        busy: dict[Any, tuple[int, int]] = {}  # connection -> (worker, item index)
         done: dict[int, object] = {}
         submitted = yielded = 0
         try:
@@ -142,7 +143,7 @@ class WorkerPool:
                     continue
                 sentinels = {self._procs[w].sentinel: w for w, _ in busy.values()}
                 for ready in wait([*busy, *sentinels]):
-                    if ready in sentinels:
+                    if isinstance(ready, int):  # a worker's process ended
                         w = sentinels[ready]
                         if self._conns[w] in busy and not self._conns[w].poll():
                             code = self._procs[w].exitcode
@@ -152,8 +153,9 @@ class WorkerPool:
                             )
                         continue
                     w, k = busy.pop(ready)
-                    ok, value = ready.recv()
+                    ok, value = self._conns[w].recv()
                     if not ok:
+                        assert isinstance(value, BaseException)
                         raise value
                     done[k] = value
                     idle.append(w)

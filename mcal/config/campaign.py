@@ -32,6 +32,13 @@ from .loading import read_yaml, schema_error
 from .schema import CampaignSpec, GuardSpec
 
 ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
+#: Each writing command's folder and the config key that sets it (Campaign.folder).
+FOLDER_KEYS = {
+    "run": "output.dir",
+    "calibrate": "output.calibration_dir",
+    "infer": "output.attribution_dir",
+    "design": "output.design_dir",
+}
 #: Bytes per sample of the per-sample table (3 + 36 float64 + 13 bool), on disk at most.
 SAMPLE_BYTES = (3 + 36) * 8 + 13
 #: Working memory per sample of a chunk (per-position outputs and temporaries), generous.
@@ -612,6 +619,7 @@ class Campaign:
                     f"config error in {self.source}: sweep.tilt.angle = {sweep.angle} but tilt "
                     "gives equal (α = β = γ); sweep the angle 'equal' or give alpha/beta/gamma"
                 )
+        self._check_folders()
         memory = available if available is not None else _available_memory()
         if memory is not None:
             self._check_memory(memory)
@@ -627,6 +635,19 @@ class Campaign:
                         "guard band must be below it"
                     )
         self.inference_problem(with_acceptance=False)  # the inference section's meaning
+
+    def _check_folders(self) -> None:
+        """Each command's folder is its own (two commands in one folder: one line)."""
+        seen: dict[Path, str] = {}
+        for command, key in FOLDER_KEYS.items():
+            folder = Path(os.path.normpath(self.folder(command)))
+            if folder in seen:
+                raise ConfigError(
+                    f"config error in {self.source}: {key} and {seen[folder]} are both "
+                    f"{str(folder)!r} (given or by default); each command needs a folder of its "
+                    "own: set one of them to another folder"
+                )
+            seen[folder] = key
 
     def _check_memory(self, available: int) -> None:
         mc = self.spec.monte_carlo

@@ -9,7 +9,6 @@ nominal, the memory a sample count needs) are made in :mod:`.campaign`.
 from __future__ import annotations
 
 import re
-from pathlib import PurePath
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeAlias, Union
 
 from pydantic import (
@@ -349,24 +348,6 @@ class OutputSpec(_Model):
     """``mcal design``'s folder; default <dir>-design."""
     samples: bool = True
     """Keep the per-sample table samples.parquet; false keeps memory flat for large runs."""
-
-    @model_validator(mode="after")
-    def _distinct(self) -> OutputSpec:
-        given = {
-            k: v
-            for k in ("dir", "calibration_dir", "attribution_dir", "design_dir")
-            if (v := getattr(self, k)) is not None
-        }
-        seen: dict[str, str] = {}
-        for key, value in given.items():
-            norm = str(PurePath(value))
-            if norm in seen:
-                raise ValueError(
-                    f"{key} and {seen[norm]} are both {value!r}; each command needs a folder "
-                    "of its own"
-                )
-            seen[norm] = key
-        return self
 
 
 class ReferenceSpec(_Model):

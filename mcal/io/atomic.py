@@ -27,7 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from .._version import __version__
-from .folder import MANIFEST, OutputFolder, check_writable, claim, read_manifest
+from .folder import MANIFEST, OutputFolder, claim, read_manifest
 
 
 def _sha256(path: Path) -> str:
@@ -160,4 +160,4 @@ def atomic_outputs(
     _commit(out, identity, merge)
 
 
-__all__ = ["MANIFEST", "Outputs", "atomic_outputs", "check_writable", "claim", "read_manifest"]
+__all__ = ["MANIFEST", "Outputs", "atomic_outputs", "claim", "read_manifest"]

@@ -273,8 +273,8 @@ class OutputFolder:
         manifest = read_manifest(self.path)
         if manifest is None or self.replace:
             return
-        run = manifest.get("run") if isinstance(manifest.get("run"), dict) else {}
-        owner = run.get("command")
+        run = manifest.get("run")
+        owner = run.get("command") if isinstance(run, dict) else None
         if owner == self.command or owner in COMPATIBLE.get(self.command, ()):
             return
         what = f"'mcal {owner}'" if owner else "an mcal command that manifest.json does not name"
@@ -349,15 +349,4 @@ def claim(
         folder.close()
 
 
-def check_writable(folder: str | Path, what: str = "-o") -> None:
-    """Raise a one-line :class:`InputError` unless ``folder`` can be created and written
-    (the claim's first step, undone again: nothing is left behind).
-    """
-    probe = OutputFolder(folder, "probe", option=what)
-    try:
-        probe._make()
-    finally:
-        probe.close()
-
-
-__all__ = ["HIDDEN", "MANIFEST", "OutputFolder", "check_writable", "claim", "read_manifest"]
+__all__ = ["HIDDEN", "MANIFEST", "OutputFolder", "claim", "read_manifest"]

@@ -45,5 +45,6 @@ inference:
   steps: 600
 monte_carlo:
   samples: 1
-output:
-  dir: reports/xu2019-attribution
+output:                                          # each command writes a folder of its own
+  dir: reports/xu2019-units                      # mcal run
+  attribution_dir: reports/xu2019-attribution    # mcal infer
