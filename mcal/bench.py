@@ -64,10 +64,24 @@ ARCSEC = np.pi / 648000.0
 
 #: ``mcal bench``: a quick pass (under a minute on a 2-core machine) and ``--full``, the
 #: complete set behind the figures in docs/performance.md.
-QUICK = {"samples": 1_000_000, "naive_samples": 10_000, "repeats": 3, "fleet_units": 4}
-FULL = {"samples": 2_000_000, "naive_samples": 20_000, "repeats": 5, "fleet_units": 6}
+QUICK = {
+    "samples": 500_000,
+    "naive_samples": 5_000,
+    "repeats": 3,
+    "fleet_units": 2,
+    "startup_repeats": 2,
+    "serial_inference_only": True,
+}
+FULL = {
+    "samples": 2_000_000,
+    "naive_samples": 20_000,
+    "repeats": 5,
+    "fleet_units": 6,
+    "startup_repeats": 3,
+    "serial_inference_only": False,
+}
 #: ``mcal bench --scale``: quick, and ``--full`` (the figures of docs/scale.md).
-SCALE_QUICK = {"samples": 1_000_000, "values": 4, "units": 6, "repeats": 1}
+SCALE_QUICK = {"samples": 500_000, "values": 4, "units": 4, "repeats": 1}
 SCALE_FULL = {"samples": 1_000_000, "values": 25, "units": 40, "repeats": 2}
 
 
@@ -160,10 +174,11 @@ def rng_bound(n: int, seed: int = 0, positions: int = 0) -> None:
             rng.standard_normal((4, 3, m))
 
 
-def bench_inference() -> dict:
+def bench_inference(serial_only: bool = False) -> dict:
     """One unit attributed end to end (tilt posterior, evidences, the four prior variants, the
     verdict): unit SN-B of the worked example (configs/xu2019-attribution.yaml, tilted by
-    4500″), with the configured workers and serially.
+    4500″), with the configured workers and serially (``serial_only``: serially alone, the
+    quick pass — one unit is one fit, so the workers cannot speed it up).
     """
     from .analysis.attribution import UnitData, attribute
     from .analysis.validation import simulate_measurement
@@ -176,7 +191,8 @@ def bench_inference() -> dict:
         problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(7)
     )
     timings: dict[int, float] = {}
-    for workers in (problem.sampler.workers, 1):  # as configured (auto: the CPUs), then serial
+    passes = (1,) if serial_only else (problem.sampler.workers, 1)
+    for workers in passes:  # as configured (auto: the CPUs), then serial
         t0 = time.perf_counter()
         v = attribute(problem.with_sampler(workers=workers), [UnitData("bench", measured)])
         timings.setdefault(workers, time.perf_counter() - t0)
@@ -187,9 +203,10 @@ def bench_inference() -> dict:
         for a, e in (d.effective_sample_size or {}).items()
         if verdict.identifiable[a.split("_")[0]]
     ]
+    workers = passes[0]
     return {
-        "inference_s": timings[problem.sampler.workers],
-        "inference_workers": problem.sampler.workers,
+        "inference_s": timings[workers],
+        "inference_workers": workers,
         "inference_serial_s": timings[1],
         "inference_converged": bool(d.converged),
         "inference_min_ess": min(ess) if ess else 0,
@@ -392,6 +409,8 @@ def run_bench(
     inference: bool = True,
     fleet_units: int = FULL["fleet_units"],
     progress=None,
+    startup_repeats: int = FULL["startup_repeats"],
+    serial_inference_only: bool = False,
 ) -> dict:
     """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object.
     ``progress(done, total)`` is called after each stage (the interleaved repeats, the naive
@@ -493,11 +512,11 @@ def run_bench(
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     extra: dict = {}
     if inference:
-        extra.update(bench_inference())
+        extra.update(bench_inference(serial_inference_only))
         stage()
         extra.update(bench_fleet(fleet_units))
         stage()
-    startup = bench_startup()
+    startup = bench_startup(startup_repeats)
     stage()
     return {
         **extra,

@@ -187,12 +187,14 @@ def _cmd_bench(args) -> int:
         print(json.dumps(result, indent=None if args.json else 2))
         return 0
     preset = FULL if args.full else QUICK
+    settings: dict[str, Any] = dict(preset)
+    if args.samples:
+        settings["samples"] = args.samples
+    if args.naive_samples:
+        settings["naive_samples"] = args.naive_samples
     res = run_bench(
-        samples=args.samples or preset["samples"],
-        naive_samples=args.naive_samples or preset["naive_samples"],
-        repeats=preset["repeats"],
+        **settings,
         inference=not args.no_inference,
-        fleet_units=preset["fleet_units"],
         progress=Progress("mcal bench", unit="stages"),
     )
     if args.json:
@@ -473,18 +475,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--full",
         action="store_true",
         help="the complete set behind docs/performance.md (2e6 samples, 5 repeats, a 6-unit "
-        "fleet; a few minutes) instead of the quick pass (1e6, 3 repeats, 4 units)",
+        "fleet; a few minutes) instead of the quick pass (5e5, 3 repeats, 2 units, one unit "
+        "attributed serially only)",
     )
-    b.add_argument("--samples", type=int, help="engine calibrations (1e6; --full 2e6)")
+    b.add_argument("--samples", type=int, help="engine calibrations (5e5; --full 2e6)")
     b.add_argument(
-        "--naive-samples", type=int, help="naive-loop calibrations (10 000; --full 20 000)"
+        "--naive-samples", type=int, help="naive-loop calibrations (5000; --full 20 000)"
     )
     b.add_argument("--no-inference", action="store_true", help="skip the inference entry")
     b.add_argument(
         "--scale",
         action="store_true",
         help="a tilt sweep and a fleet on the local backend and on a Dask LocalCluster of 1 "
-        "and 2 workers (needs mcal[dask]): 4 values × 1e6 and 6 units; --full: 25 values "
+        "and 2 workers (needs mcal[dask]): 4 values × 5e5 and 4 units; --full: 25 values × 1e6 "
         "and 40 units, best of 2",
     )
     b.set_defaults(func=_cmd_bench)

@@ -1,5 +1,7 @@
 """The README's "Using it" block, line by line, on a fresh checkout (issue 21, item 1): every
 line succeeds, and no line removes or changes what an earlier line of another command wrote.
+The full run takes 4-6 minutes (the block holds both benchmarks), so it is a ``slow`` test
+(``make test-slow``); the default suite checks the folders the lines resolve to.
 
 A fresh checkout is a copy of the files git tracks. The block's Dask line names a placeholder
 scheduler (``tcp://host:8786``); the test starts a real one on loopback (docs/scale.md's
@@ -16,6 +18,8 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from .conftest import dask_processes
 
@@ -66,13 +70,46 @@ def test_readme_block_names_every_command_it_documents():
     assert {"run", "infer", "calibrate", "design", "reproduce", "bench"} <= commands
 
 
+def _folder_of(args: list[str]) -> tuple[str, str] | None:
+    """(command, output folder) a README line writes, resolved as the command line does;
+    None for a line that writes nothing."""
+    import mcal
+
+    command = args[1]
+    if "-o" in args:
+        return command, str(Path(args[args.index("-o") + 1]))
+    if command in ("run", "calibrate", "infer", "design"):
+        campaign = mcal.load_config(ROOT / args[2])
+        return command, str(campaign.folder(command))
+    return None
+
+
+def test_the_readme_lines_write_one_folder_per_command_and_config():
+    """Fast and always run: the folders the block's lines write, resolved from their configs
+    as the commands resolve them — two lines share a folder only when they are the same
+    command on the same config (a rerun). The full run of the block is the slow test below."""
+    owner: dict[str, tuple[str, str]] = {}
+    for line in readme_block():
+        args = shlex.split(line.replace(PLACEHOLDER, "tcp://127.0.0.1:1"))
+        found = _folder_of(args)
+        if found is None:
+            continue
+        command, folder = found
+        key = (command, args[2] if len(args) > 2 else "")
+        assert owner.setdefault(folder, key) == key, (line, folder, owner[folder])
+
+
+@pytest.mark.slow
 def test_every_line_of_using_it_keeps_every_earlier_lines_outputs(tmp_path):
+    """Each line against the state just before it: every file still there, and files in the
+    folders the line did not write (their manifest unchanged) byte for byte the same — so by
+    induction no line removes or changes another command's results."""
     checkout = tmp_path / "checkout"
     _fresh_checkout(checkout)
-    lines = readme_block()
-    history: list[tuple[str, dict[str, str]]] = []
+    before: dict[str, str] = {}
+    writer: dict[str, str] = {}  # file -> the line that last wrote it
     with dask_processes(tmp_path) as (address, _client):
-        for line in lines:
+        for line in readme_block():
             args = shlex.split(line.replace(PLACEHOLDER, address))
             r = subprocess.run(
                 [sys.executable, "-m", "mcal", "--quiet", *args[1:]],
@@ -83,21 +120,21 @@ def test_every_line_of_using_it_keeps_every_earlier_lines_outputs(tmp_path):
             )
             assert r.returncode == 0, f"{line}: {r.stderr}"
             now = _outputs(checkout)
-            rewritten = {
+            written = {
                 str(Path(name).parent)
                 for name, digest in now.items()
-                if name.endswith("manifest.json") and history and history[-1][1].get(name) != digest
+                if name.endswith("manifest.json") and before.get(name) != digest
             }
-            for earlier, files in history:
-                for name, digest in files.items():
-                    assert name in now, f"{line!r} removed {name}, written by {earlier!r}"
-                    if str(Path(name).parent) not in rewritten:
-                        assert now[name] == digest, f"{line!r} changed {name} of {earlier!r}"
-            history.append((line, now))
+            for name, digest in before.items():
+                assert name in now, f"{line!r} removed {name}, written by {writer[name]!r}"
+                if str(Path(name).parent) not in written:
+                    assert now[name] == digest, f"{line!r} changed {name} of {writer[name]!r}"
+            writer.update({n: line for n in now if str(Path(n).parent) in written})
+            before = now
     # Each writing command wrote a folder of its own, which its manifest names.
     owners = {
         str(Path(name).parent): json.loads((checkout / "reports" / name).read_text())["run"]
-        for name in history[-1][1]
+        for name in before
         if name.endswith("manifest.json")
     }
     commands = sorted(run["command"] for run in owners.values())
