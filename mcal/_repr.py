@@ -24,10 +24,10 @@ def _value(v: Any) -> str:
     return repr(v)
 
 
-def compact(name: str, *positional: Any, **items: Any) -> str:
-    """``name(a, b, key=value, …)`` on one line, cut to :data:`WIDTH` characters."""
+def compact(kind: str, /, *positional: Any, **items: Any) -> str:
+    """``kind(a, b, key=value, …)`` on one line, cut to :data:`WIDTH` characters."""
     parts = [_value(p) for p in positional] + [f"{k}={_value(v)}" for k, v in items.items()]
-    text = f"{name}({', '.join(parts)})"
+    text = f"{kind}({', '.join(parts)})"
     return text if len(text) <= WIDTH else text[: WIDTH - 4] + "...)"
 
 

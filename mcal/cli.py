@@ -7,24 +7,22 @@ exit status 1 (the traceback only with ``--debug``).
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
+import os
 import signal
 import sys
 import threading
 import time
 from typing import Any
 
+from . import interrupts
 from ._version import __version__
 from .errors import McalError
+from .interrupts import Terminated
 
 #: ``--quiet``: no progress bars (set once per invocation by :func:`main`).
 QUIET = False
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that a run unwinds as on Ctrl-C (its staging
-    area and lock removed, its workers stopped) and exits with 143.
-    """
 
 
 class Progress:
@@ -41,7 +39,10 @@ class Progress:
         self.bar: Any = None  # a tqdm bar once the total is known
 
     def __call__(self, done: int, total: int) -> None:
-        """Report that ``done`` of ``total`` items are finished."""
+        """Report that ``done`` of ``total`` items are finished (and stop here if an
+        interrupt was swallowed somewhere: :mod:`mcal.interrupts`).
+        """
+        interrupts.check()
         if QUIET:
             return
         from tqdm import tqdm
@@ -221,6 +222,7 @@ def _cmd_infer(args) -> int:
             args.raw,
             progress=Progress(f"mcal infer {campaign.name}", unit="units"),
             scheduler=args.scheduler,
+            staging=folder.staging,
         )
         pdfs = None
         if not args.no_report:
@@ -282,6 +284,7 @@ def _cmd_calibrate(args) -> int:
             progress=Progress(f"mcal calibrate {campaign.name} (attribution)", unit="units"),
             scheduler=args.scheduler,
             fit_progress=Progress(f"mcal calibrate {campaign.name} (fit)", unit="units"),
+            staging=folder.staging,
         )
         certificates = summary = None
         if not args.no_report:
@@ -589,9 +592,6 @@ def _sentence(text: str) -> str:
 
 def cli_reference() -> str:
     """The command-line reference as Markdown, from the parser itself (the docs render it)."""
-    import contextlib
-    import os
-
     with contextlib.ExitStack() as stack:
         old = os.environ.get("COLUMNS")
         os.environ["COLUMNS"] = "96"  # argparse wraps to the terminal; fix it for the docs
@@ -608,23 +608,30 @@ def cli_reference() -> str:
     return "\n".join(out)
 
 
-def _raise_terminated(signum, frame) -> None:
+def _on_sigterm(signum, frame) -> None:
+    interrupts.record(signum)
     raise Terminated()
+
+
+def _on_sigint(signum, frame) -> None:
+    interrupts.record(signum)
+    raise KeyboardInterrupt()
 
 
 @contextlib.contextmanager
 def _signal_handlers():
     """SIGTERM raises :class:`Terminated` and SIGINT :class:`KeyboardInterrupt` in the main
-    thread for the command's run (the previous handlers restored after). A SIGINT that the
-    parent set to be ignored (a background job of a script) stays ignored.
+    thread for the command's run, and both are recorded (:mod:`mcal.interrupts`); the
+    previous handlers are restored after. A SIGINT that the parent set to be ignored (a
+    background job of a script) stays ignored.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old_term = signal.signal(signal.SIGTERM, _raise_terminated)
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     old_int = signal.getsignal(signal.SIGINT)
     if old_int is not signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         yield
     finally:
@@ -646,9 +653,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     QUIET = args.quiet
+    interrupts.clear()
     with _signal_handlers():
         try:
-            return args.func(args)
+            status = args.func(args)
+            late = interrupts.pending()  # a signal that arrived where Python swallowed it
+            if late is not None:
+                print("mcal: interrupted after the command had finished", file=sys.stderr)
+                return 128 + late
+            return status
         except McalError as e:
             if args.debug:
                 raise
@@ -661,7 +674,32 @@ def main(argv: list[str] | None = None) -> int:
             return _interrupted(e, 130, "interrupted")
         except Terminated as e:
             return _interrupted(e, 143, "terminated (SIGTERM)")
+        finally:
+            interrupts.clear()
+
+
+def entry() -> None:
+    """The console script ``mcal`` and ``python -m mcal``: :func:`main`, then exit with its
+    status. After an interrupt the status is forced to 130 / 143 once the exit handlers have
+    run (registered first, :func:`_exit_with` runs last of them): the interpreter's own
+    shutdown would turn a KeyboardInterrupt that once passed through a library's ``PyRun_*``
+    code into death by SIGINT — a status of -2 to a Python parent, seen about once in 40
+    interrupts.
+    """
+    outcome: dict[str, int] = {}
+    atexit.register(_exit_with, outcome)
+    status = main()
+    if status in (130, 143):
+        outcome["status"] = status
+    sys.exit(status)
+
+
+def _exit_with(outcome: dict[str, int]) -> None:
+    if "status" in outcome:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(outcome["status"])
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -220,11 +220,24 @@ def executor(
         raise
     finally:
         if interrupted:
+            # The workers killed, then a short close that may not finish: the interrupt
+            # goes on unchanged (the command line then ends its process at once).
             _kill_cluster_processes()
-        if client is not None:
-            client.close(timeout=2 if interrupted else None)
-        if cluster is not None:
-            cluster.close(timeout=2 if interrupted else None)
+            # What the half-closed cluster logs as the process ends (cancelled nanny tasks)
+            # is noise after an interrupt the command has already reported.
+            logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+            with contextlib.suppress(Exception):
+                if client is not None:
+                    client.close(timeout=0.5)
+                if cluster is not None:
+                    cluster.close(timeout=1)
+            if cluster is not None:  # not closed again at exit (Dask would wait 10 s)
+                cluster.shutdown_on_close = False
+        else:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 @contextlib.contextmanager

@@ -249,6 +249,7 @@ def _check_disk(campaign: Campaign, staging) -> None:
     except OSError:
         return
     if need > 0.9 * free:
+        shown = where.parents[1] if staging is not None else where  # DIR of DIR/.mcal/staging-*
         mc = campaign.spec.monte_carlo
         n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
         runs = len(campaign.sweep_values)
@@ -257,7 +258,7 @@ def _check_disk(campaign: Campaign, staging) -> None:
             f"monte_carlo.samples = {n}"
             + (f" × {runs} sweep values" if runs > 1 else "")
             + f": keeping the per-sample table needs about {need / 1e9:.1f} GB of disk but "
-            f"{free / 1e9:.1f} GB is free in {where.parent if staging is not None else where}; "
+            f"{free / 1e9:.1f} GB is free in {shown}; "
             f"set output.samples: false (--no-samples) or use at most {most} samples"
         )
 
@@ -524,8 +525,10 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     return units
 
 
-def _attribute_on(problem, units, progress, config, scheduler):
-    """Attribute units on the config's executor (a Dask cluster when asked for)."""
+def _attribute_on(problem, units, progress, config, scheduler, staging=None):
+    """Attribute units on the config's executor (a Dask cluster when asked for; its scratch
+    folders in ``staging``).
+    """
     from .analysis.attribution import attribute as attribute_units
 
     compute = config.spec.compute if isinstance(config, Campaign) else None
@@ -534,7 +537,7 @@ def _attribute_on(problem, units, progress, config, scheduler):
     from .compute import from_spec
     from .config.schema import ComputeSpec
 
-    with from_spec(compute or ComputeSpec(), scheduler) as ex:
+    with from_spec(compute or ComputeSpec(), scheduler, staging) as ex:
         return attribute_units(problem, units, progress, ex)
 
 
@@ -558,7 +561,9 @@ def attribute(config, measured=None, raw=None, progress=None) -> list:
     return infer(config, measured, raw, progress).verdicts
 
 
-def infer(config, measured=None, raw=None, progress=None, scheduler=None) -> InferenceResult:
+def infer(
+    config, measured=None, raw=None, progress=None, scheduler=None, staging=None
+) -> InferenceResult:
     """Bayesian attribution for every unit of a measured file and/or raw outputs.
 
     Parameters
@@ -568,6 +573,11 @@ def infer(config, measured=None, raw=None, progress=None, scheduler=None) -> Inf
         At least one; see :func:`read_units`.
     progress : callable(done, total), optional
         Called as the units' fits finish.
+    scheduler : str, optional
+        A Dask scheduler's address.
+    staging : str or Path, optional
+        Where a Dask LocalCluster keeps its scratch folders (``mcal infer``: its output
+        folder's staging area).
     """
     from .analysis.problem import InferenceProblem
     from .analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
@@ -581,7 +591,7 @@ def infer(config, measured=None, raw=None, progress=None, scheduler=None) -> Inf
         problem = campaign.inference_problem()
     units = read_units(problem, measured, raw, problem.unit.reference, problem.unit.changed_sigma)
     t0 = time.perf_counter()
-    results = _attribute_on(problem, units, progress, config, scheduler)
+    results = _attribute_on(problem, units, progress, config, scheduler, staging)
     results = [replace(r, verdict=with_words(r.verdict)) for r in results]
     tilt = problem.tilt
     file = VerdictFile(
@@ -773,6 +783,7 @@ def calibrate(
     progress: Callable[[int, int], None] | None = None,
     scheduler: str | None = None,
     fit_progress: Callable[[int, int], None] | None = None,
+    staging: str | Path | None = None,
 ) -> CalibrationResult:
     """Calibrate every unit of a raw-outputs file (``mcal calibrate`` without the files).
 
@@ -791,6 +802,8 @@ def calibrate(
         A Dask scheduler's address for the attributions.
     fit_progress : callable(done, total), optional
         Called as the units' fits finish.
+    staging : str or Path, optional
+        Where a Dask LocalCluster keeps its scratch folders.
     """
     import hashlib
 
@@ -853,7 +866,7 @@ def calibrate(
             UnitData(r.serial, fit.eq9[index[r.serial]], stations[r.serial].outputs)
             for r in failing
         ]
-        for res in _attribute_on(problem, units, progress, campaign, scheduler):
+        for res in _attribute_on(problem, units, progress, campaign, scheduler, staging):
             res = replace(res, verdict=with_words(res.verdict))
             attributions[res.verdict.serial] = res
         records = [

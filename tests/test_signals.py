@@ -150,8 +150,8 @@ def test_a_signal_stops_the_command_within_2_s_leaving_nothing(command, sig, tmp
     if command == "bench":
         time.sleep(delay)
     elif command == "dask":  # the workers' scratch folders: the cluster has started
-        workers = ".mcal/staging-*/dask-scratch-space/worker-*"
-        _wait_until(lambda: len(list(out.glob(workers))) == 2, 60, proc)
+        pattern = ".mcal/staging-*/dask-scratch-space/worker-*"
+        _wait_until(lambda: len([p for p in out.glob(pattern) if p.is_dir()]) >= 2, 60, proc)
         time.sleep(delay)
     else:
         _wait_until(_staging(out), 60, proc)
@@ -235,3 +235,41 @@ def test_a_second_run_into_a_busy_folder_is_refused_in_one_line(tmp_path):
     _, err = first.communicate(timeout=120)
     assert first.returncode == 0, err
     assert (out / "summary.json").exists() and not (out / ".mcal").exists()
+
+
+def test_an_interrupt_python_swallowed_still_stops_the_command_and_writes_nothing(
+    tmp_path, monkeypatch, capsys
+):
+    """A KeyboardInterrupt raised inside a weakref callback is only printed by Python
+    ("Exception ignored in … _get_module_lock.<locals>.cb": seen when Ctrl-C came during an
+    import), and the command went on to write its results. The handlers record the signal
+    (mcal.interrupts) and the commit checks the record: simulated here by recording a SIGINT
+    mid-run whose exception never propagates."""
+    import mcal.workflow
+    from mcal import interrupts
+    from mcal.cli import main
+
+    real = mcal.workflow.summarise_run
+
+    def swallowed(*args, **kwargs):
+        interrupts.record(signal.SIGINT)  # the handler ran; its exception was swallowed
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mcal.workflow, "summarise_run", swallowed)
+    cfg = yaml.safe_load((CONFIGS / "demo.yaml").read_text())
+    cfg["monte_carlo"] = {"samples": 20000}
+    cfg["output"] = {"dir": str(tmp_path / "out")}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(cfg, allow_unicode=True))
+    assert main(["run", str(path), "--no-report"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; nothing was written" in err
+    assert not (tmp_path / "out").exists()
+    assert interrupts.pending() is None  # cleared for the next command
+    # A signal recorded once a command has written nothing left to write: still 130.
+    monkeypatch.setattr(mcal.workflow, "summarise_run", real)
+    import mcal.cli
+
+    monkeypatch.setattr(mcal.cli, "_cmd_schemes", lambda args: interrupts.record(2) or 0)
+    assert main(["schemes"]) == 130
+    assert "interrupted after the command had finished" in capsys.readouterr().err

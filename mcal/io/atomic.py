@@ -26,6 +26,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from .. import interrupts
 from .._version import __version__
 from .folder import MANIFEST, OutputFolder, claim, read_manifest
 
@@ -83,6 +84,7 @@ def _signals_held() -> Iterator[None]:
 
 
 def _commit(out: Outputs, identity: dict | None, merge: bool) -> None:
+    interrupts.check()  # a Ctrl-C that Python swallowed still writes nothing
     folder = out.folder
     previous = read_manifest(folder)
     files = {}
