@@ -34,6 +34,7 @@ class Progress:
     def __init__(self, label: str, delay: float = 1.0, stream=None, unit: str = "it"):
         self.label = label
         self.delay = delay
+        self.started = time.monotonic()  # the delay counts from here, not from a first report
         self.stream = stream or sys.stderr
         self.unit = unit
         self.bar: Any = None  # a tqdm bar once the total is known
@@ -48,11 +49,14 @@ class Progress:
         from tqdm import tqdm
 
         if self.bar is None:
+            # The first report may come late (two workers finishing together): the bar shows
+            # once ``delay`` seconds have passed since the command began, not since then.
+            waited = time.monotonic() - self.started
             # disable=None: off when the stream is not a terminal (logs, pipes, CI).
             self.bar = tqdm(
                 total=total,
                 desc=self.label,
-                delay=self.delay,
+                delay=max(0.0, self.delay - waited),
                 file=self.stream,
                 disable=None,
                 unit=self.unit,
@@ -674,6 +678,15 @@ def main(argv: list[str] | None = None) -> int:
             return _interrupted(e, 130, "interrupted")
         except Terminated as e:
             return _interrupted(e, 143, "terminated (SIGTERM)")
+        except Exception as e:
+            # What an interrupt turned into inside a library (a C extension's import fails
+            # with "initialization failed", a Dask call times out): still the interrupt.
+            signum = interrupts.pending()
+            if signum is None or args.debug:
+                raise
+            if signum == signal.SIGTERM:
+                return _interrupted(e, 143, "terminated (SIGTERM)")
+            return _interrupted(e, 130, "interrupted")
         finally:
             interrupts.clear()
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
@@ -249,14 +250,22 @@ def _workers_leave_sigint_to_us():
     instead of lost, but spawned processes do not inherit it.) The cost: a Ctrl-C during the
     cluster's start, 1-3 s, is not seen; SIGTERM is.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The workers are killed on an interrupt; the resource tracker that multiprocessing
+    # starts beside them then cleans up their semaphores and warns about each as the process
+    # ends. Its warnings say nothing about the run: its -W option is passed on from ours.
+    quiet_tracker = "ignore::UserWarning:multiprocessing.resource_tracker"
+    sys.warnoptions.append(quiet_tracker)
     try:
-        yield
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, old)
     finally:
-        signal.signal(signal.SIGINT, old)
+        sys.warnoptions.remove(quiet_tracker)
 
 
 def _kill_cluster_processes() -> None:

@@ -752,3 +752,29 @@ def test_non_binary_statements_at_the_guard_band_edges():
     st2 = np.where(np.isin(st, ["fail"]), "pass", st)
     d2 = decision_record(rule, st2, "SN", None)
     assert not d2.conforms and not d2.failed and "neither confirmed nor rejected" in d2.text
+
+
+def test_a_hostile_lab_name_is_text_in_every_running_header(calibrated):
+    """A lab name that would close the style sheet's string and fetch a local file
+    (`"} @page { @top-right { content: url(file:///etc/passwd) } } /*`): it is never inside
+    the <style> block, it renders as text in the cover and in every page's running header,
+    and the certificate still builds (the fetcher would refuse the URL anyway)."""
+    pypdf = pytest.importorskip("pypdf")
+    import io as _io
+
+    from mcal.analysis.calibration_results import CalibrationFile
+    from mcal.report.certificate import certificate_pdf_task, render_certificate
+
+    hostile = '"} @page { @top-right { content: url(file:///etc/passwd) } } /* Lab <b>'
+    file = CalibrationFile.model_validate_json(
+        (calibrated / "out" / "calibration.json").read_text()
+    )
+    file = file.model_copy(update={"lab": {**file.lab, "name": hostile}})
+    unit = file.units["U000"]
+    html = render_certificate(unit, file)
+    style = html[html.index("<style>") : html.index("</style>")]
+    assert "passwd" not in style and "{{" not in style
+    assert "&#34;} @page" in html or "&quot;} @page" in html  # escaped element content
+    pdf = certificate_pdf_task((unit, file, "name: test\n", ("unit,position",)))
+    pages = [p.extract_text() for p in pypdf.PdfReader(_io.BytesIO(pdf)).pages]
+    assert all("url(file:///etc/passwd)" in " ".join(t.split()) for t in pages)

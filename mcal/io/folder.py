@@ -47,6 +47,7 @@ import socket
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from .. import interrupts
 from ..errors import InputError
 
 try:
@@ -338,7 +339,8 @@ def claim(
     try:
         yield folder
     except BaseException as e:
-        if not isinstance(e, Exception):  # Ctrl-C, SIGTERM: say what became of the folder
+        if not isinstance(e, Exception) or interrupts.pending() is not None:
+            # Ctrl-C, SIGTERM (or what a library made of one): say what became of the folder
             e.add_note(
                 f"the results are complete in {folder.path}"
                 if folder.committed
