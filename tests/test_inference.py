@@ -394,16 +394,21 @@ def test_multimodal_tilt_and_change_finds_every_explanation():
     found one). Which misalignment changed the data cannot say: γ = −28″ with E_yx changed
     and γ = −61″ with E_xy changed fit equally well (γ rotates E_xy and E_yx together), the
     log-uniform prior prefers the smaller tilt by ln(61/28) — so both are named, E_yx the more
-    probable, and one of them changed."""
+    probable, and one of them changed. A third explanation, a level table with both changed
+    (a rotation of the unit, which in the body convention is the same data as γ), costs a
+    second change under the scale-free change prior: P(beyond) 0.86 here, 0.75-0.92 under
+    the halved and doubled prior odds — undecided at the 0.95 threshold, as it should be
+    when only the priors separate the explanations."""
     p = mcal.load_config(VALIDATION_BODY).inference_problem()
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_yx")] += 1.6e-4
     m, _ = simulate_measurement(p, c, [-1.6, -1.0, -28.3], np.random.default_rng(11))
     v = one(p, m)
-    assert v.p_tilt_beyond_spec > 0.95 and v.tilt["gamma_arcsec"].identified
-    assert v.verdict == "turntable-and-unit"
+    assert 0.5 < v.p_tilt_beyond_spec < 0.95 and v.tilt["gamma_arcsec"].identified
+    assert v.verdict == "inconclusive"
     assert v.p_changed["E_yx"] > v.p_changed["E_xy"] > 0.2
     assert v.p_changed["E_yx"] + v.p_changed["E_xy"] > 0.95
+    assert {s.verdict for s in v.prior_sensitivity} == {"inconclusive"}
 
 
 # --- the decision rule -----------------------------------------------------------------------
@@ -517,15 +522,33 @@ def test_issue_case_small_drift_on_a_level_table_is_not_blamed_on_the_table():
     )
 
 
-def test_measurement_far_from_every_explanation_is_a_misfit_not_a_verdict():
-    """E_xy measured at 0.5 against a reference of 0.0033 and a slab of 0.02: 25 slab sigmas
-    — no explanation fits, and the fit check says so instead of a verdict."""
+def test_a_gross_change_is_a_change_not_a_misfit():
+    """E_xy measured at 0.5 against a reference of 0.0033 and a tolerance of ±0.02: a change
+    of 25 tolerances. Under the scale-free change prior that is the clearest reject there is
+    (under a normal slab of σ = tolerance it was a 25-σ event, and the fit check called it a
+    misfit): reject-unit, P(E_xy changed) ≥ 0.99, the fit check passes."""
     p = mcal.load_config(CONFIG).inference_problem()
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_xy")] = 0.5
     m, _ = simulate_measurement(p, c, [0, 0, 0], np.random.default_rng(5))
     v = one(p, m)
-    assert v.fit.misfit and v.fit.p_value < 1e-3 and "E_xy" in v.fit.implausible
+    assert not v.fit.misfit and v.fit.p_value > 1e-3
+    assert v.verdict == "reject-unit" and v.p_changed["E_xy"] >= 0.99
+
+
+def test_measurement_far_from_every_explanation_is_a_misfit_not_a_verdict():
+    """Raw outputs with one position's y output off by 1000 noise σ (a mis-read or exchanged
+    channel): no tilt and no change of the twelve coefficients explains one position alone,
+    so the fit check says so instead of a verdict, naming that position first."""
+    p = mcal.load_config(CONFIG).inference_problem()
+    c = p.unit.reference.copy()
+    _, raw = simulate_measurement(p, c, [0, 0, 0], np.random.default_rng(5), raw=True)
+    raw = raw.copy()
+    raw[4, 1] += 1000 * p.noise.white
+    m = coefficients_from_raw(p, raw)
+    v = one(p, m, raw)
+    assert v.fit.misfit and v.fit.p_value < 1e-3
+    assert v.fit.worst[0].startswith("position 5 ") and v.fit.worst[0].endswith("out_y")
     assert v.verdict == "inconclusive" and v.reasons == ["misfit"]
     assert any("fits no explanation" in w for w in v.warnings)
 

@@ -134,13 +134,22 @@ def _residual_names(problem: InferenceProblem, kind: str) -> list[list[str]]:
 
 
 def fit_check(problem, lik, theta_map, patterns, n_identified: int) -> tuple[FitCheck, dict]:
-    """The measurement against its predictive distribution at the posterior mode."""
-    mean, cov = lik.predictive(theta_map, patterns)
-    r = lik.obs.y - mean  # [3, m]
-    z = r / np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-    chi2 = float(sum(r[i] @ np.linalg.solve(cov[i], r[i]) for i in range(3)))
-    dof = max(1, 3 * lik.obs.m - n_identified)
+    """A posterior predictive check of the measurement under the fitted explanation: the
+    tilt at the posterior mode and each accelerometer's most probable change pattern, with
+    the changed coefficients at their fitted values (a change of any size is part of the
+    explanation, never a misfit) and the unchanged ones at their reference.
+
+    χ² is the whitened residual with the changed coefficients fitted (Woodbury: χ² with m −
+    (number changed) degrees of freedom per accelerometer under the model), less the angles
+    the data identify. The standardised residuals name the observations at fault.
+    """
+    chi2_i = lik.changed_residual(theta_map, patterns)  # [3]
+    chi2 = float(chi2_i.sum())
+    n_changed = int(PATTERNS[patterns].sum())
+    dof = max(1, 3 * lik.obs.m - n_changed - n_identified)
     p = float(stats.chi2.sf(chi2, dof))
+    r = lik.fitted_residuals(theta_map, patterns)  # [3, m], y − the fitted prediction
+    z = r / np.sqrt(np.diag(lik.obs.S))[None]
     names = _residual_names(problem, lik.obs.kind)
     residuals = {names[i][j]: float(z[i, j]) for i in range(3) for j in range(lik.obs.m)}
     worst = sorted(

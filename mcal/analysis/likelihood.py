@@ -23,6 +23,14 @@ config-form offsets, and under change pattern z (which of the four coefficients 
 so each of the 16 patterns costs one 4×4 Cholesky factorisation, and the conditional
 posterior of δ_i is ``N((A + Σ_z⁻¹)⁻¹ b, (A + Σ_z⁻¹)⁻¹)``. The marginal over patterns is
 ``log Σ_z π(z) N_z``; the three accelerometers are independent given θ.
+
+With the scale-free slab (:mod:`.slab`, the default) a changed coefficient j first gets a
+flat prior (Σ_z⁻¹ has 0 in its place and log|Σ_z| omits it, the integral gaining (2π)^½), and
+its slab enters as ``log g(μ_j, P_jj)``, the slab's density averaged over the flat-prior
+posterior N(μ, P) = N((A + Σ_z⁻¹)⁻¹ b, (A + Σ_z⁻¹)⁻¹) — exact for one changed coefficient
+per accelerometer, the product of the one-dimensional g for several. The conditional
+posterior drawn from is then that flat-prior normal (a changed coefficient's slab is far
+wider than what its data leave open; :mod:`.slab`).
 """
 
 from __future__ import annotations
@@ -36,7 +44,8 @@ from ..physics.coefficients import convert
 from ..physics.model import CONVENTIONS
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
-from .priors import UnitPrior, from_blocks, to_blocks
+from . import slab
+from .priors import PATTERNS, UnitPrior, from_blocks, to_blocks
 
 ARCSEC = np.pi / 648000.0
 _LOG2PI = np.log(2.0 * np.pi)
@@ -100,6 +109,20 @@ def backward4(L: list, w) -> list:
 
 def logdet4(L: list) -> np.ndarray:
     return 2.0 * sum(np.log(L[i][i]) for i in range(len(L)))
+
+
+def inverse_diagonal4(L: list) -> list:
+    """The diagonal of (L Lᵀ)⁻¹ (as a list of arrays): Σ_i (L⁻¹)_ij² per column j."""
+    k = len(L)
+    inv: list[list] = [[None] * k for _ in range(k)]
+    for j in range(k):
+        inv[j][j] = 1.0 / L[j][j]
+        for i in range(j + 1, k):
+            s = L[i][j] * inv[j][j]
+            for m in range(j + 1, i):
+                s = s + L[i][m] * inv[m][j]
+            inv[i][j] = -s / L[i][i]
+    return [sum(inv[i][j] * inv[i][j] for i in range(j, k)) for j in range(k)]
 
 
 # --- the observation and the tilt design ---------------------------------------------------
@@ -176,6 +199,11 @@ class TiltDesign:
 
 # --- the spike-and-slab marginal likelihood --------------------------------------------------
 
+#: (pattern, coefficient) index pairs where the coefficient is changed, and the [32, 16]
+#: matrix that sums a pattern's pairs.
+_CHANGED_PAIRS = np.nonzero(PATTERNS)
+_PAIRS_TO_PATTERNS = (np.arange(16)[None, :] == _CHANGED_PAIRS[0][:, None]).astype(float)
+
 
 @dataclass(frozen=True)
 class Projected:
@@ -197,8 +225,16 @@ class SpikeSlabLikelihood:
         self.y_white = self.Linv @ obs.y.T  # [m, 3]
         self.Jt = np.swapaxes(prior.J, -1, -2)  # [3, 4, 4]
         # Pattern-independent constant and per-pattern log|Σ_z| [3, 16].
-        self.inv_var = 1.0 / prior.pattern_variance  # [3, 16, 4]
-        self.logdet_sigma = np.log(prior.pattern_variance).sum(axis=-1)
+        self.flat = prior.slab != "normal"  # changed coefficients get a flat prior first
+        var = prior.pattern_variance
+        if self.flat:
+            self.inv_var = np.where(PATTERNS[None], 0.0, 1.0 / var)  # [3, 16, 4]
+            self.logdet_sigma = np.where(PATTERNS[None], -_LOG2PI, np.log(var)).sum(axis=-1)
+            self.slab_low = to_blocks(prior.change_low)  # [3, 4]
+            self.slab_high = to_blocks(prior.change_range)
+        else:
+            self.inv_var = 1.0 / var
+            self.logdet_sigma = np.log(var).sum(axis=-1)
         self.const = -0.5 * (self.logdet_S + obs.m * _LOG2PI)
 
     def project(self, theta: np.ndarray) -> Projected:
@@ -230,7 +266,50 @@ class SpikeSlabLikelihood:
         L, b = self._systems(p, self.inv_var[None])
         w = forward4(L, b)
         quad = p.q[..., None] - sum(wi * wi for wi in w)
-        return self.const - 0.5 * (quad + logdet4(L) + self.logdet_sigma[None])
+        terms = self.const - 0.5 * (quad + logdet4(L) + self.logdet_sigma[None])
+        if self.flat:
+            terms = terms + self._slab_terms(L, w)
+        return terms
+
+    def _slab_terms(self, L: list, w: list) -> np.ndarray:
+        """Σ over a pattern's changed coefficients of log g(μ_j, P_jj) (module docstring),
+        [n, 3, 16], from the flat-prior factor L and forward solution w.
+        """
+        mu = np.stack(backward4(L, w), axis=-1)  # [n, 3, 16, 4]
+        var = np.stack(inverse_diagonal4(L), axis=-1)
+        z, j = _CHANGED_PAIRS  # the 32 (pattern, coefficient) pairs with the coefficient changed
+        g = slab.log_expected_density(
+            mu[..., z, j], var[..., z, j], self.slab_low[:, j], self.slab_high[:, j]
+        )  # [n, 3, 32]
+        return g @ _PAIRS_TO_PATTERNS
+
+    def _fitted(self, theta: np.ndarray, patterns: np.ndarray):
+        """At one tilt [3] with the coefficients of ``patterns`` [3] free (flat prior) and the
+        others at their spike: the projection, the factor, the forward solution.
+        """
+        p = self.project(np.asarray(theta, dtype=float)[None])
+        var = self.prior.pattern_variance[np.arange(3), patterns]
+        inv = np.where(PATTERNS[patterns], 0.0, 1.0 / var)  # [3, 4]
+        L, b = self._systems(p, inv[None])
+        return p, L, forward4(L, b)
+
+    def changed_residual(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
+        """The whitened squared residual of each accelerometer's data with the coefficients of
+        ``patterns`` [3] fitted freely and the others held to their spike, at one tilt [3],
+        [3]: under the model χ² with m − (number changed) degrees of freedom.
+        """
+        p, _, w = self._fitted(theta, patterns)
+        return (p.q - sum(wi * wi for wi in w))[0]
+
+    def fitted_residuals(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
+        """Y − D(x_ref + J δ̂) per accelerometer, [3, m], δ̂ the posterior mean of the offsets
+        with the coefficients of ``patterns`` free (:meth:`changed_residual`).
+        """
+        _, L, w = self._fitted(theta, patterns)
+        delta = np.stack(backward4(L, w), axis=-1)[0]  # [3, 4]
+        D = self.design(np.asarray(theta, dtype=float)[None])[0]  # [m, 4]
+        x = self.prior.x_ref + (self.prior.J @ delta[..., None])[..., 0]
+        return self.obs.y - x @ D.T
 
     def log_like(self, theta: np.ndarray, log_pattern_prior: np.ndarray | None = None):
         """Log p(y | θ), [n]; ``log_pattern_prior`` [3, 16] overrides the prior's p_change."""

@@ -306,33 +306,37 @@ def _nearest(x: np.ndarray, modes: np.ndarray) -> np.ndarray:
 # --- the full-dimensional path -----------------------------------------------------------------
 
 
+def _zeta_terms(zeta: np.ndarray, prior: UnitPrior, shape: str) -> tuple[np.ndarray, np.ndarray]:
+    """Log densities of ζ = (c − reference)/reference_sigma under the spike and under the
+    slab, each [n, 12]: the spike normal or uniform (``shape``), the slab the unit prior's
+    own (:meth:`.priors.UnitPrior.log_slab`; under the normal slab ``shape`` shapes it too).
+    """
+    h = np.sqrt(3.0)
+    if shape == "normal":
+        spike = -0.5 * zeta**2 - 0.5 * _LOG2PI
+    else:  # uniform with the same standard deviation: ±√3
+        spike = np.where(np.abs(zeta) <= h, -np.log(2 * h), -np.inf)
+    if prior.slab == "normal" and shape != "normal":
+        ratio = prior.changed_sigma / prior.reference_sigma  # slab width in ζ units
+        slab = np.where(np.abs(zeta) <= h * ratio, -np.log(2 * h * ratio), -np.inf)
+    else:
+        slab = prior.log_slab(zeta * prior.reference_sigma) + np.log(prior.reference_sigma)
+    return spike, slab
+
+
 def zeta_log_prior(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
     """Log density of the standardised offsets ζ = (c − reference)/reference_sigma under the
     spike and slab, summed over the 12 coefficients, [n].
     """
-    ratio = prior.changed_sigma / prior.reference_sigma  # slab width in ζ units
+    spike, slab = _zeta_terms(zeta, prior, shape)
     lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
-    if shape == "normal":
-        spike = -0.5 * zeta**2 - 0.5 * _LOG2PI
-        slab = -0.5 * (zeta / ratio) ** 2 - 0.5 * _LOG2PI - np.log(ratio)
-    else:  # uniform with the same standard deviations: ±√3 and ±√3·ratio
-        h = np.sqrt(3.0)
-        spike = np.where(np.abs(zeta) <= h, -np.log(2 * h), -np.inf)
-        slab = np.where(np.abs(zeta) <= h * ratio, -np.log(2 * h * ratio), -np.inf)
     return np.logaddexp(lq + spike, lp + slab).sum(axis=1)
 
 
 def zeta_changed(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
     """P(changed | ζ) per coefficient, [n, 12]."""
-    ratio = prior.changed_sigma / prior.reference_sigma
+    spike, slab = _zeta_terms(zeta, prior, shape)
     lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
-    if shape == "normal":
-        spike = -0.5 * zeta**2
-        slab = -0.5 * (zeta / ratio) ** 2 - np.log(ratio)
-    else:
-        h = np.sqrt(3.0)
-        spike = np.where(np.abs(zeta) <= h, 0.0, -np.inf)
-        slab = np.where(np.abs(zeta) <= h * ratio, -np.log(ratio), -np.inf)
     a, b = lq + spike, lp + slab
     return np.exp(b - np.logaddexp(a, b))
 
@@ -388,7 +392,7 @@ def fit_full(
     pats = np.argmax(terms + prior.log_pattern_prior, axis=-1)  # [k, 3]
     c0 = lik.draw_coefficients(modes.theta, pats, np.zeros((4, len(pats), 3)))
     zeta0 = (c0 - prior.reference) / prior.reference_sigma  # [k, 12]
-    if shape == "uniform":  # inside the slab's support
+    if shape == "uniform" and prior.slab == "normal":  # inside the slab's support
         edge = 0.99 * np.sqrt(3.0) * prior.changed_sigma / prior.reference_sigma
         zeta0 = np.clip(zeta0, -edge, edge)
     x0 = np.column_stack([tilt.to_u(modes.theta), zeta0])
@@ -435,13 +439,16 @@ def fit_full(
 
 
 def _sample_zeta(rng, n, prior: UnitPrior, shape: str) -> np.ndarray:
-    ratio = prior.changed_sigma / prior.reference_sigma
     changed = rng.random((n, 12)) < prior.p_change
     if shape == "normal":
-        z = rng.standard_normal((n, 12))
+        return prior.sample_changes(rng, changed) / prior.reference_sigma
+    h = np.sqrt(3.0)
+    z = rng.uniform(-h, h, (n, 12))
+    if prior.slab == "normal":
+        big = z * prior.changed_sigma / prior.reference_sigma
     else:
-        z = rng.uniform(-np.sqrt(3.0), np.sqrt(3.0), (n, 12))
-    return np.where(changed, z * ratio, z)
+        big = prior.sample_changes(rng, np.ones((n, 12), dtype=bool)) / prior.reference_sigma
+    return np.where(changed, big, z)
 
 
 # --- numbers -------------------------------------------------------------------------------

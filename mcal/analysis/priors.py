@@ -22,8 +22,10 @@ Tilt — a mixture of *within spec* and *beyond spec*
 
 Unit — spike and slab per coefficient
     Each of the 12 coefficients independently *unchanged*, c ~ N(reference, reference_sigma²),
-    or *changed*, c ~ N(reference, changed_sigma²), with prior probability ``p_change``
-    (config form). Per accelerometer the 2⁴ = 16 change patterns of its four coefficients
+    or *changed* with prior probability ``p_change`` (config form): by default the change is
+    scale-free, |c − reference| log-uniform between ``change_low`` and ``change_range``
+    (``change_prior: log-uniform``, :mod:`.slab`), or c ~ N(reference, changed_sigma²)
+    (``normal``). Per accelerometer the 2⁴ = 16 change patterns of its four coefficients
     (bias, the three responses) are summed exactly (:mod:`.likelihood`).
 """
 
@@ -37,9 +39,12 @@ import numpy as np
 from scipy.special import expit, logit
 
 from ..physics.coefficients import AXES, E_POSITIONS, INDEX, convert
+from . import slab
 
 ANGLES = ("alpha", "beta", "gamma")
 BEYOND_SHAPES = ("log-uniform", "uniform")
+#: The shapes of a changed coefficient's prior (:mod:`.slab`).
+SLABS = ("log-uniform", "normal")
 
 #: Index into the 12 coefficients of x_i = (k0_i, K_i0, K_i1, K_i2) for each accelerometer.
 X_INDEX = np.array(
@@ -362,6 +367,12 @@ class UnitPrior:
     ----------
     form : {'output', 'normalised'}
     reference, reference_sigma, changed_sigma, p_change : ndarray[12]
+        ``changed_sigma``: the σ of a changed coefficient under the normal slab, and the scale
+        of the input plausibility checks under either.
+    slab : {'normal', 'log-uniform'}
+        The changed coefficient's prior (module docstring).
+    change_low, change_range : ndarray[12] or None
+        The log-uniform slab's lower scale and physical range (``slab='log-uniform'``).
     """
 
     form: str
@@ -369,6 +380,9 @@ class UnitPrior:
     reference_sigma: np.ndarray
     changed_sigma: np.ndarray
     p_change: np.ndarray
+    slab: str = "normal"
+    change_low: np.ndarray | None = None
+    change_range: np.ndarray | None = None
     x_ref: np.ndarray = field(init=False, repr=False)  # [3, 4] output form
     J: np.ndarray = field(init=False, repr=False)  # [3, 4, 4]: dx_i / dc_i
 
@@ -376,6 +390,17 @@ class UnitPrior:
         """Convert the arrays and precompute the output-form reference and Jacobian."""
         for name in ("reference", "reference_sigma", "changed_sigma", "p_change"):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
+        if self.slab not in SLABS:
+            raise ValueError(f"unknown change prior {self.slab!r}; allowed: {', '.join(SLABS)}")
+        if self.slab == "log-uniform":
+            if self.change_low is None or self.change_range is None:
+                raise ValueError("the log-uniform change prior needs change_low and change_range")
+            low = np.broadcast_to(np.asarray(self.change_low, dtype=float), (12,)).copy()
+            high = np.broadcast_to(np.asarray(self.change_range, dtype=float), (12,)).copy()
+            if not (np.all(low > 0) and np.all(high > low)):
+                raise ValueError("the change prior needs 0 < change_low < change_range")
+            object.__setattr__(self, "change_low", low)
+            object.__setattr__(self, "change_range", high)
         object.__setattr__(self, "x_ref", to_blocks(convert(self.reference, self.form, "output")))
         J12 = output_jacobian(self.reference, self.form)
         J = np.stack([J12[np.ix_(X_INDEX[i], X_INDEX[i])] for i in range(3)])
@@ -383,20 +408,47 @@ class UnitPrior:
 
     def with_p_change(self, p) -> UnitPrior:
         """A copy with prior probability ``p`` that a coefficient changed."""
-        return UnitPrior(
-            self.form,
-            self.reference,
-            self.reference_sigma,
-            self.changed_sigma,
-            np.broadcast_to(np.asarray(p, dtype=float), (12,)).copy(),
-        )
+        return replace(self, p_change=np.broadcast_to(np.asarray(p, dtype=float), (12,)).copy())
+
+    def with_reference(self, reference: np.ndarray) -> UnitPrior:
+        """A copy about another reference."""
+        return replace(self, reference=np.asarray(reference, dtype=float))
+
+    @property
+    def working_sigma(self) -> np.ndarray:
+        """A Gaussian stand-in for the slab's width, [12]: changed_sigma (normal), the
+        geometric mean of the log-uniform slab's scales (its median scale) — for the search
+        of the tilt's modes, which only needs a changed coefficient to be free to move.
+        """
+        if self.slab == "normal":
+            return self.changed_sigma
+        assert self.change_low is not None and self.change_range is not None
+        return np.sqrt(self.change_low * self.change_range)
 
     @cached_property
     def pattern_variance(self) -> np.ndarray:
-        """σ² of each coefficient under each pattern, [3, 16, 4] (config form)."""
+        """σ² of each coefficient under each pattern, [3, 16, 4] (config form); for the
+        log-uniform slab, the changed entries hold :attr:`working_sigma`².
+        """
         s2 = to_blocks(self.reference_sigma**2)  # [3, 4]
-        t2 = to_blocks(self.changed_sigma**2)
+        t2 = to_blocks(self.working_sigma**2)
         return np.where(PATTERNS[None], t2[:, None], s2[:, None])
+
+    def log_slab(self, delta: np.ndarray) -> np.ndarray:
+        """Log density of a change δ = c − reference under the slab, [..., 12] (config form)."""
+        if self.slab == "normal":
+            s = self.changed_sigma
+            return -0.5 * (delta / s) ** 2 - np.log(s) - 0.5 * np.log(2 * np.pi)
+        return slab.log_density(delta, self.change_low, self.change_range)
+
+    def sample_changes(self, rng: np.random.Generator, changed: np.ndarray) -> np.ndarray:
+        """Offsets c − reference [..., 12]: slab draws where ``changed``, spike draws elsewhere."""
+        spike = self.reference_sigma * rng.standard_normal(changed.shape)
+        if self.slab == "normal":
+            big = self.changed_sigma * rng.standard_normal(changed.shape)
+        else:
+            big = slab.sample(rng, self.change_low, self.change_range, changed.shape)
+        return np.where(changed, big, spike)
 
     @cached_property
     def log_pattern_prior(self) -> np.ndarray:
@@ -414,6 +466,7 @@ __all__ = [
     "ANGLES",
     "BEYOND_SHAPES",
     "PATTERNS",
+    "SLABS",
     "X_INDEX",
     "AngleDensity",
     "TiltPrior",

@@ -108,8 +108,7 @@ def prior_predictive_study(
         rng = generator(stream(seed, VALIDATION, PRIOR_STUDY, 0, k))
         theta = problem.tilt.sample(rng, 1)[0]
         changed = rng.random(12) < prior.p_change
-        sigma = np.where(changed, prior.changed_sigma, prior.reference_sigma)
-        c = prior.reference + sigma * rng.standard_normal(12)
+        c = prior.reference + prior.sample_changes(rng, changed)
         measured, outputs = simulate_measurement(problem, c, theta, rng, raw=raw)
         units.append(UnitData(f"prior-{k}", measured, outputs))
         truths.append((theta, changed))
@@ -288,9 +287,7 @@ def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit,
         c = ref + prior.reference_sigma * rng.standard_normal(12)
         problem = replace(
             problem,
-            unit=type(prior)(
-                prior.form, ref, prior.reference_sigma, prior.changed_sigma, prior.p_change
-            ),
+            unit=prior.with_reference(ref),
         )
     table_beyond = bool(np.any(np.abs(theta[free]) > spec)) or rotated_beyond
     intrinsic = c if own is None else own

@@ -446,6 +446,32 @@ class Campaign:
         out[3:6] = REFERENCE_SIGMA * k1
         return out
 
+    def _change_scales(self, inf, ref, half, ref_sigma, where: str):
+        """(change_low, change_range) [12] of the log-uniform change prior (config form):
+        defaults a tenth of the tolerance half-width and the whole 1 g response.
+        """
+        k1 = np.abs(ref[3:6])
+        per_acc = np.r_[k1, k1, k1[[0, 0, 1, 1, 2, 2]]]  # |k1| of each coefficient's accelerometer
+        if self.form == "output":
+            range_default = per_acc
+        else:
+            range_default = np.ones(12)
+            range_default[3:6] = k1
+        low = self._per_coefficient(
+            inf.change_low or {}, np.where(np.isfinite(half), half / 10, 10 * ref_sigma)
+        )
+        high = self._per_coefficient(inf.change_range or {}, range_default)
+        bad = [n for n, a, b in zip(COEFFICIENTS, low, high, strict=True) if not a < b]
+        if bad:
+            j = COEFFICIENTS.index(bad[0])
+            raise ConfigError(
+                f"{where}.change_low: {bad[0]} = {low[j]:g} is not below its change_range "
+                f"{high[j]:g}; the log-uniform change prior runs from change_low up to "
+                "change_range (defaults: a tenth of the tolerance half-width, the whole 1 g "
+                "response)"
+            )
+        return low, high
+
     def inference_problem(self, with_acceptance: bool = True):
         """The ``inference`` section resolved to a frozen
         :class:`~mcal.analysis.problem.InferenceProblem` (config form; angles in arcsec), with
@@ -480,6 +506,7 @@ class Campaign:
                 f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
                 "move further than an unchanged one (the default is the tolerance half-width)"
             )
+        change_low, change_high = self._change_scales(inf, ref, half, ref_sigma, where)
         to_arcsec = ANGLE_UNITS[self.spec.tilt.unit] / ANGLE_UNITS["arcsec"]
         spec = float(inf.turntable_spec * to_arcsec)
         tp = inf.tilt_prior
@@ -529,7 +556,16 @@ class Campaign:
             lower=lower,
             upper=upper,
             tolerances=descriptions,
-            unit=UnitPrior(self.form, ref, ref_sigma, changed, np.full(12, inf.p_change)),
+            unit=UnitPrior(
+                self.form,
+                ref,
+                ref_sigma,
+                changed,
+                np.full(12, inf.p_change),
+                slab=inf.change_prior,
+                change_low=change_low,
+                change_range=change_high,
+            ),
             tilt=TiltPrior(tuple(tilt_angles), float(inf.prior_beyond_spec)),
             threshold=float(inf.threshold),
             credible=float(inf.credible),

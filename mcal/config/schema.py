@@ -390,7 +390,23 @@ class InferenceSpec(_Model):
     full scale.
     """
     changed_sigma: dict[str, Positive] | None = None
-    """Spread of a changed coefficient, per group or name; default the tolerance half-width."""
+    """Spread of a changed coefficient under ``change_prior: normal``, and the scale of the input
+    plausibility checks, per group or name; default the tolerance half-width.
+    """
+    change_prior: Literal["log-uniform", "normal"] = "log-uniform"
+    """Prior of a changed coefficient's change: 'log-uniform' in |change| between change_low and
+    change_range (scale-free: a change of 10 tolerances is as plausible per decade as one of 1),
+    or 'normal' with σ = changed_sigma.
+    """
+    change_low: dict[str, Positive] | None = None
+    """Lower scale of the log-uniform change prior, per group or name; default a tenth of the
+    tolerance half-width (ten reference_sigma where a coefficient has no tolerance).
+    """
+    change_range: dict[str, Positive] | None = None
+    """Upper scale of the log-uniform change prior (the coefficient's physical range), per group
+    or name; default a change as large as the whole 1 g response: |k1| for every coefficient in
+    output form; 1 g, |k1| and 1 rad for k0, k1 and E in normalised form.
+    """
     p_change: Probability = 0.1
     """Prior probability that a coefficient changed (a prior: the report shows the verdict at half
     and double the odds).
@@ -440,7 +456,7 @@ class InferenceSpec(_Model):
             raise PydanticCustomError("workers", "allowed: 'auto' or a whole number >= 1")
         return v
 
-    @field_validator("reference_sigma", "changed_sigma")
+    @field_validator("reference_sigma", "changed_sigma", "change_low", "change_range")
     @classmethod
     def _sigma_names(cls, v):
         return v if v is None else _check_names(v, "sigma entry")
