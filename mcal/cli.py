@@ -254,10 +254,14 @@ def _cmd_infer(args) -> int:
     for v in result.verdicts:
         changed = f"; changed: {', '.join(v.changed)}" if v.changed else ""
         failed = f"; failed: {', '.join(v.failed)}" if v.failed else ""
-        print(
-            f"  {v.serial}: {v.verdict}  (P(table beyond spec) = {pct(v.p_tilt_beyond_spec)}, "
-            f"P(out of tolerance) = {pct(v.p_out_of_tolerance['any'])}{changed}{failed})"
-        )
+        if v.withheld:
+            numbers = f"probabilities withheld: {v.withheld}"
+        else:
+            numbers = (
+                f"P(table beyond spec) = {pct(v.p_tilt_beyond_spec)}, "
+                f"P(out of tolerance) = {pct((v.p_out_of_tolerance or {}).get('any'))}"
+            )
+        print(f"  {v.serial}: {v.verdict}  ({numbers}{changed}{failed})")
     _print_outputs(outputs)
     return 0
 

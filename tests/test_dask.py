@@ -142,7 +142,8 @@ def test_validation_studies_on_dask_equal_the_local_run(cluster):
     from mcal.compute import executor
 
     problem = mcal.load_config(VALIDATION_LEVEL).inference_problem()
-    problem = problem.with_sampler(importance_samples=4000, coefficient_draws=2000)
+    # 10 000 importance samples keep the ESS above its floor (200): no unit is refitted
+    problem = problem.with_sampler(importance_samples=10000, coefficient_draws=2000)
     local = (prior_predictive_study(problem, 3, 21), fleet(problem, 1, 22))
     with executor("dask", 2, cluster.scheduler_address) as ex:
         remote = (

@@ -33,7 +33,7 @@ from scipy.stats import multivariate_normal
 
 import mcal
 from mcal.analysis import sampling
-from mcal.analysis.attribution import UnitData, attribute, coefficients_from_raw
+from mcal.analysis.attribution import WITHHELD, UnitData, attribute, coefficients_from_raw
 from mcal.analysis.decision import RULES, DecisionInput, decide
 from mcal.analysis.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
 from mcal.analysis.parallel import pmap
@@ -60,6 +60,7 @@ from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.model import noise_free_estimate, outputs, specific_forces
 from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
+from mcal.report.acceptance import render_acceptance
 from mcal.report.wording import decision_rule, with_words
 from mcal.workflow import infer
 
@@ -418,8 +419,12 @@ L19 = math.log(19.0)  # the threshold's odds 0.95 / 0.05 in the likelihood
 
 CASES = [
     # (measured fails, P(beyond), P(any out), converged, misfit, informative, log LR beyond)
-    ((False, 0.99, 0.99, True, False, True, 0.0), "accept"),
-    ((False, 0.5, 0.5, False, False, False, 0.0), "accept"),
+    # A passing unit is accepted only with the confidence a reject needs, and never from a
+    # sampler that did not converge.
+    ((False, 0.99, 0.05, True, False, True, 0.0), "accept"),
+    ((False, 0.99, 0.0501, True, False, True, 0.0), "inconclusive"),
+    ((False, 0.0, 0.25, True, False, True, 0.0), "inconclusive"),
+    ((False, 0.5, 0.01, False, False, False, 0.0), "inconclusive"),
     ((False, 0.0, 0.0, True, True, True, 0.0), "inconclusive"),
     ((True, 0.95, 0.05, True, False, True, 10.0), "suspect-turntable"),
     ((True, 0.9499, 0.05, True, False, True, 10.0), "inconclusive"),
@@ -430,7 +435,10 @@ CASES = [
     ((True, 0.01, 0.01, True, False, True, -10.0), "inconclusive"),
     ((True, 0.99, 0.01, False, False, True, 10.0), "inconclusive"),
     ((True, 0.99, 0.01, True, True, True, 10.0), "inconclusive"),
-    ((True, 0.01, 0.99, True, False, False, -10.0), "inconclusive"),
+    # No tilt information: a unit out of tolerance in every explanation is still rejected
+    # (qualified table-not-observable); otherwise inconclusive.
+    ((True, 0.01, 0.99, True, False, False, -10.0), "reject-unit"),
+    ((True, 0.5, 0.5, True, False, False, 0.0), "inconclusive"),
     # The table's answer needs the data's support: a likelihood ratio of 19:1 in its favour.
     ((True, 0.99, 0.01, True, False, True, L19), "suspect-turntable"),
     ((True, 0.99, 0.01, True, False, True, L19 - 1e-9), "inconclusive"),
@@ -448,7 +456,9 @@ def test_decision_rule_table(x, verdict):
     assert bool(d.reasons) == (verdict == "inconclusive")
     lr, b = x[6], x[1]
     prior_only = (b >= 0.95 and lr < L19) or (b <= 0.05 and lr > -L19)
-    if x[0] and x[3] and not x[4] and x[5] and prior_only:
+    if x[0] and x[3] and not x[4] and not x[5] and verdict == "reject-unit":
+        assert d.qualifiers == ("table-not-observable",)
+    elif x[0] and x[3] and not x[4] and x[5] and prior_only:
         if verdict == "inconclusive":
             assert d.reasons == ("prior-decided",)
         else:  # the unit is rejected, the table's state not claimed
@@ -491,9 +501,37 @@ def test_worked_example_verdicts(worked):
     c = u["SN-C"]
     assert c.verdict == "reject-unit" and c.failed == ["E_xy"] and c.changed == ["E_xy"]
     assert c.p_tilt_beyond_spec < 0.05 and c.p_out_of_tolerance["any"] > 0.95
-    # In the body convention the cause is never identifiable from the data alone.
-    assert not c.cause_identifiable and "rotation" in c.cause_identifiable_reason
-    assert "the priors decided" in c.recommendation
+    # One misalignment changed is not a rotation (which moves two): a tilt alone does not fit,
+    # so the data alone decide the cause, in the body convention too.
+    assert c.cause_identifiable and not c.data_alone.undecided
+    assert "E_xy" in c.data_alone.change_only and c.data_alone.log_likelihood_ratio < -10
+    assert b.cause_identifiable and b.data_alone.log_likelihood_ratio > 10
+
+
+def test_a_rotation_of_the_unit_is_decided_by_no_prior():
+    """Body convention, level table, the unit rotated on its mounting by 25″ about z (2.5×
+    spec): E_xy and E_yx move together, which is exactly a γ tilt. A tilt alone and a level
+    table with E_xy, E_yx changed fit equally well by the data alone, so the unit is
+    inconclusive (prior-decided) under every prior variant, the cause is not identifiable, and
+    the report never calls it robust; the advice is the one that decides it. At 4000″ the
+    tilt also moves k1_x and k1_y by θ²/2 (4e-4 relative), which no two changes explain: then
+    the data decide, and it is the turntable."""
+    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    units = [
+        UnitData(f"gamma-{g:g}", simulate_measurement(p, p.unit.reference, [0, 0, g], rng)[0])
+        for g, rng in ((25.0, np.random.default_rng(4)), (4000.0, np.random.default_rng(5)))
+    ]
+    small, large = (with_words(r.verdict) for r in attribute(p, units))
+    assert small.measured_fails and small.verdict == "inconclusive"
+    assert small.reasons == ["prior-decided"] and small.data_alone.undecided
+    assert set(small.data_alone.change_only) == {"E_xy", "E_yx"}
+    assert {s.verdict for s in small.prior_sensitivity} == {"inconclusive"}
+    assert not small.cause_identifiable and "rotation" in small.cause_identifiable_reason
+    assert "re-level" in small.recommendation.lower() and "still fails" in small.recommendation
+    html = render_acceptance(attribute(p, units[:1])[0])
+    assert "not applicable — the data alone cannot tell" in html
+    assert large.verdict == "suspect-turntable" and not large.data_alone.undecided
+    assert large.data_alone.log_likelihood_ratio > np.log(19)
 
 
 def test_issue_case_small_drift_on_a_level_table_is_not_blamed_on_the_table():
@@ -536,6 +574,32 @@ def test_a_gross_change_is_a_change_not_a_misfit():
     assert v.verdict == "reject-unit" and v.p_changed["E_xy"] >= 0.99
 
 
+@pytest.mark.parametrize("config", [VALIDATION_BODY, VALIDATION_LEVEL], ids=["body", "level"])
+def test_gross_changes_are_changes_at_every_size(config):
+    """A coefficient changed by 3, 10, 30 and 100× its tolerance half-width (bias, scale
+    factor, misalignment in turn), on a level table and on one tilted by 2.5× spec in α:
+    reject-unit on the level table, turntable-and-unit on the tilted one, P(changed) ≥ 0.99
+    for that coefficient, and the fit check passes (a change is never a misfit)."""
+    p = mcal.load_config(config).inference_problem()
+    rng = np.random.default_rng(21)
+    half = (p.upper - p.lower) / 2
+    cases, units = [], []
+    sizes = zip((3, 10, 30, 100), ("k0_y", "k1_x", "E_zx", "E_xy"), strict=True)
+    for k, (size, name) in enumerate(sizes):
+        for tilt in (0.0, 25.0):
+            j = COEFFICIENTS.index(name)
+            c = p.unit.reference + p.unit.reference_sigma * rng.standard_normal(12)
+            c[j] = p.unit.reference[j] + (-1) ** k * size * half[j]
+            m, _ = simulate_measurement(p, c, [tilt, 0.0, 0.0], rng)
+            units.append(UnitData(f"{name}-{size}-{tilt:g}", m, None))
+            cases.append((name, tilt))
+    for (name, tilt), r in zip(cases, attribute(p, units), strict=True):
+        v = r.verdict
+        want = "turntable-and-unit" if tilt else "reject-unit"
+        assert v.verdict == want, (v.serial, v.verdict, v.reasons)
+        assert v.p_changed[name] >= 0.99 and not v.fit.misfit, v.serial
+
+
 def test_measurement_far_from_every_explanation_is_a_misfit_not_a_verdict():
     """Raw outputs with one position's y output off by 1000 noise σ (a mis-read or exchanged
     channel): no tilt and no change of the twelve coefficients explains one position alone,
@@ -551,6 +615,34 @@ def test_measurement_far_from_every_explanation_is_a_misfit_not_a_verdict():
     assert v.fit.worst[0].startswith("position 5 ") and v.fit.worst[0].endswith("out_y")
     assert v.verdict == "inconclusive" and v.reasons == ["misfit"]
     assert any("fits no explanation" in w for w in v.warnings)
+    # A rejected model prints no probabilities: null in verdict.json, absent from the PDF.
+    assert v.withheld == WITHHELD and v.p_tilt_beyond_spec is None and v.p_changed is None
+    assert v.p_out_of_tolerance is None and v.verdict_robust is None and v.changed == []
+    assert all(c.p_changed is None for c in v.coefficients.values())
+    record = json.loads(v.to_json())
+    assert record["p_tilt_beyond_spec"] is None and record["withheld"] == WITHHELD
+    assert "position 5" in v.recommendation and "%" not in v.recommendation
+    html = render_acceptance(attribute(p, [UnitData("x", m, raw)])[0])
+    assert "withheld" in html and "robust" not in html and "P(beyond spec)" not in html
+    assert "position 5" in html
+
+
+def test_accept_needs_the_confidence_a_reject_needs():
+    """Level convention, twelve-90: α = −25″ (2.5× spec) shifts every misalignment estimate
+    by −0.76 of its tolerance half-width (closed form of the scheme, printed by the physics
+    tests), so E_xz truly 0.2 half-widths above its upper limit is measured 0.56 inside it:
+    every measured coefficient passes, and accept would be a hidden failure. The verdict is
+    inconclusive, with the words "a tilt may hide a change: P(out) = …"."""
+    p = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    c = p.unit.reference.copy()
+    j = COEFFICIENTS.index("E_xz")
+    c[j] = p.upper[j] + 0.2 * (p.upper[j] - p.lower[j]) / 2
+    m, _ = simulate_measurement(p, c, [-25.0, 0.0, 0.0], np.random.default_rng(3))
+    v = one(p, m)
+    assert not v.measured_fails
+    assert v.p_out_of_tolerance["any"] > 0.05
+    assert v.verdict == "inconclusive" and v.reasons == ["hidden-failure"]
+    assert "a tilt may hide a change: P(out) = " in v.recommendation
 
 
 def test_reference_sigma_scales_with_k1():
@@ -571,9 +663,12 @@ def test_reference_sigma_scales_with_k1():
 
 def test_level_convention_180_pairs_carry_no_tilt_information():
     """DESIGN §2.8: with 180° pairs in the level convention the coefficients carry no tilt
-    information: the angles are unidentified, P(beyond) stays near its prior, a failing unit
-    is inconclusive for that reason; the raw outputs of the same heading-diverse scheme
-    identify the tilt and decide."""
+    information: the angles are unidentified and no probability of the table's state is
+    given (P(beyond) would restate the prior). E_xy out by 0.005 — a quarter of its
+    half-width — cannot be caused by a tilt either (its first-order effect cancels), so the
+    unit is rejected with the qualifier table-not-observable, and the advice names the schemes
+    that would observe the table; the raw outputs of the same heading-diverse scheme identify
+    the tilt and decide both questions."""
     cfg = config()
     cfg["tilt"]["convention"] = "level"
     cfg["scheme"] = "twelve-180"
@@ -584,9 +679,11 @@ def test_level_convention_180_pairs_carry_no_tilt_information():
     m, raw = simulate_measurement(p, c, [300.0, -200.0, 0.0], np.random.default_rng(8), raw=True)
     v = one(p, m)
     assert not v.identifiable["alpha"] and not v.identifiable["beta"]
-    assert v.verdict == "inconclusive" and "no-tilt-information" in v.reasons
+    assert v.verdict == "reject-unit" and v.qualifiers == ["table-not-observable"]
+    assert v.p_tilt_beyond_spec is None and v.beyond_spec_angles == []
     assert not v.cause_identifiable
-    assert abs(v.p_tilt_beyond_spec - p.tilt.prior_beyond_spec) < 0.25
+    assert "twelve-90" in v.recommendation and "within its" not in v.recommendation
+    assert "re-level" not in v.recommendation.lower()
     assert any("restates the prior" in w or "coarser than" in w for w in v.warnings)
     assert not v.tilt["gamma_arcsec"].sampled
     vr = one(p, m, raw)
@@ -595,6 +692,24 @@ def test_level_convention_180_pairs_carry_no_tilt_information():
     assert t["alpha_arcsec"].lo <= 300 <= t["alpha_arcsec"].hi
     assert t["beta_arcsec"].lo <= -200 <= t["beta_arcsec"].hi
     assert vr.verdict == "turntable-and-unit" and vr.changed == ["E_xy"]
+
+
+def test_no_statement_about_an_angle_the_data_do_not_identify():
+    """Level convention, twelve-90 coefficients: α is identified, β is not (its first-order
+    effect cancels). β truly at 3× spec and E_xz changed by 3 half-widths: reject-unit,
+    P(beyond) about α alone, and the words say so — "within … spec in alpha", β named as not
+    told by these data, with the schemes that would tell it."""
+    p = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    c = p.unit.reference.copy()
+    j = COEFFICIENTS.index("E_xz")
+    c[j] += 3 * (p.upper[j] - p.lower[j]) / 2
+    m, _ = simulate_measurement(p, c, [0.0, 30.0, 0.0], np.random.default_rng(9))
+    v = one(p, m)
+    assert v.identifiable["alpha"] and not v.identifiable["beta"]
+    assert v.beyond_spec_angles == ["alpha"] and v.verdict == "reject-unit"
+    assert "levelling spec in alpha" in v.recommendation
+    assert "beta cannot be told from these data" in v.recommendation
+    assert "twelve-90, twentyfour" in v.recommendation
 
 
 def test_shared_tilt_uses_all_units(problem):
@@ -618,10 +733,12 @@ def test_shared_tilt_uses_all_units(problem):
 
 
 def test_closed_form_and_full_dimensional_paths_agree():
-    """With Gaussian spikes and slabs, sampling the 12 coefficient offsets with the tilt must
-    give the closed form's posterior: tilt medians within 5 posterior s.e. (sd/√ESS of the
-    draws, ESS ≥ 1000 each), P(beyond) and P(changed) within 0.05 (importance s.e. ≤ 0.01 on
-    the 15-dimensional path, whose se understates its error), the same verdict."""
+    """With normal spikes and the default log-uniform slab, sampling the 12 coefficient offsets
+    with the tilt under the slab's exact density must give the closed form's posterior (which
+    averages the slab over each changed coefficient's flat-prior posterior): tilt medians
+    within 5 posterior s.e. (sd/√ESS of the draws, ESS ≥ 1000 each), P(beyond) and
+    P(changed) within 0.05 (importance s.e. ≤ 0.01 on the 15-dimensional path, whose se
+    understates its error), the same verdict."""
     p = mcal.load_config(VALIDATION_BODY).inference_problem()
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_xz")] += 1.4e-4
@@ -663,14 +780,17 @@ def test_prior_sensitivity_is_exact_in_odds_and_flags_a_flip():
     """Every verdict is recomputed under p_change and prior_beyond_spec halved and doubled
     (odds), from the same draws. Halving/doubling the prior odds of 'beyond spec' halves/doubles
     its posterior odds exactly (the likelihood is unchanged; 1e-9). A unit whose tilt sits
-    just beyond the spec (α = 11″ on a 10″ spec, E_yz pushed over its limit) has P(beyond)
-    between 0.905 and 0.974, so one of the odds changes moves it across 0.95: the verdict
-    flips, and the record and the warnings say so."""
-    cfg = yaml.safe_load(VALIDATION_BODY.read_text())
-    cfg["unit"]["E"]["yz"] = 4e-5
+    just beyond the spec (level convention, twelve-90 raw outputs, which identify α and β:
+    α = 10.5″ on a 10″ spec shifts every misalignment by 0.32 of its half-width and pushes
+    E_yz, 6.5e-5 of 8e-5, over its limit; no two changes explain six shifted misalignments,
+    so the data decide the cause) has P(beyond) between 0.905 and 0.974, so one of the odds
+    changes moves it across 0.95: the verdict flips, and the record and the warnings say so."""
+    cfg = yaml.safe_load(VALIDATION_LEVEL.read_text())
+    cfg["unit"]["E"]["yz"] = 6.5e-5
     p = mcal.load_config(cfg).inference_problem()
-    m, _ = simulate_measurement(p, p.unit.reference, [11.0, 0, 0], np.random.default_rng(1))
-    v = one(p, m)
+    rng = np.random.default_rng(1)
+    m, raw = simulate_measurement(p, p.unit.reference, [10.5, 0, 0], rng, raw=True)
+    v = one(p, m, raw)
     labels = [s.label for s in v.prior_sensitivity]
     assert labels == [
         "p_change halved",
@@ -678,7 +798,8 @@ def test_prior_sensitivity_is_exact_in_odds_and_flags_a_flip():
         "prior_beyond_spec halved",
         "prior_beyond_spec doubled",
     ]
-    assert v.beyond_spec_angles == ["alpha", "beta", "gamma"] and v.measured_fails
+    assert v.beyond_spec_angles == ["alpha", "beta"] and v.measured_fails
+    assert not v.data_alone.undecided
 
     def odds(x):
         return x / (1 - x)
@@ -708,7 +829,7 @@ def test_results_do_not_depend_on_workers_or_on_the_other_units(problem):
         UnitData(f"W-{k}", simulate_measurement(problem, problem.unit.reference, t, rng)[0])
         for k, t in enumerate([[4500.0] * 3, [2.0, -3.0, 1.0]])
     ]
-    fast = problem.with_sampler(steps=300, max_steps=300, importance_samples=2000)
+    fast = problem.with_sampler(steps=300, max_steps=300, importance_samples=8000)
     serial = attribute(fast.with_sampler(workers=1), units)
     forked = attribute(fast.with_sampler(workers=2), units)
     for a, b in zip(serial, forked, strict=True):

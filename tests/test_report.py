@@ -288,7 +288,8 @@ def test_acceptance_layout_from_a_real_attribution(tmp_path, attributed):
         "Decision rule",
         "tested by",
         "reviewed by",
-        "the priors decided",  # body convention: the cause is not identifiable
+        # the data alone decide the cause: no two changes explain a tilt in three angles
+        "Can the cause be told from the data alone? Yes",
     ):
         assert part in text, part
     assert text.count("FAIL ✗") == 2  # E_xy = 0.0255 and E_yz = 0.0224 exceed 0.02

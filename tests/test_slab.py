@@ -61,7 +61,8 @@ def test_slab_draws_follow_the_density():
 @pytest.mark.parametrize("seed", range(3))
 def test_expected_density_matches_quadrature(seed):
     """log g(μ, P) = log E_N(μ,P)[p] over 200 random (μ, P, a, R) spanning the table and
-    beyond it, against quad to 2e-3 (the table's interpolation error: 3e-4 measured)."""
+    beyond it, against quad to 2e-3 (the table's interpolation error: 3e-4 measured), by the
+    general function and by the likelihood's precomputed one."""
     rng = np.random.default_rng(seed)
     for _ in range(60):
         a = 10 ** rng.uniform(-3, 1)
@@ -75,6 +76,8 @@ def test_expected_density_matches_quadrature(seed):
         want = np.log(_g_by_quadrature(mu, sd, lo, hi, pts) / np.log(r / a))
         got = float(slab.log_expected_density(mu, sd**2, a, r))
         assert got == pytest.approx(want, abs=2e-3), (mu, sd, a, r)
+        fast = slab.ExpectedDensity(np.array([a]), np.array([r]))(np.array([mu]), sd**2)
+        assert float(fast[0]) == pytest.approx(want, abs=2e-3), (mu, sd, a, r)
 
 
 def _g_by_quadrature(mu, sd, lo, hi, pts):
@@ -160,10 +163,10 @@ def test_flat_prior_route_reproduces_the_normal_slab_exactly(monkeypatch):
     prior, design, theta, D, y, S = _unit()
     v = prior.working_sigma**2
 
-    def normal_g(mu, var, low, high):  # [n, 3, 32] pairs, variances of each pair's coefficient
+    def normal_g(self, mu, var):  # [n, 3, 32] pairs, variances of each pair's coefficient
         return stats.norm.logpdf(mu, 0.0, np.sqrt(var + to_blocks(v)[:, np.nonzero(PATTERNS)[1]]))
 
-    monkeypatch.setattr(slab, "log_expected_density", normal_g)
+    monkeypatch.setattr(slab.ExpectedDensity, "__call__", normal_g)
     obs = Observation("coefficients", y, S)
     flat = SpikeSlabLikelihood(design, obs, prior)
     as_normal = dataclasses.replace(prior, slab="normal", changed_sigma=prior.working_sigma)

@@ -15,6 +15,7 @@ says they share one table (``shared_tilt``): then one fit of all of them togethe
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +47,7 @@ from .problem import InferenceProblem
 from .results import (
     AngleSummary,
     CoefficientSummary,
+    DataAloneCheck,
     Diagnostics,
     FitCheck,
     Interval,
@@ -72,7 +74,12 @@ CHAIN_SLACK = 0.05
 CAUSE_REASONS = {
     "rotation-symmetry": (
         "in the body convention a rotation of the unit's axes on the table is exactly a tilt: "
-        "the data cannot tell them apart, so the priors (p_change, prior_beyond_spec) decide"
+        "a tilt alone and a level table with {changes} changed fit the data equally well, so "
+        "only the priors (p_change, prior_beyond_spec) could tell them apart"
+    ),
+    "pure-explanations-tie": (
+        "a tilt alone and a level table with {changes} changed fit the data equally well, so "
+        "only the priors (p_change, prior_beyond_spec) could tell them apart"
     ),
     "no-tilt-information": (
         "with this scheme and convention the data carry no information on the tilt (its "
@@ -163,8 +170,98 @@ def fit_check(problem, lik, theta_map, patterns, n_identified: int) -> tuple[Fit
         threshold=MISFIT_P,
         worst=worst,
         implausible=[n for n in worst if abs(residuals[n]) > 20],
+        largest={n: residuals[n] for n in sorted(residuals, key=lambda n: -abs(residuals[n]))[:8]},
     )
     return check, residuals
+
+
+@dataclass(frozen=True)
+class DataAlone:
+    """The two pure explanations of a unit compared by their fit alone — no p_change, no
+    tilt prior, no slab: χ² of the best *tilt only* (every coefficient at its reference
+    spike, the tilt free within the prior's bounds) and of the best *change only* (a level
+    table, up to :data:`MAX_CHANGES` coefficients free), and whether both fit.
+    """
+
+    chi2_tilt: float
+    chi2_change: float
+    dof_tilt: int
+    dof_change: int
+    change_pattern: tuple[str, ...]  # the coefficients the best change-only explanation frees
+    tilt_arcsec: tuple[float, float, float]  # the best tilt-only explanation
+    tilt_beyond: bool  # ... puts the table beyond its levelling spec
+
+    @property
+    def log_lr(self) -> float:
+        """Log of the likelihood ratio, tilt only against change only."""
+        return 0.5 * (self.chi2_change - self.chi2_tilt)
+
+    def fits(self, chi2: float, dof: int) -> bool:
+        return bool(stats.chi2.sf(chi2, max(dof, 1)) >= MISFIT_P)
+
+    def undecided(self, threshold: float) -> bool:
+        """Both pure explanations fit, neither by the threshold's odds better than the other,
+        and the tilt-only one is a table beyond its spec: the data alone cannot tell a tilted
+        table from a changed unit. A best tilt-only explanation within the spec is no
+        turntable explanation (the unit unchanged on a table in spec).
+        """
+        both = self.fits(self.chi2_tilt, self.dof_tilt) and self.fits(
+            self.chi2_change, self.dof_change
+        )
+        tie = abs(self.log_lr) < np.log(threshold / (1.0 - threshold))
+        return bool(both and tie and self.tilt_beyond)
+
+
+#: The change-only explanation frees at most this many coefficients (a rotation of the unit
+#: about one axis is two).
+MAX_CHANGES = 2
+
+
+def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
+    """:class:`DataAlone` of one unit; ``starts`` [k, 3]: tilts to start the tilt-only
+    search from (the posterior's modes). The change-only explanation frees the (up to two)
+    coefficients that fit best; the second may be fitting noise, which only makes a tie — an
+    inconclusive verdict — more likely.
+    """
+    from scipy.optimize import minimize
+
+    from .modes import _global_patterns
+
+    free = problem.tilt.free
+    none = np.zeros(3, dtype=int)
+    bounds = []
+    for j in free:
+        a = problem.tilt.angles[j]
+        bounds.append((a.low, a.high))
+
+    def chi2_tilt(x):
+        th = np.zeros(3)
+        th[free] = x
+        return float(lik.changed_residual(th, none).sum())
+
+    best_x, best = None, np.inf
+    for start in np.vstack([np.zeros(3), starts]):
+        r = minimize(chi2_tilt, start[free], method="L-BFGS-B", bounds=bounds)
+        if r.fun < best:
+            best_x, best = r.x, float(r.fun)
+    patterns = _global_patterns(MAX_CHANGES)
+    level = np.zeros(3)
+    chi2s = [float(lik.changed_residual(level, np.array(z)).sum()) for z in patterns]
+    i = int(np.argmin(chi2s))
+    freed = PATTERNS[np.array(patterns[i])]  # [3, 4]
+    names = tuple(COEFFICIENTS[X_INDEX[a][b]] for a, b in zip(*np.nonzero(freed), strict=True))
+    th = np.zeros(3)
+    th[free] = best_x
+    n = 3 * lik.obs.m
+    return DataAlone(
+        chi2_tilt=best,
+        chi2_change=chi2s[i],
+        dof_tilt=n - len(free),
+        dof_change=n - len(names),
+        change_pattern=names,
+        tilt_arcsec=(float(th[0]), float(th[1]), float(th[2])),
+        tilt_beyond=bool(np.any(np.abs(th[free]) > problem.spec_arcsec)),
+    )
 
 
 def _map_patterns(fit: TiltFit, k: int, problem: InferenceProblem) -> np.ndarray:
@@ -179,7 +276,9 @@ def _map_patterns(fit: TiltFit, k: int, problem: InferenceProblem) -> np.ndarray
     return np.array([int(np.flatnonzero((PATTERNS == blocks[i]).all(axis=1))[0]) for i in range(3)])
 
 
-def _decision_input(problem, measured_fails, num: Numbers, converged, misfit, informative):
+def _decision_input(
+    problem, measured_fails, num: Numbers, converged, misfit, informative, undecided
+):
     p_all = _within(num.draws, problem)[12]
     return DecisionInput(
         measured_fails=measured_fails,
@@ -189,6 +288,7 @@ def _decision_input(problem, measured_fails, num: Numbers, converged, misfit, in
         misfit=misfit,
         tilt_informative=informative,
         log_lr_beyond=num.log_lr_beyond,
+        data_undecided=undecided,
     )
 
 
@@ -240,7 +340,9 @@ def summarise(
     patterns = _map_patterns(fit, k, problem)
     check, residuals = fit_check(problem, liks[k], fit.modes[0], patterns, len(beyond_idx))
     measured_fails = bool(problem.failed(unit.measured))
-    x = _decision_input(problem, measured_fails, main, converged, check.misfit, informative)
+    alone = data_alone(problem, liks[k], fit.modes)
+    tie = alone.undecided(t)
+    x = _decision_input(problem, measured_fails, main, converged, check.misfit, informative, tie)
     decision = decide(x, t)
 
     sensitivity = []
@@ -248,7 +350,9 @@ def summarise(
         up = prior.with_p_change(odds_scaled(prior.p_change, fc))
         tp = tilt.with_beyond(float(odds_scaled(tilt.prior_beyond_spec, fb)))
         num = numbers(fit, k, liks, tp, up, crn, problem.shape, beyond_idx)
-        xv = _decision_input(problem, measured_fails, num, converged, check.misfit, informative)
+        xv = _decision_input(
+            problem, measured_fails, num, converged, check.misfit, informative, tie
+        )
         dv = decide(xv, t)
         sensitivity.append(
             SensitivityCase(
@@ -256,18 +360,19 @@ def summarise(
                 p_change=float(np.mean(up.p_change)),
                 prior_beyond_spec=tp.prior_beyond_spec,
                 verdict=dv.verdict,
-                p_tilt_beyond_spec=num.p_beyond,
+                p_tilt_beyond_spec=num.p_beyond if beyond_idx else None,
                 p_out_of_tolerance_any=xv.p_any_out,
                 verdict_changed=dv.verdict != decision.verdict,
             )
         )
 
-    if problem.convention == "body":
-        cause = "rotation-symmetry"
-    elif not informative:
+    if not informative:
         cause = "no-tilt-information"
+    elif tie:
+        cause = "rotation-symmetry" if problem.convention == "body" else "pure-explanations-tie"
     else:
         cause = None
+    changes = ", ".join(alone.change_pattern) or "no coefficient"
 
     checked = problem.checked
     failed = problem.failed(unit.measured)
@@ -336,7 +441,7 @@ def summarise(
         importance_ess=round(main.importance_ess, 1),
         log_evidence=main.log_z,
         log_evidence_se=main.log_z_se,
-        p_tilt_beyond_spec_chain=p_chain,
+        p_tilt_beyond_spec_chain=p_chain if beyond_idx else None,
         notes=notes,
     )
     verdict = UnitVerdict(
@@ -347,8 +452,8 @@ def summarise(
         qualifiers=list(decision.qualifiers),
         measured_fails=measured_fails,
         failed=failed,
-        p_tilt_beyond_spec=main.p_beyond,
-        p_tilt_beyond_spec_se=main.p_beyond_se,
+        p_tilt_beyond_spec=main.p_beyond if beyond_idx else None,
+        p_tilt_beyond_spec_se=main.p_beyond_se if beyond_idx else None,
         beyond_spec_angles=[ANGLES[j] for j in beyond_idx],
         p_changed={n: float(v) for n, v in zip(COEFFICIENTS, main.p_changed, strict=True)},
         p_within_tolerance={
@@ -364,7 +469,17 @@ def summarise(
         tilt=tilt_summary,
         identifiable=identified,
         cause_identifiable=cause is None,
-        cause_identifiable_reason=CAUSE_REASONS[cause] if cause else None,
+        cause_identifiable_reason=CAUSE_REASONS[cause].format(changes=changes) if cause else None,
+        data_alone=DataAloneCheck(
+            chi2_tilt_only=alone.chi2_tilt,
+            dof_tilt_only=alone.dof_tilt,
+            tilt_only_arcsec=list(alone.tilt_arcsec),
+            chi2_change_only=alone.chi2_change,
+            dof_change_only=alone.dof_change,
+            change_only=list(alone.change_pattern),
+            log_likelihood_ratio=alone.log_lr,
+            undecided=tie,
+        ),
         fit=check,
         prior_sensitivity=sensitivity,
         verdict_robust=not any(s.verdict_changed for s in sensitivity),
@@ -384,11 +499,49 @@ def summarise(
     )
     posterior = pd.DataFrame(theta, columns=names)
     thin = max(1, len(theta) // 5000)
+    corner = theta[::thin][:, tilt.free]
+    if check.misfit:
+        verdict, corner = withheld(verdict), corner[:0]  # no figure from a rejected model
     return UnitAttribution(
         verdict=verdict,
         posterior=posterior,
-        corner=theta[::thin][:, tilt.free],
+        corner=corner,
         corner_labels=tuple(("α [″]", "β [″]", "γ [″]")[j] for j in tilt.free),
+    )
+
+
+#: The words of :attr:`UnitVerdict.withheld` when the fit check rejects the model.
+WITHHELD = "the fit check rejects every explanation"
+
+
+def withheld(v: UnitVerdict) -> UnitVerdict:
+    """``v`` with every posterior probability null (the model that would give them fails
+    the fit check); the data, the fit check and the diagnostics stay.
+    """
+    coefficients = {
+        n: c.model_copy(update={"p_changed": None, "p_within_tolerance": None, "corrected": None})
+        for n, c in v.coefficients.items()
+    }
+    tilt = {n: a.model_copy(update={"p_beyond_spec": None}) for n, a in v.tilt.items()}
+    diagnostics = v.diagnostics.model_copy(update={"p_tilt_beyond_spec_chain": None})
+    return v.model_copy(
+        update={
+            "withheld": WITHHELD,
+            "p_tilt_beyond_spec": None,
+            "p_tilt_beyond_spec_se": None,
+            "p_changed": None,
+            "p_within_tolerance": None,
+            "p_out_of_tolerance": None,
+            "changed": [],
+            "coefficients": coefficients,
+            "tilt": tilt,
+            "diagnostics": diagnostics,
+            "prior_sensitivity": [],
+            "verdict_robust": None,
+            "log_bayes_factor_beyond_within": None,
+            "log_bayes_factor_se": None,
+            "log_likelihood_ratio_beyond_within": None,
+        }
     )
 
 
@@ -410,25 +563,65 @@ def _fit(problem: InferenceProblem, liks: list, seed) -> TiltFit:
     return fit_closed_form(liks, problem.tilt, problem, seed)
 
 
-def attribute_task(task) -> UnitAttribution:
-    """One unit, fitted and summarised (a picklable unit of work for :func:`.parallel.pmap`).
+#: A fit that did not converge is rerun once with this many times the steps (chain minimum
+#: and cap) and importance samples; still unconverged, the verdict is inconclusive.
+RETRY_FACTOR = 4
 
-    Its random streams: ``stream(seed, ATTRIBUTION, k)`` with child 0 for the fit and child
-    1 for the posterior draws of the coefficients.
+
+def _more_steps(problem: InferenceProblem) -> InferenceProblem:
+    s = problem.sampler
+    more = dataclasses.replace(
+        s,
+        steps=RETRY_FACTOR * s.steps,
+        max_steps=RETRY_FACTOR * s.max_steps,
+        importance_samples=RETRY_FACTOR * s.importance_samples,
+    )
+    return dataclasses.replace(problem, sampler=more)
+
+
+def _noted(result: UnitAttribution, note: str) -> UnitAttribution:
+    v = result.verdict
+    d = v.diagnostics.model_copy(update={"notes": [*v.diagnostics.notes, note]})
+    return dataclasses.replace(result, verdict=v.model_copy(update={"diagnostics": d}))
+
+
+def _retried(run, problem: InferenceProblem) -> list[UnitAttribution]:
+    """``run(problem)`` (a list of results), rerun once with :data:`RETRY_FACTOR` times the
+    sampler's effort if any result did not converge; the note says what happened.
     """
-    problem, unit, k = task
+    first = run(problem)
+    if all(r.verdict.diagnostics.converged for r in first):
+        return first
+    again = run(_more_steps(problem))
+    ok = all(r.verdict.diagnostics.converged for r in again)
+    note = (
+        f"rerun with {RETRY_FACTOR}× the steps and importance samples after the first fit did "
+        "not converge: " + ("converged" if ok else "still not converged, so inconclusive")
+    )
+    return [_noted(r, note) for r in again]
+
+
+def _one_unit(problem: InferenceProblem, unit: UnitData, k: int) -> list[UnitAttribution]:
     ss = stream(problem.seed, ATTRIBUTION, k)
     keep_freed_memory()  # the fit's temporaries reuse the heap (engine.allocator)
     lik = likelihood_of(problem, unit)
     fit = _fit(problem, [lik], child(ss, 0))
     crn = CommonNumbers.draw(child(ss, 1), problem.sampler.coefficient_draws)
-    return summarise(problem, unit, 0, fit, [lik], crn)
+    return [summarise(problem, unit, 0, fit, [lik], crn)]
 
 
-def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[UnitAttribution]:
-    """Several units measured on one table: one tilt posterior from all of them, each unit
-    with its own change patterns.
+def attribute_task(task) -> UnitAttribution:
+    """One unit, fitted and summarised (a picklable unit of work for :func:`.parallel.pmap`);
+    refitted once with more steps if it did not converge.
+
+    Its random streams: ``stream(seed, ATTRIBUTION, k)`` with child 0 for the fit and child
+    1 for the posterior draws of the coefficients.
     """
+    problem, unit, k = task
+    return _retried(lambda p: _one_unit(p, unit, k), problem)[0]
+
+
+def _shared(problem: InferenceProblem, units: list[UnitData]) -> list[UnitAttribution]:
     ss = stream(problem.seed, ATTRIBUTION, SHARED)
     keep_freed_memory()
     liks = [likelihood_of(problem, u) for u in units]
@@ -438,6 +631,13 @@ def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[U
         crn = CommonNumbers.draw(child(ss, 1, k), problem.sampler.coefficient_draws)
         out.append(summarise(problem, unit, k, fit, liks, crn, units_sharing=len(units)))
     return out
+
+
+def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[UnitAttribution]:
+    """Several units measured on one table: one tilt posterior from all of them, each unit
+    with its own change patterns (refitted once with more steps if it did not converge).
+    """
+    return _retried(lambda p: _shared(p, units), problem)
 
 
 def attribute(
@@ -463,6 +663,7 @@ def attribute(
 
 __all__ = [
     "CAUSE_REASONS",
+    "WITHHELD",
     "VARIANTS",
     "UnitAttribution",
     "UnitData",
@@ -473,4 +674,5 @@ __all__ = [
     "fit_check",
     "odds_scaled",
     "summarise",
+    "withheld",
 ]

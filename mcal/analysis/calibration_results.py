@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict
 from .._repr import compact, scalar_fields
 from .results import UnitVerdict
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the verdicts of schema 3 (withheld probabilities)
 
 
 class _Frozen(BaseModel):

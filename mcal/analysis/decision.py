@@ -16,7 +16,17 @@ misalignment changed by −Δ fits exactly as well as a change Δ of one misalig
 table. A *yes* that only the prior gives is not a verdict (inconclusive); a *no* that only the
 prior gives still lets the unit be rejected when it is out of tolerance in every explanation,
 with the qualifier ``table-prior-decided``: the report then says that the data cannot tell
-whether the table is within spec. A unit that passes every tolerance is accepted. A failing
+whether the table is within spec. A unit that passes every tolerance is accepted only with the
+confidence a reject needs — P(every coefficient within tolerance | data) ≥ t — since a tilt
+can hide a change as well as cause one; otherwise it is inconclusive (``hidden-failure``). No
+verdict but inconclusive comes from a sampler that did not converge or from data that fit no
+explanation. Where the data identify no tilt angle (a 180°-pair scheme's coefficients), the
+table's state is not observed: a unit out of tolerance in every explanation is still
+rejected, with the qualifier ``table-not-observable``; otherwise it is inconclusive. Nor from
+data that two pure explanations fit equally well by their fit alone — a
+tilt with the unit unchanged, and a level table with at most two coefficients changed (in the
+body convention a rotation of the unit about one axis is exactly a tilt) — whatever the priors
+(``data_undecided``). A failing
 unit gets the verdict of the first row of :data:`RULES` whose two answers match; otherwise,
 or when a precondition fails (the sampler did not converge, the data fit no explanation, the
 data carry no information on the tilt), it is *inconclusive*, with the reasons. The
@@ -53,6 +63,11 @@ RULES = (
 
 #: Qualifiers of a verdict that stands (codes; the report words them).
 QUALIFIERS = {
+    "table-not-observable": (
+        "with this scheme and these data the tilt has no first-order effect on the "
+        "coefficients, so the table's level is not observed — and a tilt within the prior "
+        "cannot cause the failure either"
+    ),
     "table-prior-decided": (
         "the data cannot tell whether the table is within its levelling spec: a tilt beyond "
         "it with another coefficient changed fits about as well, and only the prior prefers "
@@ -67,10 +82,15 @@ REASONS = {
     "no-tilt-information": "the data carry no information on the tilt",
     "table-undecided": "the data cannot tell whether the table is within its levelling spec",
     "prior-decided": (
-        "the data fit a tilt beyond the spec and one within it about equally well: only the "
-        "prior tells them apart"
+        "the data fit a tilted table and a changed unit about equally well (a tilt alone "
+        "against at most two changed coefficients on a level table, or a tilt beyond the spec "
+        "against one within it): only the priors tell them apart"
     ),
     "unit-undecided": "the data cannot tell whether the unit is within tolerance",
+    "hidden-failure": (
+        "the measured coefficients pass, but once the tilt is removed the unit may be out of "
+        "tolerance: a tilt may hide a change"
+    ),
     "unit-within-tolerance": (
         "the table is within its levelling spec and the unit within tolerance once the tilt is "
         "removed: the failure comes from the measurement (the tilt the spec allows, the noise)"
@@ -100,6 +120,9 @@ class DecisionInput:
     #: log of the data's own likelihood ratio, best explanation beyond the spec against best
     #: within it (the tilt prior left out). The table's answer must have the data's support.
     log_lr_beyond: float = 0.0
+    #: The best tilt-only and the best change-only explanations fit equally well by their fit
+    #: alone (no prior at all): the priors, not the data, would pick the cause.
+    data_undecided: bool = False
 
 
 @dataclass(frozen=True)
@@ -117,15 +140,21 @@ def decide(x: DecisionInput, threshold: float = 0.95) -> Decision:
         raise ValueError(f"threshold {threshold} must be in (0.5, 1)")
     if x.misfit:
         return Decision("inconclusive", ("misfit",))
-    if not x.measured_fails:
-        return Decision("accept")
-    reasons = []
     if not x.converged:
-        reasons.append("not-converged")
+        return Decision("inconclusive", ("not-converged",))
+    if not x.measured_fails:
+        if answer(x.p_any_out, threshold) == "no":
+            return Decision("accept")
+        return Decision("inconclusive", ("hidden-failure",))
+    reasons = []
     if not x.tilt_informative:
-        reasons.append("no-tilt-information")
-    if reasons:
-        return Decision("inconclusive", tuple(reasons))
+        # The table's state is not observed, and so it cannot have caused the failure to
+        # first order either: a unit out of tolerance in every explanation is rejected.
+        if answer(x.p_any_out, threshold) == "yes":
+            return Decision("reject-unit", (), ("table-not-observable",))
+        return Decision("inconclusive", ("no-tilt-information",))
+    if x.data_undecided:
+        return Decision("inconclusive", ("prior-decided",))
     b, o = answer(x.p_beyond, threshold), answer(x.p_any_out, threshold)
     needed = np.log(threshold / (1.0 - threshold))  # the threshold's odds, in the likelihood
     qualifiers: tuple[str, ...] = ()

@@ -228,10 +228,13 @@ class SpikeSlabLikelihood:
         self.flat = prior.slab != "normal"  # changed coefficients get a flat prior first
         var = prior.pattern_variance
         if self.flat:
+            assert prior.change_low is not None and prior.change_range is not None
             self.inv_var = np.where(PATTERNS[None], 0.0, 1.0 / var)  # [3, 16, 4]
             self.logdet_sigma = np.where(PATTERNS[None], -_LOG2PI, np.log(var)).sum(axis=-1)
             self.slab_low = to_blocks(prior.change_low)  # [3, 4]
             self.slab_high = to_blocks(prior.change_range)
+            j = _CHANGED_PAIRS[1]
+            self.slab_g = slab.ExpectedDensity(self.slab_low[:, j], self.slab_high[:, j])
         else:
             self.inv_var = 1.0 / var
             self.logdet_sigma = np.log(var).sum(axis=-1)
@@ -278,9 +281,7 @@ class SpikeSlabLikelihood:
         mu = np.stack(backward4(L, w), axis=-1)  # [n, 3, 16, 4]
         var = np.stack(inverse_diagonal4(L), axis=-1)
         z, j = _CHANGED_PAIRS  # the 32 (pattern, coefficient) pairs with the coefficient changed
-        g = slab.log_expected_density(
-            mu[..., z, j], var[..., z, j], self.slab_low[:, j], self.slab_high[:, j]
-        )  # [n, 3, 32]
+        g = self.slab_g(mu[..., z, j], var[..., z, j])  # [n, 3, 32]
         return g @ _PAIRS_TO_PATTERNS
 
     def _fitted(self, theta: np.ndarray, patterns: np.ndarray):

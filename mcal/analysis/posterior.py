@@ -599,12 +599,15 @@ def numbers(
     sd = within_mode_sd(theta, fit.modes, tilt.free)
     identified = [j for j in tilt.free if sd[j] <= tilt.spec]
     if beyond_angles is None:
-        beyond_angles = identified or list(tilt.free)
+        beyond_angles = identified  # no statement about an angle the data do not identify
     beyond = ~tilt.inside(fit.theta, beyond_angles)
-    p_beyond, se = sampling.weighted_probability(log_w, beyond)
     ok = np.isfinite(log_w)  # draws inside the prior's support
-    l_out = np.max(log_like[beyond & ok], initial=-np.inf)
-    l_in = np.max(log_like[~beyond & ok], initial=-np.inf)
+    if beyond_angles:
+        p_beyond, se = sampling.weighted_probability(log_w, beyond)
+        l_out = np.max(log_like[beyond & ok], initial=-np.inf)
+        l_in = np.max(log_like[~beyond & ok], initial=-np.inf)
+    else:  # the table's state is not observed: no probability for it
+        p_beyond, se, l_out, l_in = float("nan"), float("nan"), 0.0, 0.0
     inside_all = tilt.inside(fit.theta)
     p = tilt.prior_beyond_spec
     z_in = logsumexp(np.where(inside_all, log_w, -np.inf)) - np.log(n) - np.log1p(-p)

@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict
 
 from .._repr import compact, scalar_fields
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: probabilities null when withheld (fit check), fit.largest
 
 
 class _Frozen(BaseModel):
@@ -76,16 +76,17 @@ class CoefficientSummary(_Frozen):
     k: float | None = None
     guard_band: float | None = None  # w
     conformance_probability: float | None = None  # p_c = P(true within T | y, u), JCGM 106 §7
-    p_changed: float
+    p_changed: float | None  # None where the probabilities are withheld (UnitVerdict.withheld)
     p_within_tolerance: float | None
-    corrected: Interval  # the true coefficient with the tilt removed
+    corrected: Interval | None  # the true coefficient with the tilt removed
     standardised_residual: float | None  # the measured value under the fitted model (fit
     # check); None for raw data, whose residuals are per position (FitCheck.worst)
 
 
 class FitCheck(_Frozen):
     """Posterior predictive check of the measurement at the posterior mode: the measured
-    values against their predictive distribution under the most probable change pattern.
+    values against their prediction under the most probable tilt and change pattern, the
+    changed coefficients fitted (:func:`mcal.analysis.attribution.fit_check`).
     """
 
     chi2: float
@@ -95,6 +96,23 @@ class FitCheck(_Frozen):
     threshold: float = 0.001
     worst: list[str]  # |standardised residual| > 4
     implausible: list[str]  # |standardised residual| > 20 under every explanation
+    largest: dict[str, float] = {}  # the 8 largest standardised residuals, largest first
+
+
+class DataAloneCheck(_Frozen):
+    """The best tilt-only and the best change-only explanations compared by their fit alone
+    (no prior): χ² and degrees of freedom of each, the log likelihood ratio tilt/change, and
+    whether the data alone cannot tell them apart.
+    """
+
+    chi2_tilt_only: float
+    dof_tilt_only: int
+    tilt_only_arcsec: list[float]  # α, β, γ of the best tilt-only explanation
+    chi2_change_only: float
+    dof_change_only: int
+    change_only: list[str]  # the coefficients the best change-only explanation frees
+    log_likelihood_ratio: float  # tilt only against change only
+    undecided: bool
 
 
 class SensitivityCase(_Frozen):
@@ -104,7 +122,7 @@ class SensitivityCase(_Frozen):
     p_change: float
     prior_beyond_spec: float
     verdict: str
-    p_tilt_beyond_spec: float
+    p_tilt_beyond_spec: float | None  # None where no angle is identified
     p_out_of_tolerance_any: float
     verdict_changed: bool
 
@@ -121,7 +139,7 @@ class Diagnostics(_Frozen):
     importance_ess: float
     log_evidence: float
     log_evidence_se: float
-    p_tilt_beyond_spec_chain: float  # the same probability from the chain: a cross-check
+    p_tilt_beyond_spec_chain: float | None  # the same probability from the chain: a cross-check
     notes: list[str] = []
 
 
@@ -136,24 +154,28 @@ class UnitVerdict(_Frozen):
     qualifiers: list[str] = []  # what a standing verdict does not claim (decision.QUALIFIERS)
     measured_fails: bool
     failed: list[str]
-    p_tilt_beyond_spec: float
-    p_tilt_beyond_spec_se: float
+    #: Why the posterior numbers below are null: every explanation fails the fit check, and
+    #: a probability computed from a rejected model would be more confident than the data.
+    withheld: str | None = None
+    p_tilt_beyond_spec: float | None
+    p_tilt_beyond_spec_se: float | None
     beyond_spec_angles: list[str]  # the angles P(beyond spec) is about (the identified ones)
-    p_changed: dict[str, float]
-    p_within_tolerance: dict[str, float]  # checked coefficients and 'all'
-    p_out_of_tolerance: dict[str, float]  # checked coefficients and 'any'
+    p_changed: dict[str, float] | None
+    p_within_tolerance: dict[str, float] | None  # checked coefficients and 'all'
+    p_out_of_tolerance: dict[str, float] | None  # checked coefficients and 'any'
     changed: list[str]  # coefficients with p_changed >= threshold
     coefficients: dict[str, CoefficientSummary]
     tilt: dict[str, AngleSummary]  # alpha_arcsec, beta_arcsec, gamma_arcsec
     identifiable: dict[str, bool]
     cause_identifiable: bool
     cause_identifiable_reason: str | None
+    data_alone: DataAloneCheck | None = None  # the cause by the data alone (no prior)
     fit: FitCheck
     prior_sensitivity: list[SensitivityCase]
-    verdict_robust: bool  # the verdict is the same under every prior variant
-    log_bayes_factor_beyond_within: float  # log Z(beyond spec) − log Z(within spec)
+    verdict_robust: bool | None  # the verdict is the same under every prior variant
+    log_bayes_factor_beyond_within: float | None  # log Z(beyond spec) − log Z(within spec)
     log_bayes_factor_se: float | None  # None when not estimable (no draw on one side)
-    log_likelihood_ratio_beyond_within: float  # best beyond − best within, no tilt prior
+    log_likelihood_ratio_beyond_within: float | None  # best beyond − best within, no tilt prior
     diagnostics: Diagnostics
     prior_beyond_spec: float
     p_change: float
@@ -174,7 +196,7 @@ class UnitVerdict(_Frozen):
             self.serial,
             self.verdict,
             p_tilt_beyond_spec=self.p_tilt_beyond_spec,
-            p_out_of_tolerance=self.p_out_of_tolerance.get("any", float("nan")),
+            p_out_of_tolerance=(self.p_out_of_tolerance or {}).get("any"),
             changed=", ".join(self.changed) or "none",
         )
 
@@ -226,6 +248,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "AngleSummary",
     "CoefficientSummary",
+    "DataAloneCheck",
     "Diagnostics",
     "FitCheck",
     "InferenceSettingsRecord",

@@ -182,4 +182,53 @@ def log_expected_density(mu, var, low, high) -> np.ndarray:
     return out
 
 
-__all__ = ["log_density", "log_expected_density", "log_h", "sample", "table"]
+class ExpectedDensity:
+    """:func:`log_expected_density` for fixed scales (one per element of the likelihood's
+    [3, 32] changed pairs), with their constants computed once: the likelihood's hot path.
+    The upper scale's H term takes its small-x limit −ln(√(2π) R/√P), exact to O((|μ|/R)²)
+    where it is used (|μ| < R/100); changes nearer the range go through the exact function.
+    """
+
+    def __init__(self, low, high):
+        self.low = np.asarray(low, dtype=float)
+        self.high = np.asarray(high, dtype=float)
+        self.log_low = np.log(self.low)
+        self.log_high = np.log(self.high)
+        self.norm = np.log(np.log(self.high / self.low))
+
+    def __call__(self, mu: np.ndarray, var: np.ndarray) -> np.ndarray:
+        """Log g(μ, P) elementwise, μ and P broadcasting against the scales."""
+        log_sd = 0.5 * np.log(var)
+        x = np.abs(mu) * np.exp(-log_sd)
+        s = np.arcsinh(x)
+        lr = self.log_low - log_sd
+        ha = _interpolate(s, lr)
+        below = lr < L_MIN
+        if below.any():
+            extra = -0.5 * x**2 - _LOG_SQRT_2PI + np.log(np.maximum(L_MIN - lr, 1e-300))
+            ha = np.where(below, np.logaddexp(ha, extra), ha)
+        closed = (lr > L_MAX) | (s > S_MAX)
+        if closed.any():
+            ha = np.where(closed, _log_h_closed_large_rho(x, np.exp(lr)), ha)
+        hr = -_LOG_SQRT_2PI - (self.log_high - log_sd)
+        with np.errstate(divide="ignore"):  # hr = ha only where |μ| ≥ R/100: replaced below
+            out = ha + np.log1p(-np.exp(np.minimum(hr - ha, 0.0))) - log_sd - self.norm
+        far = np.abs(mu) > 1e-2 * self.high
+        if far.any():
+            shape = out.shape
+            low = np.broadcast_to(self.low, shape)[far]
+            high = np.broadcast_to(self.high, shape)[far]
+            out[far] = log_expected_density(
+                np.broadcast_to(mu, shape)[far], np.broadcast_to(var, shape)[far], low, high
+            )
+        return out
+
+
+__all__ = [
+    "ExpectedDensity",
+    "log_density",
+    "log_expected_density",
+    "log_h",
+    "sample",
+    "table",
+]

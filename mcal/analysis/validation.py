@@ -115,8 +115,12 @@ def prior_predictive_study(
     results = _attribute_all(problem, units, executor=executor)
     free = problem.tilt.free
     records = []
+    withheld = 0  # units whose probabilities the fit check withheld (p < 0.001 under the model)
     for k, ((theta, changed), r) in enumerate(zip(truths, results, strict=True)):
         v = r.verdict
+        if v.p_changed is None:
+            withheld += 1
+            continue
         idx = [ANGLES.index(a) for a in v.beyond_spec_angles]
         post = r.posterior.to_numpy()
         rng = generator(stream(seed, VALIDATION, PRIOR_STUDY, 1, k))
@@ -135,7 +139,12 @@ def prior_predictive_study(
                 "verdict": v.verdict,
             }
         )
-    return {"records": records, "draws": draws, "credible": problem.credible}
+    return {
+        "records": records,
+        "draws": draws,
+        "credible": problem.credible,
+        "withheld": withheld,
+    }
 
 
 def reliability(p: np.ndarray, outcome: np.ndarray, edges=(0, 0.05, 0.2, 0.5, 0.8, 0.95, 1)):
@@ -166,8 +175,10 @@ def calibration_summary(study: dict) -> dict:
     from scipy.stats import chisquare
 
     recs = study["records"]
-    pb = np.array([r["p_beyond"] for r in recs])
-    tb = np.array([r["beyond"] for r in recs])
+    # P(beyond) is about the identified angles; a unit with none has no such probability.
+    told = [r for r in recs if r["p_beyond"] is not None]
+    pb = np.array([r["p_beyond"] for r in told])
+    tb = np.array([r["beyond"] for r in told])
     pc = np.array([r["p_changed"] for r in recs]).ravel()
     tc = np.array([r["changed"] for r in recs]).ravel()
     ranks = np.array([r["ranks"] for r in recs])
@@ -203,11 +214,13 @@ def calibration_summary(study: dict) -> dict:
 #: The fleet's families of marginal cases: name -> (kind, multiplier).
 FAMILIES: dict[str, tuple[str, float | None]] = {
     **{f"tilt {m:g}x spec": ("tilt", m) for m in (0.5, 1.0, 1.5, 2.0, 3.0)},
-    **{f"change {m:g}x margin": ("change", m) for m in (0.5, 1.0, 1.5, 2.0, 3.0)},
+    **{f"change {m:g}x margin": ("change", m) for m in (0.5, 1.0, 1.5, 2.0, 3.0, 10.0, 30.0)},
+    "gross change, tilted table": ("gross-tilted", None),
     "two changes": ("two", None),
     "tilt and change": ("both", None),
     "rotation-shaped change": ("rotation", None),
     "healthy, reference near a limit": ("near-limit", None),
+    "unobserved angle beyond spec, and a change": ("hidden-angle", None),
 }
 
 
@@ -244,15 +257,22 @@ def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit,
     changed: list[str] = []
     rotated_beyond = False
     own = None  # the unit's own coefficients where they differ from what is measured
-    if kind in ("tilt", "both"):
+    if kind in ("tilt", "both", "gross-tilted", "hidden-angle"):
+        # hidden-angle: every free angle in turn, so that the one a scheme cannot observe
+        # (β of twelve-90 coefficients in the level convention) is beyond spec in some units
         k = rng.choice(free)
         size = m if (kind == "tilt" and m is not None) else rng.uniform(2, 3)
         theta[k] = size * spec * rng.choice([-1, 1])
-    if kind in ("change", "two", "both"):
+    if kind in ("change", "two", "both", "gross-tilted", "hidden-angle"):
         picks = rng.choice(checked, size=2 if kind == "two" else 1, replace=False)
         for j in picks:
             margin, direction = _margin(problem, ref, j)
-            size = m if kind == "change" else rng.uniform(1.5, 3)
+            if kind == "change":
+                size = m
+            elif kind == "gross-tilted":
+                size = float(np.exp(rng.uniform(np.log(3), np.log(30))))
+            else:
+                size = rng.uniform(1.5, 3)
             c[j] = ref[j] + direction * size * margin
             changed.append(COEFFICIENTS[j])
     if kind == "rotation":
@@ -299,7 +319,7 @@ def confidently_wrong(verdict: str, table_beyond: bool, unit_out: bool, qualifie
     """A verdict whose confident claims contradict the truth (inconclusive is never wrong; a
     table claim qualified as prior-decided is not a confident claim).
     """
-    table_claimed = "table-prior-decided" not in qualifiers
+    table_claimed = not {"table-prior-decided", "table-not-observable"} & set(qualifiers)
     if verdict == "suspect-turntable":
         return not table_beyond or unit_out
     if verdict == "reject-unit":
@@ -307,6 +327,17 @@ def confidently_wrong(verdict: str, table_beyond: bool, unit_out: bool, qualifie
     if verdict == "turntable-and-unit":
         return not table_beyond or not unit_out
     return False
+
+
+def _beyond_claimed(problem: InferenceProblem, t: FleetUnit, v) -> bool:
+    """The truth of the table's state over the angles the verdict speaks of (its
+    ``beyond_spec_angles``): a verdict says nothing about an angle the data do not identify.
+    A rotation of the unit in the body convention is the fixture beyond spec, whatever angle.
+    """
+    if "rotation" in t.changed and problem.convention == "body":
+        return t.table_beyond
+    idx = [ANGLES.index(a) for a in v.beyond_spec_angles]
+    return bool(np.any(np.abs(t.tilt[idx]) > problem.spec_arcsec))
 
 
 def fleet(
@@ -341,8 +372,11 @@ def fleet(
                 "reasons": v.reasons,
                 "qualifiers": v.qualifiers,
                 "p_beyond": v.p_tilt_beyond_spec,
-                "p_out": v.p_out_of_tolerance["any"],
-                "wrong": confidently_wrong(v.verdict, t.table_beyond, t.unit_out, v.qualifiers),
+                "p_out": (v.p_out_of_tolerance or {}).get("any"),
+                "table_beyond_claimed": _beyond_claimed(problem, t, v),
+                "wrong": confidently_wrong(
+                    v.verdict, _beyond_claimed(problem, t, v), t.unit_out, v.qualifiers
+                ),
             }
         )
     from .decision import VERDICTS

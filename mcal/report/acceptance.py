@@ -9,7 +9,7 @@ from ..analysis.results import UnitVerdict
 from . import format as fmt
 from . import plots
 from .render import issued_now, png_data_url, render
-from .wording import decision_rule, pct, recommendation, warnings
+from .wording import decision_rule, misfit_advice, pct, recommendation, warnings
 
 TITLE = "Accelerometer acceptance report"
 VERDICT_TEXT = {
@@ -52,9 +52,11 @@ def _rows(v: UnitVerdict) -> list[dict]:
                 "corrected": (
                     f"{fmt.sig(c.corrected.median, 8)} [{fmt.sig(c.corrected.lo, 8)}, "
                     f"{fmt.sig(c.corrected.hi, 8)}]"
+                    if c.corrected is not None
+                    else "—"
                 ),
                 "p_changed": pct(c.p_changed),
-                "bar": f"{100 * min(max(c.p_changed, 0.0), 1.0):.2f}%",
+                "bar": f"{100 * min(max(c.p_changed or 0.0, 0.0), 1.0):.2f}%",
                 "changed": name in v.changed,
                 "p_within": pct(c.p_within_tolerance),
                 "U": f"{fmt.sig(c.U, 3)} (k = {c.k:g})" if c.U is not None else "—",
@@ -109,6 +111,8 @@ def context(unit, file=None, source: str = "") -> dict:
         "credible_pct": f"{100 * v.credible:g} %",
         "beyond_angles": ", ".join(v.beyond_spec_angles) or "—",
         "conformity_rule": file.decision if file is not None else None,
+        "misfit_rows": list(v.fit.largest.items()),
+        "misfit_advice": misfit_advice(v),
     }
 
 

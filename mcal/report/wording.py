@@ -58,14 +58,16 @@ def decision_rule(threshold: float, spec_arcsec: float) -> str:
 
 
 def _coef_list(names: list[str], v: UnitVerdict) -> str:
-    return ", ".join(f"{n} (P(changed) = {pct(v.p_changed[n])})" for n in names)
+    p = v.p_changed or {}
+    return ", ".join(f"{n} (P(changed) = {pct(p.get(n))})" for n in names)
 
 
 def _corrected(names: list[str], v: UnitVerdict) -> str:
     parts = []
     for n in names:
         c = v.coefficients[n].corrected
-        parts.append(f"{n} = {c.median:.6g} [{c.lo:.6g}, {c.hi:.6g}]")
+        if c is not None:
+            parts.append(f"{n} = {c.median:.6g} [{c.lo:.6g}, {c.hi:.6g}]")
     return ", ".join(parts)
 
 
@@ -81,6 +83,8 @@ NEXT_STEPS = {
     "explanations apart, the repeat can (a unit that still fails has changed)",
     "unit-undecided": "repeat the calibration or measure longer per position: the true "
     "coefficient is too close to its limit to decide",
+    "hidden-failure": "re-level the table and recalibrate: on a level table the measurement "
+    "shows whether the unit changed",
     "unit-within-tolerance": "level the table better than its spec and recalibrate (the spec "
     "is too loose for these tolerances), or repeat the calibration",
 }
@@ -89,34 +93,53 @@ NEXT_STEPS = {
 def recommendation(v: UnitVerdict) -> str:
     """What to do, in words, with the numbers behind it."""
     spec = f"±{v.turntable_spec_arcsec:g}″"
+    if v.withheld:
+        return (
+            f"Inconclusive: {REASONS['misfit']}, so no probability is given ({v.withheld}: a "
+            "probability from a rejected model would be more confident than the data). What "
+            f"would decide it: {NEXT_STEPS['misfit']} — {misfit_advice(v)}"
+        )
     pb = pct(v.p_tilt_beyond_spec)
-    p_ok = pct(v.p_within_tolerance.get("all"))
-    p_out = pct(v.p_out_of_tolerance.get("any"))
+    p_ok = pct((v.p_within_tolerance or {}).get("all"))
+    p_out = pct((v.p_out_of_tolerance or {}).get("any"))
     failed = ", ".join(v.failed)
-    changed = v.changed or sorted(v.p_changed, key=lambda n: -v.p_changed[n])[:1]
+    p_changed = v.p_changed or {}
+    changed = v.changed or sorted(p_changed, key=lambda n: -p_changed[n])[:1]
+    # Statements about the table name the angles the data identify, and only those.
+    unidentified = [k.split("_")[0] for k, a in v.tilt.items() if a.sampled and not a.identified]
+    scope = f" in {', '.join(v.beyond_spec_angles)}" if unidentified else ""
     prior_note = ""
-    if not v.cause_identifiable and v.convention == "body":
+    if unidentified and v.beyond_spec_angles:
         prior_note = (
-            " The data alone cannot tell a tilt from a rotation of the unit's axes on its "
-            "mounting: the priors decided. To confirm, re-level and recalibrate: a unit that "
-            "still fails has changed."
+            f" The tilt angle{'s' if len(unidentified) > 1 else ''} {', '.join(unidentified)} "
+            "cannot be told from these data; a heading-diverse scheme (twelve-90, twentyfour) "
+            "with the raw per-position outputs (--raw) would identify "
+            f"{'them' if len(unidentified) > 1 else 'it'}."
         )
     if v.verdict == "accept":
         text = "Accept the unit: every measured coefficient is within its tolerance."
-        if v.p_tilt_beyond_spec > 0.5:
+        if (v.p_tilt_beyond_spec or 0.0) > 0.5:
             text += (
-                f" The table is probably out of its {spec} levelling spec (P = {pb}): re-level "
-                "it before the next calibration."
+                f" The table is probably out of its {spec} levelling spec{scope} (P = {pb}): "
+                "re-level it before the next calibration."
             )
-        return text
+        return text + prior_note
     if v.verdict == "suspect-turntable":
         return (
             f"Re-level the turntable and recalibrate. The failure of {failed} is explained by "
-            f"the table's tilt: P(table beyond its {spec} spec) = {pb}; with the tilt removed "
-            f"every coefficient is within tolerance with probability {p_ok} "
+            f"the table's tilt: P(table beyond its {spec} spec{scope}) = {pb}; with the tilt "
+            f"removed every coefficient is within tolerance with probability {p_ok} "
             f"({_corrected(v.failed, v)}, {100 * v.credible:g} % intervals)." + prior_note
         )
     if v.verdict == "reject-unit":
+        if "table-not-observable" in v.qualifiers:
+            return (
+                f"Reject the unit: it is out of tolerance with probability {p_out} in every "
+                f"explanation of the data; most probably changed: {_coef_list(changed, v)}. "
+                f"About the table nothing is said: {QUALIFIERS['table-not-observable']}. To "
+                "check its level, calibrate with a heading-diverse scheme (twelve-90, "
+                "twentyfour) and pass the raw per-position outputs (--raw)."
+            )
         if "table-prior-decided" in v.qualifiers:
             return (
                 f"Reject the unit: it is out of tolerance with probability {p_out} once the "
@@ -128,33 +151,60 @@ def recommendation(v: UnitVerdict) -> str:
             )
         return (
             f"Reject the unit: {_coef_list(changed, v)} changed. The table is within its "
-            f"{spec} levelling spec (P(beyond) = {pb}), and the unit is out of tolerance with "
-            f"probability {p_out} once the tilt is removed." + prior_note
+            f"{spec} levelling spec{scope} (P(beyond) = {pb}), and the unit is out of "
+            f"tolerance with probability {p_out} once the tilt is removed." + prior_note
         )
     if v.verdict == "turntable-and-unit":
         return (
             f"Re-level the turntable, and reject the unit: the table is beyond its {spec} "
-            f"spec (P = {pb}) and even with the tilt removed the unit is out of tolerance "
+            f"spec{scope} (P = {pb}) and even with the tilt removed the unit is out of tolerance "
             f"(P = {p_out}); changed: {_coef_list(changed, v)}." + prior_note
         )
-    why = "; ".join(REASONS[r] for r in v.reasons)
     steps = "; ".join(NEXT_STEPS[r] for r in v.reasons)
+    if "hidden-failure" in v.reasons:
+        return (
+            "Inconclusive: every measured coefficient is within its tolerance, but a tilt may "
+            f"hide a change: P(out) = {p_out} once the tilt is removed (P(table beyond its "
+            f"{spec} spec{scope}) = {pb}); an accept needs P(out) ≤ "
+            f"{pct(1 - v.threshold)}. What would decide it: {steps}." + prior_note
+        )
+    why = "; ".join(REASONS[r] for r in v.reasons)
+    if v.p_tilt_beyond_spec is None:
+        table = "the table's level is not observed by these data"
+    else:
+        table = f"P(table beyond its {spec} spec{scope}) = {pb}"
     return (
-        f"Inconclusive: {why} (P(table beyond its {spec} spec) = {pb}, P(out of tolerance "
-        f"once the tilt is removed) = {p_out}). What would decide it: {steps}." + prior_note
+        f"Inconclusive: {why} ({table}, P(out of tolerance once the tilt is removed) = "
+        f"{p_out}). What would decide it: {steps}." + prior_note
+    )
+
+
+def misfit_advice(v: UnitVerdict) -> str:
+    """What to check when no explanation fits (the report's section 2 of a withheld unit)."""
+    worst = ", ".join(v.fit.worst[:4]) or "no single value stands out: the whole set"
+    if v.data.startswith("raw"):
+        where = (
+            "the outputs named — a position measured in the wrong orientation or exchanged "
+            "with another, a channel read into the wrong column, a transient at that position"
+        )
+    else:
+        where = (
+            "the coefficients named — their units and form (unit.form), the serial (another "
+            "unit's reference?), the scheme the calibration used"
+        )
+    return (
+        f"Check {where}. Furthest from the best explanation: {worst}. Then repeat the "
+        "calibration; with the raw per-position outputs (--raw) the positions at fault are named."
+        if not v.data.startswith("raw")
+        else f"Check {where}. Furthest from the best explanation: {worst}. Then repeat the "
+        "calibration at those positions."
     )
 
 
 def warnings(v: UnitVerdict) -> list[str]:
     """Facts a reviewer must see next to the verdict."""
     out = []
-    if v.verdict == "accept" and v.p_out_of_tolerance.get("any", 0) > 0.5:
-        out.append(
-            "The measured coefficients pass, but once the tilt is removed the unit is probably "
-            f"out of tolerance (P = {pct(v.p_out_of_tolerance['any'])}): the tilt may hide a "
-            "failure."
-        )
-    for key, a in v.tilt.items():
+    for key, a in ({} if v.withheld else v.tilt).items():
         name = key.split("_")[0]
         if not a.sampled:
             from ..physics.model import CONVENTIONS
@@ -204,4 +254,4 @@ def with_words(v: UnitVerdict) -> UnitVerdict:
     return v.model_copy(update={"recommendation": recommendation(v), "warnings": warnings(v)})
 
 
-__all__ = ["decision_rule", "pct", "recommendation", "warnings", "with_words"]
+__all__ = ["decision_rule", "misfit_advice", "pct", "recommendation", "warnings", "with_words"]
