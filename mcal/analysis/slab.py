@@ -117,11 +117,8 @@ def _interpolate(s: np.ndarray, lr: np.ndarray) -> np.ndarray:
     return top * (1.0 - a) + bottom * a
 
 
-def log_h(x, rho) -> np.ndarray:
-    """Log H(x, ρ), x ≥ 0, ρ > 0 (module docstring), elementwise."""
-    x, rho = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(rho, dtype=float))
-    s = np.arcsinh(x)
-    lr = np.log(rho)
+def _log_h_at(x: np.ndarray, s: np.ndarray, lr: np.ndarray) -> np.ndarray:
+    """The log of H at x, with s = asinh x and lr = ln ρ: the table, or its limits off it."""
     out = _interpolate(s, lr)
     # Below the grid in ρ: the integrand is N(x; 0, 1) for u ≪ 1, so H grows by φ(x)·ln.
     below = lr < L_MIN
@@ -131,8 +128,14 @@ def log_h(x, rho) -> np.ndarray:
     # Above the grid in ρ or in x: the closed form (1 + u² = u² where the integrand lives).
     closed = (lr > L_MAX) | (s > S_MAX)
     if closed.any():
-        out = np.where(closed, _log_h_closed_large_rho(x, rho), out)
+        out = np.where(closed, _log_h_closed_large_rho(x, np.exp(lr)), out)
     return out
+
+
+def log_h(x, rho) -> np.ndarray:
+    """The log of H(x, ρ), x ≥ 0, ρ > 0 (module docstring), elementwise."""
+    x, rho = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(rho, dtype=float))
+    return _log_h_at(x, np.arcsinh(x), np.log(rho))
 
 
 #: Gauss-Legendre nodes in ln σ for changes near or beyond the physical range.
@@ -200,16 +203,7 @@ class ExpectedDensity:
         """Log g(μ, P) elementwise, μ and P broadcasting against the scales."""
         log_sd = 0.5 * np.log(var)
         x = np.abs(mu) * np.exp(-log_sd)
-        s = np.arcsinh(x)
-        lr = self.log_low - log_sd
-        ha = _interpolate(s, lr)
-        below = lr < L_MIN
-        if below.any():
-            extra = -0.5 * x**2 - _LOG_SQRT_2PI + np.log(np.maximum(L_MIN - lr, 1e-300))
-            ha = np.where(below, np.logaddexp(ha, extra), ha)
-        closed = (lr > L_MAX) | (s > S_MAX)
-        if closed.any():
-            ha = np.where(closed, _log_h_closed_large_rho(x, np.exp(lr)), ha)
+        ha = _log_h_at(x, np.arcsinh(x), self.log_low - log_sd)
         hr = -_LOG_SQRT_2PI - (self.log_high - log_sd)
         with np.errstate(divide="ignore"):  # hr = ha only where |μ| ≥ R/100: replaced below
             out = ha + np.log1p(-np.exp(np.minimum(hr - ha, 0.0))) - log_sd - self.norm
