@@ -1020,6 +1020,13 @@ def test_measured_file_in_the_other_form_is_detected(tmp_path):
         ({"turntable_spec": 0}, "inference.turntable_spec = 0: must be > 0"),
         ({"changed_sigma": {"E": 1e-6}}, "inference.changed_sigma: E_xy = 1e-06 is not above"),
         (
+            {"change_low": {"E": 1.0}, "change_range": {"E": 0.5}},
+            "inference.change_low: E_xy = 1 is not below its change_range 0.5",
+        ),
+        ({"change_low": {"k0": -1e-3}}, "inference.change_low"),
+        ({"change_range": {"k1": 0}}, "inference.change_range"),
+        ({"change_prior": "cauchy"}, "inference.change_prior"),
+        (
             {"tilt_prior": {"dist": "uniform", "low": -5, "high": 5}},
             "inference.tilt_prior: [-5, 5] arcsec is not wider than the levelling spec",
         ),
