@@ -244,18 +244,18 @@ def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
         r = minimize(chi2_tilt, start[free], method="L-BFGS-B", bounds=bounds)
         if r.fun < best:
             best_x, best = r.x, float(r.fun)
-    patterns = _global_patterns(MAX_CHANGES)
-    level = np.zeros(3)
-    chi2s = [float(lik.changed_residual(level, np.array(z)).sum()) for z in patterns]
+    patterns = np.array(_global_patterns(MAX_CHANGES))  # [P, 3]
+    per_acc = lik.free_residuals(np.zeros(3))  # [3, 16] on a level table
+    chi2s = per_acc[np.arange(3), patterns].sum(axis=1)  # [P]
     i = int(np.argmin(chi2s))
-    freed = PATTERNS[np.array(patterns[i])]  # [3, 4]
+    freed = PATTERNS[patterns[i]]  # [3, 4]
     names = tuple(COEFFICIENTS[X_INDEX[a][b]] for a, b in zip(*np.nonzero(freed), strict=True))
     th = np.zeros(3)
     th[free] = best_x
     n = 3 * lik.obs.m
     return DataAlone(
         chi2_tilt=best,
-        chi2_change=chi2s[i],
+        chi2_change=float(chi2s[i]),
         dof_tilt=n - len(free),
         dof_change=n - len(names),
         change_pattern=names,

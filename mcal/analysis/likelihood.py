@@ -227,9 +227,12 @@ class SpikeSlabLikelihood:
         # Pattern-independent constant and per-pattern log|Σ_z| [3, 16].
         self.flat = prior.slab != "normal"  # changed coefficients get a flat prior first
         var = prior.pattern_variance
+        # Precisions with each pattern's changed coefficients free (flat): the fit check's
+        # and the data-alone comparison's, and the likelihood's own under the log-uniform slab.
+        self.inv_var_free = np.where(PATTERNS[None], 0.0, 1.0 / var)  # [3, 16, 4]
         if self.flat:
             assert prior.change_low is not None and prior.change_range is not None
-            self.inv_var = np.where(PATTERNS[None], 0.0, 1.0 / var)  # [3, 16, 4]
+            self.inv_var = self.inv_var_free
             self.logdet_sigma = np.where(PATTERNS[None], -_LOG2PI, np.log(var)).sum(axis=-1)
             self.slab_low = to_blocks(prior.change_low)  # [3, 4]
             self.slab_high = to_blocks(prior.change_range)
@@ -289,18 +292,23 @@ class SpikeSlabLikelihood:
         others at their spike: the projection, the factor, the forward solution.
         """
         p = self.project(np.asarray(theta, dtype=float)[None])
-        var = self.prior.pattern_variance[np.arange(3), patterns]
-        inv = np.where(PATTERNS[patterns], 0.0, 1.0 / var)  # [3, 4]
-        L, b = self._systems(p, inv[None])
+        L, b = self._systems(p, self.inv_var_free[np.arange(3), patterns][None])
         return p, L, forward4(L, b)
 
-    def changed_residual(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
-        """The whitened squared residual of each accelerometer's data with the coefficients of
-        ``patterns`` [3] fitted freely and the others held to their spike, at one tilt [3],
-        [3]: under the model χ² with m − (number changed) degrees of freedom.
+    def free_residuals(self, theta: np.ndarray) -> np.ndarray:
+        """The whitened squared residual of each accelerometer's data under each of its 16
+        patterns, the pattern's coefficients fitted freely and the others held to their spike,
+        at one tilt [3], [3, 16]: under the model χ² with m − (number changed) degrees of
+        freedom. One projection for every pattern.
         """
-        p, _, w = self._fitted(theta, patterns)
-        return (p.q - sum(wi * wi for wi in w))[0]
+        p = self.project(np.asarray(theta, dtype=float)[None])
+        L, b = self._systems(p, self.inv_var_free[None])
+        w = forward4(L, b)
+        return (p.q[..., None] - sum(wi * wi for wi in w))[0]
+
+    def changed_residual(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
+        """:meth:`free_residuals` of one pattern per accelerometer (``patterns`` [3]), [3]."""
+        return self.free_residuals(theta)[np.arange(3), patterns]
 
     def fitted_residuals(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
         """Y − D(x_ref + J δ̂) per accelerometer, [3, m], δ̂ the posterior mean of the offsets
