@@ -39,7 +39,9 @@ resident set size.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import importlib.util
 import platform
 import resource
 import time
@@ -76,7 +78,7 @@ FULL = {
     "samples": 2_000_000,
     "naive_samples": 20_000,
     "repeats": 5,
-    "fleet_units": 6,
+    "fleet_units": 100,
     "startup_repeats": 3,
     "serial_inference_only": False,
 }
@@ -205,6 +207,7 @@ def bench_inference(serial_only: bool = False) -> dict:
     ]
     workers = passes[0]
     return {
+        "unit_s": timings[1],
         "inference_s": timings[workers],
         "inference_workers": workers,
         "inference_serial_s": timings[1],
@@ -266,17 +269,34 @@ def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[di
     return out
 
 
-def bench_fleet(units: int = FULL["fleet_units"]) -> dict:
-    """A fleet of the worked example's units attributed without reports, on the available
-    CPUs: units per second.
+def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
+    """A fleet of the worked example's units attributed on the available CPUs, without
+    reports (``fleet_units_per_s``) and, with ``pdfs`` and the report extra installed, as
+    ``mcal infer`` does it with an acceptance PDF per unit (``fleet_pdf_units_per_s``: the
+    attribution, the words and the PDFs, each over the workers).
     """
     from .analysis.attribution import attribute
+    from .analysis.parallel import pmap
+    from .errors import EXTRAS
+    from .report.wording import with_words
 
     problem, data = worked_example_fleet(units, 11)
+    attribute(problem, data[:1])  # the kernel and the pool's imports, outside the timing
     t0 = time.perf_counter()
-    attribute(problem, data)
+    results = attribute(problem, data)
     dt = time.perf_counter() - t0
-    return {"fleet_units": units, "fleet_units_per_s": units / dt}
+    out = {"fleet_units": units, "fleet_units_per_s": units / dt, "fleet_pdf_units_per_s": None}
+    if pdfs and all(importlib.util.find_spec(m) for m in EXTRAS["report"]):
+        from .report.acceptance import acceptance_pdf_task
+        from .workflow import verdict_file
+
+        t0 = time.perf_counter()
+        results = attribute(problem, data)
+        results = [dataclasses.replace(r, verdict=with_words(r.verdict)) for r in results]
+        head = verdict_file(problem, results[:1]).model_copy(update={"units": {}})
+        pmap(acceptance_pdf_task, [(r, head, "bench") for r in results], problem.sampler.workers)
+        out["fleet_pdf_units_per_s"] = units / (time.perf_counter() - t0)
+    return out
 
 
 def bench_startup(repeats: int = 3) -> dict:
@@ -534,6 +554,17 @@ def run_bench(
     }
 
 
+def fleet_line(r: dict) -> str:
+    """The bench's fleet line: units per second with and without PDFs, one unit's time."""
+    pdf = r.get("fleet_pdf_units_per_s")
+    return (
+        f"  fleet: {r['fleet_units']} units at {r['fleet_units_per_s']:.2f} units/s "
+        f"without reports (target >= 10 on 2 workers), "
+        + (f"{pdf:.2f} units/s with their PDFs (target >= 3)" if pdf else "no PDFs")
+        + f"; one unit serially {r['unit_s']:.2f} s (target <= 0.5)"
+    )
+
+
 def format_bench(r: dict) -> str:
     """The benchmark result as the text ``mcal bench`` prints."""
     lines = [
@@ -573,8 +604,5 @@ def format_bench(r: dict) -> str:
             f"{r['inference_converged']}, smallest ESS {r['inference_min_ess']} "
             f"(target >= 1000), verdict {r['inference_verdict']}"
         )
-        lines.append(
-            f"  fleet: {r['fleet_units']} units at {r['fleet_units_per_s']:.2f} units/s "
-            "(no reports; target >= 2)"
-        )
+        lines.append(fleet_line(r))
     return "\n".join(lines)

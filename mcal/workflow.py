@@ -580,9 +580,8 @@ def infer(
         folder's staging area).
     """
     from .analysis.problem import InferenceProblem
-    from .analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
     from .config import load_config
-    from .report.wording import decision_rule, with_words
+    from .report.wording import with_words
 
     if isinstance(config, InferenceProblem):
         problem = config
@@ -593,8 +592,19 @@ def infer(
     t0 = time.perf_counter()
     results = _attribute_on(problem, units, progress, config, scheduler, staging)
     results = [replace(r, verdict=with_words(r.verdict)) for r in results]
+    file = verdict_file(problem, results, measured, raw, time.perf_counter() - t0)
+    return InferenceResult(problem=problem, units=results, file=file)
+
+
+def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0.0):
+    """verdict.json's content (a :class:`~.analysis.results.VerdictFile`) for ``results``
+    (their verdicts worded) of ``problem``.
+    """
+    from .analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
+    from .report.wording import decision_rule
+
     tilt = problem.tilt
-    file = VerdictFile(
+    return VerdictFile(
         mcal_version=__version__,
         name=problem.name,
         description=problem.description,
@@ -633,10 +643,9 @@ def infer(
         units={r.verdict.serial: r.verdict for r in results},
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "elapsed_s": round(time.perf_counter() - t0, 3),
+            "elapsed_s": round(elapsed_s, 3),
         },
     )
-    return InferenceResult(problem=problem, units=results, file=file)
 
 
 # --- calibration from the station's outputs ------------------------------------------------------

@@ -167,12 +167,27 @@ def test_cli_bench_json_has_the_contract_keys():
     assert 20 < data["peak_rss_mb"] < 4000  # the interpreter with numpy, not a leak
 
 
+def test_bench_fleet_entry_times_the_fleet_with_and_without_pdfs():
+    """``fleet_units_per_s`` (attribution alone) and ``fleet_pdf_units_per_s`` (with the words
+    and a PDF per unit) for the same units: both measured, the second the slower (it does the
+    first's work and more), and the bench's line states them against the targets."""
+    from mcal.bench import bench_fleet, fleet_line
+
+    r = bench_fleet(2)
+    assert r["fleet_units"] == 2
+    assert 0 < r["fleet_pdf_units_per_s"] < r["fleet_units_per_s"]
+    line = fleet_line({**r, "unit_s": 1.0})
+    assert "units/s without reports (target >= 10 on 2 workers)" in line
+    assert "with their PDFs (target >= 3)" in line and "(target <= 0.5)" in line
+
+
 def test_bench_inference_entry():
     """The bench's inference entry: one unit converged, its verdict the worked example's."""
     from mcal.bench import bench_inference
 
     r = bench_inference()
     assert r["inference_converged"] and r["inference_verdict"] == "suspect-turntable"
+    assert r["unit_s"] == r["inference_serial_s"] > 0
     assert r["inference_min_ess"] >= 1000
     # Serial and configured runs of the same unit: both timed, their ratio a speed-up
     # (workers > 1) or ≈1 (one CPU); never a slowdown beyond process start-up.

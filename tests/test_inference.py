@@ -55,6 +55,7 @@ from mcal.analysis.validation import (
     simulate_measurement,
 )
 from mcal.cli import main
+from mcal.engine.kernel import installed as kernel_installed
 from mcal.errors import InputError
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.model import noise_free_estimate, outputs, specific_forces
@@ -837,6 +838,32 @@ def test_results_do_not_depend_on_workers_or_on_the_other_units(problem):
         pd.testing.assert_frame_equal(a.posterior, b.posterior)
     alone = attribute(fast.with_sampler(workers=1), units[:1])[0]
     assert alone.verdict.to_json() == serial[0].verdict.to_json()
+
+
+@pytest.mark.skipif(not kernel_installed(), reason="numba is not installed")
+def test_the_compiled_kernel_gives_numpys_verdicts(problem):
+    """The same units attributed with compute.kernel numba and numpy: the same verdicts,
+    reasons and qualifiers, the probabilities within four importance-sampling standard errors
+    (√(p(1 − p)/ESS), the diagnostic's ESS). Not to the bit: the kernels' terms agree to
+    about 1e-15 (tests/test_slab.py), but Nelder-Mead's stopping point and the chain's
+    trajectory move with the last digits (measured 3.5e-6 to 2e-3 of the probability here),
+    so the two kernels give two Monte Carlo estimates of the same posterior."""
+    rng = np.random.default_rng(8)
+    units = [
+        UnitData(f"K-{k}", simulate_measurement(problem, problem.unit.reference, t, rng)[0])
+        for k, t in enumerate([[4500.0] * 3, [2.0, -3.0, 1.0]])
+    ]
+    fast = problem.with_sampler(steps=300, max_steps=300, importance_samples=8000, workers=1)
+    a = attribute(fast.with_sampler(kernel="numpy"), units)
+    b = attribute(fast.with_sampler(kernel="numba"), units)
+    for x, y in zip(a, b, strict=True):
+        u, v = x.verdict, y.verdict
+        assert (u.verdict, u.reasons, u.qualifiers) == (v.verdict, v.reasons, v.qualifiers)
+        ess = min(u.diagnostics.importance_ess, v.diagnostics.importance_ess)
+        pairs = [(u.p_tilt_beyond_spec, v.p_tilt_beyond_spec)]
+        pairs += [(u.p_changed[n], v.p_changed[n]) for n in COEFFICIENTS]
+        for p, q in pairs:
+            assert abs(p - q) <= 4 * math.sqrt(max(p * (1 - p), 1e-6) / ess), (p, q)
 
 
 def test_pmap_keeps_order_reports_progress_and_raises_worker_errors():

@@ -13,10 +13,19 @@ from scipy import integrate, stats
 from scipy.stats import multivariate_normal
 
 from mcal.analysis import slab
-from mcal.analysis.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
+from mcal.analysis.likelihood import (
+    Observation,
+    SpikeSlabLikelihood,
+    TiltDesign,
+    resolve_kernel,
+)
 from mcal.analysis.priors import PATTERNS, UnitPrior, to_blocks
+from mcal.engine.kernel import installed as kernel_installed
+from mcal.errors import ConfigError
 from mcal.physics.coefficients import convert
 from mcal.physics.schemes import build_scheme
+
+needs_numba = pytest.mark.skipif(not kernel_installed(), reason="numba is not installed")
 
 
 def _density_by_quadrature(delta, a, r):
@@ -87,7 +96,12 @@ def _g_by_quadrature(mu, sd, lo, hi, pts):
     return integrate.quad(f, lo, hi, points=pts, limit=1000, epsabs=0, epsrel=1e-12)[0]
 
 
-def _unit(form="normalised", kind="coefficients", convention="body", scheme="xu2019"):
+KERNELS = ["numpy", pytest.param("numba", marks=needs_numba)]
+
+
+def _unit(
+    form="normalised", kind="coefficients", convention="body", scheme="xu2019", change=(0.3, -0.05)
+):
     rng = np.random.default_rng(0)
     ref = np.r_[rng.normal(0, 1e-3, 3), 1000 + rng.normal(0, 1, 3), rng.normal(0, 1e-3, 6)]
     spike = np.abs(rng.normal(1e-3, 1e-4, 12))
@@ -97,7 +111,7 @@ def _unit(form="normalised", kind="coefficients", convention="body", scheme="xu2
     design = TiltDesign(s, convention, kind)
     theta = np.array([[30.0, -20.0, 10.0]])
     delta = np.zeros(12)
-    delta[[0, 3]] = [0.3, -0.05]  # accelerometer x: bias 15 tolerances, scale factor 2.5
+    delta[[0, 3]] = change  # default: accelerometer x's bias by 15 tolerances, k1 by 2.5
     D = design(theta)[0]
     y = (D @ to_blocks(convert(ref + delta, form, "output"))[..., None])[..., 0]
     S = s.estimate_covariance(3e-2) if kind == "coefficients" else s.output_covariance(3e-2)
@@ -139,17 +153,27 @@ def _exact_term(prior, D, y, S, i, z):
     return np.log(v) + base
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize(
-    "form, kind, convention, scheme",
-    [("normalised", "coefficients", "body", "xu2019"), ("output", "raw", "level", "twelve-90")],
+    "form, kind, convention, scheme, change",
+    [
+        ("normalised", "coefficients", "body", "xu2019", (0.3, -0.05)),
+        ("output", "raw", "level", "twelve-90", (0.3, -0.05)),
+        ("normalised", "coefficients", "level", "xu2019", (4.0, 0.1)),  # 200 tolerances: R/5
+    ],
 )
-def test_pattern_terms_with_the_log_uniform_slab_match_brute_force(form, kind, convention, scheme):
+def test_pattern_terms_with_the_log_uniform_slab_match_brute_force(
+    form, kind, convention, scheme, change, kernel
+):
     """Every pattern with at most two changed coefficients, of the accelerometer whose bias
-    moved by 15 tolerances, against brute-force integration to 1e-3 nats (one change: the
-    closed form is exact up to the table, 3e-4; two: the product of one-dimensional g, the
-    neglected posterior correlation measured at 1e-4 here)."""
-    prior, design, theta, D, y, S = _unit(form, kind, convention, scheme)
-    lik = SpikeSlabLikelihood(design, Observation(kind, y, S), prior)
+    moved by 15 (200) tolerances, against brute-force integration to 1e-3 nats (one change:
+    the closed form is exact up to the table, 3e-4; two: the product of one-dimensional g, the
+    neglected posterior correlation measured at 1e-4 here), in either kernel. The changes
+    beyond R/100 and R/10 are the expected density's exact branches (table with both scales,
+    and Gauss-Legendre quadrature)."""
+    prior, design, theta, D, y, S = _unit(form, kind, convention, scheme, change)
+    lik = SpikeSlabLikelihood(design, Observation(kind, y, S), prior, kernel=kernel)
+    assert lik.kernel == kernel
     T = lik.pattern_terms(theta)[0]
     for z in range(16):
         if PATTERNS[z].sum() <= 2:
@@ -174,3 +198,48 @@ def test_flat_prior_route_reproduces_the_normal_slab_exactly(monkeypatch):
     a, b = flat.pattern_terms(theta)[0], normal.pattern_terms(theta)[0]
     at_most_one = PATTERNS.sum(axis=1) <= 1
     np.testing.assert_allclose(a[:, at_most_one], b[:, at_most_one], rtol=1e-8)
+
+
+@needs_numba
+@pytest.mark.parametrize("slab_shape", ["log-uniform", "normal"])
+@pytest.mark.parametrize(
+    "form, kind, convention, scheme",
+    [("normalised", "coefficients", "body", "xu2019"), ("output", "raw", "level", "twentyfour")],
+)
+def test_the_compiled_pattern_sums_are_numpys(form, kind, convention, scheme, slab_shape):
+    """The numba kernel against numpy's on 2000 tilts from the unit's own to 2° away, both
+    slabs: every term to 1e-12 of its size plus the whitened residual q it is computed from
+    (same operations; the C library's log, exp, erf against numpy's, the pivots' reciprocals
+    multiplied: a few 1e-16 apart, grown by the cancellation in
+    q − bᵀ(A + Σ⁻¹)⁻¹b where a far tilt leaves a large residual); the log-likelihood near
+    the unit's tilt to 1e-12."""
+    prior, design, theta, D, y, S = _unit(form, kind, convention, scheme)
+    if slab_shape == "normal":
+        prior = dataclasses.replace(prior, slab="normal", changed_sigma=prior.working_sigma)
+    obs = Observation(kind, y, S)
+    fast = SpikeSlabLikelihood(design, obs, prior, kernel="numba")
+    slow = SpikeSlabLikelihood(design, obs, prior, kernel="numpy")
+    rng = np.random.default_rng(1)
+    th = theta + rng.normal(0, 1, (2000, 3)) * np.logspace(0, np.log10(7200), 2000)[:, None]
+    a, b = slow.pattern_terms(th), fast.pattern_terms(th)
+    scale = np.abs(a) + slow.project(th).q[..., None] + 1.0
+    assert np.all(np.isfinite(b))
+    assert np.max(np.abs(a - b) / scale) < 1e-12
+    near = th[:200]  # within 10″ or so of the unit's tilt
+    np.testing.assert_allclose(slow.log_like(near), fast.log_like(near), rtol=1e-12)
+
+
+def test_the_kernel_choice(monkeypatch):
+    """numpy is always there; numba where installed (auto takes it); a bad name (config or
+    MCAL_KERNEL) is a one-line error naming where it came from."""
+    assert resolve_kernel("numpy") == "numpy"
+    monkeypatch.setenv("MCAL_KERNEL", "numpy")
+    assert resolve_kernel("auto") == "numpy"
+    monkeypatch.setenv("MCAL_KERNEL", "fortran")
+    with pytest.raises(ConfigError, match="MCAL_KERNEL = 'fortran': allowed: 'auto', 'numpy'"):
+        resolve_kernel("auto")
+    monkeypatch.delenv("MCAL_KERNEL")
+    with pytest.raises(ConfigError, match="compute.kernel = 'gpu'"):
+        resolve_kernel("gpu")
+    want = "numba" if kernel_installed() else "numpy"
+    assert resolve_kernel("auto") == want

@@ -29,6 +29,7 @@ from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
 from ..physics.model import lsq_estimate
 from ..seeds import ATTRIBUTION, SHARED, child, stream
 from .decision import DecisionInput, decide
+from .likelihood import resolve_kernel
 from .parallel import pmap
 from .posterior import (
     CommonNumbers,
@@ -655,6 +656,7 @@ def attribute(
         if progress is not None:
             progress(len(units), len(units))
         return out
+    resolve_kernel(problem.sampler.kernel)  # loaded here, so forked workers inherit it
     tasks = [(problem, u, k) for k, u in enumerate(units)]
     if executor is not None:
         return list(executor.imap(attribute_task, tasks, progress))

@@ -31,15 +31,22 @@ posterior N(μ, P) = N((A + Σ_z⁻¹)⁻¹ b, (A + Σ_z⁻¹)⁻¹) — exact f
 per accelerometer, the product of the one-dimensional g for several. The conditional
 posterior drawn from is then that flat-prior normal (a changed coefficient's slab is far
 wider than what its data leave open; :mod:`.slab`).
+
+Kernels: the pattern sums (the 16 factorisations per tilt and accelerometer, and the slab's
+expected densities) run in numpy, or compiled in one pass with ``pip install 'mcal[fast]'``
+(:mod:`._numba_terms`, :func:`resolve_kernel`): the same operations in the same order, agreeing
+to about 1e-15 relative (the C library's log, exp and erf against numpy's and scipy's), 6-10×
+less time a tilt.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, MissingExtra, require_extra
 from ..physics.coefficients import convert
 from ..physics.model import CONVENTIONS
 from ..physics.rotations import rotation_soa
@@ -197,6 +204,55 @@ class TiltDesign:
         return D
 
 
+# --- the kernel of the pattern sums ------------------------------------------------------------
+
+KERNELS = ("auto", "numpy", "numba")
+_compiled = None
+_broken = False
+
+
+def _load():
+    global _compiled
+    if _compiled is None:
+        from . import _numba_terms
+
+        _compiled = _numba_terms.terms
+    return _compiled
+
+
+def resolve_kernel(kernel: str = "auto") -> str:
+    """'numpy' or 'numba' for the pattern sums: ``auto`` takes numba when it is installed and
+    loads (it saves more than its 0.4-0.5 s load on the first unit), ``numba`` insists on it
+    (a one-line error without it), ``numpy`` never loads it.
+    """
+    global _broken
+    source = "compute.kernel"
+    if kernel == "auto" and os.environ.get("MCAL_KERNEL"):  # as the engine's kernel
+        kernel, source = os.environ["MCAL_KERNEL"], "MCAL_KERNEL"
+    if kernel not in KERNELS:
+        raise ConfigError(f"{source} = {kernel!r}: allowed: 'auto', 'numpy' or 'numba'")
+    if kernel == "numpy":
+        return "numpy"
+    if kernel == "numba":
+        require_extra("fast", f"{source}: numba")
+    else:
+        import importlib.util
+
+        if _broken or importlib.util.find_spec("numba") is None:
+            return "numpy"
+    try:
+        _load()
+    except Exception as exc:  # an installed numba that does not work here
+        if kernel == "numba":
+            raise MissingExtra(
+                f"{source}: numba is installed but the attribution kernel does not load "
+                f"({type(exc).__name__}: {exc}); use numpy, or reinstall 'mcal[fast]'"
+            ) from exc
+        _broken = True
+        return "numpy"
+    return "numba"
+
+
 # --- the spike-and-slab marginal likelihood --------------------------------------------------
 
 #: (pattern, coefficient) index pairs where the coefficient is changed, and the [32, 16]
@@ -219,8 +275,11 @@ class Projected:
 class SpikeSlabLikelihood:
     """p(y | θ) of one unit with its coefficients integrated out (module docstring)."""
 
-    def __init__(self, design: TiltDesign, obs: Observation, prior: UnitPrior):
+    def __init__(
+        self, design: TiltDesign, obs: Observation, prior: UnitPrior, kernel: str = "numpy"
+    ):
         self.design, self.obs, self.prior = design, obs, prior
+        self.kernel = resolve_kernel(kernel)
         self.Linv, self.logdet_S = obs.whitening()
         self.y_white = self.Linv @ obs.y.T  # [m, 3]
         self.Jt = np.swapaxes(prior.J, -1, -2)  # [3, 4, 4]
@@ -238,10 +297,17 @@ class SpikeSlabLikelihood:
             self.slab_high = to_blocks(prior.change_range)
             j = _CHANGED_PAIRS[1]
             self.slab_g = slab.ExpectedDensity(self.slab_low[:, j], self.slab_high[:, j])
+            g = self.slab_g
+            self._scales = tuple(
+                np.ascontiguousarray(np.broadcast_to(v, (3, len(j))), dtype=float)
+                for v in (g.log_low, g.log_high, g.norm, g.high)
+            )
         else:
             self.inv_var = 1.0 / var
             self.logdet_sigma = np.log(var).sum(axis=-1)
         self.const = -0.5 * (self.logdet_S + obs.m * _LOG2PI)
+        self._inv_var_c = np.ascontiguousarray(np.broadcast_to(self.inv_var, (3, 16, 4)))
+        self._logdet_sigma_c = np.ascontiguousarray(self.logdet_sigma, dtype=float)
 
     def project(self, theta: np.ndarray) -> Projected:
         """A = Jᵢᵀ(LDᵀLD)Jᵢ, b = Jᵢᵀ LDᵀ r, q = |r|² with LD = L_S⁻¹D, r = L_S⁻¹(y − D x_ref)."""
@@ -269,6 +335,8 @@ class SpikeSlabLikelihood:
     def pattern_terms(self, theta: np.ndarray) -> np.ndarray:
         """Log N_z(y_i | θ) for every tilt, accelerometer and pattern, [n, 3, 16]."""
         p = self.project(theta)
+        if self.kernel == "numba":
+            return self._compiled_terms(p)
         L, b = self._systems(p, self.inv_var[None])
         w = forward4(L, b)
         quad = p.q[..., None] - sum(wi * wi for wi in w)
@@ -276,6 +344,20 @@ class SpikeSlabLikelihood:
         if self.flat:
             terms = terms + self._slab_terms(L, w)
         return terms
+
+    def _compiled_terms(self, p: Projected) -> np.ndarray:
+        """:meth:`pattern_terms` from the projection, in the compiled kernel."""
+        n = len(p.q)
+        out = np.empty((n, 3, 16))
+        npair = len(_CHANGED_PAIRS[0]) if self.flat else 0
+        g = np.empty((n, 3, npair))
+        scales = self._scales if self.flat else (np.zeros((3, 0)),) * 4
+        _load()(
+            np.ascontiguousarray(p.A), np.ascontiguousarray(p.b), np.ascontiguousarray(p.q),
+            self._inv_var_c, self._logdet_sigma_c, float(self.const), self.flat, PATTERNS,
+            *scales, slab.table(), *slab.GL, out, g,
+        )  # fmt: skip
+        return out + g @ _PAIRS_TO_PATTERNS if self.flat else out
 
     def _slab_terms(self, L: list, w: list) -> np.ndarray:
         """Σ over a pattern's changed coefficients of log g(μ_j, P_jj) (module docstring),
@@ -378,4 +460,5 @@ __all__ = [
     "combine",
     "pattern_posterior",
     "raw_observation",
+    "resolve_kernel",
 ]

@@ -62,7 +62,8 @@ def likelihood_of(problem: InferenceProblem, unit: UnitData, prior: UnitPrior | 
         obs = raw_observation(unit.raw, problem.scheme, problem.noise)
     else:
         obs = coefficient_observation(unit.measured, problem.form, problem.scheme, problem.noise)
-    return SpikeSlabLikelihood(TiltDesign(problem.scheme, problem.convention, obs.kind), obs, prior)
+    design = TiltDesign(problem.scheme, problem.convention, obs.kind)
+    return SpikeSlabLikelihood(design, obs, prior, kernel=problem.sampler.kernel)
 
 
 # --- starting points ---------------------------------------------------------------------------

@@ -29,6 +29,8 @@ class SamplerSettings:
     importance_samples: int = 20000
     coefficient_draws: int = 8000  # posterior draws of the coefficients per unit
     workers: int = 1  # processes for the independent fits
+    #: The pattern sums' kernel (config ``compute.kernel``; :func:`.likelihood.resolve_kernel`).
+    kernel: str = "auto"
 
 
 @dataclass(frozen=True)

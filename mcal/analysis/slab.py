@@ -139,14 +139,14 @@ def log_h(x, rho) -> np.ndarray:
 
 
 #: Gauss-Legendre nodes in ln σ for changes near or beyond the physical range.
-_GL = np.polynomial.legendre.leggauss(96)
+GL = np.polynomial.legendre.leggauss(96)
 
 
 def _log_expected_direct(mu, var, low, high) -> np.ndarray:
     """Log g by quadrature over ln σ (for |μ| near or beyond R, where H(x, a/√P) − H(x, R/√P)
     cancels), elementwise on 1-d arrays.
     """
-    t, w = _GL
+    t, w = GL
     la, lr = np.log(low), np.log(high)
     ell = 0.5 * (lr - la)[:, None] * t[None] + 0.5 * (lr + la)[:, None]
     v = np.exp(2.0 * ell) + var[:, None]

@@ -579,6 +579,7 @@ class Campaign:
                 max_steps=int(inf.max_steps),
                 importance_samples=int(inf.importance_samples),
                 workers=resolve_workers(inf.workers),
+                kernel=self.spec.compute.kernel,
             ),
             name=self.name,
             description=self.spec.description,
