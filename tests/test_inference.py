@@ -771,10 +771,47 @@ def test_sampler_never_crashes_on_an_autocorrelation_error(monkeypatch, problem)
     m, _ = simulate_measurement(
         problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(1)
     )
-    v = one(problem.with_sampler(steps=300, max_steps=400, workers=1), m)
+    v = one(problem.with_sampler(steps=300, max_steps=400, workers=1, sampler="emcee"), m)
     assert v.verdict == "inconclusive" and "not-converged" in v.reasons
     assert not v.diagnostics.converged
     assert any("autocorrelation estimate failed" in n for n in v.diagnostics.notes)
+
+
+def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(monkeypatch, problem):
+    """The default sampler: the worked example's tilted unit needs no chain (sampler
+    'importance', steps 0, both stages' ESS ≥ 1000 in the note, the pilot's P(beyond) as
+    the cross-check); with the pilot's ESS floor out of reach the same unit is fitted by
+    emcee instead, and the two samplers' probabilities agree within four importance standard
+    errors √(p(1 − p)/ESS)."""
+    from mcal.analysis import posterior
+
+    m, _ = simulate_measurement(
+        problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(1)
+    )
+    fast = problem.with_sampler(workers=1)
+    a = one(fast, m)
+    d = a.diagnostics
+    assert d.sampler == "importance" and d.steps == 0 and d.converged
+    assert any("adaptive importance sampling" in n for n in d.notes)
+    assert d.p_tilt_beyond_spec_chain == pytest.approx(a.p_tilt_beyond_spec, abs=0.02)
+    monkeypatch.setattr(posterior.sampling, "MIN_PILOT_ESS", 1e12)
+    b = one(fast, m)
+    assert b.diagnostics.sampler == "emcee" and b.diagnostics.steps >= 300
+    assert (a.verdict, a.reasons) == (b.verdict, b.reasons)
+    ess = min(d.importance_ess, b.diagnostics.importance_ess)
+    pairs = [(a.p_tilt_beyond_spec, b.p_tilt_beyond_spec)]
+    pairs += [(a.p_changed[n], b.p_changed[n]) for n in COEFFICIENTS]
+    for p, q in pairs:
+        assert abs(p - q) <= 4 * math.sqrt(max(p * (1 - p), 1e-6) / ess), (p, q)
+
+
+def test_inference_sampler_is_configurable_and_checked():
+    """inference.sampler: 'importance' (default) or 'emcee'; anything else one line."""
+    assert mcal.load_config(config()).inference_problem().sampler.sampler == "importance"
+    p = mcal.load_config(config(sampler="emcee")).inference_problem()
+    assert p.sampler.sampler == "emcee"
+    with pytest.raises(mcal.ConfigError, match="inference.sampler"):
+        mcal.load_config(config(sampler="gibbs"))
 
 
 def test_prior_sensitivity_is_exact_in_odds_and_flags_a_flip():

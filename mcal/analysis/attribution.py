@@ -32,6 +32,7 @@ from .decision import DecisionInput, decide
 from .likelihood import resolve_kernel
 from .parallel import pmap
 from .posterior import (
+    PILOT_SLACK,
     CommonNumbers,
     Numbers,
     TiltFit,
@@ -41,6 +42,7 @@ from .posterior import (
     fit_full,
     likelihood_of,
     numbers,
+    pilot_p_beyond,
     within_mode_sd,
 )
 from .priors import ANGLES, PATTERNS, X_INDEX
@@ -316,9 +318,24 @@ def summarise(
 
     # Convergence: the chain, the importance sampler, and their agreement on P(beyond).
     notes = list(fit.chain.notes)
-    p_chain, efficiency = chain_p_beyond(fit, tilt, beyond_idx)
-    ess_chain = efficiency * float(np.min(fit.chain.ess)) if fit.chain.ess is not None else 0.0
     converged = fit.chain.converged
+    if fit.pilot is not None:  # adaptive importance sampling: its pilot is the cross-check
+        p_chain, se_pilot = pilot_p_beyond(fit, tilt, beyond_idx)
+        ess_chain = 0.0
+        if (
+            beyond_idx
+            and abs(p_chain - main.p_beyond)
+            > 4 * np.hypot(se_pilot, main.p_beyond_se) + PILOT_SLACK
+        ):
+            converged = False
+            notes.append(
+                f"P(beyond spec) is {main.p_beyond:.3f} by the final importance draws but "
+                f"{p_chain:.3f} by the pilot's: a mode may be missing"
+            )
+    else:
+        p_chain, efficiency = chain_p_beyond(fit, tilt, beyond_idx)
+        ess = fit.chain.ess
+        ess_chain = efficiency * float(np.min(ess)) if ess is not None else 0.0
     if main.importance_ess < MIN_IMPORTANCE_ESS:
         converged = False
         notes.append(
@@ -436,6 +453,7 @@ def summarise(
         steps=d["steps"],
         walkers=d["walkers"],
         acceptance_fraction=d["acceptance_fraction"],
+        sampler=d["sampler"],
         converged=bool(converged),
         autocorrelation_time=_free_only(d["autocorrelation_time"], tilt.free),
         effective_sample_size=_free_only(d["effective_sample_size"], tilt.free),

@@ -38,6 +38,7 @@ from .likelihood import (
     SpikeSlabLikelihood,
     TiltDesign,
     coefficient_observation,
+    combine,
     raw_observation,
 )
 from .priors import PATTERNS, TiltPrior, UnitPrior, from_blocks, to_blocks
@@ -132,6 +133,9 @@ class TiltFit:
     map_terms: np.ndarray | None = None
     map_zeta: np.ndarray | None = None
     chain_zeta: np.ndarray | None = None
+    #: Adaptive importance sampling: the pilot's draws θ [n, 3] and log weights [n] under the
+    #: configured priors (the cross-check that stands in for the chain's).
+    pilot: tuple[np.ndarray, np.ndarray] | None = None
     #: Per-fit memo of the pattern sums (closed form): the numbers of every prior variant
     #: reuse ``exp(terms − max)`` and, for the same unit prior, the log-likelihood.
     memo: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
@@ -242,21 +246,51 @@ def fit_closed_form(
     problem: InferenceProblem,
     seed: np.random.SeedSequence,
 ) -> TiltFit:
-    """Sample the tilt posterior of one or more units (a shared tilt) in closed form."""
-    free = tilt.free
+    """The tilt posterior of one or more units (a shared tilt) in closed form: by adaptive
+    importance sampling from its modes (``sampler.sampler == 'importance'``, the default),
+    with emcee where that fails its checks or when asked for (``'emcee'``).
+    """
 
     def log_like(theta):
         return sum(lk.log_like(theta) for lk in liks)
+
+    def lp_x(x):  # the sampling posterior in θ (free angles), for the Laplace widths
+        th = _embed(tilt, np.atleast_2d(x))
+        return log_like(th) + _log_h(tilt, th)
+
+    modes = find_tilt_modes(log_like, liks, tilt, [gauss_newton_start(lk) for lk in liks])
+    best = modes.theta[int(np.argmax(modes.score_actual))]
+    chain, pilot, terms = None, None, None
+    if problem.sampler.sampler == "importance":
+        found = _importance_first(liks, lp_x, tilt, modes, problem, seed)
+        if found is not None:
+            theta, log_q, chain, pilot, terms = found
+    if chain is None:
+        theta, log_q, chain = _chain_then_importance(log_like, lp_x, tilt, modes, problem, seed)
+    if terms is None:
+        terms = np.stack([_batched(lk.pattern_terms, theta) for lk in liks])
+    map_terms = np.stack([lk.pattern_terms(best[None])[0] for lk in liks])
+    return TiltFit(
+        chain=dataclasses.replace(chain, map_point=best),
+        modes=modes.theta,
+        theta=theta,
+        log_q=log_q,
+        terms=terms,
+        map_terms=map_terms,
+        pilot=pilot,
+    )
+
+
+def _chain_then_importance(log_like, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
+    """Emcee from the modes, then the importance draws from a proposal fitted to the chain
+    near each mode (the Laplace approximation where the chain did not visit one).
+    """
+    free = tilt.free
 
     def lp_u(u):  # the sampling posterior in u: continuous prior, no cliff at ±spec
         u = np.atleast_2d(u)
         return tilt.log_sampling_u(u) + log_like(tilt.to_theta(u))
 
-    def lp_x(x):  # the same in θ (free angles), for the Laplace widths
-        th = _embed(tilt, np.atleast_2d(x))
-        return log_like(th) + _log_h(tilt, th)
-
-    modes = find_tilt_modes(log_like, liks, tilt, [gauss_newton_start(lk) for lk in liks])
     chain = _chain_from(lp_u, tilt, modes, tilt.to_u(modes.theta), tilt.u_scale(), problem, seed)
     chain_theta = tilt.to_theta(chain.samples)
     comps = _components(
@@ -266,26 +300,136 @@ def fit_closed_form(
         modes.score_actual,
         np.maximum(chain_theta[:, free].std(axis=0), 1e-3 * tilt.spec),
     )
-    x, log_q = sampling.cell_mixture_draws(
+    x, log_q = _draws(comps, tilt, problem.sampler.importance_samples, child(seed, 1))
+    return _embed(tilt, x), log_q, dataclasses.replace(chain, samples=chain_theta)
+
+
+def _draws(comps, tilt: TiltPrior, n: int, seed) -> tuple[np.ndarray, np.ndarray]:
+    """Importance draws of the free angles from the cell mixture of ``comps`` and the prior."""
+    return sampling.cell_mixture_draws(
         comps,
         tilt.spec,
-        len(free),
-        problem.sampler.importance_samples,
-        generator(child(seed, 1)),
-        prior=(lambda rng, n: tilt.sample(rng, n)[:, free], lambda x: tilt.logpdf(_embed(tilt, x))),
+        tilt.d,
+        n,
+        generator(seed),
+        prior=(
+            lambda rng, n: tilt.sample(rng, n)[:, tilt.free],
+            lambda x: tilt.logpdf(_embed(tilt, x)),
+        ),
     )
+
+
+#: Adaptive importance sampling: the pilot's share of the importance samples, and the most
+#: its P(any angle beyond spec) may differ from the final draws' beyond both standard errors
+#: (4σ) before emcee is run instead — the check that replaces the chain's cross-check.
+PILOT_SHARE = 0.25
+PILOT_SLACK = 0.02
+
+
+def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
+    """Adaptive importance sampling: a pilot from the Laplace approximation at every mode
+    (t's, cell copies and the prior, :func:`.sampling.cell_mixture_draws`), the proposal
+    refitted to the pilot's weighted draws near each mode, then the final draws. Returns
+    (θ, log q, a :class:`~.sampling.Chain` of resampled draws for the diagnostics, the pilot's
+    (θ, log w), the final draws' pattern terms per unit), or None
+    when the checks fail (importance ESS of either stage below
+    :data:`.sampling.MIN_PILOT_ESS`, or the two stages' P(beyond spec) disagree by more than
+    4σ + :data:`PILOT_SLACK`): then the caller runs emcee.
+    """
+    free = tilt.free
+    n = problem.sampler.importance_samples
+    x_modes = modes.theta[:, free]
+    cap = np.asarray(tilt.std)[free]
+    scale = sampling.local_scale(lp_x, x_modes[0], cap)
+    comps = []
+    for m, x0 in enumerate(x_modes):
+        cov = modes_mod.laplace_covariance(lp_x, x0, 0.2 * scale)
+        if cov is None:
+            cov = np.diag(scale**2)
+        comps.append((modes.score_actual[m] + 0.5 * np.linalg.slogdet(cov)[1], x0, cov))
+    log_mass = np.array([c[0] for c in comps])
+    w = np.exp(log_mass - log_mass.max())
+    w = np.maximum(w / w.sum(), 0.05)
+    w /= w.sum()
+    comps = [(float(wi), c[1], c[2]) for wi, c in zip(w, comps, strict=True)]
+
+    def weighted(x, log_q):  # the pattern terms per unit, the log weights, P(beyond), ESS
+        th = _embed(tilt, x)
+        terms = np.stack([_batched(lk.pattern_terms, th) for lk in liks])
+        ll = sum(combine(t, lk.prior.log_pattern_prior) for t, lk in zip(terms, liks, strict=True))
+        log_w = ll + tilt.logpdf(th) - log_q
+        beyond = (np.abs(th[:, free]) > tilt.spec).any(axis=1)
+        p = sampling.weighted_probability(log_w, beyond)
+        return terms, log_w, p, sampling.evidence(log_w).ess
+
+    n_pilot = max(int(PILOT_SHARE * n), 1000)
+    x1, q1 = _draws(comps, tilt, n_pilot, child(seed, 2))
+    _, lw1, (p1, se1), ess1 = weighted(x1, q1)
+    if not ess1 >= sampling.MIN_PILOT_ESS:
+        return None
+    comps = _refitted(x1, lw1, x_modes, comps)
+    x, log_q = _draws(comps, tilt, n, child(seed, 1))
+    terms, lw, (p2, se2), ess2 = weighted(x, log_q)
+    if not ess2 >= sampling.MIN_PILOT_ESS:
+        return None
+    if abs(p1 - p2) > 4 * np.hypot(se1, se2) + PILOT_SLACK:
+        return None
+    # Posterior draws for the chain-shaped diagnostics: the final draws resampled by weight.
+    rng = generator(child(seed, 3))
+    wn = np.exp(lw - lw.max())
+    pick = rng.choice(len(x), size=min(4000, len(x)), p=wn / wn.sum())
     theta = _embed(tilt, x)
-    terms = np.stack([_batched(lk.pattern_terms, theta) for lk in liks])
-    best = modes.theta[int(np.argmax(modes.score_actual))]
-    map_terms = np.stack([lk.pattern_terms(best[None])[0] for lk in liks])
-    return TiltFit(
-        chain=dataclasses.replace(chain, samples=chain_theta, map_point=best),
-        modes=modes.theta,
-        theta=theta,
-        log_q=log_q,
-        terms=terms,
-        map_terms=map_terms,
+    chain = sampling.Chain(
+        samples=theta[pick],
+        log_prob=lw[pick],
+        map_point=modes.theta[0],
+        tau=None,
+        acceptance=None,
+        steps=0,
+        walkers=0,
+        converged=True,
+        ess=None,
+        notes=(
+            f"adaptive importance sampling: a pilot of {n_pilot} draws (ESS {ess1:.0f}) and "
+            f"{n} from the refitted proposal (ESS {ess2:.0f}) agree; no chain needed",
+        ),
+        sampler="importance",
     )
+    if len(modes.theta) > 1:
+        where = "; ".join(", ".join(f"{v:.1f}" for v in m[free]) for m in modes.theta)
+        chain = dataclasses.replace(
+            chain, notes=chain.notes + (f"{len(modes.theta)} local modes of the tilt (″): {where}",)
+        )
+    return theta, log_q, chain, (_embed(tilt, x1), lw1), terms
+
+
+def _refitted(x, log_w, x_modes, comps):
+    """The proposal's components refitted to weighted draws: each mode's weighted mean and
+    covariance of the draws nearest it (its Laplace component where they carry fewer than
+    :data:`MIN_SAMPLES` effective draws), the weights their posterior masses (floor 5 %).
+    """
+    w = np.exp(log_w - log_w.max())
+    labels = _nearest(x, x_modes)
+    out, mass = [], []
+    for m, (_, mu0, cov0) in enumerate(comps):
+        wm = w[labels == m]
+        xm = x[labels == m]
+        total = wm.sum()
+        ess = total**2 / (wm**2).sum() if total > 0 else 0.0
+        mass.append(total)
+        if ess >= MIN_SAMPLES:
+            mu = (wm[:, None] * xm).sum(axis=0) / total
+            dx = xm - mu
+            cov = (wm[:, None, None] * dx[:, :, None] * dx[:, None, :]).sum(axis=0) / total
+            sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            cov = cov + np.diag((1e-3 * sd + 1e-9) ** 2)
+        else:
+            mu, cov = mu0, cov0
+        out.append((mu, cov))
+    share = np.array(mass) / max(sum(mass), 1e-300)
+    share = np.maximum(share, 0.05)
+    share /= share.sum()
+    return [(float(s), mu, cov) for s, (mu, cov) in zip(share, out, strict=True)]
 
 
 def _embed(tilt: TiltPrior, x: np.ndarray) -> np.ndarray:
@@ -654,6 +798,15 @@ def within_mode_sd(theta: np.ndarray, modes: np.ndarray, free: list[int]) -> np.
     return np.sqrt(var / len(theta))
 
 
+def pilot_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]):
+    """P(beyond spec) and its standard error from the adaptive importance sampler's pilot
+    draws (independent of the final draws: a cross-check of their estimate).
+    """
+    assert fit.pilot is not None
+    th, log_w = fit.pilot
+    return sampling.weighted_probability(log_w, ~tilt.inside(th, beyond_angles))
+
+
 def chain_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]) -> tuple[float, float]:
     """P(beyond spec) from the chain, re-weighted from the sampling prior to the actual one
     (a cross-check of the importance estimate), and the efficiency of that re-weighting
@@ -676,6 +829,7 @@ __all__ = [
     "gauss_newton_start",
     "likelihood_of",
     "chain_p_beyond",
+    "pilot_p_beyond",
     "log_weights",
     "numbers",
 ]

@@ -29,6 +29,9 @@ class SamplerSettings:
     importance_samples: int = 20000
     coefficient_draws: int = 8000  # posterior draws of the coefficients per unit
     workers: int = 1  # processes for the independent fits
+    #: 'importance': adaptive importance sampling from the modes, emcee only where its checks
+    #: fail; 'emcee': always the chain first (:func:`.posterior.fit_closed_form`).
+    sampler: str = "importance"
     #: The pattern sums' kernel (config ``compute.kernel``; :func:`.likelihood.resolve_kernel`).
     kernel: str = "auto"
 

@@ -17,11 +17,13 @@ Text for people (the recommendation and warnings) is added by the command line f
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict
 
 from .._repr import compact, scalar_fields
 
-SCHEMA_VERSION = 3  # 3: probabilities null when withheld (fit check), fit.largest
+SCHEMA_VERSION = 4  # 4: diagnostics.sampler; 3: probabilities null when withheld, fit.largest
 
 
 class _Frozen(BaseModel):
@@ -130,9 +132,11 @@ class SensitivityCase(_Frozen):
 class Diagnostics(_Frozen):
     """Sampler diagnostics of one unit (steps, acceptance, autocorrelation, ESS, notes)."""
 
-    steps: int
+    steps: int  # 0: no chain was needed (sampler 'importance')
     walkers: int
-    acceptance_fraction: float
+    acceptance_fraction: float | None
+    #: 'importance': adaptive importance sampling stood on its checks; 'emcee': a chain ran
+    sampler: Literal["emcee", "importance"] = "emcee"
     converged: bool
     autocorrelation_time: dict[str, float] | None
     effective_sample_size: dict[str, int] | None

@@ -48,6 +48,10 @@ CHECK = 50
 #: two checks. Its own statistical error at 50 τ is 5-10 %, so a tighter criterion would only
 #: chase noise; past 100 τ the chain is accepted as it is.
 SETTLED = 0.10
+#: The importance ESS that adaptive importance sampling needs at each stage to stand without
+#: a chain (posterior.fit_closed_form; below it emcee is run): five times the floor under
+#: which any fit counts as not converged (attribution.MIN_IMPORTANCE_ESS).
+MIN_PILOT_ESS = 1000
 
 
 @dataclass(frozen=True)
@@ -58,19 +62,22 @@ class Chain:
     log_prob: np.ndarray = field(repr=False)  # [n]
     map_point: np.ndarray
     tau: np.ndarray | None  # integrated autocorrelation time per parameter [steps]
-    acceptance: float
+    acceptance: float | None  # None: no chain (adaptive importance sampling)
     steps: int
     walkers: int
     converged: bool
     ess: np.ndarray | None  # effective sample size per parameter
     notes: tuple[str, ...] = ()
+    #: 'emcee', or 'importance' when the samples are resampled importance draws
+    sampler: str = "emcee"
 
     def diagnostics(self, names) -> dict:
         """JSON-ready diagnostics, per parameter under ``names``."""
         out: dict[str, object] = {
             "steps": self.steps,
             "walkers": self.walkers,
-            "acceptance_fraction": round(self.acceptance, 4),
+            "acceptance_fraction": None if self.acceptance is None else round(self.acceptance, 4),
+            "sampler": self.sampler,
             "converged": self.converged,
             "autocorrelation_time": (
                 {n: round(float(t), 2) for n, t in zip(names, self.tau, strict=False)}

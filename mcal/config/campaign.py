@@ -580,6 +580,7 @@ class Campaign:
                 importance_samples=int(inf.importance_samples),
                 workers=resolve_workers(inf.workers),
                 kernel=self.spec.compute.kernel,
+                sampler=inf.sampler,
             ),
             name=self.name,
             description=self.spec.description,

@@ -443,6 +443,12 @@ class InferenceSpec(_Model):
     """
     importance_samples: Annotated[int, BeforeValidator(_integral), Field(ge=1000)] = 20000
     """Importance samples of the closed-form evidence and probabilities (≥ 1000)."""
+    sampler: Literal["importance", "emcee"] = "importance"
+    """How the closed-form tilt posterior is explored: 'importance' (adaptive importance
+    sampling from the posterior's modes, a pilot and a refitted proposal, with emcee only where
+    an ESS falls below 1000 or the two stages disagree) or 'emcee' (the chain first, its
+    samples shaping the proposal). The full path always runs emcee.
+    """
     workers: Literal["auto"] | Count = "auto"  # processes for the independent fits
     """Processes for the units' independent fits; 'auto' = the available CPUs. Never changes the
     numbers.
