@@ -212,7 +212,9 @@ def bench_inference(serial_only: bool = False) -> dict:
         "inference_workers": workers,
         "inference_serial_s": timings[1],
         "inference_converged": bool(d.converged),
-        "inference_min_ess": min(ess) if ess else 0,
+        # the chain's smallest ESS per angle, or without a chain the importance ESS
+        "inference_min_ess": min(ess) if ess else int(d.importance_ess),
+        "inference_sampler": d.sampler,
         "inference_importance_ess": d.importance_ess,
         "inference_verdict": verdict.verdict,
     }
@@ -602,6 +604,7 @@ def format_bench(r: dict) -> str:
             f"  inference: one unit in {r['inference_s']:.2f} s on {r['inference_workers']} "
             f"worker(s) (target < 3 s; serial {r['inference_serial_s']:.2f} s), converged "
             f"{r['inference_converged']}, smallest ESS {r['inference_min_ess']} "
+            f"({r.get('inference_sampler', 'emcee')}) "
             f"(target >= 1000), verdict {r['inference_verdict']}"
         )
         lines.append(fleet_line(r))

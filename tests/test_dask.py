@@ -336,6 +336,8 @@ def test_ctrl_c_on_the_dask_backend_exits_130_and_writes_nothing(cluster, tmp_pa
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # a child of a non-interactive shell may inherit SIGINT ignored; a terminal's is default
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(6.0)  # connected and the fits running
     os.killpg(proc.pid, signal.SIGINT)

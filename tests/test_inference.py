@@ -1196,6 +1196,8 @@ def test_ctrl_c_during_infer_exits_130_and_writes_nothing(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # a child of a non-interactive shell may inherit SIGINT ignored; a terminal's is default
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
     while not _children(proc.pid) and time.time() < deadline:  # wait for the fits' workers
@@ -1252,6 +1254,31 @@ def test_attribution_fleet_small():
     fam = r["families"]
     assert fam["tilt 3x spec"]["verdicts"]["suspect-turntable"] == 1
     assert fam["change 3x margin"]["verdicts"]["reject-unit"] == 1
+
+
+def test_the_misfit_and_short_chain_families_are_what_they_say():
+    """The validation's two newest families, one unit each on raw outputs (validation-level):
+    one output 1000 σ off is a misfit with its probabilities withheld; a unit fitted by chains
+    of 200 steps runs emcee, never converges in the first try and is not confidently wrong."""
+    from mcal.analysis.validation import FAMILIES, RAW_ONLY, _fleet_unit, confidently_wrong
+
+    assert set(RAW_ONLY) <= set(FAMILIES)
+    p = mcal.load_config(VALIDATION_LEVEL).inference_problem().with_sampler(workers=1)
+    rng = np.random.default_rng(4)
+    t, prob = _fleet_unit(p, "gross raw error (misfit data)", rng)
+    assert t.raw_error is not None and t.raw_error[2] == 1000.0 and not t.unit_out
+    _, raw = simulate_measurement(prob, t.true, t.tilt, rng, raw=True)
+    raw = raw.copy()
+    raw[t.raw_error[0], t.raw_error[1]] += 1000.0 * prob.noise.white
+    v = one(prob, coefficients_from_raw(prob, raw), raw)
+    assert v.verdict == "inconclusive" and "misfit" in v.reasons and v.withheld == WITHHELD
+    t, prob = _fleet_unit(p, "short chains, tilt and change", rng)
+    assert prob.sampler.sampler == "emcee" and prob.sampler.max_steps == 200
+    m, raw = simulate_measurement(prob, t.true, t.tilt, rng, raw=True)
+    v = one(prob, m, raw)
+    assert v.diagnostics.sampler == "emcee"
+    assert any("rerun with 4×" in n for n in v.diagnostics.notes)
+    assert not confidently_wrong(v.verdict, t.table_beyond, t.unit_out, v.qualifiers)
 
 
 @pytest.mark.slow

@@ -216,6 +216,14 @@ def _load():
     if _compiled is None:
         from . import _numba_terms
 
+        # One call compiles it (or reads numba's cache) here, so that forked workers inherit
+        # the machine code instead of each compiling it.
+        z = np.zeros
+        _numba_terms.terms(
+            z((1, 3, 4, 4)), z((1, 3, 4)), z(1).reshape(1, 1).repeat(3, 1), np.ones((3, 1, 4)),
+            z((3, 1)), 0.0, True, np.zeros((1, 4), np.bool_), z((3, 0)), z((3, 0)), z((3, 0)),
+            z((3, 0)), slab.table(), *slab.GL, np.empty((1, 3, 1)), np.empty((1, 3, 0)),
+        )  # fmt: skip
         _compiled = _numba_terms.terms
     return _compiled
 

@@ -28,7 +28,7 @@ from ..physics.coefficients import COEFFICIENTS, E_POSITIONS, INDEX, convert
 from ..physics.model import lsq_estimate, noise_free_estimate, outputs, specific_forces
 from ..physics.rotations import rotation_soa
 from ..seeds import VALIDATION, generator, stream
-from .attribution import attribute_task
+from .attribution import attribute_task, coefficients_from_raw
 from .likelihood import ARCSEC
 from .parallel import pmap
 from .posterior import UnitData
@@ -221,7 +221,13 @@ FAMILIES: dict[str, tuple[str, float | None]] = {
     "rotation-shaped change": ("rotation", None),
     "healthy, reference near a limit": ("near-limit", None),
     "unobserved angle beyond spec, and a change": ("hidden-angle", None),
+    # the chain path with chains too short to converge (emcee forced, 200 steps)
+    "short chains, tilt and change": ("short", None),
+    # one raw output off by 1000 noise σ (raw-output fleets only: in coefficients it is a change)
+    "gross raw error (misfit data)": ("raw-error", None),
 }
+#: Families that need raw outputs (skipped in a fleet of coefficient data).
+RAW_ONLY = ("gross raw error (misfit data)",)
 
 
 def _margin(problem, c_ref, j):
@@ -242,6 +248,8 @@ class FleetUnit:
     table_beyond: bool  # the table (or, in the body convention, the fixture) beyond spec
     unit_out: bool  # the true coefficients outside their tolerance
     changed: tuple[str, ...]
+    #: (position, axis, size in noise σ) of an error added to one raw output, or None
+    raw_error: tuple[int, int, float] | None = None
 
 
 def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit, InferenceProblem]:
@@ -257,13 +265,13 @@ def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit,
     changed: list[str] = []
     rotated_beyond = False
     own = None  # the unit's own coefficients where they differ from what is measured
-    if kind in ("tilt", "both", "gross-tilted", "hidden-angle"):
+    if kind in ("tilt", "both", "gross-tilted", "hidden-angle", "short"):
         # hidden-angle: every free angle in turn, so that the one a scheme cannot observe
         # (β of twelve-90 coefficients in the level convention) is beyond spec in some units
         k = rng.choice(free)
         size = m if (kind == "tilt" and m is not None) else rng.uniform(2, 3)
         theta[k] = size * spec * rng.choice([-1, 1])
-    if kind in ("change", "two", "both", "gross-tilted", "hidden-angle"):
+    if kind in ("change", "two", "both", "gross-tilted", "hidden-angle", "short"):
         picks = rng.choice(checked, size=2 if kind == "two" else 1, replace=False)
         for j in picks:
             margin, direction = _margin(problem, ref, j)
@@ -309,10 +317,16 @@ def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit,
             problem,
             unit=prior.with_reference(ref),
         )
+    if kind == "short":
+        problem = problem.with_sampler(sampler="emcee", steps=200, max_steps=200)
+    raw_error = None
+    if kind == "raw-error":
+        raw_error = (int(rng.integers(problem.scheme.n_positions)), int(rng.integers(3)), 1000.0)
     table_beyond = bool(np.any(np.abs(theta[free]) > spec)) or rotated_beyond
     intrinsic = c if own is None else own
     unit_out = bool(np.any((intrinsic < problem.lower) | (intrinsic > problem.upper)))
-    return FleetUnit(family, theta, c, table_beyond, unit_out, tuple(changed)), problem
+    truth = FleetUnit(family, theta, c, table_beyond, unit_out, tuple(changed), raw_error)
+    return truth, problem
 
 
 def confidently_wrong(verdict: str, table_beyond: bool, unit_out: bool, qualifiers=()) -> bool:
@@ -348,11 +362,19 @@ def fleet(
     :func:`prior_predictive_study`).
     """
     units, truths, problems = [], [], []
+    families_run = [f for f in FAMILIES if raw or f not in RAW_ONLY]
     for f, family in enumerate(FAMILIES):
+        if family not in families_run:
+            continue
         for k in range(per_family):
             rng = generator(stream(seed, VALIDATION, FLEET_STUDY, f, k))
             truth, prob = _fleet_unit(problem, family, rng)
             measured, outputs = simulate_measurement(prob, truth.true, truth.tilt, rng, raw=raw)
+            if truth.raw_error is not None:
+                pos, axis, size = truth.raw_error
+                outputs = outputs.copy()
+                outputs[pos, axis] += size * prob.noise.white
+                measured = coefficients_from_raw(prob, outputs)
             units.append(UnitData(f"{family}-{k}", measured, outputs))
             truths.append(truth)
             problems.append(prob)
@@ -382,7 +404,7 @@ def fleet(
     from .decision import VERDICTS
 
     families = {}
-    for family in FAMILIES:
+    for family in families_run:
         rs = [r for r in records if r["family"] == family]
         families[family] = {
             "n": len(rs),
