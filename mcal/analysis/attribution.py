@@ -356,9 +356,11 @@ def summarise(
             )
 
     patterns = _map_patterns(fit, k, problem)
-    check, residuals = fit_check(problem, liks[k], fit.modes[0], patterns, len(beyond_idx))
+    # the closed form's posterior mode (its patterns are those at it); the full path's first
+    mode = fit.chain.map_point if fit.map_terms is not None else fit.modes[0]
+    check, residuals = fit_check(problem, liks[k], mode, patterns, len(beyond_idx))
     measured_fails = bool(problem.failed(unit.measured))
-    alone = data_alone(problem, liks[k], fit.modes)
+    alone = data_alone(problem, liks[k], np.vstack([mode[None], fit.modes]))
     tie = alone.undecided(t)
     x = _decision_input(problem, measured_fails, main, converged, check.misfit, informative, tie)
     decision = decide(x, t)

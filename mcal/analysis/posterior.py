@@ -120,7 +120,8 @@ class TiltFit:
     zeta, log_like : ndarray or None
         Full path: standardised coefficient offsets [N, 12] and log p(y | θ, ζ) [N].
     map_terms : ndarray[U, 3, 16] or None
-        Closed form: the pattern terms at the best mode (for the fit check).
+        Closed form: the pattern terms at the posterior mode ``chain.map_point`` (the best
+        mode, or the best importance draw where that beats it; for the fit check).
     """
 
     chain: sampling.Chain
@@ -259,6 +260,7 @@ def fit_closed_form(
         return log_like(th) + _log_h(tilt, th)
 
     modes = find_tilt_modes(log_like, liks, tilt, [gauss_newton_start(lk) for lk in liks])
+    modes = _polished(modes, log_like, lp_x, tilt)
     best = modes.theta[int(np.argmax(modes.score_actual))]
     chain, pilot, terms = None, None, None
     if problem.sampler.sampler == "importance":
@@ -269,6 +271,14 @@ def fit_closed_form(
         theta, log_q, chain = _chain_then_importance(log_like, lp_x, tilt, modes, problem, seed)
     if terms is None:
         terms = np.stack([_batched(lk.pattern_terms, theta) for lk in liks])
+    # The posterior mode for the fit check: the best mode, or the best importance draw where
+    # that beats it (a mode from the pattern candidates is a linearised solution, which a
+    # tilt of thousands of arcseconds leaves tens of arcseconds off).
+    lp = sum(combine(t, lk.prior.log_pattern_prior) for t, lk in zip(terms, liks, strict=True))
+    lp = lp + tilt.logpdf(theta)
+    i = int(np.argmax(lp))
+    if lp[i] > (log_like(best[None]) + tilt.logpdf(best[None]))[0]:
+        best = theta[i]
     map_terms = np.stack([lk.pattern_terms(best[None])[0] for lk in liks])
     return TiltFit(
         chain=dataclasses.replace(chain, map_point=best),
@@ -279,6 +289,29 @@ def fit_closed_form(
         map_terms=map_terms,
         pilot=pilot,
     )
+
+
+def _polished(modes: Modes, log_like, lp_x, tilt: TiltPrior) -> Modes:
+    """The modes moved to the sampling posterior's local maxima (Nelder-Mead from each, its
+    simplex the local curvature's widths), rescored and de-duplicated. The candidates are
+    linearised solutions: under a tilt of hundreds of arcseconds they sit many posterior
+    widths off their maximum, where neither a Laplace proposal nor a chain started there
+    covers the posterior.
+    """
+    free = tilt.free
+    cap = np.asarray(tilt.std)[free]
+    xs = []
+    for x0 in modes.theta[:, free]:
+        scale = sampling.local_scale(lp_x, x0, cap)
+        xs.append(sampling.find_map(lp_x, [x0], scale))
+    theta = _embed(tilt, np.array(xs))
+    ll = log_like(theta)
+    s_samp, s_act = ll + _log_h(tilt, theta), ll + tilt.logpdf(theta)
+    rel = np.maximum(s_samp - s_samp.max(), s_act - s_act.max())
+    keep = modes_mod.distinct(
+        theta, np.where(rel > -MODE_WINDOW, rel, -np.inf), np.full(3, 0.1 * tilt.spec), MAX_MODES
+    )
+    return Modes(theta[keep], s_samp[keep], s_act[keep])
 
 
 def _chain_then_importance(log_like, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
