@@ -356,7 +356,7 @@ def summarise(
             )
 
     patterns = _map_patterns(fit, k, problem)
-    # the closed form's posterior mode (its patterns are those at it); the full path's first
+    # the closed form's best-fitting mode (its patterns are those at it); the full path's first
     mode = fit.chain.map_point if fit.map_terms is not None else fit.modes[0]
     check, residuals = fit_check(problem, liks[k], mode, patterns, len(beyond_idx))
     measured_fails = bool(problem.failed(unit.measured))

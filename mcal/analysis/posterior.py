@@ -120,8 +120,9 @@ class TiltFit:
     zeta, log_like : ndarray or None
         Full path: standardised coefficient offsets [N, 12] and log p(y | θ, ζ) [N].
     map_terms : ndarray[U, 3, 16] or None
-        Closed form: the pattern terms at the posterior mode ``chain.map_point`` (the best
-        mode, or the best importance draw where that beats it; for the fit check).
+        Closed form: the pattern terms at ``chain.map_point``, the mode of the sampling
+        posterior (continuous prior; the best polished mode, or the best importance draw
+        where that beats it), for the fit check.
     """
 
     chain: sampling.Chain
@@ -261,7 +262,7 @@ def fit_closed_form(
 
     modes = find_tilt_modes(log_like, liks, tilt, [gauss_newton_start(lk) for lk in liks])
     modes = _polished(modes, log_like, lp_x, tilt)
-    best = modes.theta[int(np.argmax(modes.score_actual))]
+    best = modes.theta[int(np.argmax(modes.score_sampling))]
     chain, pilot, terms = None, None, None
     if problem.sampler.sampler == "importance":
         found = _importance_first(liks, lp_x, tilt, modes, problem, seed)
@@ -271,13 +272,14 @@ def fit_closed_form(
         theta, log_q, chain = _chain_then_importance(log_like, lp_x, tilt, modes, problem, seed)
     if terms is None:
         terms = np.stack([_batched(lk.pattern_terms, theta) for lk in liks])
-    # The posterior mode for the fit check: the best mode, or the best importance draw where
-    # that beats it (a mode from the pattern candidates is a linearised solution, which a
-    # tilt of thousands of arcseconds leaves tens of arcseconds off).
+    # The explanation the fit check tests: the best-fitting tilt under the continuous
+    # sampling prior (the actual prior's cliff at ±spec would pull a tilt just beyond the
+    # spec onto it, a compromise the data need not fit) — the best polished mode, or the
+    # best importance draw where that beats it.
     lp = sum(combine(t, lk.prior.log_pattern_prior) for t, lk in zip(terms, liks, strict=True))
-    lp = lp + tilt.logpdf(theta)
+    lp = lp + _log_h(tilt, theta)
     i = int(np.argmax(lp))
-    if lp[i] > (log_like(best[None]) + tilt.logpdf(best[None]))[0]:
+    if lp[i] > (log_like(best[None]) + _log_h(tilt, best[None]))[0]:
         best = theta[i]
     map_terms = np.stack([lk.pattern_terms(best[None])[0] for lk in liks])
     return TiltFit(
