@@ -782,8 +782,11 @@ def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(mo
     'importance', steps 0, both stages' ESS ≥ 1000 in the note, the pilot's P(beyond) as
     the cross-check); with the pilot's ESS floor out of reach the same unit is fitted by
     emcee instead, and the two samplers' probabilities agree within four importance standard
-    errors √(p(1 − p)/ESS)."""
+    errors √(p(1 − p)/ESS). The pilot's P(beyond) agrees with the final one within 0.02 — the
+    slack of the check that accepts the fit (4σ + PILOT_SLACK, σ ≈ 0 at P ≈ 1 here). A check
+    that cannot be passed (a negative slack) hands the unit to emcee the same way."""
     from mcal.analysis import posterior
+    from mcal.analysis.posterior import PILOT_SLACK
 
     m, _ = simulate_measurement(
         problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(1)
@@ -793,7 +796,10 @@ def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(mo
     d = a.diagnostics
     assert d.sampler == "importance" and d.steps == 0 and d.converged
     assert any("adaptive importance sampling" in n for n in d.notes)
-    assert d.p_tilt_beyond_spec_chain == pytest.approx(a.p_tilt_beyond_spec, abs=0.02)
+    assert d.p_tilt_beyond_spec_chain == pytest.approx(a.p_tilt_beyond_spec, abs=PILOT_SLACK)
+    with monkeypatch.context() as mp:
+        mp.setattr(posterior, "PILOT_SLACK", -1.0)
+        assert one(fast, m).diagnostics.sampler == "emcee"
     monkeypatch.setattr(posterior.sampling, "MIN_PILOT_ESS", 1e12)
     b = one(fast, m)
     assert b.diagnostics.sampler == "emcee" and b.diagnostics.steps >= 300

@@ -152,9 +152,7 @@ def terms(
                     logdet = logdet + math.log(L[ii, ii])
                 logdet = 2.0 * logdet
                 out[t, i, z] = const - 0.5 * ((q[t, i] - quad) + logdet + logdet_sigma[i, z])
-                if not flat or not (
-                    changed[z, 0] or changed[z, 1] or changed[z, 2] or changed[z, 3]
-                ):
+                if not flat or not any_changed[z]:
                     continue
                 for ii in range(3, -1, -1):  # backward4: the flat-prior posterior mean
                     s = w[ii]

@@ -244,9 +244,9 @@ def resolve_kernel(kernel: str = "auto") -> str:
     if kernel == "numba":
         require_extra("fast", f"{source}: numba")
     else:
-        import importlib.util
+        from ..engine.kernel import installed
 
-        if _broken or importlib.util.find_spec("numba") is None:
+        if _broken or not installed():
             return "numpy"
     try:
         _load()

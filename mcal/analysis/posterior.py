@@ -108,8 +108,9 @@ class TiltFit:
     ----------
     chain : sampling.Chain
         Samples of θ [arcsec] (``chain.samples`` [n, 3]) under the *sampling* posterior (the
-        continuous prior ∏ h, no cliff at ±spec), and the sampler's diagnostics. Posterior
-        numbers come from the importance draws, weighted to the actual prior.
+        continuous prior ∏ h, no cliff at ±spec), and the sampler's diagnostics; no samples
+        when adaptive importance sampling needed no chain (``chain.sampler == 'importance'``).
+        Posterior numbers come from the importance draws, weighted to the actual prior.
     modes : ndarray[k, 3]
         Local maxima of the posterior (θ); the first is the best.
     theta, log_q : ndarray
@@ -184,6 +185,13 @@ def find_tilt_modes(log_like, liks, tilt: TiltPrior, extra_starts=()) -> Modes:
     flips = [best * np.array(f) for f in ((-1, 1, 1), (1, -1, 1), (-1, -1, 1))]
     theta = np.vstack([theta, flips])
     ll = np.r_[ll, log_like(np.array(flips))]
+    return _scored(theta, ll, tilt)
+
+
+def _scored(theta: np.ndarray, ll: np.ndarray, tilt: TiltPrior) -> Modes:
+    """Candidate tilts [k, 3] with their log-likelihoods, scored under the sampling and the
+    actual prior; those within MODE_WINDOW of the best under either, de-duplicated.
+    """
     s_samp = ll + _log_h(tilt, theta)
     s_act = ll + tilt.logpdf(theta)
     rel = np.maximum(s_samp - np.max(s_samp), s_act - np.max(s_act))
@@ -212,15 +220,26 @@ def _components(chain_x, modes_x, lp_x, score_actual, fallback_sd):
             cov = modes_mod.laplace_covariance(lp_x, x0, 0.2 * fallback_sd)
             if cov is None:
                 cov = np.diag(fallback_sd**2)
-        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        cov = cov + np.diag((1e-3 * sd + 1e-9) ** 2)
+        cov = _jittered(cov)
         log_mass = score_actual[m] + 0.5 * np.linalg.slogdet(cov)[1]
         comps.append([log_mass, mu, cov])
     log_mass = np.array([c[0] for c in comps])
-    w = np.exp(log_mass - log_mass.max())
-    w = np.maximum(w / w.sum(), 0.05)  # every mode is covered, whatever its Laplace mass
-    w /= w.sum()
+    w = _floored(np.exp(log_mass - log_mass.max()))
     return [(float(wi), c[1], c[2]) for wi, c in zip(w, comps, strict=True)]
+
+
+def _jittered(cov: np.ndarray) -> np.ndarray:
+    """A proposal covariance with a relative 1e-3 of each sd added (never singular)."""
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return cov + np.diag((1e-3 * sd + 1e-9) ** 2)
+
+
+def _floored(mass: np.ndarray) -> np.ndarray:
+    """Mixture weights from unnormalised masses, each at least 5 % before renormalising:
+    every mode is covered, whatever its estimated mass.
+    """
+    w = np.maximum(mass / max(float(mass.sum()), 1e-300), 0.05)
+    return w / w.sum()
 
 
 def _chain_from(lp_u, tilt, modes: Modes, x0_all: np.ndarray, cap, problem, seed):
@@ -307,13 +326,7 @@ def _polished(modes: Modes, log_like, lp_x, tilt: TiltPrior) -> Modes:
         scale = sampling.local_scale(lp_x, x0, cap)
         xs.append(sampling.find_map(lp_x, [x0], scale))
     theta = _embed(tilt, np.array(xs))
-    ll = log_like(theta)
-    s_samp, s_act = ll + _log_h(tilt, theta), ll + tilt.logpdf(theta)
-    rel = np.maximum(s_samp - s_samp.max(), s_act - s_act.max())
-    keep = modes_mod.distinct(
-        theta, np.where(rel > -MODE_WINDOW, rel, -np.inf), np.full(3, 0.1 * tilt.spec), MAX_MODES
-    )
-    return Modes(theta[keep], s_samp[keep], s_act[keep])
+    return _scored(theta, log_like(theta), tilt)
 
 
 def _chain_then_importance(log_like, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
@@ -365,7 +378,7 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
     """Adaptive importance sampling: a pilot from the Laplace approximation at every mode
     (t's, cell copies and the prior, :func:`.sampling.cell_mixture_draws`), the proposal
     refitted to the pilot's weighted draws near each mode, then the final draws. Returns
-    (θ, log q, a :class:`~.sampling.Chain` of resampled draws for the diagnostics, the pilot's
+    (θ, log q, a sample-less :class:`~.sampling.Chain` for the diagnostics, the pilot's
     (θ, log w), the final draws' pattern terms per unit), or None
     when the checks fail (importance ESS of either stage below
     :data:`.sampling.MIN_PILOT_ESS`, or the two stages' P(beyond spec) disagree by more than
@@ -374,19 +387,9 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
     free = tilt.free
     n = problem.sampler.importance_samples
     x_modes = modes.theta[:, free]
-    cap = np.asarray(tilt.std)[free]
-    scale = sampling.local_scale(lp_x, x_modes[0], cap)
-    comps = []
-    for m, x0 in enumerate(x_modes):
-        cov = modes_mod.laplace_covariance(lp_x, x0, 0.2 * scale)
-        if cov is None:
-            cov = np.diag(scale**2)
-        comps.append((modes.score_actual[m] + 0.5 * np.linalg.slogdet(cov)[1], x0, cov))
-    log_mass = np.array([c[0] for c in comps])
-    w = np.exp(log_mass - log_mass.max())
-    w = np.maximum(w / w.sum(), 0.05)
-    w /= w.sum()
-    comps = [(float(wi), c[1], c[2]) for wi, c in zip(w, comps, strict=True)]
+    scale = sampling.local_scale(lp_x, x_modes[0], np.asarray(tilt.std)[free])
+    # the Laplace approximation at every mode (no chain samples to fit instead)
+    comps = _components(np.empty((0, len(free))), x_modes, lp_x, modes.score_actual, scale)
 
     def weighted(x, log_q):  # the pattern terms per unit, the log weights, P(beyond), ESS
         th = _embed(tilt, x)
@@ -409,14 +412,10 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
         return None
     if abs(p1 - p2) > 4 * np.hypot(se1, se2) + PILOT_SLACK:
         return None
-    # Posterior draws for the chain-shaped diagnostics: the final draws resampled by weight.
-    rng = generator(child(seed, 3))
-    wn = np.exp(lw - lw.max())
-    pick = rng.choice(len(x), size=min(4000, len(x)), p=wn / wn.sum())
     theta = _embed(tilt, x)
-    chain = sampling.Chain(
-        samples=theta[pick],
-        log_prob=lw[pick],
+    chain = sampling.Chain(  # the diagnostics' record: no chain ran, so no chain samples
+        samples=np.empty((0, 3)),
+        log_prob=np.empty(0),
         map_point=modes.theta[0],
         tau=None,
         acceptance=None,
@@ -454,16 +453,11 @@ def _refitted(x, log_w, x_modes, comps):
         mass.append(total)
         if ess >= MIN_SAMPLES:
             mu = (wm[:, None] * xm).sum(axis=0) / total
-            dx = xm - mu
-            cov = (wm[:, None, None] * dx[:, :, None] * dx[:, None, :]).sum(axis=0) / total
-            sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-            cov = cov + np.diag((1e-3 * sd + 1e-9) ** 2)
+            cov = _jittered(np.atleast_2d(np.cov(xm.T, aweights=wm, bias=True)))
         else:
             mu, cov = mu0, cov0
         out.append((mu, cov))
-    share = np.array(mass) / max(sum(mass), 1e-300)
-    share = np.maximum(share, 0.05)
-    share /= share.sum()
+    share = _floored(np.array(mass))
     return [(float(s), mu, cov) for s, (mu, cov) in zip(share, out, strict=True)]
 
 
@@ -476,7 +470,7 @@ def _embed(tilt: TiltPrior, x: np.ndarray) -> np.ndarray:
 
 def _nearest(x: np.ndarray, modes: np.ndarray) -> np.ndarray:
     """Index of the nearest mode of each sample (distance scaled by the samples' spread)."""
-    if len(modes) == 1:
+    if len(modes) == 1 or len(x) == 0:
         return np.zeros(len(x), dtype=int)
     scale = np.maximum(x.std(axis=0), 1e-12)
     dist = (((x[:, None, :] - modes[None]) / scale) ** 2).sum(axis=-1)
