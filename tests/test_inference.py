@@ -250,9 +250,10 @@ def test_pattern_terms_do_not_depend_on_the_batching(problem):
 def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in():
     """engine.allocator's thresholds (glibc's adaptive ceiling, set at every run and fit and
     kept): after an engine run, as on a Dask worker after a sweep, the second and third units
-    of a process fault in under 2000 pages each (24-170 measured). With 128 kB fixed thresholds
-    — what the previous version set back after every run — each faults in ~110 000 (0.15 s of
-    system time; scripts/allocator.py, docs/performance.md), so the check can fail. The
+    of a process fault in under 2000 pages each (10-224 measured). With 128 kB fixed thresholds
+    — what the previous version set back after every run — each faults in 43 000-59 000 (with
+    the adaptive importance sampler's 10 000 draws; 110 000 with the earlier 25 000, 0.15 s of
+    system time: scripts/allocator.py, docs/performance.md), so the check can fail. The
     verdicts equal those with glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the
     allocator changes none. Each setting in a fresh process (mcal.bench.heap_probe)."""
 
@@ -270,7 +271,7 @@ def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in()
     kept = run({})
     assert all(u["faults"] < 2000 for u in kept[1:]), [u["faults"] for u in kept]
     fixed = run({}, (128 << 10, 128 << 10))
-    assert all(u["faults"] > 50_000 for u in fixed[1:]), [u["faults"] for u in fixed]
+    assert all(u["faults"] > 20_000 for u in fixed[1:]), [u["faults"] for u in fixed]
     glibc = run({"MCAL_MALLOC_TUNING": "0"})
     verdicts = [[u["verdict"] for u in r] for r in (glibc, kept, fixed)]
     assert verdicts[0] == verdicts[1] == verdicts[2]
@@ -1334,3 +1335,68 @@ def _save(name, data):
     folder.mkdir(parents=True, exist_ok=True)
     (folder / name).write_text(json.dumps(data, indent=2) + "\n")
     print(json.dumps(data, indent=2))
+
+
+def test_newton_polish_finds_a_gaussian_mode_and_admits_a_flat_one():
+    """sampling.newton_max, the polish of the candidate modes: from 5 standard deviations off
+    the mode of a correlated normal (ρ = 0.8, widths 1, 3, 0.2) it reaches the mode to 1e-4
+    of each width (central differences are exact on a quadratic, so Newton's first step is
+    the whole way up to rounding) and reports convergence; on a flat log density it reports
+    none, and the caller falls back to Nelder-Mead."""
+    from mcal.analysis.sampling import newton_max
+
+    sd = np.array([1.0, 3.0, 0.2])
+    corr = np.array([[1.0, 0.8, 0.0], [0.8, 1.0, 0.3], [0.0, 0.3, 1.0]])
+    cov = corr * np.outer(sd, sd)
+    mean = np.array([2.0, -1.0, 0.5])
+    target = multivariate_normal(mean, cov)
+    x, converged = newton_max(lambda x: np.atleast_1d(target.logpdf(x)), mean + 5 * sd, sd)
+    assert converged
+    np.testing.assert_allclose((x - mean) / sd, 0.0, atol=1e-4)
+    x, converged = newton_max(lambda x: np.zeros(len(x)), mean, sd)
+    assert not converged
+
+
+@pytest.mark.parametrize("centre", [3.0, 9.2, 11.0, 16.0])
+def test_cell_copies_where_the_mass_is_and_unbiased_where_they_are_dropped(centre):
+    """The importance proposal's cell copies (sampling.cell_mixture_draws) against a closed
+    form: likelihood N(x; centre, 1) under a prior with a jump at the ±10 spec (density
+    0.9/20 inside, 0.1/180 beyond, out to ±100). P(|x| > 10) = Σ cells of prior × normal
+    mass, exactly. The estimate from 20 000 draws agrees within 4 of its standard errors
+    for a mode deep inside (7 σ from the spec: its copy across is dropped), just inside and
+    just beyond (copies kept), and deep beyond (6 σ: the prior's jump, ×8 into the spec, is
+    weighed in). Deep inside the proposal spends its draws on the mode (ESS/N ≥ 0.6; with a
+    copy it spends a quarter of them at the spec, where the posterior has e^-25 of its mass)."""
+    from scipy.stats import norm
+
+    from mcal.analysis.sampling import cell_mixture_draws, evidence, weighted_probability
+
+    spec, top, p_out = 10.0, 100.0, 0.1
+    inside, outside = (1 - p_out) / (2 * spec), p_out / (2 * (top - spec))
+
+    def log_prior(x):
+        a = np.abs(x[:, 0])
+        return np.where(a <= spec, np.log(inside), np.where(a <= top, np.log(outside), -np.inf))
+
+    def draw_prior(rng, n):
+        out = rng.random(n) < p_out
+        x = rng.uniform(-spec, spec, n)
+        far = rng.uniform(spec, top, n) * rng.choice([-1.0, 1.0], n)
+        return np.where(out, far, x)[:, None]
+
+    mass_in = inside * (norm.cdf(spec - centre) - norm.cdf(-spec - centre))
+    mass_out = outside * (
+        norm.cdf(top - centre) - norm.cdf(spec - centre) + norm.cdf(-spec - centre)
+        - norm.cdf(-top - centre)
+    )  # fmt: skip
+    exact = mass_out / (mass_in + mass_out)
+    x, log_q = cell_mixture_draws(
+        [(1.0, np.array([centre]), np.array([[1.0]]))],
+        spec, 1, 20000, np.random.default_rng(7), prior=(draw_prior, log_prior),
+        log_target=lambda x: norm.logpdf(x[:, 0], centre) + log_prior(x),
+    )  # fmt: skip
+    log_w = norm.logpdf(x[:, 0], centre) + log_prior(x) - log_q
+    p, se = weighted_probability(log_w, np.abs(x[:, 0]) > spec)
+    assert abs(p - exact) <= 4 * se + 1e-12, (p, exact, se)
+    if centre == 3.0:
+        assert evidence(log_w).ess / len(log_w) >= 0.6

@@ -28,6 +28,7 @@ from ..engine.allocator import keep_freed_memory
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
 from ..physics.model import lsq_estimate
 from ..seeds import ATTRIBUTION, SHARED, child, stream
+from . import sampling
 from .decision import DecisionInput, decide
 from .likelihood import resolve_kernel
 from .parallel import pmap
@@ -242,11 +243,26 @@ def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
         th[free] = x
         return float(lik.changed_residual(th, none).sum())
 
+    def half_minus_chi2(x):  # −χ²/2 at tilts x [n, d], a log-likelihood for Newton's method
+        th = np.zeros((len(x), 3))
+        th[:, free] = x
+        return -0.5 * lik.tilt_only_residual(th)
+
+    lo, hi = np.array(bounds).T
+    cap = np.asarray(problem.tilt.std)[free]
     best_x, best = None, np.inf
     for start in np.vstack([np.zeros(3), starts]):
-        r = minimize(chi2_tilt, start[free], method="L-BFGS-B", bounds=bounds)
-        if r.fun < best:
-            best_x, best = r.x, float(r.fun)
+        x0 = start[free]
+        x, ok = sampling.newton_max(
+            half_minus_chi2, x0, sampling.local_scale(half_minus_chi2, x0, cap)
+        )
+        if ok and np.all((x >= lo) & (x <= hi)):
+            fun = -2.0 * float(half_minus_chi2(x[None])[0])
+        else:  # no interior maximum found: the bounded quasi-Newton search
+            r = minimize(chi2_tilt, x0, method="L-BFGS-B", bounds=bounds)
+            x, fun = r.x, float(r.fun)
+        if fun < best:
+            best_x, best = x, fun
     patterns = np.array(_global_patterns(MAX_CHANGES))  # [P, 3]
     per_acc = lik.free_residuals(np.zeros(3))  # [3, 16] on a level table
     chi2s = per_acc[np.arange(3), patterns].sum(axis=1)  # [P]

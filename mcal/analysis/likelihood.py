@@ -279,6 +279,15 @@ class Projected:
     b: np.ndarray
     q: np.ndarray
 
+    def take(self, idx: np.ndarray) -> Projected:
+        """The statistics at the tilts ``idx`` of the batch."""
+        return Projected(self.A[idx], self.b[idx], self.q[idx])
+
+    @classmethod
+    def concatenate(cls, parts: list[Projected]) -> Projected:
+        """One batch from several."""
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in "Abq"))
+
 
 class SpikeSlabLikelihood:
     """p(y | θ) of one unit with its coefficients integrated out (module docstring)."""
@@ -396,6 +405,14 @@ class SpikeSlabLikelihood:
         w = forward4(L, b)
         return (p.q[..., None] - sum(wi * wi for wi in w))[0]
 
+    def tilt_only_residual(self, theta: np.ndarray) -> np.ndarray:
+        """:meth:`free_residuals` of the pattern with nothing changed, summed over the
+        accelerometers, at many tilts ``theta`` [n, 3]: [n].
+        """
+        p = self.project(np.atleast_2d(theta))
+        L, b = self._systems(p, np.broadcast_to(self.inv_var_free[:, 0], p.b.shape))
+        return (p.q - sum(wi * wi for wi in forward4(L, b))).sum(axis=-1)
+
     def changed_residual(self, theta: np.ndarray, patterns: np.ndarray) -> np.ndarray:
         """:meth:`free_residuals` of one pattern per accelerometer (``patterns`` [3]), [3]."""
         return self.free_residuals(theta)[np.arange(3), patterns]
@@ -415,14 +432,21 @@ class SpikeSlabLikelihood:
         lpz = self.prior.log_pattern_prior if log_pattern_prior is None else log_pattern_prior
         return combine(self.pattern_terms(theta), lpz)
 
+    def projected(self, theta: np.ndarray) -> Projected:
+        """:meth:`project` of many tilts, in batches of :data:`BATCH`."""
+        return Projected.concatenate(
+            [self.project(theta[i : i + BATCH]) for i in range(0, len(theta), BATCH)]
+        )
+
     def draw_coefficients(
-        self, theta: np.ndarray, patterns: np.ndarray, eps: np.ndarray
+        self, theta: np.ndarray | Projected, patterns: np.ndarray, eps: np.ndarray
     ) -> np.ndarray:
         """Config-form coefficients [n, 12] drawn from p(c | θ, z, y).
 
-        ``patterns`` [n, 3] pattern index per accelerometer; ``eps`` [4, n, 3] standard normal.
+        ``theta`` [n, 3], or its projection; ``patterns`` [n, 3] pattern index per
+        accelerometer; ``eps`` [4, n, 3] standard normal.
         """
-        p = self.project(theta)
+        p = theta if isinstance(theta, Projected) else self.project(theta)
         inv = self.inv_var[np.arange(3)[None], patterns]  # [n, 3, 4]
         L, b = self._systems(p, inv)
         w = forward4(L, b)

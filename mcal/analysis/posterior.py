@@ -313,18 +313,21 @@ def fit_closed_form(
 
 
 def _polished(modes: Modes, log_like, lp_x, tilt: TiltPrior) -> Modes:
-    """The modes moved to the sampling posterior's local maxima (Nelder-Mead from each, its
-    simplex the local curvature's widths), rescored and de-duplicated. The candidates are
-    linearised solutions: under a tilt of hundreds of arcseconds they sit many posterior
-    widths off their maximum, where neither a Laplace proposal nor a chain started there
-    covers the posterior.
+    """The modes moved to the sampling posterior's local maxima (Newton's method from each,
+    Nelder-Mead where it does not converge, scaled by the local curvature's widths), rescored
+    and de-duplicated. The candidates are linearised solutions: under a tilt of hundreds of
+    arcseconds they sit many posterior widths off their maximum, where neither a Laplace
+    proposal nor a chain started there covers the posterior.
     """
     free = tilt.free
     cap = np.asarray(tilt.std)[free]
     xs = []
     for x0 in modes.theta[:, free]:
         scale = sampling.local_scale(lp_x, x0, cap)
-        xs.append(sampling.find_map(lp_x, [x0], scale))
+        x, converged = sampling.newton_max(lp_x, x0, scale)
+        # Nelder-Mead where Newton's method does not settle (a ridge, a flat or kinked
+        # posterior): slower, but it needs no curvature
+        xs.append(x if converged else sampling.find_map(lp_x, [x0], scale))
     theta = _embed(tilt, np.array(xs))
     return _scored(theta, log_like(theta), tilt)
 
@@ -348,12 +351,20 @@ def _chain_then_importance(log_like, lp_x, tilt: TiltPrior, modes: Modes, proble
         modes.score_actual,
         np.maximum(chain_theta[:, free].std(axis=0), 1e-3 * tilt.spec),
     )
-    x, log_q = _draws(comps, tilt, problem.sampler.importance_samples, child(seed, 1))
+    x, log_q = _draws(comps, tilt, problem.sampler.importance_samples, child(seed, 1), log_like)
     return _embed(tilt, x), log_q, dataclasses.replace(chain, samples=chain_theta)
 
 
-def _draws(comps, tilt: TiltPrior, n: int, seed) -> tuple[np.ndarray, np.ndarray]:
-    """Importance draws of the free angles from the cell mixture of ``comps`` and the prior."""
+def _draws(comps, tilt: TiltPrior, n: int, seed, log_like=None) -> tuple[np.ndarray, np.ndarray]:
+    """Importance draws of the free angles from the cell mixture of ``comps`` and the prior;
+    given ``log_like`` (θ [n, 3] -> [n]), the cell copies where the posterior has no mass are
+    left out.
+    """
+
+    def log_target(x):
+        th = _embed(tilt, x)
+        return log_like(th) + tilt.logpdf(th)
+
     return sampling.cell_mixture_draws(
         comps,
         tilt.spec,
@@ -364,50 +375,72 @@ def _draws(comps, tilt: TiltPrior, n: int, seed) -> tuple[np.ndarray, np.ndarray
             lambda rng, n: tilt.sample(rng, n)[:, tilt.free],
             lambda x: tilt.logpdf(_embed(tilt, x)),
         ),
+        log_target=None if log_like is None else log_target,
     )
 
 
-#: Adaptive importance sampling: the pilot's share of the importance samples, and the most
-#: its P(any angle beyond spec) may differ from the final draws' beyond both standard errors
-#: (4σ) before emcee is run instead — the check that replaces the chain's cross-check.
-PILOT_SHARE = 0.25
+#: Adaptive importance sampling: the pilot's share of the importance samples (it grows by as
+#: much again, up to twice that, until its ESS reaches :data:`.sampling.MIN_PILOT_ESS`), the
+#: final draws' chunk (a share of the importance samples, drawn until their ESS reaches
+#: :data:`TARGET_ESS` or the importance samples are spent), and the most the pilot's P(any
+#: angle beyond spec) may differ from the final draws' beyond both standard errors (4σ) before
+#: emcee is run instead — the check that replaces the chain's cross-check.
+PILOT_SHARE = 0.125
+CHUNK_SHARE = 0.125
 PILOT_SLACK = 0.02
+#: The final draws' effective sample size that ends the sampling: the standard error of a
+#: probability of 0.5 is then 0.007, of 0.95 (the default threshold) 0.003.
+TARGET_ESS = 5000
 
 
 def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
     """Adaptive importance sampling: a pilot from the Laplace approximation at every mode
     (t's, cell copies and the prior, :func:`.sampling.cell_mixture_draws`), the proposal
-    refitted to the pilot's weighted draws near each mode, then the final draws. Returns
-    (θ, log q, a sample-less :class:`~.sampling.Chain` for the diagnostics, the pilot's
-    (θ, log w), the final draws' pattern terms per unit), or None
-    when the checks fail (importance ESS of either stage below
-    :data:`.sampling.MIN_PILOT_ESS`, or the two stages' P(beyond spec) disagree by more than
-    4σ + :data:`PILOT_SLACK`): then the caller runs emcee.
+    refitted to the pilot's weighted draws near each mode, then the final draws, in chunks
+    until their ESS reaches :data:`TARGET_ESS`. Returns (θ, log q, a sample-less
+    :class:`~.sampling.Chain` for the diagnostics, the pilot's (θ, log w), the final draws'
+    pattern terms per unit), or None when the checks fail (importance ESS of either stage
+    below :data:`.sampling.MIN_PILOT_ESS`, or the two stages' P(beyond spec) disagree by more
+    than 4σ + :data:`PILOT_SLACK`): then the caller runs emcee.
     """
     free = tilt.free
     n = problem.sampler.importance_samples
     x_modes = modes.theta[:, free]
+
+    def log_like(th):
+        return sum(lk.log_like(th) for lk in liks)
+
     scale = sampling.local_scale(lp_x, x_modes[0], np.asarray(tilt.std)[free])
     # the Laplace approximation at every mode (no chain samples to fit instead)
     comps = _components(np.empty((0, len(free))), x_modes, lp_x, modes.score_actual, scale)
 
-    def weighted(x, log_q):  # the pattern terms per unit, the log weights, P(beyond), ESS
+    def weighted(x, log_q):  # the pattern terms per unit, the log weights
         th = _embed(tilt, x)
         terms = np.stack([_batched(lk.pattern_terms, th) for lk in liks])
         ll = sum(combine(t, lk.prior.log_pattern_prior) for t, lk in zip(terms, liks, strict=True))
-        log_w = ll + tilt.logpdf(th) - log_q
-        beyond = (np.abs(th[:, free]) > tilt.spec).any(axis=1)
+        return terms, ll + tilt.logpdf(th) - log_q
+
+    def grown(comps, chunk, cap, target, key):  # draws in chunks until the ESS reaches target
+        xs, qs, ts, ws = [], [], [], []
+        while True:
+            x, log_q = _draws(comps, tilt, chunk, child(seed, key, len(xs)), log_like)
+            terms, log_w = weighted(x, log_q)
+            xs.append(x), qs.append(log_q), ts.append(terms), ws.append(log_w)
+            log_w = np.concatenate(ws)
+            ess = sampling.evidence(log_w).ess
+            if ess >= target or (len(xs) + 1) * chunk > cap:
+                break
+        beyond = (np.abs(np.concatenate(xs)[:, : tilt.d]) > tilt.spec).any(axis=1)
         p = sampling.weighted_probability(log_w, beyond)
-        return terms, log_w, p, sampling.evidence(log_w).ess
+        return np.concatenate(xs), np.concatenate(qs), np.concatenate(ts, axis=1), log_w, p, ess
 
     n_pilot = max(int(PILOT_SHARE * n), 1000)
-    x1, q1 = _draws(comps, tilt, n_pilot, child(seed, 2))
-    _, lw1, (p1, se1), ess1 = weighted(x1, q1)
+    x1, _, _, lw1, (p1, se1), ess1 = grown(comps, n_pilot, 2 * n_pilot, sampling.MIN_PILOT_ESS, 2)
     if not ess1 >= sampling.MIN_PILOT_ESS:
         return None
     comps = _refitted(x1, lw1, x_modes, comps)
-    x, log_q = _draws(comps, tilt, n, child(seed, 1))
-    terms, lw, (p2, se2), ess2 = weighted(x, log_q)
+    chunk = max(int(CHUNK_SHARE * n), 1000)
+    x, log_q, terms, lw, (p2, se2), ess2 = grown(comps, chunk, max(n, chunk), TARGET_ESS, 1)
     if not ess2 >= sampling.MIN_PILOT_ESS:
         return None
     if abs(p1 - p2) > 4 * np.hypot(se1, se2) + PILOT_SLACK:
@@ -424,8 +457,8 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
         converged=True,
         ess=None,
         notes=(
-            f"adaptive importance sampling: a pilot of {n_pilot} draws (ESS {ess1:.0f}) and "
-            f"{n} from the refitted proposal (ESS {ess2:.0f}) agree; no chain needed",
+            f"adaptive importance sampling: a pilot of {len(x1)} draws (ESS {ess1:.0f}) and "
+            f"{len(x)} from the refitted proposal (ESS {ess2:.0f}) agree; no chain needed",
         ),
         sampler="importance",
     )
@@ -791,7 +824,9 @@ def numbers(
         p_changed = np.clip(from_blocks(mean_z @ PATTERNS.astype(float)), 0.0, 1.0)
         cum = np.cumsum(post_z, axis=-1)  # [Nc, 3, 16]
         pat = np.minimum((cum < crn.pattern[..., None]).sum(axis=-1), 15)
-        draws = liks[k].draw_coefficients(theta, pat, crn.eps)
+        if ("projected", k) not in fit.memo:  # once per fit: every variant resamples it
+            fit.memo["projected", k] = liks[k].projected(fit.theta)
+        draws = liks[k].draw_coefficients(fit.memo["projected", k].take(idx), pat, crn.eps)
     else:
         assert fit.zeta is not None  # the full path keeps ζ
         p_changed = np.clip(w @ zeta_changed(fit.zeta, unit, shape), 0.0, 1.0)

@@ -150,6 +150,59 @@ def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) ->
     return x
 
 
+def newton_max(
+    log_prob: Callable, x: np.ndarray, scale: np.ndarray, iterations: int = 25
+) -> tuple[np.ndarray, bool]:
+    """A local maximum of a smooth ``log_prob`` by Newton's method, each step's gradient and
+    Hessian from one vectorised call of central differences (step a tenth of ``scale``) and
+    its line search from another: two calls a step where Nelder-Mead needs one per point.
+    Returns (x, converged): converged when the step is below 1e-3 of ``scale`` in every
+    coordinate at a negative definite Hessian.
+    """
+    x = np.asarray(x, dtype=float).copy()
+    scale = np.asarray(scale, dtype=float)
+    d = len(x)
+    f = float(log_prob(x[None])[0])
+    if not np.isfinite(f):
+        return x, False
+    E = np.diag(0.1 * scale)
+    pairs = list(itertools.combinations(range(d), 2))
+    for _ in range(iterations):
+        pts = [x + s * E[i] for i in range(d) for s in (1, -1)]
+        pts += [x + a * E[i] + b * E[j] for i, j in pairs for a, b in _CORNERS]
+        v = log_prob(np.array(pts))
+        h = np.diag(E)
+        g = (v[0 : 2 * d : 2] - v[1 : 2 * d : 2]) / (2 * h)
+        H = np.diag((v[0 : 2 * d : 2] - 2 * f + v[1 : 2 * d : 2]) / h**2)
+        for k, (i, j) in enumerate(pairs):
+            pp, pm, mp, mm = v[2 * d + 4 * k : 2 * d + 4 * k + 4]
+            H[i, j] = H[j, i] = (pp - pm - mp + mm) / (4 * h[i] * h[j])
+        if not np.all(np.isfinite(H)) or not np.all(np.isfinite(g)):
+            return x, False
+        w, V = np.linalg.eigh(H)
+        definite = bool(np.all(w < 0))
+        # Newton's step where the Hessian is negative definite; else ascend the gradient,
+        # its length the scale's
+        if definite:
+            step = -(V / w) @ (V.T @ g)
+        else:
+            step = scale**2 * g / max(float(np.linalg.norm(scale * g)), 1e-300)
+        step = np.clip(step, -3 * scale, 3 * scale)
+        trials = x[None] + _SEARCH[:, None] * step[None]
+        ft = log_prob(trials)
+        k = int(np.argmax(ft))
+        if not ft[k] > f:  # no ascent along the step: at the maximum to its precision
+            return x, definite and bool(np.all(np.abs(step) <= 1e-2 * scale))
+        x, f = trials[k], float(ft[k])
+        if definite and np.all(np.abs(_SEARCH[k] * step) <= 1e-3 * scale):
+            return x, True
+    return x, False
+
+
+_CORNERS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
+_SEARCH = np.array([1.0, 0.5, 0.25, 0.125, 1.0 / 16, 1.0 / 64])
+
+
 def local_scale(log_prob: Callable, x: np.ndarray, cap: np.ndarray) -> np.ndarray:
     """Posterior standard deviations near x from the curvature (finite differences), capped
     by ``cap`` (the prior's) where the posterior is flat.
@@ -293,6 +346,15 @@ def regularised(cov: np.ndarray, rel: float = 1e-8) -> np.ndarray:
     return (V * np.maximum(w, floor)) @ V.T
 
 
+#: A cell copy of a mode is drawn from only where its estimated share of the mode's mass —
+#: the target density just across the spec over its density at the mode, times the copy's
+#: narrower scale (:func:`cell_mixture_draws`) — is at least this. Dropping one never biases
+#: the estimate (the defensive prior draws cover every cell); it only stops spending draws
+#: where the posterior has next to no mass. The target itself decides, not a Gaussian tail:
+#: another change pattern can hold the posterior up far from the mode.
+CELL_MASS_FLOOR = 1e-6
+
+
 def cell_mixture_draws(
     components: list[tuple[float, np.ndarray, np.ndarray]],
     spec: float,
@@ -302,6 +364,7 @@ def cell_mixture_draws(
     prior: tuple[Callable, Callable],
     defensive: float = 0.2,
     df: float = 4.0,
+    log_target: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Importance draws for a posterior whose first ``d`` coordinates meet a box ±spec where
     the prior jumps (the levelling spec), and ``log q`` of the mixture proposal.
@@ -311,8 +374,11 @@ def cell_mixture_draws(
     coordinates whose mean is on the wrong side of the spec for that cell are moved to the
     boundary and their scale shrunk to that of a Gaussian tail cut there (σ²/distance). A
     posterior mass that the prior piles up just inside the spec — which a t centred on a mode
-    beyond it misses — is then covered in every cell. Half of a mode's weight goes to its own
-    t, half to its cell copies; ``defensive`` of all draws come from the prior (``prior =
+    beyond it misses — is then covered in every cell. Given ``log_target`` (the unnormalised
+    log posterior at points [n, dim]), a copy whose estimated mass relative to its mode (the
+    target just across the spec over the target at the mode, times the copy's scale factors)
+    is below :data:`CELL_MASS_FLOOR` is left out. Half of a mode's weight goes to its own t,
+    half to its cell copies; ``defensive`` of all draws come from the prior (``prior =
     (sample(rng, n), logpdf)``), so the estimate stays unbiased if everything else misses.
     """
     comps = []  # (weight, loc, shape)
@@ -321,17 +387,28 @@ def cell_mixture_draws(
         mu = np.asarray(mu, dtype=float)
         sd = np.sqrt(np.diag(cov))
         own = tuple(bool(abs(mu[j]) > spec) for j in range(d))
-        others = [c for c in cells if c != own]
-        comps.append((0.5 * share if others else share, mu, cov))
-        for cell in others:
-            loc, f = mu.copy(), np.ones(len(mu))
+        others, probes = [], []  # (loc, scale factors) of each copy; the points across
+        for cell in cells:
+            if cell == own:
+                continue
+            loc, f, across = mu.copy(), np.ones(len(mu)), mu.copy()
             for j, out in enumerate(cell):
                 if out == own[j]:
                     continue
                 side = np.sign(mu[j]) or 1.0
                 loc[j] = side * spec
+                across[j] = side * spec * (1 + 1e-9 if out else 1 - 1e-9)
                 gap = abs(abs(mu[j]) - spec)
                 f[j] = min(1.0, sd[j] / gap) if gap > 0 else 1.0
+            others.append((loc, f))
+            probes.append(across)
+        if log_target is not None and others:
+            lt = log_target(np.vstack([mu[None], np.array(probes)]))
+            mass = lt[1:] - lt[0] + np.array([np.log(f).sum() for _, f in others])
+            keep = ~(mass < np.log(CELL_MASS_FLOOR))  # NaN (no density at the mode): keep
+            others = [c for c, k in zip(others, keep, strict=True) if k]
+        comps.append((0.5 * share if others else share, mu, cov))
+        for loc, f in others:
             comps.append((0.5 * share / len(others), loc, cov * np.outer(f, f)))
     weights = np.array([c[0] for c in comps])
     weights = weights / weights.sum()

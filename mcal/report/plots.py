@@ -266,8 +266,10 @@ def corner(
             for s in () if spec is None else (-spec, spec):
                 if lo - span <= s <= hi + span:  # only where it does not hide the data
                     ax.axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
-        fig.tight_layout()
-        return to_png(fig, tight=False)
+        # fixed margins instead of tight_layout (a whole extra draw), 150 dpi (990 px for the
+        # 6.6″ figure): the corner plot was 1.0 s of each acceptance PDF's 1.9 s
+        fig.subplots_adjust(left=0.12, bottom=0.12, right=0.98, top=0.98, wspace=0.08, hspace=0.08)
+        return to_png(fig, dpi=150, tight=False)
 
 
 def risk_curves(curves: dict, targets: dict) -> str:
