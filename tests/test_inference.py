@@ -1400,3 +1400,28 @@ def test_cell_copies_where_the_mass_is_and_unbiased_where_they_are_dropped(centr
     assert abs(p - exact) <= 4 * se + 1e-12, (p, exact, se)
     if centre == 3.0:
         assert evidence(log_w).ess / len(log_w) >= 0.6
+
+
+@pytest.mark.parametrize("unit", ["arcsec", "deg", "rad"])
+def test_the_tilt_prior_and_spec_defaults_are_angles_whatever_tilt_unit(unit):
+    """The defaults of inference.tilt_prior (±7200″) and turntable_spec (10″) are angles: with
+    tilt.unit deg they were read as ±7200° and 10° (the prior's beyond-spec part then spread
+    over 20 turns of the table). Values the config gives are in tilt.unit: a spec of 0.005°
+    is 18″, a prior of ±1° is ±3600″ (conversions written out here, not the code's table)."""
+    per_arcsec = {"arcsec": 1.0, "deg": 1 / 3600, "rad": math.pi / 648000}[unit]
+    cfg = config()
+    cfg["tilt"]["unit"] = unit
+    del cfg["inference"]["tilt_prior"], cfg["inference"]["turntable_spec"]
+    p = mcal.load_config(cfg).inference_problem()
+    assert p.spec_arcsec == pytest.approx(10.0, rel=1e-12)
+    for a in p.tilt.angles:
+        if a is not None:
+            assert (a.low, a.high) == pytest.approx((-7200.0, 7200.0), rel=1e-12)
+    prior = {"dist": "uniform", "low": -3600 * per_arcsec, "high": 3600 * per_arcsec}
+    cfg = config(turntable_spec=18 * per_arcsec, tilt_prior=prior)
+    cfg["tilt"]["unit"] = unit
+    p = mcal.load_config(cfg).inference_problem()
+    assert p.spec_arcsec == pytest.approx(18.0, rel=1e-12)
+    for a in p.tilt.angles:
+        if a is not None:
+            assert (a.low, a.high) == pytest.approx((-3600.0, 3600.0), rel=1e-12)

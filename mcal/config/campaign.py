@@ -29,7 +29,12 @@ from ..errors import ConfigError, SchemeError
 from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
 from ..physics.schemes import Scheme, build_scheme
 from .loading import read_yaml, schema_error
-from .schema import CampaignSpec, GuardSpec
+from .schema import (
+    DEFAULT_TILT_PRIOR_ARCSEC,
+    DEFAULT_TURNTABLE_SPEC_ARCSEC,
+    CampaignSpec,
+    GuardSpec,
+)
 
 ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
 #: Each writing command's folder and the config key that sets it (Campaign.folder).
@@ -507,16 +512,29 @@ class Campaign:
                 "move further than an unchanged one (the default is the tolerance half-width)"
             )
         change_low, change_high = self._change_scales(inf, ref, half, ref_sigma, where)
+        # A value the config gives is in tilt.unit; the defaults are angles, not numbers:
+        # ±7200″ (2°) and 10″ whatever tilt.unit is (DEFAULT_TILT_PRIOR_ARCSEC).
         to_arcsec = ANGLE_UNITS[self.spec.tilt.unit] / ANGLE_UNITS["arcsec"]
-        spec = float(inf.turntable_spec * to_arcsec)
+        given = inf.model_fields_set
+        spec = (
+            float(inf.turntable_spec * to_arcsec)
+            if "turntable_spec" in given
+            else DEFAULT_TURNTABLE_SPEC_ARCSEC
+        )
         tp = inf.tilt_prior
-        if hasattr(tp, "alpha"):
+        if "tilt_prior" not in given:
+            specs = [None, None, None]
+        elif hasattr(tp, "alpha"):
             specs = [getattr(tp, a) for a in ("alpha", "beta", "gamma")]
         else:
             specs = [tp, tp, tp]
         angles = []
         for a, d in zip(("alpha", "beta", "gamma"), specs, strict=True):
-            low, high = (-7200.0, 7200.0) if d is None else (d.low * to_arcsec, d.high * to_arcsec)
+            low, high = (
+                (-DEFAULT_TILT_PRIOR_ARCSEC, DEFAULT_TILT_PRIOR_ARCSEC)
+                if d is None
+                else (d.low * to_arcsec, d.high * to_arcsec)
+            )
             if not low < -spec < spec < high:
                 key = "tilt_prior" + (f".{a}" if hasattr(tp, "alpha") else "")
                 raise ConfigError(

@@ -361,6 +361,12 @@ class ReferenceSpec(_Model):
     """Reference installation errors; default the nominal."""
 
 
+#: The attribution's tilt defaults, angles rather than numbers: they do not follow tilt.unit
+#: (a value the config gives does).
+DEFAULT_TILT_PRIOR_ARCSEC = 7200.0
+DEFAULT_TURNTABLE_SPEC_ARCSEC = 10.0
+
+
 class TiltPriorAnglesSpec(_Model):
     """A tilt prior given per angle."""
 
@@ -417,12 +423,16 @@ class InferenceSpec(_Model):
     """
     beyond_spec_prior: Literal["log-uniform", "uniform"] = "log-uniform"
     """Shape of the beyond-spec prior of |angle|: 'log-uniform' (scale-free) or 'uniform'."""
-    tilt_prior: DistSpec | TiltPriorAnglesSpec = UniformSpec(dist="uniform", low=-7200, high=7200)
+    tilt_prior: DistSpec | TiltPriorAnglesSpec = UniformSpec(
+        dist="uniform", low=-DEFAULT_TILT_PRIOR_ARCSEC, high=DEFAULT_TILT_PRIOR_ARCSEC
+    )
     """Uniform bounds of each angle's prior [tilt.unit], or per angle {alpha, beta, gamma}; must
-    reach beyond the spec on both sides.
+    reach beyond the spec on both sides. Not given: ±7200 arcsec (2°) whatever tilt.unit is.
     """
-    turntable_spec: Positive = 10.0
-    """The table's levelling spec [tilt.unit]: |angle| within it is 'within spec'."""
+    turntable_spec: Positive = DEFAULT_TURNTABLE_SPEC_ARCSEC
+    """The table's levelling spec [tilt.unit]: |angle| within it is 'within spec'. Not given:
+    10 arcsec whatever tilt.unit is.
+    """
     threshold: Annotated[float, Field(allow_inf_nan=False, gt=0.5, lt=1.0)] = 0.95
     """Posterior probability a verdict needs, in (0.5, 1)."""
     credible: Probability = 0.9
