@@ -778,3 +778,58 @@ def test_a_hostile_lab_name_is_text_in_every_running_header(calibrated):
     pdf = certificate_pdf_task((unit, file, "name: test\n", ("unit,position",)))
     pages = [p.extract_text() for p in pypdf.PdfReader(_io.BytesIO(pdf)).pages]
     assert all("url(file:///etc/passwd)" in " ".join(t.split()) for t in pages)
+
+
+def test_the_turntable_and_gravity_sources_enter_the_certificates_uncertainty():
+    """`mcal calibrate` honours the turntable and gravity sections the engine simulates (it
+    ignored them: u(k1_x) stayed 0.0044 and u(E_xy) 4.4e-6 under 20″ of non-orthogonality).
+    With u(g) = 2e-4 m/s², 30″ setting errors, 20″ inner-middle non-orthogonality and 10″
+    wobble on the demo's station file: the budget has one Type B line per source; each
+    coefficient's u² is the sum of the combined lines' u²; each line's u equals the RMS
+    coefficient error of the engine's Monte Carlo with that source alone (its own stream,
+    20 000 calibrations; the two estimates' relative standard error is about 1/√20 000 =
+    0.7 %, so 3 % is four of them — a u 10 % wrong fails; entries below 1e-4 of the source's
+    largest are second-order, where the certificate's first-order propagation at the unit's
+    own coefficients and the engine's exact one at the nominal ones may differ); and the
+    closed forms hold:
+    u(k1)/k1 = u(g)/g, and a fixed 20″ non-orthogonality moves one misalignment by 20″ =
+    9.70e-5 rad."""
+    from dataclasses import replace
+
+    from mcal.engine.simulate import simulate
+
+    cfg = yaml.safe_load(open("configs/demo.yaml"))
+    cfg["gravity"] = {"value": 9.80665, "u": 2e-4}
+    cfg["turntable"] = {
+        "position_error": {"dist": "normal", "sigma": 30},
+        "orthogonality": {"inner_middle": 20},
+        "wobble": {"dist": "normal", "sigma": 10},
+    }
+    r = calibrate(cfg, "configs/demo-station.csv", attribution=False)
+    unit = r.units[0]
+    lines = {b.short: b for b in unit.budget}
+    sources = {
+        "table: set": "position_error",
+        "table: ortho": "orthogonality",
+        "table: wobble": "wobble",
+        "gravity": "gravity",
+    }
+    assert set(sources) <= set(lines) and all(lines[s].type == "B" for s in sources)
+    for name in COEFFICIENTS:
+        u2 = sum(b.u[name] ** 2 for b in unit.budget if b.combined)
+        assert unit.coefficients[name].u ** 2 == pytest.approx(u2, rel=1e-9), name
+    model = load_config(cfg).simulation_model()
+    for short, source in sources.items():
+        res = simulate(replace(model, crn=frozenset({source})), 20000, 5, 0)
+        rms = np.hypot(res.errors.mean, res.errors.std)
+        for j, name in enumerate(COEFFICIENTS):
+            u = lines[short].u[name]
+            assert u == pytest.approx(rms[j], rel=0.03, abs=1e-4 * rms.max()), (
+                short, name, u, rms[j],
+            )  # fmt: skip
+    g = lines["gravity"].u
+    for axis in "xyz":
+        k1 = unit.coefficients[f"k1_{axis}"].value
+        assert g[f"k1_{axis}"] == pytest.approx(abs(k1) * 2e-4 / 9.80665, rel=0.03)
+    ortho = max(lines["table: ortho"].u.values())
+    assert ortho == pytest.approx(20 * math.pi / 648000, rel=1e-6)

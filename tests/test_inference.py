@@ -1425,3 +1425,32 @@ def test_the_tilt_prior_and_spec_defaults_are_angles_whatever_tilt_unit(unit):
     for a in p.tilt.angles:
         if a is not None:
             assert (a.low, a.high) == pytest.approx((-3600.0, 3600.0), rel=1e-12)
+
+
+def test_infer_says_in_one_line_which_configured_sources_it_does_not_model(tmp_path, capsys):
+    """The likelihood models the tilt and the output noise, not the turntable's setting
+    errors, non-orthogonality or wobble, nor u(g). A config with them is not judged silently as
+    if they were absent: `mcal infer` prints one line naming each key, and verdict.json's
+    run_info keeps it; a config without them gets neither."""
+    cfg = config()
+    cfg["turntable"] = {
+        "wobble": {"dist": "normal", "sigma": 5},
+        "orthogonality": {"inner_middle": 3},
+    }
+    cfg["gravity"] = {"value": 9.80665, "u": 1e-4}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    m = MEASURED
+    out = tmp_path / "out"
+    assert main(["infer", str(path), "--measured", str(m), "-o", str(out), "--no-report"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "not modelled" in line]
+    assert len(err) == 1
+    for key in ("turntable.wobble", "turntable.orthogonality", "gravity.u"):
+        assert key in err[0]
+    assert "position_error" not in err[0]
+    info = json.loads((out / "verdict.json").read_text())["run_info"]
+    assert "turntable.wobble" in info["not_modelled"]
+    plain = tmp_path / "plain"
+    assert main(["infer", str(CONFIG), "--measured", str(m), "-o", str(plain), "--no-report"]) == 0
+    assert "not modelled" not in capsys.readouterr().err
+    assert "not_modelled" not in json.loads((plain / "verdict.json").read_text())["run_info"]

@@ -248,10 +248,96 @@ def _response(c_out: np.ndarray) -> np.ndarray:
     return np.moveaxis(response_matrix(c_out.T), -1, 0)
 
 
+@dataclass(frozen=True)
+class ForceSource:
+    """A source that moves the specific forces of the positions (the tilt, the turntable's
+    errors, the local gravity), as the moments of its least-squares image ΔF = H (f − f_nominal)
+    over ``n`` draws of it alone: what :func:`force_term` turns into a Type B term.
+    """
+
+    source: str  # the budget's words
+    short: str
+    mean: np.ndarray  # [12] vec over (q, j)
+    second: np.ndarray  # [12, 12], mean included
+    n: int
+    note: str
+
+
+#: The turntable and gravity sources of ``mcal calibrate``'s budget: the engine's source name
+#: (its random stream), the budget's words, the short label.
+TABLE_SOURCES = (
+    ("position_error", "turntable angle-setting errors (turntable.position_error)", "table: set"),
+    ("orthogonality", "turntable non-orthogonality (turntable.orthogonality)", "table: ortho"),
+    ("wobble", "turntable wobble (turntable.wobble)", "table: wobble"),
+    ("gravity", "local gravity, u(g) (gravity.u)", "gravity"),
+)
+
+
+def table_sources(scheme: Scheme, convention: str, errors, n: int, rng_of) -> list[ForceSource]:
+    """The configured turntable and gravity sources (:class:`~mcal.engine.simulate.TableErrors`)
+    as :class:`ForceSource` terms, each from ``n`` draws of it alone on a level table, drawn
+    as the engine draws it (:mod:`mcal.physics.turntable`); ``rng_of(name)`` is the source's
+    generator.
+    """
+    from ..engine.simulate import _absent
+    from ..physics.turntable import TableDraws, forces
+
+    P = scheme.n_positions
+    draws = {}
+    if not _absent(errors.setting):
+        draws["position_error"] = TableDraws(
+            setting=errors.setting.sample(rng_of("position_error"), P * 3 * n).reshape(P, 3, n)
+        )
+    if not (_absent(errors.inner_middle) and _absent(errors.middle_outer)):
+        g = rng_of("orthogonality")
+        mo = errors.middle_outer.sample(g, n) if errors.middle_outer else np.zeros(n)
+        im = errors.inner_middle.sample(g, n) if errors.inner_middle else np.zeros(n)
+        draws["orthogonality"] = TableDraws(orthogonality=np.stack([mo, im]))
+    if not _absent(errors.wobble):
+        draws["wobble"] = TableDraws(
+            wobble=errors.wobble.sample(rng_of("wobble"), P * 2 * n).reshape(P, 2, n)
+        )
+    if errors.gravity_u > 0:
+        scale = 1.0 + errors.gravity_u * rng_of("gravity").standard_normal(n)
+        draws["gravity"] = TableDraws(gravity_scale=scale)
+    I = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n))
+    f0 = specific_forces(scheme, np.eye(3)[:, :, None], convention)  # [P, 3, 1]
+    out = []
+    for name, words, short in TABLE_SOURCES:
+        if name not in draws:
+            continue
+        df = forces(scheme, I, convention, draws[name]) - f0  # [P, 3, n]
+        d = np.tensordot(scheme.H, df, axes=(1, 0)).reshape(12, n)  # ΔF [4·3, n]
+        note = (
+            f"second moment of its noise-free effect over {n} draws of it alone (its mean is "
+            "included: an uncorrected systematic effect)"
+        )
+        out.append(ForceSource(words, short, d.mean(axis=1), d @ d.T / n, n, note))
+    return out
+
+
 def levelling_term(
     c_out: np.ndarray, J: np.ndarray, mean_dF: np.ndarray, second_dF: np.ndarray, n: int
 ) -> Term:
     """The Type B term of an un-estimated tilt: ΔM[q, i] = Σ_j K_ij ΔF[q, j] per unit."""
+    return force_term(
+        c_out,
+        J,
+        ForceSource(
+            "turntable levelling (tilt section's distributions)",
+            "tilt: levelling",
+            mean_dF,
+            second_dF,
+            n,
+            f"second moment of the noise-free tilt effect over {n} tilt draws (its mean is "
+            "included: an uncorrected systematic effect)",
+        ),
+    )
+
+
+def force_term(c_out: np.ndarray, J: np.ndarray, src: ForceSource) -> Term:
+    """The Type B term of a :class:`ForceSource`: ΔM[q, i] = Σ_j K_ij ΔF[q, j] per unit."""
+    mean_dF, second_dF = src.mean, src.second
     K = _response(c_out)
     B = np.zeros((c_out.shape[0], 12, 12))  # vec(ΔM) = B vec(ΔF), index q*3 + i / q*3 + j
     for q in range(4):
@@ -262,17 +348,7 @@ def levelling_term(
     mean_out = mean_M[:, M_ROW]
     cov = _to_form(cov_out, J)
     mean = np.einsum("uij,uj->ui", J, mean_out)
-    return Term(
-        "turntable levelling (tilt section's distributions)",
-        "B",
-        cov,
-        np.full(c_out.shape, np.inf),
-        True,
-        f"second moment of the noise-free tilt effect over {n} tilt draws (its mean is "
-        "included: an uncorrected systematic effect)",
-        mean,
-        "tilt: levelling",
-    )
+    return Term(src.source, "B", cov, np.full(c_out.shape, np.inf), True, src.note, mean, src.short)
 
 
 def _level_forces(scheme: Scheme, theta_arcsec) -> np.ndarray:
@@ -695,6 +771,8 @@ class CalibrationSetup:
     nominal_out: np.ndarray  # [12] output form
     coverage: float
     outlier_limit: float
+    #: The configured turntable and gravity sources (:func:`table_sources`), Type B terms.
+    table: tuple[ForceSource, ...] = ()
 
 
 def calibrate_batch(
@@ -854,6 +932,7 @@ def calibrate_batch(
         )
     else:
         terms.append(levelling_term(c_out, J, setup.tilt_mean, setup.tilt_second, setup.tilt_draws))
+    terms += [force_term(c_out, J, src) for src in setup.table]
     used = [t for t in terms if t.combined]
     cov = sum(t.cov for t in used)
     assert isinstance(cov, np.ndarray)
@@ -938,8 +1017,11 @@ __all__ = [
     "coverage_probability",
     "identifiability",
     "normal_equivalent",
+    "ForceSource",
+    "force_term",
     "levelling_moments",
     "levelling_term",
+    "table_sources",
     "orientation_search",
     "output_to_form_jacobian",
     "studentised",

@@ -90,6 +90,9 @@ class InferenceProblem:
     #: The decision rule applied to the coefficients (u from the campaign's own simulation);
     #: None: simple acceptance with no uncertainty stated.
     acceptance: Acceptance | None = None
+    #: Configured sources the likelihood does not model (turntable errors, u(g)): their config
+    #: keys. The verdicts are computed as if they were absent, and say so (run_info).
+    unmodelled: tuple[str, ...] = ()
 
     def __repr__(self) -> str:
         """One line: name, scheme, convention and the turntable's spec."""
