@@ -219,10 +219,6 @@ def _cmd_infer(args) -> int:
     campaign = load_config(args.config)
     if args.measured is None and args.raw is None:
         raise McalError("mcal infer needs --measured FILE, --raw FILE or both")
-    if campaign.unmodelled_in_attribution():
-        from .workflow import unmodelled_line
-
-        _say(unmodelled_line(campaign.inference_problem(with_acceptance=False)))
     with _claim(args.output or campaign.folder("infer"), "infer", args) as folder:
         result = infer(
             campaign,
@@ -298,10 +294,6 @@ def _cmd_calibrate(args) -> int:
             fit_progress=Progress(f"mcal calibrate {campaign.name} (fit)", unit="units"),
             staging=folder.staging,
         )
-        if result.attributions and campaign.unmodelled_in_attribution():
-            from .workflow import unmodelled_line
-
-            _say(unmodelled_line(campaign.inference_problem(with_acceptance=False)))
         certificates = summary = None
         if not args.no_report:
             from .analysis.parallel import pmap, resolve_workers

@@ -644,17 +644,7 @@ def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "elapsed_s": round(elapsed_s, 3),
-            **({"not_modelled": unmodelled_line(problem)} if problem.unmodelled else {}),
         },
-    )
-
-
-def unmodelled_line(problem) -> str:
-    """The one line that says which configured sources the attribution leaves out."""
-    keys = ", ".join(problem.unmodelled)
-    return (
-        f"{keys}: configured, but not modelled by attribution's likelihood (mcal infer judges "
-        "each unit as if the table had none of it; mcal calibrate's uncertainty counts it)"
     )
 
 

@@ -160,7 +160,7 @@ def fit_check(problem, lik, theta_map, patterns, n_identified: int) -> tuple[Fit
     dof = max(1, 3 * lik.obs.m - n_changed - n_identified)
     p = float(stats.chi2.sf(chi2, dof))
     r = lik.fitted_residuals(theta_map, patterns)  # [3, m], y − the fitted prediction
-    z = r / np.sqrt(np.diag(lik.obs.S))[None]
+    z = r / np.sqrt(np.diagonal(lik.obs.S, axis1=-2, axis2=-1))  # S [m, m] or [3, m, m]
     names = _residual_names(problem, lik.obs.kind)
     residuals = {names[i][j]: float(z[i, j]) for i in range(3) for j in range(lik.obs.m)}
     worst = sorted(

@@ -261,6 +261,9 @@ class ForceSource:
     second: np.ndarray  # [12, 12], mean included
     n: int
     note: str
+    #: E[δf δfᵀ] of the per-position specific forces, [P·3, P·3] vec over (p, j): what
+    #: attribution's raw-output likelihood marginalises (None for the tilt's levelling term).
+    force_second: np.ndarray | None = None
 
 
 #: The turntable and gravity sources of ``mcal calibrate``'s budget: the engine's source name
@@ -308,11 +311,12 @@ def table_sources(scheme: Scheme, convention: str, errors, n: int, rng_of) -> li
             continue
         df = forces(scheme, I, convention, draws[name]) - f0  # [P, 3, n]
         d = np.tensordot(scheme.H, df, axes=(1, 0)).reshape(12, n)  # ΔF [4·3, n]
+        f = df.reshape(3 * P, n)
         note = (
             f"second moment of its noise-free effect over {n} draws of it alone (its mean is "
             "included: an uncorrected systematic effect)"
         )
-        out.append(ForceSource(words, short, d.mean(axis=1), d @ d.T / n, n, note))
+        out.append(ForceSource(words, short, d.mean(axis=1), d @ d.T / n, n, note, f @ f.T / n))
     return out
 
 

@@ -137,7 +137,10 @@ def inverse_diagonal4(L: list) -> list:
 
 @dataclass(frozen=True)
 class Observation:
-    """One unit's data: ``y[3, m]`` per accelerometer (output form) with noise ``S[m, m]``."""
+    """One unit's data: ``y[3, m]`` per accelerometer (output form) with noise ``S[m, m]``, or
+    ``S[3, m, m]`` per accelerometer where the turntable's errors are marginalised
+    (:func:`table_covariance`).
+    """
 
     kind: str  # 'coefficients' or 'raw'
     y: np.ndarray
@@ -148,8 +151,8 @@ class Observation:
         """Number of observations (units sharing the tilt)."""
         return self.y.shape[1]
 
-    def whitening(self) -> tuple[np.ndarray, float]:
-        """(L_S⁻¹ [m, m], log|S|)."""
+    def whitening(self) -> tuple[np.ndarray, np.ndarray | float]:
+        """(L_S⁻¹ [m, m], log|S|), or per accelerometer ([3, m, m], [3])."""
         try:
             L = np.linalg.cholesky(self.S)
         except np.linalg.LinAlgError:
@@ -157,23 +160,46 @@ class Observation:
                 "attribution needs a noise model: set noise.white (or quantization, "
                 "bias_drift) > 0; without measurement noise the likelihood is singular"
             ) from None
-        return np.linalg.inv(L), float(2.0 * np.log(np.diag(L)).sum())
+        logdet = 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(axis=-1)
+        return np.linalg.inv(L), (float(logdet) if self.S.ndim == 2 else logdet)
 
 
 def _noise_white2(noise) -> float:
     return noise.white**2 + noise.quantization**2 / 12.0
 
 
-def coefficient_observation(measured: np.ndarray, form: str, scheme: Scheme, noise) -> Observation:
-    """The 12 measured coefficients (config form) as an :class:`Observation`."""
+def table_covariance(K: np.ndarray, second: np.ndarray, rows: int) -> np.ndarray:
+    """Per accelerometer, the covariance of its ``rows`` data a table source adds:
+    ``Σ_jj' K_ij K_ij' E[Δ[r, j] Δ[r', j']]`` with Δ the source's effect on the specific
+    forces (``rows`` = P positions) or on their least-squares image (``rows`` = 4), its
+    second moment ``second[rows·3, rows·3]`` (vec over (r, j); mean included), [3, rows, rows].
+    """
+    S2 = second.reshape(rows, 3, rows, 3)
+    return np.einsum("ij,rjsk,ik->irs", K, S2, K)
+
+
+def coefficient_observation(
+    measured: np.ndarray, form: str, scheme: Scheme, noise, table=(), K=None
+) -> Observation:
+    """The 12 measured coefficients (config form) as an :class:`Observation`; ``table`` the
+    turntable's :class:`~.calibration.ForceSource` moments, marginalised through the response
+    ``K`` [3, 3] (the reference unit's), each accelerometer its own covariance then.
+    """
     c_out = convert(np.asarray(measured, dtype=float), form, "output")
     S = scheme.estimate_covariance(np.sqrt(_noise_white2(noise)), noise.bias_drift)
+    if table:
+        S = S[None] + sum(table_covariance(K, src.second, 4) for src in table)
     return Observation("coefficients", to_blocks(c_out), S)
 
 
-def raw_observation(outputs: np.ndarray, scheme: Scheme, noise) -> Observation:
-    """Per-position outputs ``[P, 3]`` (output units) as an :class:`Observation`."""
+def raw_observation(outputs: np.ndarray, scheme: Scheme, noise, table=(), K=None) -> Observation:
+    """Per-position outputs ``[P, 3]`` (output units) as an :class:`Observation` (``table``,
+    ``K``: as :func:`coefficient_observation`, through each position's specific force).
+    """
     S = scheme.output_covariance(np.sqrt(_noise_white2(noise)), noise.bias_drift)
+    if table:
+        P = scheme.n_positions
+        S = S[None] + sum(table_covariance(K, src.force_second, P) for src in table)
     return Observation("raw", np.asarray(outputs, dtype=float).T.copy(), S)
 
 
@@ -298,7 +324,14 @@ class SpikeSlabLikelihood:
         self.design, self.obs, self.prior = design, obs, prior
         self.kernel = resolve_kernel(kernel)
         self.Linv, self.logdet_S = obs.whitening()
-        self.y_white = self.Linv @ obs.y.T  # [m, 3]
+        # One whitening for the three accelerometers, or one each ([3, m, m]: the turntable's
+        # errors marginalised); then the per-accelerometer part of log|S| is carried in
+        # logdet_sigma and const holds the rest.
+        self.per_acc = obs.S.ndim == 3
+        if self.per_acc:
+            self.y_white = np.einsum("imk,ik->mi", self.Linv, obs.y)  # [m, 3]
+        else:
+            self.y_white = self.Linv @ obs.y.T  # [m, 3]
         self.Jt = np.swapaxes(prior.J, -1, -2)  # [3, 4, 4]
         # Pattern-independent constant and per-pattern log|Σ_z| [3, 16].
         self.flat = prior.slab != "normal"  # changed coefficients get a flat prior first
@@ -322,12 +355,22 @@ class SpikeSlabLikelihood:
         else:
             self.inv_var = 1.0 / var
             self.logdet_sigma = np.log(var).sum(axis=-1)
-        self.const = -0.5 * (self.logdet_S + obs.m * _LOG2PI)
+        if self.per_acc:
+            self.logdet_sigma = self.logdet_sigma + self.logdet_S[:, None]
+            self.const = -0.5 * obs.m * _LOG2PI
+        else:
+            self.const = -0.5 * (self.logdet_S + obs.m * _LOG2PI)
+        #: Σ over the accelerometers of the pattern-free constant (the full path's)
+        self.const_total = 3 * self.const - 0.5 * (
+            float(np.sum(self.logdet_S)) if self.per_acc else 0.0
+        )
         self._inv_var_c = np.ascontiguousarray(np.broadcast_to(self.inv_var, (3, 16, 4)))
         self._logdet_sigma_c = np.ascontiguousarray(self.logdet_sigma, dtype=float)
 
     def project(self, theta: np.ndarray) -> Projected:
         """A = Jᵢᵀ(LDᵀLD)Jᵢ, b = Jᵢᵀ LDᵀ r, q = |r|² with LD = L_S⁻¹D, r = L_S⁻¹(y − D x_ref)."""
+        if self.per_acc:
+            return self._project_each(theta)
         LD = self.Linv @ self.design(theta)  # [n, m, 4]
         r = self.y_white[None] - LD @ self.prior.x_ref.T  # [n, m, 3]
         B = np.swapaxes(LD, -1, -2) @ LD  # [n, 4, 4]
@@ -335,6 +378,17 @@ class SpikeSlabLikelihood:
         c = np.swapaxes(LD, -1, -2) @ r  # [n, 4, 3]
         b = (self.Jt[None] @ np.swapaxes(c, -1, -2)[..., None])[..., 0]  # [n, 3, 4]
         q = (r * r).sum(axis=1)  # [n, 3]
+        return Projected(A, b, q)
+
+    def _project_each(self, theta: np.ndarray) -> Projected:
+        """:meth:`project` with each accelerometer's own whitening L_i⁻¹ [3, m, m]."""
+        LD = np.einsum("imk,nkl->niml", self.Linv, self.design(theta))  # [n, 3, m, 4]
+        r = self.y_white.T[None] - np.einsum("niml,il->nim", LD, self.prior.x_ref)  # [n, 3, m]
+        B = np.swapaxes(LD, -1, -2) @ LD  # [n, 3, 4, 4]
+        A = self.Jt[None] @ B @ self.prior.J[None]  # [n, 3, 4, 4]
+        c = np.einsum("niml,nim->nil", LD, r)  # [n, 3, 4]
+        b = (self.Jt[None] @ c[..., None])[..., 0]  # [n, 3, 4]
+        q = (r * r).sum(axis=-1)  # [n, 3]
         return Projected(A, b, q)
 
     def _systems(self, p: Projected, inv: np.ndarray):
@@ -460,7 +514,7 @@ class SpikeSlabLikelihood:
         mean = (D @ self.prior.x_ref.T).T
         var = self.prior.pattern_variance[np.arange(3), patterns]  # [3, 4]
         G = D[None] @ self.prior.J  # [3, m, 4]
-        cov = (G * var[:, None, :]) @ np.swapaxes(G, -1, -2) + self.obs.S[None]
+        cov = (G * var[:, None, :]) @ np.swapaxes(G, -1, -2) + self.obs.S
         return mean, cov
 
 
@@ -489,6 +543,7 @@ __all__ = [
     "SpikeSlabLikelihood",
     "TiltDesign",
     "coefficient_observation",
+    "table_covariance",
     "combine",
     "pattern_posterior",
     "raw_observation",

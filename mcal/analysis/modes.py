@@ -58,7 +58,8 @@ def _marginal_precision(lik: SpikeSlabLikelihood) -> np.ndarray:
     """(G Σ_z Gᵀ + S)⁻¹ at zero tilt for every accelerometer and pattern, [3, 16, m, m]."""
     D = lik.design(np.zeros((1, 3)))[0]
     G = np.einsum("mk,ikl->iml", D, lik.prior.J)  # [3, m, 4]
-    C = np.einsum("iml,izl,ipl->izmp", G, lik.prior.pattern_variance, G) + lik.obs.S
+    S = lik.obs.S if lik.obs.S.ndim == 2 else lik.obs.S[:, None]  # [m, m] or [3, 1, m, m]
+    C = np.einsum("iml,izl,ipl->izmp", G, lik.prior.pattern_variance, G) + S
     return np.linalg.inv(C)
 
 

@@ -59,10 +59,15 @@ class UnitData:
 def likelihood_of(problem: InferenceProblem, unit: UnitData, prior: UnitPrior | None = None):
     """The spike-and-slab likelihood of one unit's data (raw outputs where given)."""
     prior = problem.unit if prior is None else prior
+    # the turntable's errors through the reference unit's response (a first-order term: the
+    # unit's own response differs by its tolerances, 1e-4 of it at most)
+    K = prior.x_ref[:, 1:]
     if unit.raw is not None:
-        obs = raw_observation(unit.raw, problem.scheme, problem.noise)
+        obs = raw_observation(unit.raw, problem.scheme, problem.noise, problem.table, K)
     else:
-        obs = coefficient_observation(unit.measured, problem.form, problem.scheme, problem.noise)
+        obs = coefficient_observation(
+            unit.measured, problem.form, problem.scheme, problem.noise, problem.table, K
+        )
     design = TiltDesign(problem.scheme, problem.convention, obs.kind)
     return SpikeSlabLikelihood(design, obs, prior, kernel=problem.sampler.kernel)
 
@@ -380,7 +385,9 @@ def _draws(comps, tilt: TiltPrior, n: int, seed, log_like=None) -> tuple[np.ndar
 
 
 #: Adaptive importance sampling: the pilot's share of the importance samples (it grows by as
-#: much again, up to twice that, until its ESS reaches :data:`.sampling.MIN_PILOT_ESS`), the
+#: much again, up to four times that, until its ESS reaches :data:`.sampling.MIN_PILOT_ESS`:
+#: a broad posterior straddling the spec draws at 10-15 % efficiency, and 10 000 draws cost
+#: a tenth of the chain that would replace them), the
 #: final draws' chunk (a share of the importance samples, drawn until their ESS reaches
 #: :data:`TARGET_ESS` or the importance samples are spent), and the most the pilot's P(any
 #: angle beyond spec) may differ from the final draws' beyond both standard errors (4σ) before
@@ -435,7 +442,7 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
         return np.concatenate(xs), np.concatenate(qs), np.concatenate(ts, axis=1), log_w, p, ess
 
     n_pilot = max(int(PILOT_SHARE * n), 1000)
-    x1, _, _, lw1, (p1, se1), ess1 = grown(comps, n_pilot, 2 * n_pilot, sampling.MIN_PILOT_ESS, 2)
+    x1, _, _, lw1, (p1, se1), ess1 = grown(comps, n_pilot, 4 * n_pilot, sampling.MIN_PILOT_ESS, 2)
     if not ess1 >= sampling.MIN_PILOT_ESS:
         return None
     comps = _refitted(x1, lw1, x_modes, comps)
@@ -556,8 +563,9 @@ def full_log_like(lik: SpikeSlabLikelihood, theta: np.ndarray, zeta: np.ndarray)
     c = prior.reference[None] + prior.reference_sigma[None] * zeta  # [n, 12]
     x = to_blocks(convert(c.T, prior.form, "output"))  # [3, 4, n]
     pred = np.einsum("nmk,ikn->nim", lik.design(theta), x)  # [n, 3, m]
-    w = np.einsum("pm,nim->nip", lik.Linv, lik.obs.y[None] - pred)
-    return -0.5 * (w**2).sum(axis=(1, 2)) + 3 * lik.const
+    Linv = lik.Linv if lik.per_acc else lik.Linv[None]  # [3 | 1, m, m]
+    w = np.einsum("ipm,nim->nip", Linv, lik.obs.y[None] - pred)
+    return -0.5 * (w**2).sum(axis=(1, 2)) + lik.const_total
 
 
 def fit_full(

@@ -90,9 +90,10 @@ class InferenceProblem:
     #: The decision rule applied to the coefficients (u from the campaign's own simulation);
     #: None: simple acceptance with no uncertainty stated.
     acceptance: Acceptance | None = None
-    #: Configured sources the likelihood does not model (turntable errors, u(g)): their config
-    #: keys. The verdicts are computed as if they were absent, and say so (run_info).
-    unmodelled: tuple[str, ...] = ()
+    #: The configured turntable and gravity sources
+    #: (:class:`~mcal.analysis.calibration.ForceSource`): the likelihood marginalises them as
+    #: a covariance of each accelerometer's data (:func:`.likelihood.table_covariance`).
+    table: tuple = ()
 
     def __repr__(self) -> str:
         """One line: name, scheme, convention and the turntable's spec."""

@@ -604,25 +604,8 @@ class Campaign:
             description=self.spec.description,
             config_sha256=self.sha256,
             acceptance=self.acceptance() if with_acceptance else None,
-            unmodelled=self.unmodelled_in_attribution(),
+            table=self.table_sources,
         )
-
-    def unmodelled_in_attribution(self) -> tuple[str, ...]:
-        """The configured turntable and gravity sources attribution's likelihood does not
-        model (config keys): the engine simulates them and ``mcal calibrate``'s budget counts
-        them, but ``mcal infer`` judges a unit as if they were absent.
-        """
-        t = self.table_errors
-        present = [
-            ("turntable.position_error", t.setting),
-            ("turntable.orthogonality", t.inner_middle),
-            ("turntable.orthogonality", t.middle_outer),
-            ("turntable.wobble", t.wobble),
-        ]
-        keys = [k for k, d in present if not (d is None or (d.is_fixed and d.value == 0))]
-        if t.gravity_u > 0:
-            keys.append("gravity.u")
-        return tuple(dict.fromkeys(keys))
 
     # --- calibration from raw outputs -----------------------------------------------------
 
@@ -633,14 +616,10 @@ class Campaign:
         of the configured k.
         """
         from ..analysis.calibration import (
-            TABLE_SOURCES,
             CalibrationSetup,
             coverage_probability,
             levelling_moments,
-            table_sources,
         )
-
-        TABLE_STREAMS = {name: k for k, (name, _, _) in enumerate(TABLE_SOURCES)}
         from ..physics.coefficients import convert
         from ..seeds import CALIBRATION, generator, stream
 
@@ -654,13 +633,6 @@ class Campaign:
         else:
             angles = np.stack([a, tilt.beta.sample(rng, n), tilt.gamma.sample(rng, n)])
         mean, second = levelling_moments(self.scheme, tilt.convention, angles)
-        table = table_sources(
-            self.scheme,
-            tilt.convention,
-            self.table_errors,
-            n,
-            lambda name: generator(stream(self.spec.seed, CALIBRATION, 1, TABLE_STREAMS[name])),
-        )
         noise = self.spec.noise
         return CalibrationSetup(
             scheme=self.scheme,
@@ -676,7 +648,29 @@ class Campaign:
             nominal_out=convert(self.nominal, self.form, "output"),
             coverage=coverage_probability(float(self.spec.decision.coverage_factor)),
             outlier_limit=float(cal.outlier_limit),
-            table=tuple(table),
+            table=self.table_sources,
+        )
+
+    @cached_property
+    def table_sources(self) -> tuple:
+        """The configured turntable and gravity sources as
+        :class:`~mcal.analysis.calibration.ForceSource` moments, each from
+        ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
+        terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
+        """
+        from ..analysis.calibration import TABLE_SOURCES, table_sources
+        from ..seeds import CALIBRATION, generator, stream
+
+        keys = {name: k for k, (name, _, _) in enumerate(TABLE_SOURCES)}
+        seed = self.spec.seed
+        return tuple(
+            table_sources(
+                self.scheme,
+                self.spec.tilt.convention,
+                self.table_errors,
+                self.spec.calibration.levelling_samples,
+                lambda name: generator(stream(seed, CALIBRATION, 1, keys[name])),
+            )
         )
 
     # --- meaning checks ------------------------------------------------------------------
