@@ -356,7 +356,7 @@ class SpikeSlabLikelihood:
             self.inv_var = 1.0 / var
             self.logdet_sigma = np.log(var).sum(axis=-1)
         if self.per_acc:
-            self.logdet_sigma = self.logdet_sigma + self.logdet_S[:, None]
+            self.logdet_sigma = self.logdet_sigma + np.asarray(self.logdet_S)[:, None]
             self.const = -0.5 * obs.m * _LOG2PI
         else:
             self.const = -0.5 * (self.logdet_S + obs.m * _LOG2PI)

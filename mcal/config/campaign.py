@@ -523,7 +523,7 @@ class Campaign:
         )
         tp = inf.tilt_prior
         if "tilt_prior" not in given:
-            specs = [None, None, None]
+            specs: list = [None, None, None]
         elif hasattr(tp, "alpha"):
             specs = [getattr(tp, a) for a in ("alpha", "beta", "gamma")]
         else:
