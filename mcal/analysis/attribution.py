@@ -232,21 +232,18 @@ def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
     from .modes import _global_patterns
 
     free = problem.tilt.free
-    none = np.zeros(3, dtype=int)
     bounds = []
     for j in free:
         a = problem.tilt.angles[j]
         bounds.append((a.low, a.high))
 
-    def chi2_tilt(x):
-        th = np.zeros(3)
-        th[free] = x
-        return float(lik.changed_residual(th, none).sum())
-
     def half_minus_chi2(x):  # −χ²/2 at tilts x [n, d], a log-likelihood for Newton's method
         th = np.zeros((len(x), 3))
         th[:, free] = x
         return -0.5 * lik.tilt_only_residual(th)
+
+    def chi2_tilt(x):  # the same χ² at one tilt, for L-BFGS
+        return -2.0 * float(half_minus_chi2(np.atleast_2d(x))[0])
 
     lo, hi = np.array(bounds).T
     cap = np.asarray(problem.tilt.std)[free]

@@ -289,7 +289,7 @@ def fit_closed_form(
     best = modes.theta[int(np.argmax(modes.score_sampling))]
     chain, pilot, terms = None, None, None
     if problem.sampler.sampler == "importance":
-        found = _importance_first(liks, lp_x, tilt, modes, problem, seed)
+        found = _importance_first(liks, log_like, lp_x, tilt, modes, problem, seed)
         if found is not None:
             theta, log_q, chain, pilot, terms = found
     if chain is None:
@@ -400,7 +400,7 @@ PILOT_SLACK = 0.02
 TARGET_ESS = 5000
 
 
-def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
+def _importance_first(liks, log_like, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
     """Adaptive importance sampling: a pilot from the Laplace approximation at every mode
     (t's, cell copies and the prior, :func:`.sampling.cell_mixture_draws`), the proposal
     refitted to the pilot's weighted draws near each mode, then the final draws, in chunks
@@ -413,9 +413,6 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
     free = tilt.free
     n = problem.sampler.importance_samples
     x_modes = modes.theta[:, free]
-
-    def log_like(th):
-        return sum(lk.log_like(th) for lk in liks)
 
     scale = sampling.local_scale(lp_x, x_modes[0], np.asarray(tilt.std)[free])
     # the Laplace approximation at every mode (no chain samples to fit instead)
@@ -432,7 +429,8 @@ def _importance_first(liks, lp_x, tilt: TiltPrior, modes: Modes, problem, seed):
         while True:
             x, log_q = _draws(comps, tilt, chunk, child(seed, key, len(xs)), log_like)
             terms, log_w = weighted(x, log_q)
-            xs.append(x), qs.append(log_q), ts.append(terms), ws.append(log_w)
+            for part, value in zip((xs, qs, ts, ws), (x, log_q, terms, log_w), strict=True):
+                part.append(value)
             log_w = np.concatenate(ws)
             ess = sampling.evidence(log_w).ess
             if ess >= target or (len(xs) + 1) * chunk > cap:
