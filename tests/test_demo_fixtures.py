@@ -1,0 +1,120 @@
+"""The demo's numbers against committed fixtures: a refactor that leaves the model alone must
+leave summary.json, verdict.json and calibration.json as they were.
+
+The fixtures (tests/fixtures/demo/) are the outputs of the README's demo commands without
+PDFs, with the fields that name the run rather than its numbers removed (time, elapsed,
+version, output folder, the config hash that includes it). Regenerate them, after a change
+that is meant to move the numbers and says so in CHANGELOG, with::
+
+    .venv/bin/python -m tests.test_demo_fixtures
+
+Floats are compared to a relative 1e-9: on this machine the outputs are bit-identical run to
+run (checked when the fixtures were made), and 1e-9 leaves room only for a different BLAS's
+last bits, not for any change of the model (a Type B term moves u at the per-cent level).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from mcal.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURES = Path(__file__).with_name("fixtures") / "demo"
+#: command line (relative to the repository root), result file, fixture name
+COMMANDS = {
+    "run": (
+        ["run", "configs/demo.yaml", "--no-report", "--no-samples"],
+        "summary.json",
+    ),
+    "infer": (
+        [
+            "infer",
+            "configs/xu2019-attribution.yaml",
+            "--measured",
+            "configs/xu2019-measured.csv",
+            "--no-report",
+        ],
+        "verdict.json",
+    ),
+    "calibrate": (
+        ["calibrate", "configs/demo.yaml", "--raw", "configs/demo-station.csv", "--no-report"],
+        "calibration.json",
+    ),
+}
+#: fields that identify the run (when, where, which build), not its numbers
+VOLATILE_TOP = {"mcal_version", "config_sha256", "source", "overrides"}
+VOLATILE_RUN_INFO = {"created_utc", "elapsed_s", "date"}
+
+
+def normalised(doc: dict) -> dict:
+    """The result document without the fields that name the run rather than its numbers."""
+    out = {k: v for k, v in doc.items() if k not in VOLATILE_TOP}
+    if isinstance(out.get("run_info"), dict):
+        out["run_info"] = {k: v for k, v in out["run_info"].items() if k not in VOLATILE_RUN_INFO}
+    return out
+
+
+def produce(command: str, out: Path) -> dict:
+    """Run one demo command into ``out`` (from the repository root) and read its result."""
+    argv, result = COMMANDS[command]
+    assert main([*argv, "-o", str(out)]) == 0
+    return normalised(json.loads((out / result).read_text()))
+
+
+def differences(a, b, path="", rel=1e-9) -> list[str]:
+    """Where two JSON documents differ (floats to ``rel``), as 'path: a != b' lines."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{path}/{k}: only in one" for k in sorted(set(a) ^ set(b))]
+        for k in sorted(set(a) & set(b)):
+            out += differences(a[k], b[k], f"{path}/{k}", rel)
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: length {len(a)} != {len(b)}"]
+        return [
+            d
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+            for d in differences(x, y, f"{path}[{i}]", rel)
+        ]
+    if isinstance(a, float) and isinstance(b, float):
+        if (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=rel, abs_tol=0.0):
+            return []
+        return [f"{path}: {a!r} != {b!r}"]
+    return [] if (a == b and type(a) is type(b)) else [f"{path}: {a!r} != {b!r}"]
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_the_demos_numbers_are_the_committed_fixtures(command, tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    got = produce(command, tmp_path / command)
+    want = json.loads((FIXTURES / COMMANDS[command][1]).read_text())
+    diff = differences(got, want)
+    assert not diff, f"{len(diff)} difference(s), first: " + "; ".join(diff[:5])
+
+
+def test_the_comparison_catches_a_one_per_cent_change():
+    doc = {"a": [1.0, {"u": 0.0044}], "b": "accept"}
+    assert differences(doc, doc) == []
+    assert differences(doc, {"a": [1.0, {"u": 0.0044 * 1.01}], "b": "accept"})
+    assert differences(doc, {"a": [1.0, {"u": 0.0044 * (1 + 1e-12)}], "b": "accept"}) == []
+    assert differences(doc, {"a": [1.0, {"u": 0.0044}], "b": "reject"})
+    assert differences(doc, {"a": [1.0], "b": "accept"})
+
+
+if __name__ == "__main__":  # regenerate the fixtures
+    import os
+    import tempfile
+
+    os.chdir(ROOT)
+    FIXTURES.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (_, result) in COMMANDS.items():
+            doc = produce(name, Path(tmp) / name)
+            (FIXTURES / result).write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
+            print(f"wrote {FIXTURES / result}", file=sys.stderr)
