@@ -367,30 +367,10 @@ class DecisionRule:
 
 def prior_of(nominal: float, spread) -> object:
     """The true-value distribution of a coefficient as a frozen scipy.stats distribution (or
-    the nominal as a float) from an engine spread distribution (None: no spread).
+    the nominal as a float) from an engine spread distribution (None: no spread): the
+    distribution's own ``true_value``.
     """
-    from scipy import stats
-
-    if spread is None:
-        return float(nominal)
-    name = type(spread).__name__
-    if name == "Fixed":
-        return float(nominal + spread.value)
-    if name == "Normal":
-        return (
-            float(nominal + spread.mean)
-            if spread.sigma == 0
-            else stats.norm(nominal + spread.mean, spread.sigma)
-        )
-    if name == "Uniform":
-        if spread.high == spread.low:
-            return float(nominal + spread.low)
-        return stats.uniform(nominal + spread.low, spread.high - spread.low)
-    if name == "TruncNormal":
-        a = (spread.low - spread.mean) / spread.sigma
-        b = (spread.high - spread.mean) / spread.sigma
-        return stats.truncnorm(a, b, loc=nominal + spread.mean, scale=spread.sigma)
-    raise ValueError(f"no prior for spread {spread!r}")
+    return float(nominal) if spread is None else spread.true_value(nominal)
 
 
 def mc_rate(k: int, n: int) -> dict:

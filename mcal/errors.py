@@ -54,3 +54,9 @@ def require_extra(extra: str, purpose: str) -> None:
             f"{purpose} needs {', '.join(missing)}, which is not installed: "
             f"pip install 'mcal[{extra}]'"
         )
+
+
+class RegistryError(McalError):
+    """A source, model term or distribution registered twice under one name, or a configured
+    source a command cannot honour.
+    """

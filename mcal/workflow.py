@@ -226,6 +226,9 @@ def run(
         from .config import load_config
 
         campaign = load_config(campaign)
+    _honoured("run", campaign)
+    if campaign.spec.monte_carlo.budget:
+        _honoured("budget", campaign)
     _check_disk(campaign, staging)
     with from_spec(campaign.spec.compute, scheduler, staging) as ex:
         return _run(campaign, progress, ex, staging)
@@ -261,6 +264,15 @@ def _check_disk(campaign: Campaign, staging) -> None:
             f"{free / 1e9:.1f} GB is free in {shown}; "
             f"set output.samples: false (--no-samples) or use at most {most} samples"
         )
+
+
+def _honoured(command: str, campaign: Campaign) -> None:
+    """A one-line error before any work when the config holds a source ``command`` cannot
+    honour (:func:`mcal.model.sources.require_honoured`).
+    """
+    from .model.sources import require_honoured
+
+    require_honoured(command, campaign.simulation_model())
 
 
 def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
@@ -587,6 +599,7 @@ def infer(
         problem = config
     else:
         campaign = config if isinstance(config, Campaign) else load_config(config)
+        _honoured("infer", campaign)
         problem = campaign.inference_problem()
     units = read_units(problem, measured, raw, problem.unit.reference, problem.unit.changed_sigma)
     t0 = time.perf_counter()
@@ -823,6 +836,7 @@ def calibrate(
     from .io.station import output_limit, read_station
 
     campaign = config if isinstance(config, Campaign) else _load(config)
+    _honoured("calibrate", campaign)
     t0 = time.perf_counter()
     details = lab_details(campaign, lab)
     src = as_source(raw, "<raw DataFrame>")

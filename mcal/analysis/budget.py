@@ -39,76 +39,26 @@ from ..engine.simulate import (
     SimulationModel,
     TableErrors,
     Tilt,
-    _absent,
     _chunk,
     _Draws,
     simulate,
 )
+from ..model import sources as model_sources
 from ..physics.coefficients import COEFFICIENTS, convert
 from .calibration import blocks_to_cov, output_to_form_jacobian
 
 #: Engine streams of the budget's runs (+ sweep index).
 BUDGET_STREAM = 3 << 24
-LABELS = {
-    "alpha": "tilt α",
-    "beta": "tilt β",
-    "gamma": "tilt γ",
-    "spread": "coefficient spread",
-    "white": "white noise",
-    "quantization": "quantisation",
-    "bias_drift": "bias drift",
-    "position_error": "position setting error",
-    "wobble": "axis wobble",
-    "orthogonality": "axis non-orthogonality",
-    "gravity": "local gravity",
-}
 
 
 def moments(d) -> tuple[float, float]:
     """Expectation and standard deviation of an engine distribution (None: 0, 0)."""
-    if d is None:
-        return 0.0, 0.0
-    name = type(d).__name__
-    if name == "Fixed":
-        return float(d.value), 0.0
-    if name == "Normal":
-        return float(d.mean), float(d.sigma)
-    if name == "Uniform":
-        return 0.5 * (d.low + d.high), (d.high - d.low) / math.sqrt(12.0)
-    if name == "TruncNormal":
-        from scipy import stats
-
-        a, b = (d.low - d.mean) / d.sigma, (d.high - d.mean) / d.sigma
-        m, v = stats.truncnorm.stats(a, b, loc=d.mean, scale=d.sigma, moments="mv")
-        return float(m), float(math.sqrt(v))
-    raise ValueError(f"no moments for {d!r}")
+    return (0.0, 0.0) if d is None else d.moments()
 
 
 def present_sources(model: SimulationModel) -> list[str]:
-    """The budget sources a model holds, in :data:`~mcal.engine.simulate.SOURCES` order."""
-    t, n = model.tilt, model.noise
-    out = []
-    angles = (t.alpha,) if t.equal else (t.alpha, t.beta, t.gamma)
-    for name, d in zip(("alpha", "beta", "gamma"), angles, strict=False):
-        if not _absent(d):
-            out.append(name)
-    if any(not _absent(s) for s in model.spread):
-        out.append("spread")
-    for name, v in (("white", n.white), ("quantization", n.quantization)):
-        if v > 0:
-            out.append(name)
-    if n.bias_drift > 0:
-        out.append("bias_drift")
-    tb = model.table
-    if not _absent(tb.setting):
-        out.append("position_error")
-    if not _absent(tb.wobble):
-        out.append("wobble")
-    if not (_absent(tb.inner_middle) and _absent(tb.middle_outer)):
-        out.append("orthogonality")
-    if tb.gravity_u > 0:
-        out.append("gravity")
-    return out
+    """The budget sources a model holds, in the registry's order (:mod:`mcal.model.sources`)."""
+    return [s.name for s in model_sources.present(model)]
 
 
 # --- the noise-free estimator as a function of the inputs ------------------------------------
@@ -140,10 +90,10 @@ class Inputs:
             for name, d in (("alpha", t.alpha), ("beta", t.beta), ("gamma", t.gamma)):
                 add(name, [moments(d)])
         add("spread", [moments(s) for s in model.spread])
-        add("position_error", [moments(tb.setting)] * (3 * P))
-        add("wobble", [moments(tb.wobble)] * (2 * P))
-        add("orthogonality", [moments(tb.middle_outer), moments(tb.inner_middle)])
-        add("gravity", [(1.0, tb.gravity_u)])
+        for s in model_sources.SOURCES.values():
+            if s.kind == "table":
+                assert s.gum_inputs is not None  # a force source declares them
+                add(s.name, s.gum_inputs(tb, P))
         self.mean = np.array(mean)
         self.sd = np.array(sd)
 
@@ -159,10 +109,10 @@ class Inputs:
         else:
             angles = [X[g[k]][0] for k in ("alpha", "beta", "gamma")]
         d = _Draws(angles=angles, spread=list(X[g["spread"]]))
-        d.setting = X[g["position_error"]].reshape(P, 3, n)
-        d.wobble = X[g["wobble"]].reshape(P, 2, n)
-        d.orthogonality = X[g["orthogonality"]]
-        d.gravity = X[g["gravity"]][0]
+        for s in model_sources.SOURCES.values():
+            if s.kind == "table":
+                assert s.gum_draws is not None
+                d.table[s.name] = s.gum_draws(X[g[s.name]], P, n)
         var: Any = _Var()
         free = Tilt(m.tilt.convention, var, var, var, equal=False)
         spread = tuple(_Var() for _ in range(12))
@@ -327,7 +277,7 @@ def budget(
         }
     return {
         "samples": int(n),
-        "sources": [{"name": s, "label": LABELS[s]} for s in sources],
+        "sources": [{"name": s, "label": model_sources.SOURCES[s].label} for s in sources],
         "coefficients": coefficients,
         "_gum": {
             "estimate": y0 + shift,

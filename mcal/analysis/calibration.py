@@ -266,57 +266,35 @@ class ForceSource:
     force_second: np.ndarray | None = None
 
 
-#: The turntable and gravity sources of ``mcal calibrate``'s budget: the engine's source name
-#: (its random stream), the budget's words, the short label.
-TABLE_SOURCES = (
-    ("position_error", "turntable angle-setting errors (turntable.position_error)", "table: set"),
-    ("orthogonality", "turntable non-orthogonality (turntable.orthogonality)", "table: ortho"),
-    ("wobble", "turntable wobble (turntable.wobble)", "table: wobble"),
-    ("gravity", "local gravity, u(g) (gravity.u)", "gravity"),
-)
-
-
 def table_sources(scheme: Scheme, convention: str, errors, n: int, rng_of) -> list[ForceSource]:
-    """The configured turntable and gravity sources (:class:`~mcal.engine.simulate.TableErrors`)
-    as :class:`ForceSource` terms, each from ``n`` draws of it alone on a level table, drawn
-    as the engine draws it (:mod:`mcal.physics.turntable`); ``rng_of(name)`` is the source's
-    generator.
+    """The configured force sources (:func:`mcal.model.sources.force_sources`: the turntable's
+    errors and the local gravity, resolved in :class:`~mcal.engine.simulate.TableErrors`) as
+    :class:`ForceSource` terms, each from ``n`` draws of it alone on a level table, drawn by
+    the registry's own draw (the engine's); ``rng_of(name)`` is the source's generator.
     """
-    from ..engine.simulate import _absent
-    from ..physics.turntable import TableDraws, forces
+    from ..model.sources import SOURCES, force_draws
+    from ..physics.turntable import forces
 
     P = scheme.n_positions
-    draws = {}
-    if not _absent(errors.setting):
-        draws["position_error"] = TableDraws(
-            setting=errors.setting.sample(rng_of("position_error"), P * 3 * n).reshape(P, 3, n)
-        )
-    if not (_absent(errors.inner_middle) and _absent(errors.middle_outer)):
-        g = rng_of("orthogonality")
-        mo = errors.middle_outer.sample(g, n) if errors.middle_outer else np.zeros(n)
-        im = errors.inner_middle.sample(g, n) if errors.inner_middle else np.zeros(n)
-        draws["orthogonality"] = TableDraws(orthogonality=np.stack([mo, im]))
-    if not _absent(errors.wobble):
-        draws["wobble"] = TableDraws(
-            wobble=errors.wobble.sample(rng_of("wobble"), P * 2 * n).reshape(P, 2, n)
-        )
-    if errors.gravity_u > 0:
-        scale = 1.0 + errors.gravity_u * rng_of("gravity").standard_normal(n)
-        draws["gravity"] = TableDraws(gravity_scale=scale)
+    draws = force_draws(errors, P, n, rng_of)
     I = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n))
     f0 = specific_forces(scheme, np.eye(3)[:, :, None], convention)  # [P, 3, 1]
     out = []
-    for name, words, short in TABLE_SOURCES:
-        if name not in draws:
-            continue
-        df = forces(scheme, I, convention, draws[name]) - f0  # [P, 3, n]
+    for name, drawn in draws.items():
+        src = SOURCES[name]
+        assert src.budget_words is not None and src.short is not None  # a force source's
+        df = forces(scheme, I, convention, drawn) - f0  # [P, 3, n]
         d = np.tensordot(scheme.H, df, axes=(1, 0)).reshape(12, n)  # ΔF [4·3, n]
         f = df.reshape(3 * P, n)
         note = (
             f"second moment of its noise-free effect over {n} draws of it alone (its mean is "
             "included: an uncorrected systematic effect)"
         )
-        out.append(ForceSource(words, short, d.mean(axis=1), d @ d.T / n, n, note, f @ f.T / n))
+        out.append(
+            ForceSource(
+                src.budget_words, src.short, d.mean(axis=1), d @ d.T / n, n, note, f @ f.T / n
+            )
+        )
     return out
 
 

@@ -183,6 +183,9 @@ def design(
     curves run on ``workers`` processes or a :mod:`mcal.compute` executor (a Dask cluster),
     with the same numbers; ``progress(done, total)`` is called as schemes finish.
     """
+    from ..model.sources import require_honoured
+
+    require_honoured("design", campaign.simulation_model())
     specs = tuple(sorted(float(s) for s in specs))
     tasks = [
         DesignTask(campaign, s, specs, samples, k, producer, consumer)

@@ -658,10 +658,10 @@ class Campaign:
         ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
         terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
         """
-        from ..analysis.calibration import TABLE_SOURCES, table_sources
+        from ..analysis.calibration import table_sources
+        from ..model.sources import SOURCES
         from ..seeds import CALIBRATION, generator, stream
 
-        keys = {name: k for k, (name, _, _) in enumerate(TABLE_SOURCES)}
         seed = self.spec.seed
         return tuple(
             table_sources(
@@ -669,7 +669,9 @@ class Campaign:
                 self.spec.tilt.convention,
                 self.table_errors,
                 self.spec.calibration.levelling_samples,
-                lambda name: generator(stream(seed, CALIBRATION, 1, keys[name])),
+                lambda name: generator(
+                    stream(seed, CALIBRATION, 1, int(SOURCES[name].calibration_stream or 0))
+                ),
             )
         )
 

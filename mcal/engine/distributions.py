@@ -3,6 +3,10 @@
 :data:`DISTRIBUTIONS` maps the config's ``dist`` names to frozen classes. Each class is the
 whole concept — adding a distribution is adding one class here:
 
+- ``moments()``: expectation and standard deviation (the budget's GUM inputs);
+  ``true_value(nominal)``: the true value of a coefficient whose spread about ``nominal`` it is,
+  as a frozen :mod:`scipy.stats` distribution (a float where it has no width) — conformity's
+  prior;
 - the sampler ``sample(rng, n)`` (a :class:`numpy.random.Generator`; a :class:`Fixed` value
   draws nothing, so the draw order of a block depends only on the config), ``logpdf``,
   ``scaled`` (unit conversion), ``std``/``bounds`` where defined;
@@ -13,14 +17,16 @@ whole concept — adding a distribution is adding one class here:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from pydantic import model_validator
 from pydantic_core import PydanticCustomError
-from scipy import special
+from scipy import special, stats
 
+from ..model.registry import Registry
 from ..specbase import Finite, NonNegative, Positive, StrictModel
 
 
@@ -58,6 +64,12 @@ class Fixed:
     def describe(self) -> str:
         return f"{self.value:g}"
 
+    def moments(self) -> tuple[float, float]:
+        return float(self.value), 0.0
+
+    def true_value(self, nominal: float):
+        return float(nominal + self.value)
+
     @staticmethod
     def words(v: dict, unit: str) -> str:
         return f"{_g(v['value'])} {unit} (fixed)"
@@ -85,6 +97,14 @@ class Normal:
 
     def describe(self) -> str:
         return f"normal(mean {self.mean:g}, sigma {self.sigma:g})"
+
+    def moments(self) -> tuple[float, float]:
+        return float(self.mean), float(self.sigma)
+
+    def true_value(self, nominal: float):
+        if self.sigma == 0:
+            return float(nominal + self.mean)
+        return stats.norm(nominal + self.mean, self.sigma)
 
     @staticmethod
     def words(v: dict, unit: str) -> str:
@@ -130,6 +150,14 @@ class Uniform:
 
     def describe(self) -> str:
         return f"uniform({self.low:g}, {self.high:g})"
+
+    def moments(self) -> tuple[float, float]:
+        return 0.5 * (self.low + self.high), (self.high - self.low) / math.sqrt(12.0)
+
+    def true_value(self, nominal: float):
+        if self.high == self.low:
+            return float(nominal + self.low)
+        return stats.uniform(nominal + self.low, self.high - self.low)
 
     @staticmethod
     def words(v: dict, unit: str) -> str:
@@ -188,6 +216,17 @@ class TruncNormal:
             f"[{self.low:g}, {self.high:g}])"
         )
 
+    def _frozen(self, loc: float):
+        a, b = (self.low - self.mean) / self.sigma, (self.high - self.mean) / self.sigma
+        return stats.truncnorm(a, b, loc=loc, scale=self.sigma)
+
+    def moments(self) -> tuple[float, float]:
+        m, v = self._frozen(self.mean).stats(moments="mv")
+        return float(m), float(math.sqrt(v))
+
+    def true_value(self, nominal: float):
+        return self._frozen(nominal + self.mean)
+
     @staticmethod
     def words(v: dict, unit: str) -> str:
         return (
@@ -198,13 +237,12 @@ class TruncNormal:
 
 Distribution = Fixed | Normal | Uniform | TruncNormal
 
-#: The registry: config name -> class (sampler, log-density, Spec, words).
-DISTRIBUTIONS: dict[str, type[Distribution]] = {
-    "fixed": Fixed,
-    "normal": Normal,
-    "uniform": Uniform,
-    "truncnormal": TruncNormal,
-}
+#: The registry: config name -> class (sampler, log-density, moments, true value, Spec, words).
+#: A name registered twice is a :class:`~mcal.errors.RegistryError`.
+DISTRIBUTIONS: Registry[type[Distribution]] = Registry(
+    "distribution",
+    [("fixed", Fixed), ("normal", Normal), ("uniform", Uniform), ("truncnormal", TruncNormal)],
+)
 
 
 def describe_config(v, unit: str) -> str:

@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from .._repr import compact
+from ..model.sources import SOURCES, absent, force_draws
 from ..physics import turntable
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
 from ..physics.model import CONVENTIONS, apply_response, coefficients_from_M, response_outputs
@@ -36,7 +37,7 @@ from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
 from . import kernel as _kernel
 from .allocator import keep_freed_memory
-from .distributions import Distribution, Fixed
+from .distributions import Distribution
 from .stats import ColumnStats, StreamingStats, block_slices
 
 BLOCK = 16384
@@ -101,26 +102,7 @@ class TableErrors:
         )
 
 
-def _absent(d) -> bool:
-    return d is None or (d.is_fixed and d.value == 0)
-
-
-#: Sources of an error budget and the random inputs each one owns (the budget runs them one
-#: at a time with common random numbers: each source draws from its own stream).
-SOURCES = (
-    "alpha",
-    "beta",
-    "gamma",
-    "spread",
-    "white",
-    "quantization",
-    "bias_drift",
-    "position_error",
-    "wobble",
-    "orthogonality",
-    "gravity",
-)
-_TAG = {name: 0x62756400 + k for k, name in enumerate(SOURCES)}  # 'bud' + index
+_absent = absent  # None, or fixed at 0 (mcal.model.sources)
 
 
 @dataclass(frozen=True)
@@ -304,10 +286,8 @@ class _Draws:
     z: np.ndarray | None = None  # fast path: [4, 3, n]
     white: np.ndarray | None = None  # full path: [P, 3, n]
     drift: np.ndarray | None = None  # full path: [P - 1, 3, n]
-    setting: np.ndarray | None = None  # [P, 3, n] rad
-    wobble: np.ndarray | None = None  # [P, 2, n] rad
-    orthogonality: np.ndarray | None = None  # [2, n] rad (middle_outer, inner_middle)
-    gravity: np.ndarray | None = None  # [n] g_true / g_stated
+    #: each present force source's draws (mcal.model.sources), by name
+    table: dict = field(default_factory=dict)
     zdrift: np.ndarray | None = None  # fast path with CRN: the drift's own estimate draw
 
     @classmethod
@@ -324,10 +304,10 @@ class _Draws:
             z=cat([b.z for b in blocks]),
             white=cat([b.white for b in blocks]),
             drift=cat([b.drift for b in blocks]),
-            setting=cat([b.setting for b in blocks]),
-            wobble=cat([b.wobble for b in blocks]),
-            orthogonality=cat([b.orthogonality for b in blocks]),
-            gravity=cat([b.gravity for b in blocks]),
+            table={
+                name: turntable.TableDraws.concatenate([b.table[name] for b in blocks])
+                for name in blocks[0].table
+            },
             zdrift=cat([b.zdrift for b in blocks]),
         )
 
@@ -340,7 +320,7 @@ def _source_rng(seed: int, stream: int, block: int, source: str) -> np.random.Ge
     """The generator of one budget source in one block (its own stream: common random
     numbers across the budget's runs).
     """
-    ss = np.random.SeedSequence(seed, spawn_key=(stream, block, _TAG[source]))
+    ss = np.random.SeedSequence(seed, spawn_key=(stream, block, SOURCES[source].tag))
     return np.random.Generator(np.random.PCG64(ss))
 
 
@@ -377,24 +357,8 @@ def _draw_block(model: SimulationModel, rng, m: int, noise, sub=None) -> _Draws:
             d.white = gen("white").standard_normal((P, 3, m))
         if model.noise.bias_drift > 0:
             d.drift = gen("bias_drift").standard_normal((P - 1, 3, m))
-    t = model.table
-    if sub is not None and not t.empty:
-        if not _absent(t.setting):
-            assert t.setting is not None
-            d.setting = t.setting.sample(sub("position_error"), P * 3 * m).reshape(P, 3, m)
-        if not _absent(t.wobble):
-            assert t.wobble is not None
-            d.wobble = t.wobble.sample(sub("wobble"), P * 2 * m).reshape(P, 2, m)
-        if not (_absent(t.inner_middle) and _absent(t.middle_outer)):
-            g = sub("orthogonality")
-            d.orthogonality = np.stack(
-                [
-                    (t.middle_outer or Fixed(0.0)).sample(g, m),
-                    (t.inner_middle or Fixed(0.0)).sample(g, m),
-                ]
-            )
-        if t.gravity_u > 0:
-            d.gravity = 1.0 + t.gravity_u * sub("gravity").standard_normal(m)
+    if sub is not None:  # each force source from its own stream (mcal.model.sources)
+        d.table = force_draws(model.table, P, m, sub)
     return d
 
 
@@ -402,12 +366,10 @@ def _table_draws(model: SimulationModel, d: _Draws):
     """The chunk's active turntable errors as :class:`~mcal.physics.turntable.TableDraws`,
     or None when there are none.
     """
-    t = turntable.TableDraws(
-        setting=d.setting if model.active("position_error") else None,
-        wobble=d.wobble if model.active("wobble") else None,
-        orthogonality=d.orthogonality if model.active("orthogonality") else None,
-        gravity_scale=d.gravity if model.active("gravity") else None,
-    )
+    t = turntable.TableDraws()
+    for name, draws in d.table.items():
+        if model.active(name):
+            t = t.combined(draws)
     return None if t.empty else t
 
 

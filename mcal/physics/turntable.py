@@ -105,6 +105,35 @@ class TableDraws:
             x is None for x in (self.setting, self.wobble, self.orthogonality, self.gravity_scale)
         )
 
+    def combined(self, other: TableDraws) -> TableDraws:
+        """Two independent sources' errors acting together: angles add, gravity scales
+        multiply (where only one holds a field, its array is taken as it is).
+        """
+
+        def both(a, b, op):
+            return b if a is None else a if b is None else op(a, b)
+
+        return TableDraws(
+            setting=both(self.setting, other.setting, np.add),
+            wobble=both(self.wobble, other.wobble, np.add),
+            orthogonality=both(self.orthogonality, other.orthogonality, np.add),
+            gravity_scale=both(self.gravity_scale, other.gravity_scale, np.multiply),
+        )
+
+    @classmethod
+    def concatenate(cls, parts: list[TableDraws]) -> TableDraws:
+        """Consecutive blocks' draws of one source joined along the calibrations (last) axis."""
+
+        def cat(xs):
+            return None if xs[0] is None else np.concatenate(xs, axis=-1)
+
+        return cls(
+            setting=cat([p.setting for p in parts]),
+            wobble=cat([p.wobble for p in parts]),
+            orthogonality=cat([p.orthogonality for p in parts]),
+            gravity_scale=cat([p.gravity_scale for p in parts]),
+        )
+
 
 def body_from_level(scheme: Scheme, v: np.ndarray, d: TableDraws) -> np.ndarray:
     """``Cᵀ v`` for each position with the realised orientation C of the gimbal model.
