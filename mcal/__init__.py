@@ -32,11 +32,13 @@ _LAZY = {
     "calibrate": "mcal.workflow",
     "infer": "mcal.workflow",
     "run": "mcal.workflow",
+    "options": "mcal.runtime",
 }
 
 if TYPE_CHECKING:
     from .config import Campaign, load_config
     from .errors import ConfigError, InputError, McalError
+    from .runtime import options
     from .workflow import CalibrationResult, CampaignResult, attribute, calibrate, infer, run
 
 
@@ -67,5 +69,6 @@ __all__ = [
     "calibrate",
     "infer",
     "load_config",
+    "options",
     "run",
 ]

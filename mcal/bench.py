@@ -245,8 +245,12 @@ def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[di
     worked example's fleet, each with its minor page faults, CPU and system seconds and its
     verdict (JSON). ``thresholds``: glibc's (mmap, trim) thresholds in bytes to set instead of
     :data:`mcal.engine.allocator.THRESHOLDS` — for a fresh process (scripts/allocator.py,
-    tests/test_inference.py).
+    tests/test_inference.py), which it treats as mcal's own, as a Dask worker is
+    (:mod:`mcal.runtime`; ``mcal.options(malloc_tuning=False)`` before it: glibc's own rule).
     """
+    from . import runtime
+
+    runtime.adopt(runtime.snapshot())
     from .analysis.attribution import attribute_task
     from .engine import allocator
 

@@ -16,7 +16,7 @@ import threading
 import time
 from typing import Any
 
-from . import interrupts
+from . import interrupts, runtime
 from ._version import __version__
 from .errors import McalError
 from .interrupts import Terminated
@@ -664,7 +664,9 @@ def main(argv: list[str] | None = None) -> int:
     interrupts.clear()
     with _signal_handlers():
         try:
-            status = args.func(args)
+            # the environment is read here and nowhere else (mcal.runtime)
+            with runtime.from_environment(os.environ), runtime.owning():
+                status = args.func(args)
             late = interrupts.pending()  # a signal that arrived where Python swallowed it
             if late is not None:
                 print("mcal: interrupted after the command had finished", file=sys.stderr)

@@ -29,6 +29,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
+from . import runtime
 from .errors import McalError, require_extra
 
 if TYPE_CHECKING:
@@ -94,6 +95,21 @@ class LocalExecutor:
             self._pool = None
 
 
+class _Owned:
+    """``fn`` run on a Dask worker as in a process mcal owns, with the caller's options
+    (:mod:`mcal.runtime`): the worker runs mcal's tasks, so its allocator may be tuned.
+    """
+
+    def __init__(self, fn: Callable, state: dict):
+        self.fn, self.state = fn, state
+        self.__name__ = getattr(fn, "__name__", "task")  # the tasks' key names
+
+    def __call__(self, item):
+        """``fn(item)`` after taking on the options."""
+        runtime.adopt(self.state)
+        return self.fn(item)
+
+
 class DaskExecutor:
     """A dask.distributed client (module docstring)."""
 
@@ -116,7 +132,7 @@ class DaskExecutor:
         items = list(items)
         if not items:
             return
-        futures = self.client.map(fn, items, pure=False)
+        futures = self.client.map(_Owned(fn, runtime.snapshot()), items, pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         ready: dict[int, object] = {}
         nxt = 0

@@ -21,7 +21,10 @@ import subprocess
 import sys
 
 CHILD = r"""
-import json, resource, statistics, sys, time
+import json, os, resource, statistics, sys, time
+from mcal import runtime
+runtime.from_environment(os.environ)  # MCAL_MALLOC_TUNING, as the mcal command line reads it
+runtime.adopt(runtime.snapshot())  # a measurement process of mcal's own
 from mcal.bench import bench_model, heap_probe, rng_bound
 from mcal.engine.simulate import simulate
 thresholds = None if sys.argv[1] == "mcal" else tuple(map(int, sys.argv[1].split(",")))

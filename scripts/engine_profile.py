@@ -32,7 +32,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
-import json, time
+import json, os, time
+from mcal import runtime
+runtime.from_environment(os.environ)  # MCAL_KERNEL, as the mcal command line reads it
+runtime.adopt(runtime.snapshot())  # a measurement process of mcal's own
 from dataclasses import replace
 from mcal.bench import bench_model, rng_bound
 from mcal.engine.simulate import Noise, simulate

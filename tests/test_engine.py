@@ -317,19 +317,46 @@ def test_workers_give_bit_identical_numbers(path):
     assert len(c.samples) == n
 
 
-def test_allocator_sets_glibcs_adaptive_ceiling_and_honours_the_opt_out(monkeypatch):
-    """engine.allocator: the thresholds are glibc's adaptive ceiling (32 MB mmap, 64 MB trim),
-    set by mallopt; MCAL_MALLOC_TUNING=0 sets nothing."""
+def test_the_allocator_is_tuned_only_in_mcals_own_processes_unless_asked(monkeypatch):
+    """mallopt is called in a process mcal owns (the command line, a pool or Dask worker),
+    never in an API user's interpreter unless mcal.options(malloc_tuning=True) asks, and
+    nowhere with malloc_tuning=False — also not in a pool worker, which takes the caller's
+    options. (That the thresholds keep the heap is tests/test_inference.py's page-fault test.)
+    """
+    import mcal
+    from mcal import runtime
+    from mcal.analysis.parallel import pmap
     from mcal.engine import allocator
 
     calls = []
-    uncached = allocator._mallopt.__wrapped__  # reads MCAL_MALLOC_TUNING at each call
-    monkeypatch.setattr(allocator, "_mallopt", lambda: lambda p, v: calls.append((p, v)) or 1)
-    assert allocator.keep_freed_memory() is True
-    assert calls == [(-3, 32 * 1024 * 1024), (-1, 64 * 1024 * 1024)]  # <malloc.h> M_MMAP/M_TRIM
-    monkeypatch.setattr(allocator, "_mallopt", uncached)
-    monkeypatch.setenv("MCAL_MALLOC_TUNING", "0")
-    assert allocator.keep_freed_memory() is False
+    monkeypatch.setattr(allocator, "_mallopt", lambda: lambda p, v: calls.append(p) or 1)
+
+    def tuned(fn) -> bool:
+        calls.clear()
+        fn()
+        return bool(calls)
+
+    assert not runtime.owned()  # the test process is an API user's
+    assert not tuned(allocator.keep_freed_memory)
+    assert not tuned(lambda: simulate(model(), 100, seed=1))
+    with mcal.options(malloc_tuning=True):
+        assert tuned(lambda: simulate(model(), 100, seed=1))
+    assert not tuned(allocator.keep_freed_memory)  # the block ended
+    with runtime.owning():
+        assert tuned(allocator.keep_freed_memory)
+        with mcal.options(malloc_tuning=False):
+            assert not tuned(allocator.keep_freed_memory)
+    assert not runtime.owned()
+    # a pool worker is mcal's own and takes the caller's options
+    assert pmap(_worker_tunes, [0, 1], 2) == [True, True]
+    with mcal.options(malloc_tuning=False):
+        assert pmap(_worker_tunes, [0, 1], 2) == [False, False]
+
+
+def _worker_tunes(_) -> bool:
+    from mcal import runtime
+
+    return runtime.owned() and runtime.tune_allocator()
 
 
 def test_worker_tasks_are_sized_by_count_and_by_a_minimum_of_blocks():

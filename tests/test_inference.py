@@ -254,25 +254,24 @@ def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in()
     — what the previous version set back after every run — each faults in 43 000-59 000 (with
     the adaptive importance sampler's 10 000 draws; 110 000 with the earlier 25 000, 0.15 s of
     system time: scripts/allocator.py, docs/performance.md), so the check can fail. The
-    verdicts equal those with glibc's own rule (MCAL_MALLOC_TUNING=0), number for number: the
-    allocator changes none. Each setting in a fresh process (mcal.bench.heap_probe)."""
+    verdicts equal those with glibc's own rule (mcal.options(malloc_tuning=False)), number for
+    number: the allocator changes none. Each setting in a fresh process (mcal.bench.heap_probe)."""
 
-    def run(env, thresholds=None):
+    def run(tuning, thresholds=None):
         code = (
-            "import json; from mcal.bench import heap_probe; "
+            f"import json, mcal; mcal.options(malloc_tuning={tuning}); "
+            "from mcal.bench import heap_probe; "
             f"print(json.dumps(heap_probe(3, {thresholds})))"
         )
-        out = subprocess.run(
-            [sys.executable, "-c", code], env={**os.environ, **env}, capture_output=True, text=True
-        )
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr
         return json.loads(out.stdout)
 
-    kept = run({})
+    kept = run(None)
     assert all(u["faults"] < 2000 for u in kept[1:]), [u["faults"] for u in kept]
-    fixed = run({}, (128 << 10, 128 << 10))
+    fixed = run(None, (128 << 10, 128 << 10))
     assert all(u["faults"] > 20_000 for u in fixed[1:]), [u["faults"] for u in fixed]
-    glibc = run({"MCAL_MALLOC_TUNING": "0"})
+    glibc = run(False)
     verdicts = [[u["verdict"] for u in r] for r in (glibc, kept, fixed)]
     assert verdicts[0] == verdicts[1] == verdicts[2]
 

@@ -161,9 +161,11 @@ def test_kept_samples_run_in_numpy_with_the_same_numbers():
 
 
 def test_the_kernel_choice_follows_its_rule(monkeypatch):
-    """auto: numba when installed and loaded or at least MIN_BLOCKS blocks a worker; MCAL_KERNEL
-    when the config says auto; a one-line error for an unknown kernel or numba missing."""
-    monkeypatch.delenv("MCAL_KERNEL", raising=False)
+    """auto: numba when installed and loaded or at least MIN_BLOCKS blocks a worker;
+    mcal.options(kernel) — MCAL_KERNEL for the command line — when the config says auto; a
+    one-line error for an unknown kernel or numba missing."""
+    from mcal import runtime
+
     monkeypatch.setattr(kernel, "_post", None)
     assert kernel.resolve("numpy", 10**6) == "numpy"
     assert kernel.resolve(None, 10) == "numpy"
@@ -175,15 +177,20 @@ def test_the_kernel_choice_follows_its_rule(monkeypatch):
     assert kernel.resolve("auto", 2 * kernel.MIN_BLOCKS, workers=2) == expect
     monkeypatch.setattr(kernel, "_post", object())  # loaded in this process: any size
     assert kernel.resolve("auto", 1) == expect
-    monkeypatch.setenv("MCAL_KERNEL", "numpy")
-    assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
-    if kernel.installed():
-        assert kernel.resolve("numba", 1) == "numba"  # the config's explicit choice wins
-    monkeypatch.setenv("MCAL_KERNEL", "fortran")
+    with runtime.options(kernel="numpy"):
+        assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
+        if kernel.installed():
+            assert kernel.resolve("numba", 1) == "numba"  # the config's explicit choice wins
+    monkeypatch.setenv("MCAL_KERNEL", "numpy")  # the API does not read the environment
+    assert kernel.resolve("auto", 1) == expect
+    with runtime.from_environment({"MCAL_KERNEL": "numpy"}):  # the command line's entry does
+        assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
     allowed = "allowed: 'auto', 'numpy' or 'numba'$"
     with pytest.raises(ConfigError, match=r"^MCAL_KERNEL = 'fortran': " + allowed):
-        kernel.resolve("auto", 1)
-    monkeypatch.delenv("MCAL_KERNEL")
+        runtime.from_environment({"MCAL_KERNEL": "fortran"})
+    with pytest.raises(ConfigError, match=r"^mcal.options\(kernel\) = 'gpu': " + allowed):
+        runtime.options(kernel="gpu")
+    assert runtime.get("kernel") is None  # a refused option changes nothing
     monkeypatch.setitem(errors.EXTRAS, "fast", ("no_such_module_x",))
     with pytest.raises(MissingExtra, match=r"compute.kernel: numba needs no_such_module_x.*"):
         kernel.resolve("numba", 1)

@@ -230,15 +230,14 @@ def test_the_compiled_pattern_sums_are_numpys(form, kind, convention, scheme, sl
 
 
 def test_the_kernel_choice(monkeypatch):
-    """numpy is always there; numba where installed (auto takes it); a bad name (config or
-    MCAL_KERNEL) is a one-line error naming where it came from."""
+    """numpy is always there; numba where installed (auto takes it); mcal.options(kernel)
+    where the config says auto; a bad name (config or option) is a one-line error naming
+    where it came from."""
+    from mcal import runtime
+
     assert resolve_kernel("numpy") == "numpy"
-    monkeypatch.setenv("MCAL_KERNEL", "numpy")
-    assert resolve_kernel("auto") == "numpy"
-    monkeypatch.setenv("MCAL_KERNEL", "fortran")
-    with pytest.raises(ConfigError, match="MCAL_KERNEL = 'fortran': allowed: 'auto', 'numpy'"):
-        resolve_kernel("auto")
-    monkeypatch.delenv("MCAL_KERNEL")
+    with runtime.options(kernel="numpy"):
+        assert resolve_kernel("auto") == "numpy"
     with pytest.raises(ConfigError, match="compute.kernel = 'gpu'"):
         resolve_kernel("gpu")
     want = "numba" if kernel_installed() else "numpy"

@@ -41,11 +41,11 @@ less time a tilt.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import runtime
 from ..errors import ConfigError, MissingExtra, require_extra
 from ..physics.coefficients import convert
 from ..physics.model import CONVENTIONS
@@ -261,8 +261,8 @@ def resolve_kernel(kernel: str = "auto") -> str:
     """
     global _broken
     source = "compute.kernel"
-    if kernel == "auto" and os.environ.get("MCAL_KERNEL"):  # as the engine's kernel
-        kernel, source = os.environ["MCAL_KERNEL"], "MCAL_KERNEL"
+    if kernel == "auto" and runtime.get("kernel"):  # as the engine's kernel
+        kernel, source = runtime.get("kernel"), "mcal.options(kernel)"
     if kernel not in KERNELS:
         raise ConfigError(f"{source} = {kernel!r}: allowed: 'auto', 'numpy' or 'numba'")
     if kernel == "numpy":

@@ -31,6 +31,8 @@ from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
 from typing import Any
 
+from .. import runtime
+
 
 def available_cpus() -> int:
     """CPUs this process may run on."""
@@ -41,7 +43,11 @@ def available_cpus() -> int:
 
 
 def resolve_workers(workers: int | str) -> int:
-    """``'auto'`` -> the available CPUs; an integer as given."""
+    """``'auto'`` -> the available CPUs; an integer as given; ``mcal.options(workers=n)``
+    (``MCAL_WORKERS`` for the command line) in place of either.
+    """
+    if runtime.get("workers"):
+        return int(runtime.get("workers"))
     return available_cpus() if workers == "auto" else int(workers)
 
 
@@ -49,11 +55,13 @@ class WorkerError(RuntimeError):
     """A task that raised in a worker whose exception could not be sent back as it was."""
 
 
-def _serve(conn) -> None:
+def _serve(conn, state: dict) -> None:
     """A worker's loop: receive ``(fn, item)``, send back ``(True, fn(item))`` or
-    ``(False, exception)``; ``None`` or a closed pipe ends it.
+    ``(False, exception)``; ``None`` or a closed pipe ends it. The worker takes on the
+    parent's options (``state``, :func:`mcal.runtime.snapshot`) and is a process mcal owns.
     """
     _ignore_interrupts()
+    runtime.adopt(state)
     while True:
         try:
             task = conn.recv()
@@ -94,7 +102,7 @@ class WorkerPool:
         try:
             for _ in range(workers):
                 here, there = ctx.Pipe(duplex=True)
-                p = ctx.Process(target=_serve, args=(there,), daemon=True)
+                p = ctx.Process(target=_serve, args=(there, runtime.snapshot()), daemon=True)
                 p.start()
                 there.close()
                 self._procs.append(p)

@@ -22,8 +22,11 @@ the start of every engine run and every attribution fit, and leaves them so. Mea
   the fixed thresholds, 0.304 s with these. Peak RSS 245-247 MB in every case.
 
 The lasting effect on the process: up to 64 MB of freed heap kept for reuse, arrays of up to 32
-MB from the heap. Set the environment variable ``MCAL_MALLOC_TUNING=0`` to leave the allocator
-untouched. On other C libraries this does nothing. No number depends on it (tested).
+MB from the heap. It is done only in processes mcal owns — the ``mcal`` command line, its pool
+workers, Dask workers running its tasks — never in an API user's interpreter unless asked
+(``mcal.options(malloc_tuning=True)``; ``False``, or ``MCAL_MALLOC_TUNING=0`` for the command
+line, leaves the allocator untouched everywhere; :mod:`mcal.runtime`). On other C libraries
+this does nothing. No number depends on it (tested).
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
-import os
+
+from .. import runtime
 
 M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
@@ -42,8 +46,6 @@ THRESHOLDS = {M_MMAP_THRESHOLD: 32 * MB, M_TRIM_THRESHOLD: 64 * MB}
 
 @functools.cache
 def _mallopt():
-    if os.environ.get("MCAL_MALLOC_TUNING", "1") == "0":
-        return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         return libc.mallopt
@@ -52,10 +54,13 @@ def _mallopt():
 
 
 def keep_freed_memory() -> bool:
-    """Set :data:`THRESHOLDS` in this process (cheap: called at the start of every run and
-    fit, in whatever process runs it — this one, a pool worker, a Dask worker). False where
-    nothing was set (``MCAL_MALLOC_TUNING=0``, not glibc).
+    """Set :data:`THRESHOLDS` in this process where :func:`mcal.runtime.tune_allocator` allows
+    it (cheap: called at the start of every run and fit, in whatever process runs it). False
+    where nothing was set (not mcal's process and not asked, ``malloc_tuning`` False, not
+    glibc).
     """
+    if not runtime.tune_allocator():
+        return False
     mallopt = _mallopt()
     if mallopt is None:
         return False

@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 from pydantic import model_validator
 from pydantic_core import PydanticCustomError
-from scipy import special, stats
+from scipy import special
 
 from ..model.registry import Registry
 from ..specbase import Finite, NonNegative, Positive, StrictModel
@@ -104,6 +104,8 @@ class Normal:
     def true_value(self, nominal: float):
         if self.sigma == 0:
             return float(nominal + self.mean)
+        from scipy import stats  # not at import: a run without conformity needs none of it
+
         return stats.norm(nominal + self.mean, self.sigma)
 
     @staticmethod
@@ -157,6 +159,8 @@ class Uniform:
     def true_value(self, nominal: float):
         if self.high == self.low:
             return float(nominal + self.low)
+        from scipy import stats  # not at import (as Normal's)
+
         return stats.uniform(nominal + self.low, self.high - self.low)
 
     @staticmethod
@@ -217,6 +221,8 @@ class TruncNormal:
         )
 
     def _frozen(self, loc: float):
+        from scipy import stats  # not at import (as Normal's)
+
         a, b = (self.low - self.mean) / self.sigma, (self.high - self.mean) / self.sigma
         return stats.truncnorm(a, b, loc=loc, scale=self.sigma)
 

@@ -8,8 +8,8 @@ coefficient (:mod:`._numba_post`). **The numbers are the same to the bit** eithe
 operation in the same order; tested on both paths, fixed and drawn true values, simple and
 guarded rules, values on the limits); only the time differs.
 
-Choosing (``compute.kernel`` in the config, or ``MCAL_KERNEL`` in the environment when the
-config says ``auto``):
+Choosing (``compute.kernel`` in the config, or ``mcal.options(kernel=...)`` — for the command
+line ``MCAL_KERNEL`` in the environment — when the config says ``auto``):
 
 ``numpy``
     Always numpy.
@@ -31,11 +31,11 @@ config says ``auto``):
 from __future__ import annotations
 
 import importlib.util
-import os
 import warnings
 
 import numpy as np
 
+from .. import runtime
 from ..errors import ConfigError, MissingExtra, require_extra
 
 KERNELS = ("auto", "numpy", "numba")
@@ -69,8 +69,8 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
     global _broken
     name = kernel or "auto"
     source = "compute.kernel"
-    if name == "auto" and os.environ.get("MCAL_KERNEL"):
-        name, source = os.environ["MCAL_KERNEL"], "MCAL_KERNEL"
+    if name == "auto" and runtime.get("kernel"):
+        name, source = runtime.get("kernel"), "mcal.options(kernel)"
     if name not in KERNELS:
         raise ConfigError(f"{source} = {name!r}: allowed: 'auto', 'numpy' or 'numba'")
     if name == "numba":
