@@ -157,12 +157,21 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
 
 
 def _add_budget(
-    entry: dict, model, res, n: int, seed: int, index: int, n_dig: int, ex=None, kernel=None
+    entry: dict,
+    model,
+    res,
+    n: int,
+    seed: int,
+    index: int,
+    n_dig: int,
+    ex=None,
+    kernel=None,
+    chunk: int = 16384,
 ) -> None:
     """The budget and the GUM validation of one run, into its summary entry."""
     from .analysis.budget import budget, gum_validation
 
-    b = budget(model, n, seed, index, executor=ex, kernel=kernel)
+    b = budget(model, n, seed, index, executor=ex, kernel=kernel, chunk=chunk)
     g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
     entry["budget_sources"] = b["sources"]
     entry["budget_samples"] = b["samples"]
@@ -350,6 +359,7 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
                 mc.n_dig,
                 ex,
                 kernel,
+                mc.chunk,
             )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)

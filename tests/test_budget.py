@@ -180,11 +180,27 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     assert g["E_xy"]["validated"], g["E_xy"]
 
 
-def test_budget_is_reproducible_and_independent_of_the_chunk(tmp_path):
-    cfg = base_config(turntable=TABLE, monte_carlo={"samples": 20000, "budget_samples": 20000})
+def test_budget_is_reproducible_and_independent_of_the_chunk(tmp_path, monkeypatch):
+    """monte_carlo.chunk reaches the budget's runs (it did not: the test could not fail) and
+    changes none of its numbers; a recorder of the engine's chunk argument proves it arrives.
+    """
+    import mcal.analysis.budget as budget_module
+
+    seen = []
+    engine = budget_module.simulate
+
+    def recording(m, n, seed, stream, chunk, **kw):
+        seen.append(chunk)
+        return engine(m, n, seed, stream, chunk, **kw)
+
+    monkeypatch.setattr(budget_module, "simulate", recording)
+    cfg = base_config(turntable=TABLE, monte_carlo={"samples": 40000, "budget_samples": 40000})
     a = run(cfg).summary["results"][0]["coefficients"]
-    cfg["monte_carlo"]["chunk"] = 65536
+    assert seen and set(seen) == {16384}
+    seen.clear()
+    cfg["monte_carlo"]["chunk"] = 32768
     b = run(cfg).summary["results"][0]["coefficients"]
+    assert seen and set(seen) == {32768}  # 40 000 samples: 2 chunks instead of 3
     for name in COEFFICIENTS:
         assert a[name]["budget"] == b[name]["budget"]
         assert a[name]["gum"] == b[name]["gum"]

@@ -235,6 +235,60 @@ def test_limited_by_only_below_100_percent(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("spread", "limiting"),
+    [
+        # E_xy alone spread at σ = T (its nominal 2e-5 inside ±8e-5): P(pass) = 0.668
+        ({"E_xy": {"dist": "normal", "sigma": 8e-5}}, "E_xy"),
+        # and k1_z at σ = 2T: P(pass) = P(|z| ≤ 0.5) = 0.383, below E_xy's
+        (
+            {
+                "E_xy": {"dist": "normal", "sigma": 8e-5},
+                "k1_z": {"dist": "normal", "sigma": 2 * 5e-5 * 0.99},
+            },
+            "k1_z",
+        ),
+        # the same two, E_xy wider (σ = 4T: 0.197) and k1_z at σ = T/2 (0.954)
+        (
+            {
+                "E_xy": {"dist": "normal", "sigma": 32e-5},
+                "k1_z": {"dist": "normal", "sigma": 0.5 * 5e-5 * 0.99},
+            },
+            "E_xy",
+        ),
+    ],
+)
+def test_the_limiting_coefficient_is_the_one_rejected_most_often(spread, limiting):
+    """pass_all.limiting names the checked coefficient with the lowest pass rate (its
+    definition); on a level, noise-free-enough table only the spread coefficients fail, at
+    the normal's closed-form rates (checked to 4 binomial standard errors at n = 20 000), and
+    the others pass at 100 %."""
+    cfg = base_config(
+        tilt={"convention": "body", "alpha": 0, "beta": 0, "gamma": 0},
+        monte_carlo={"samples": 20000},
+        output={"samples": False},
+    )
+    cfg["unit"]["spread"] = spread
+    summary = mcal.run(mcal.load_config(cfg)).summary["results"][0]
+    coefficients = summary["coefficients"]
+    assert summary["pass_all"]["limiting"] == limiting
+    # true = nominal + spread; E's tolerance is |E| ≤ 8e-5 about 0 (nominal E_xy = 2e-5),
+    # k1_z's 0.99 ± 5e-5·0.99 about its nominal
+    nominal_and_limits = {
+        "E_xy": (2e-5, -8e-5, 8e-5),
+        "k1_z": (0.99, 0.99 * (1 - 5e-5), 0.99 * (1 + 5e-5)),
+    }
+    for name, d in spread.items():
+        nom, lo, hi = nominal_and_limits[name]
+        want = stats.norm.cdf((hi - nom) / d["sigma"]) - stats.norm.cdf((lo - nom) / d["sigma"])
+        got = coefficients[name]["pass"]["rate"]
+        assert abs(got - want) < 4 * math.sqrt(want * (1 - want) / 20000), (name, got, want)
+    others = [c for c in COEFFICIENTS if c not in spread]
+    assert all(coefficients[c]["pass"]["rate"] == 1.0 for c in others)
+    rates = {c: coefficients[c]["pass"]["rate"] for c in COEFFICIENTS}
+    assert rates[limiting] == min(rates.values())
+
+
+@pytest.mark.parametrize(
     ("decision", "expected"),
     [
         ({"rule": "strict"}, "decision.rule = 'strict': allowed"),

@@ -364,7 +364,19 @@ def test_worker_tasks_are_sized_by_count_and_by_a_minimum_of_blocks():
     MIN_TASK_BLOCKS blocks (~0.1 s), at most four blocks when the samples travel back."""
     from mcal.engine.simulate import MIN_TASK_BLOCKS, TASKS_PER_WORKER, task_chunks
 
-    assert (TASKS_PER_WORKER, MIN_TASK_BLOCKS) == (4, 16)
+    # the rule's properties over a grid of runs, whatever the two constants are tuned to
+    for n_chunks in (1, 3, 15, 60, 243, 977, 4000):
+        for workers in (1, 2, 3, 8):
+            for per_chunk in (1, 2, 4, 16):
+                k = task_chunks(n_chunks, workers, per_chunk, False)
+                tasks = -(-n_chunks // k)
+                assert k * per_chunk >= MIN_TASK_BLOCKS or k == 1 and per_chunk >= MIN_TASK_BLOCKS
+                assert tasks <= TASKS_PER_WORKER * workers  # never more than that many
+                if k > 1 and k * per_chunk > MIN_TASK_BLOCKS:  # and no fewer, where it binds
+                    assert -(-n_chunks // (k - 1)) > TASKS_PER_WORKER * workers
+                kept = task_chunks(n_chunks, workers, per_chunk, True)
+                assert kept * per_chunk <= max(4, per_chunk)  # kept samples: ≤ 4 blocks a task
+    # the measured choices (module comments of mcal.engine.simulate)
     assert task_chunks(60, 2, 1, False) == 16  # 10⁶ samples: 4 tasks, not 8 of 7.5 blocks
     assert task_chunks(243, 2, 1, False) == 31  # 4·10⁶ samples: 8 tasks of ~31 blocks
     assert task_chunks(15, 2, 4, False) == 4  # 60 blocks in chunks of 4: 16 blocks a task

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..engine.simulate import (
+    BLOCK,
     Noise,
     SimulationModel,
     TableErrors,
@@ -195,8 +196,22 @@ def budget(
     workers: int = 1,
     executor=None,
     kernel: str | None = None,
+    chunk: int = BLOCK,
 ) -> dict:
     """The budget of one run (see the module docstring) as JSON-ready dicts.
+
+    Parameters
+    ----------
+    model : SimulationModel
+    n : int
+        Calibrations of each one-source run.
+    seed : int
+    index : int
+        The run's index (its sweep value): the budget's streams are BUDGET_STREAM + index.
+    workers, executor, kernel
+        As :func:`~mcal.engine.simulate.simulate`; the numbers do not depend on them.
+    chunk : int
+        Samples per chunk (``monte_carlo.chunk``); the numbers do not depend on it.
 
     Returns
     -------
@@ -209,7 +224,7 @@ def budget(
     runs = {}
 
     def run(m):
-        res = simulate(m, n, seed, stream, workers=workers, executor=executor, kernel=kernel)
+        res = simulate(m, n, seed, stream, chunk, workers=workers, executor=executor, kernel=kernel)
         return res.errors
 
     for s in sources:
