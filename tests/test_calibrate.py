@@ -198,7 +198,8 @@ CASES = [
 def coverage_run(case, n: int, seed: int, levelling: int):
     """n simulated units of a coverage case (white 0.01, quantisation 1e-3, tilt N(0, 5″) per
     angle as in the config's tilt section), calibrated: (result, inside[n, 12] — |estimate −
-    truth| ≤ U —, the true tilts [n, 2]).
+    truth| ≤ U —, the true tilts [n, 2]). ``coverage_run.last`` keeps the errors and the
+    standard uncertainties [n, 12] of the last run.
     """
     conv, scheme, mode, noise = case
     cfg = demo_like(
@@ -212,18 +213,32 @@ def coverage_run(case, n: int, seed: int, levelling: int):
     truth = load_config(cfg).nominal
     value = np.array([[u.coefficients[c].value for c in COEFFICIENTS] for u in r.units])
     U = np.array([[u.coefficients[c].U for c in COEFFICIENTS] for u in r.units])
+    u = np.array([[u.coefficients[c].u for c in COEFFICIENTS] for u in r.units])
+    coverage_run.last = (value - truth, u)
     return r, np.abs(value - truth) <= U, tilts
+
+
+def variance_ratio(err: np.ndarray, u: np.ndarray) -> tuple[float, float]:
+    """Σ_c err²/mean(u_c²) over the 12 coefficients, per unit, averaged over the units and
+    divided by 12, with its standard error from the units' spread (units are independent;
+    the coefficients of one unit need not be). 1 when u² is the mean squared error: E[u²] is
+    σ² for a Type A variance however few its degrees of freedom, and a Type B second moment
+    is E[err²] by construction. A u 10 % small makes it 1/0.81 = 1.23.
+    """
+    w = (err**2 / (u**2).mean(axis=0)).sum(axis=1) / err.shape[1]
+    return float(w.mean()), float(w.std(ddof=1) / math.sqrt(len(w)))
 
 
 @pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
 def test_expanded_uncertainty_covers_the_generating_coefficients(case):
-    """Over 300 units (white noise, quantisation 1e-3, tilt N(0, 5″) per angle from the same
+    """Over 800 units (white noise, quantisation 1e-3, tilt N(0, 5″) per angle from the same
     distributions as the config's tilt section), |estimate − truth| ≤ U for a fraction in the
-    binomial 3.5σ band around p = 95.45 %, per coefficient and pooled. (Budgeting the tilt
-    with the residual noise term on a scheme that identifies the tilt is conservative — the
-    residuals hold the tilt too — and is said so in the checks; not a coverage case.)
+    binomial 3.5σ band around p = 95.45 %, per coefficient and pooled; and the mean squared
+    error is u² (:func:`variance_ratio`), sharply enough to catch a u 10 % wrong. (Budgeting
+    the tilt with the residual noise term on a scheme that identifies the tilt is conservative
+    — the residuals hold the tilt too — and is said so in the checks; not a coverage case.)
     """
-    n = 300
+    n = 800
     r, inside, _ = coverage_run(case, n, 10, 4000)
     assert {u.tilt.mode for u in r.units} == {case[2]}
     p = r.file.coverage_probability
@@ -232,6 +247,15 @@ def test_expanded_uncertainty_covers_the_generating_coefficients(case):
     assert np.all((per >= lo) & (per <= hi)), dict(zip(COEFFICIENTS, per, strict=True))
     lo, hi = coverage_band(p, n * 12, z=3.5 * math.sqrt(12))  # correlated: no better than one
     assert lo <= inside.mean() <= hi
+    # The band above passes a u 10 % too small (coverage 92.8 % is inside it); the mean squared
+    # error against u² does not: within 4 of its standard errors of 1 — and the same data with
+    # u 10 % smaller or larger fail that check (7.8-16.7 s.e. away at n = 800, seed 10).
+    err, u = coverage_run.last
+    ratio, se = variance_ratio(err, u)
+    assert abs(ratio - 1) <= 4 * se, (ratio, se)
+    for wrong in (0.9, 1.1):
+        r_wrong, se_wrong = variance_ratio(err, wrong * u)
+        assert abs(r_wrong - 1) > 4 * se_wrong, (wrong, r_wrong, se_wrong)
 
 
 def test_joint_tilt_estimate_covers_the_true_tilt():

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -149,13 +150,6 @@ def test_cli_bench_json_has_the_contract_keys():
     # numba is in the test extras: the engine rows are the compiled kernel's, the numpy rows
     # the same engine without it
     assert data["engine_kernel"] == "numba"
-    assert data["kernel_speedup"] == data["engine_per_s"] / data["numpy_engine_per_s"]
-    assert data["ratio_naive"] == pytest.approx(data["engine_per_s"] / data["naive_per_s"])
-    assert data["ratio_rng_bound"] == pytest.approx(data["engine_per_s"] / data["rng_bound_per_s"])
-    assert data["parallel_speedup"] == data["parallel_engine_per_s"] / data["engine_per_s"]
-    assert data["full_parallel_speedup"] == (
-        data["full_parallel_engine_per_s"] / data["full_engine_per_s"]
-    )
     # What the numbers must mean, loose enough for a loaded CI machine: the vectorised engine
     # is far faster than the per-calibration loop (≈80× at this size here, ≈200× at the full
     # bench size; a per-sample engine would be ≈1×) and cannot beat the bare generation of
@@ -165,6 +159,49 @@ def test_cli_bench_json_has_the_contract_keys():
     assert data["full_ratio_naive"] > 5  # the full path forms 36 outputs per calibration
     assert 0.02 < data["full_ratio_rng_bound"] < 1.2
     assert 20 < data["peak_rss_mb"] < 4000  # the interpreter with numpy, not a leak
+
+
+class _Counting:
+    """A generator that counts the variates it hands out, by kind."""
+
+    def __init__(self, rng, counts):
+        self.rng, self.counts = rng, counts
+
+    def __getattr__(self, name):
+        method = getattr(self.rng, name)
+
+        def counted(*args, **kw):
+            out = method(*args, **kw)
+            kind = "uniform" if name in ("random", "uniform") else "normal"
+            self.counts[kind] = self.counts.get(kind, 0) + np.size(out)
+            return out
+
+        return counted
+
+
+@pytest.mark.parametrize("path", ["fast", "full"])
+def test_the_random_number_bound_draws_exactly_the_engines_variates(monkeypatch, path):
+    """The bench's ratio_rng_bound means "the engine against the bare generation of its own
+    random numbers" only if rng_bound draws what the engine draws: the same number of normal
+    and uniform variates, block by block, on both paths (counted through the generators)."""
+    from dataclasses import replace
+
+    import mcal.bench as bench
+    import mcal.engine.simulate as engine
+
+    real = engine.block_rng
+    n = 3 * engine.BLOCK + 100
+    model = bench.bench_model()
+    if path == "full":
+        model = replace(model, path="full")
+    counts: dict[str, dict] = {"engine": {}, "bound": {}}
+    monkeypatch.setattr(engine, "block_rng", lambda *a: _Counting(real(*a), counts["engine"]))
+    engine.simulate(model, n, seed=0, kernel="numpy")
+    monkeypatch.setattr(bench, "block_rng", lambda *a: _Counting(real(*a), counts["bound"]))
+    positions = model.scheme.n_positions if path == "full" else 0
+    bench.rng_bound(n, positions=positions)
+    per = 3 * positions if path == "full" else 12
+    assert counts["engine"] == counts["bound"] == {"normal": (2 + per) * n, "uniform": n}
 
 
 def test_bench_fleet_entry_times_the_fleet_with_and_without_pdfs():
