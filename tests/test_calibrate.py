@@ -23,11 +23,10 @@ from mcal.cli import main
 from mcal.config import load_config
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import COEFFICIENTS, convert
-from mcal.physics.model import outputs, specific_forces
-from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.workflow import calibrate
 
+from . import forward
 from .conftest import base_config, normal_tilt
 
 ARCSEC = math.pi / 648000.0
@@ -73,8 +72,8 @@ def simulate_units(
     rows, tilts = [], []
     for u in range(n):
         a, b = rng.normal(0.0, tilt_sigma, 2)
-        R = rotation_soa(a * ARCSEC, b * ARCSEC, 0.0)
-        y = outputs(nom, specific_forces(scheme, R, conv))
+        # the independent forward model (tests/forward.py), not the estimator's own
+        y = forward.outputs(nom, scheme.codes, conv, (a * ARCSEC, b * ARCSEC, 0.0))
         y = y + rng.normal(0.0, white, y.shape)
         if quantization:
             y = np.round(y / quantization) * quantization
@@ -390,7 +389,7 @@ def test_time_series_layout_and_per_position_noise():
     c = load_config(cfg)
     sch = c.scheme
     nom = convert(c.nominal, c.form, "output")
-    y = outputs(nom, specific_forces(sch, np.eye(3), "level"))
+    y = forward.outputs(nom, sch.codes, "level")
     rng = np.random.default_rng(8)
     rows = []
     sigma, n = 0.2, 400

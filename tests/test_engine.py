@@ -15,10 +15,10 @@ from mcal.engine.distributions import Fixed, Normal, TruncNormal, Uniform
 from mcal.engine.simulate import BLOCK, Noise, SimulationModel, Tilt, simulate
 from mcal.engine.stats import N_BINS, PILOT, StreamingStats
 from mcal.physics.coefficients import COEFFICIENTS, convert
-from mcal.physics.model import lsq_estimate, outputs, specific_forces
-from mcal.physics.rotations import rotation_soa
+from mcal.physics.model import lsq_estimate
 from mcal.physics.schemes import SCHEMES, build_scheme
 
+from . import forward
 from .conftest import base_config, limit_edge_case
 
 ARCSEC = np.pi / 648000
@@ -64,8 +64,7 @@ def naive_estimates(samples, m: SimulationModel) -> np.ndarray:
         ang = [d[f"tilt_{a}_arcsec"] * ARCSEC for a in ("alpha", "beta", "gamma")]
         true = np.array([d[f"true_{c}"] for c in COEFFICIENTS])
         c_out = convert(true, m.form, "output")
-        R = rotation_soa(*ang)
-        u = outputs(c_out, specific_forces(s, R, m.tilt.convention))  # [P, 3]
+        u = forward.outputs(c_out, s.codes, m.tilt.convention, ang)  # [P, 3], tests/forward.py
         M, *_ = np.linalg.lstsq(s.A, u, rcond=None)
         est_out = lsq_estimate(s, u)
         np.testing.assert_allclose(

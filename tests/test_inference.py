@@ -58,12 +58,14 @@ from mcal.cli import main
 from mcal.engine.kernel import installed as kernel_installed
 from mcal.errors import InputError
 from mcal.physics.coefficients import COEFFICIENTS, convert
-from mcal.physics.model import noise_free_estimate, outputs, specific_forces
+from mcal.physics.model import noise_free_estimate
 from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.report.acceptance import render_acceptance
 from mcal.report.wording import decision_rule, with_words
 from mcal.workflow import infer
+
+from . import forward
 
 ROOT = Path(__file__).parents[1]
 CONFIG = ROOT / "configs" / "xu2019-attribution.yaml"
@@ -169,7 +171,9 @@ def test_design_reproduces_the_physics(convention, scheme):
     np.testing.assert_allclose(est, noise_free_estimate(c, s, R, convention), atol=1e-12)
     D = TiltDesign(s, convention, "raw")(theta)[0]
     raw = (D @ to_blocks(c)[..., None])[..., 0].T
-    np.testing.assert_allclose(raw, outputs(c, specific_forces(s, R, convention)), atol=1e-12)
+    # the raw outputs against the test suite's independent forward model (tests/forward.py)
+    want = forward.outputs(c, s.codes, convention, theta * ARCSEC)
+    np.testing.assert_allclose(raw, want, atol=1e-12)
 
 
 @pytest.mark.parametrize("form", ["output", "normalised"])

@@ -285,3 +285,38 @@ def test_all_pairs_of_positions_in_twentyfour_are_distinct():
     codes = SCHEMES["twentyfour"].codes
     for a, b in itertools.combinations(codes, 2):
         assert not np.array_equal(position_matrix(a), position_matrix(b))
+
+
+@pytest.mark.parametrize("convention", ["body", "level"])
+@pytest.mark.parametrize("scheme", sorted(SCHEMES))
+def test_the_tests_independent_forward_model_is_mcals(convention, scheme):
+    """tests/forward.py (the test suite's generator, written from the definitions with scipy's
+    rotations) and mcal's physics give the same outputs, and mcal's measurement simulator
+    (analysis.validation.simulate_measurement, used by the attribution tests) its
+    least-squares image: at tilts of up to 5° (large enough that the order of the rotations
+    and every sign shows), to 1e-12."""
+    from dataclasses import replace
+
+    from mcal.analysis.validation import simulate_measurement
+    from mcal.config import load_config
+    from mcal.engine.simulate import Noise
+
+    from . import forward
+    from .conftest import base_config
+
+    rng = np.random.default_rng(5)
+    s = build_scheme(scheme)
+    for _ in range(5):
+        c = np.r_[rng.normal(0, 1e-3, 3), 1 + rng.normal(0, 1e-2, 3), rng.normal(0, 1e-3, 6)]
+        angles = rng.uniform(-5, 5, 3) * np.pi / 180
+        want = forward.outputs(c, s.codes, convention, angles)
+        R = rotation_soa(*angles)
+        got = outputs(c, specific_forces(s, R, convention))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    cfg = base_config(scheme=scheme, tilt={"convention": convention, "alpha": 0})
+    problem = load_config(cfg).inference_problem()
+    problem = replace(problem, noise=Noise())
+    arcsec = rng.uniform(-3000, 3000, 3)
+    _, raw = simulate_measurement(problem, c, arcsec, rng, raw=True)
+    want = forward.outputs(c, s.codes, convention, arcsec * np.pi / 648000)
+    np.testing.assert_allclose(raw, want, rtol=0, atol=1e-12)

@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pypdf
 import pytest
 import yaml
@@ -87,17 +88,28 @@ def test_chinese_text_without_a_chinese_font_warns_and_still_renders(monkeypatch
 
 
 def test_html_render_holds_the_numbers_of_summary_json(campaign_dir):
+    """The printed overall pass rate is the fraction of calibrations whose every estimate is
+    within its tolerance — counted here from the per-sample estimates and the tolerances of
+    base_config (not read back from summary.json, which the report is made from) — to the
+    printed digits."""
+    import pandas as pd
+
     summary = json.loads((campaign_dir / "summary.json").read_text())
     html = render_campaign(from_folder(campaign_dir))
-    entry = summary["results"][0]
-    # The printed overall pass rate equals the stored one to the printed digits.
     printed = re.search(
         r"Pass rate under the decision rule, all coefficients: <b>([0-9.]+) %</b>", html
     ).group(1)
     decimals = len(printed.split(".")[1]) if "." in printed else 0
-    assert float(printed) == pytest.approx(
-        round(100 * entry["pass_all"]["rate"], decimals), abs=10**-decimals / 2
-    )
+    est = pd.read_parquet(campaign_dir / "samples.parquet")
+    unit = base_config()["unit"]
+    k0, k1 = np.array(unit["k0"]), np.array(unit["k1"])
+    ok = np.ones(len(est), bool)
+    for i, axis in enumerate("xyz"):  # k0 ± 1e-4, k1 ± 5e-5·k1, E within ±8e-5 (simple rule)
+        ok &= np.abs(est[f"est_k0_{axis}"] - k0[i]) <= 1e-4
+        ok &= np.abs(est[f"est_k1_{axis}"] - k1[i]) <= 5e-5 * abs(k1[i])
+    for name in ("xy", "xz", "yx", "yz", "zx", "zy"):
+        ok &= np.abs(est[f"est_E_{name}"]) <= 8e-5
+    assert float(printed) == pytest.approx(round(100 * ok.mean(), decimals), abs=10**-decimals / 2)
     assert decimals >= 1  # n = 2000: se ≈ 1 %, two digits of it
     for name in COEFFICIENTS:
         assert f"<td>{name}</td>" in html
