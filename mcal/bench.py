@@ -282,9 +282,9 @@ def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
     attribution, the words and the PDFs, each over the workers).
     """
     from .analysis.attribution import attribute
-    from .analysis.parallel import pmap
+    from .analysis.wording import with_words
     from .errors import EXTRAS
-    from .report.wording import with_words
+    from .parallel import pmap
 
     problem, data = worked_example_fleet(units, 11)
     attribute(problem, data[:1])  # the kernel and the pool's imports, outside the timing
@@ -364,10 +364,10 @@ def bench_scale(
     the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
     """
     from .analysis.attribution import attribute
-    from .analysis.parallel import available_cpus
     from .compute import executor
     from .config import load_config
-    from .workflow import _run
+    from .parallel import available_cpus
+    from .workflow.campaign import _run
 
     workers = available_cpus()
     cfg = {
@@ -453,8 +453,8 @@ def run_bench(
 
     from dataclasses import replace
 
-    from .analysis.parallel import available_cpus
     from .engine import kernel as engine_kernel
+    from .parallel import available_cpus
 
     model = bench_model()
     full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")

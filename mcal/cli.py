@@ -164,7 +164,8 @@ def _cmd_schemes(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .paper.xu2019 import format_comparison, reproduce_table1
+    from .paper.reproduce import reproduce_table1
+    from .paper.xu2019 import format_comparison
 
     with contextlib.ExitStack() as stack:
         folder = (
@@ -230,7 +231,7 @@ def _cmd_infer(args) -> int:
         )
         pdfs = None
         if not args.no_report:
-            from .analysis.parallel import pmap
+            from .parallel import pmap
             from .report.acceptance import acceptance_pdf_task
 
             source = ", ".join(str(x) for x in (args.measured, args.raw) if x)
@@ -249,7 +250,7 @@ def _cmd_infer(args) -> int:
         f"{campaign.name}: {len(result.units)} unit(s) from {source}, "
         f"{result.file.run_info['elapsed_s']:.1f} s"
     )
-    from .report.wording import pct
+    from .analysis.wording import pct
 
     for v in result.verdicts:
         changed = f"; changed: {', '.join(v.changed)}" if v.changed else ""
@@ -296,7 +297,7 @@ def _cmd_calibrate(args) -> int:
         )
         certificates = summary = None
         if not args.no_report:
-            from .analysis.parallel import pmap, resolve_workers
+            from .parallel import pmap, resolve_workers
             from .report.certificate import certificate_pdf_task, summary_pdf
 
             config_yaml = campaign.resolved_yaml()
@@ -335,9 +336,9 @@ def _cmd_design(args) -> int:
     import json
 
     from .analysis.design import DEFAULT_SPECS, design
-    from .analysis.parallel import resolve_workers
     from .config import load_config
     from .io.atomic import atomic_outputs
+    from .parallel import resolve_workers
     from .physics.schemes import SCHEMES
 
     campaign = load_config(args.config)

@@ -5,7 +5,7 @@
 same as a serial run's), ``progress(done, total)`` called as results arrive.
 
 ``local``
-    :func:`mcal.analysis.parallel.pimap`: a process pool of ``compute.workers``.
+    :func:`mcal.parallel.pimap`: a process pool of ``compute.workers``.
 ``dask``
     A ``dask.distributed`` client: of the scheduler at ``compute.address`` (or
     ``--scheduler``), or of a ``LocalCluster`` of ``workers`` processes (one thread each)
@@ -33,7 +33,7 @@ from . import runtime
 from .errors import McalError, require_extra
 
 if TYPE_CHECKING:
-    from .analysis.parallel import WorkerPool
+    from .parallel import WorkerPool
 
 #: The only address mcal's own LocalCluster listens on.
 LOOPBACK = "127.0.0.1"
@@ -82,7 +82,7 @@ class LocalExecutor:
         window: int | None = None,
     ) -> Iterator:
         """``fn`` over ``items`` in order (see the module docstring)."""
-        from .analysis.parallel import new_pool, pimap
+        from .parallel import new_pool, pimap
 
         if self.keep and self.workers > 1 and self._pool is None:
             self._pool = new_pool(self.workers)
@@ -299,7 +299,7 @@ def from_spec(compute, scheduler: str | None = None, local_directory=None):
     """The executor context of a config's ``compute`` section (``--scheduler`` overrides);
     ``local_directory``: see :func:`executor`.
     """
-    from .analysis.parallel import resolve_workers
+    from .parallel import resolve_workers
 
     backend = "dask" if scheduler else compute.backend
     return executor(

@@ -9,6 +9,7 @@ them, is strict about types and frozen.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, ClassVar
 
 from pydantic import (
@@ -24,6 +25,11 @@ from pydantic_core import PydanticCustomError
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(allow_inf_nan=False, ge=0)]
 Positive = Annotated[float, Field(allow_inf_nan=False, gt=0)]
+
+
+def file_stem(serial: str) -> str:
+    """A serial as a safe file-name part (letters, digits, ., -, _)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", serial) or "_"
 
 
 #: The longest serial mcal accepts (it names files: acceptance_<serial>.pdf, …).

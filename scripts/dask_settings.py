@@ -71,7 +71,7 @@ def sweep(repeats: int) -> None:
     import mcal.engine.simulate as engine
     from mcal.compute import executor
     from mcal.config import load_config
-    from mcal.workflow import _run
+    from mcal.workflow.campaign import _run
 
     cfg = {
         "name": "scale",

@@ -324,7 +324,7 @@ def test_the_allocator_is_tuned_only_in_mcals_own_processes_unless_asked(monkeyp
     """
     import mcal
     from mcal import runtime
-    from mcal.analysis.parallel import pmap
+    from mcal.parallel import pmap
     from mcal.engine import allocator
 
     calls = []

@@ -36,7 +36,7 @@ from mcal.analysis import sampling
 from mcal.analysis.attribution import WITHHELD, UnitData, attribute, coefficients_from_raw
 from mcal.analysis.decision import RULES, DecisionInput, decide
 from mcal.analysis.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
-from mcal.analysis.parallel import pmap
+from mcal.parallel import pmap
 from mcal.analysis.posterior import likelihood_of
 from mcal.analysis.priors import (
     X_INDEX,
@@ -62,7 +62,7 @@ from mcal.physics.model import noise_free_estimate
 from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.report.acceptance import render_acceptance
-from mcal.report.wording import decision_rule, with_words
+from mcal.analysis.wording import decision_rule, with_words
 from mcal.workflow import infer
 
 from . import forward

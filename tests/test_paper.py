@@ -20,8 +20,8 @@ from mcal.paper.xu2019 import (
     errata_residuals,
     fit_misalignments,
     load_table1,
-    reproduce_table1,
 )
+from mcal.paper.reproduce import reproduce_table1
 from mcal.physics.coefficients import AXES
 
 

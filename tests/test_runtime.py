@@ -8,7 +8,7 @@ import yaml
 
 import mcal
 from mcal import runtime
-from mcal.analysis.parallel import resolve_workers
+from mcal.parallel import resolve_workers
 from mcal.cli import main
 from mcal.errors import ConfigError
 

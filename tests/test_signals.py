@@ -245,17 +245,17 @@ def test_an_interrupt_python_swallowed_still_stops_the_command_and_writes_nothin
     import), and the command went on to write its results. The handlers record the signal
     (mcal.interrupts) and the commit checks the record: simulated here by recording a SIGINT
     mid-run whose exception never propagates."""
-    import mcal.workflow
+    import mcal.workflow.campaign
     from mcal import interrupts
     from mcal.cli import main
 
-    real = mcal.workflow.summarise_run
+    real = mcal.workflow.campaign.summarise_run
 
     def swallowed(*args, **kwargs):
         interrupts.record(signal.SIGINT)  # the handler ran; its exception was swallowed
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(mcal.workflow, "summarise_run", swallowed)
+    monkeypatch.setattr(mcal.workflow.campaign, "summarise_run", swallowed)
     cfg = yaml.safe_load((CONFIGS / "demo.yaml").read_text())
     cfg["monte_carlo"] = {"samples": 20000}
     cfg["output"] = {"dir": str(tmp_path / "out")}
@@ -267,7 +267,7 @@ def test_an_interrupt_python_swallowed_still_stops_the_command_and_writes_nothin
     assert not (tmp_path / "out").exists()
     assert interrupts.pending() is None  # cleared for the next command
     # A signal recorded once a command has written nothing left to write: still 130.
-    monkeypatch.setattr(mcal.workflow, "summarise_run", real)
+    monkeypatch.setattr(mcal.workflow.campaign, "summarise_run", real)
     import mcal.cli
 
     monkeypatch.setattr(mcal.cli, "_cmd_schemes", lambda args: interrupts.record(2) or 0)

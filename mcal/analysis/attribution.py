@@ -25,13 +25,13 @@ from scipy import stats
 
 from .._repr import compact
 from ..engine.allocator import keep_freed_memory
+from ..parallel import pmap
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
 from ..physics.model import lsq_estimate
 from ..seeds import ATTRIBUTION, SHARED, child, stream
 from . import sampling
 from .decision import DecisionInput, decide
 from .likelihood import resolve_kernel
-from .parallel import pmap
 from .posterior import (
     PILOT_SLACK,
     CommonNumbers,

@@ -155,6 +155,28 @@ class CalibrationFile(_Frozen):
     run_info: dict
 
 
+#: The certificate items of ISO/IEC 17025:2017 §7.8.2.1 taken from the lab section, in the
+#: order printed; each missing one is printed as "not stated".
+LAB_ITEMS = (
+    ("name", "Laboratory"),
+    ("address", "Address"),
+    ("location", "Location of the calibration"),
+    ("customer", "Customer"),
+    ("item", "Item calibrated"),
+    ("condition", "Condition on receipt"),
+    ("received", "Date of receipt"),
+    ("measured", "Date(s) of calibration"),
+    ("method", "Method"),
+    ("deviations", "Deviations from the method"),
+    ("environment", "Environmental conditions"),
+    ("turntable", "Turntable"),
+    ("station", "Test station"),
+    ("traceability", "Metrological traceability"),
+    ("authorised_by", "Authorised by"),
+)
+NOT_STATED = "not stated"
+
+
 __all__ = [
     "BudgetLine",
     "CalibrationFile",

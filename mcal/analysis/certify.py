@@ -15,6 +15,7 @@ import numpy as np
 from scipy import stats
 
 from ..physics.coefficients import AXES, COEFFICIENTS, UNITS, group_of
+from ..specbase import file_stem
 from .calibration import BatchFit, Term, coverage_factor
 from .calibration_results import (
     BudgetLine,
@@ -113,8 +114,6 @@ def _budget(terms: list[Term], u: int) -> list[BudgetLine]:
 
 def certificate_id(prefix: str, date: str, serial: str, sha: str) -> str:
     """A unique certificate id: prefix-date-serial-first 6 hex digits of the input's SHA-256."""
-    from ..io.text import file_stem
-
     return f"{prefix}-{date.replace('-', '')}-{file_stem(serial)}-{sha[:6]}"
 
 

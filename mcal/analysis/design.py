@@ -31,12 +31,12 @@ import numpy as np
 
 from ..conformity import mc_rate, prior_of
 from ..engine.distributions import Uniform
+from ..parallel import pmap
 from ..physics.coefficients import COEFFICIENTS, convert
 from ..physics.model import CONVENTIONS, coefficients_from_M
 from ..physics.schemes import build_scheme
 from ..seeds import DESIGN_STREAM
 from .acceptance import apply_rule
-from .parallel import pmap
 from .priors import ANGLES, output_jacobian
 
 if TYPE_CHECKING:

@@ -12,7 +12,7 @@
   joint events.
 
 Text for people (the recommendation and warnings) is added by the command line from
-:mod:`mcal.report.wording`; the analysis fills the numbers and codes.
+:mod:`mcal.analysis.wording`; the analysis fills the numbers and codes.
 """
 
 from __future__ import annotations

@@ -22,10 +22,10 @@ from pydantic import ValidationError
 
 from .._repr import compact
 from ..analysis.acceptance import Tolerance, expand, limits
-from ..analysis.parallel import resolve_workers
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
 from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
 from ..errors import ConfigError, SchemeError
+from ..parallel import resolve_workers
 from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
 from ..physics.schemes import Scheme, build_scheme
 from .loading import read_yaml, schema_error

@@ -14,20 +14,13 @@ readers take the ``'`` off again, so ``coefficients.csv`` still chains into ``mc
 
 from __future__ import annotations
 
-import re
-
 import pandas as pd
 
 from ..errors import InputError
-from ..specbase import SERIAL_MAX, text_problem
+from ..specbase import SERIAL_MAX, file_stem, text_problem
 
 #: The first characters a spreadsheet reads as the start of a formula.
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
-
-
-def file_stem(serial: str) -> str:
-    """A serial as a safe file-name part (letters, digits, ., -, _)."""
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", serial) or "_"
 
 
 def check_serial(where: str, serial: str, stems: dict[str, str]) -> None:

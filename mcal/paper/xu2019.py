@@ -296,13 +296,12 @@ def claim_checks(
     return {"E_xz_32_percent": claim1, "above_0p02_beyond_4000": claim2}
 
 
-def reproduce_table1() -> Reproduction:
-    """Run the bundled campaign (configs/xu2019-table1.yaml) and compare with Table 1."""
-    from .. import load_config, run
-
+def compare_table1(result) -> Reproduction:
+    """Compare a run of the bundled campaign (configs/xu2019-table1.yaml, a
+    :class:`~mcal.workflow.CampaignResult`) with Table 1; :func:`mcal.paper.reproduce.
+    reproduce_table1` runs it and calls this.
+    """
     table = load_table1()
-    campaign = load_config(data_path(CONFIG_NAME))
-    result = run(campaign)
     samples = result.samples  # one noise-free calibration per sweep value
     assert samples is not None  # the reproduction config keeps its samples
     tilts = samples["sweep_value"].to_numpy()

@@ -6,10 +6,10 @@ rule and a signature block. Reads only the typed verdict and its posterior sampl
 from __future__ import annotations
 
 from ..analysis.results import UnitVerdict
+from ..analysis.wording import decision_rule, misfit_advice, pct, recommendation, warnings
 from . import format as fmt
 from . import plots
 from .render import issued_now, png_data_url, render
-from .wording import decision_rule, misfit_advice, pct, recommendation, warnings
 
 TITLE = "Accelerometer acceptance report"
 VERDICT_TEXT = {

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+from ..analysis.calibration_results import LAB_ITEMS, NOT_STATED
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from . import format as fmt
 from . import plots
@@ -24,8 +25,6 @@ STATEMENT_WORDS = {
 
 
 def _lab_rows(lab: dict) -> list[dict]:
-    from ..workflow import LAB_ITEMS, NOT_STATED
-
     rows = []
     for key, label in LAB_ITEMS:
         value = lab.get(key)

@@ -6,8 +6,8 @@ same sentences into verdict.json that the acceptance report prints.
 
 from __future__ import annotations
 
-from ..analysis.decision import QUALIFIERS, REASONS, RULES
-from ..analysis.results import UnitVerdict
+from .decision import QUALIFIERS, REASONS, RULES
+from .results import UnitVerdict
 
 ANSWER_WORDS = {"yes": "≥ {t}", "no": "≤ {nt}"}
 

@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
 from typing import Any
 
-from .. import runtime
+from . import runtime
 
 
 def available_cpus() -> int:

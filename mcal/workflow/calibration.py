@@ -1,0 +1,249 @@
+"""``mcal calibrate``: every unit of a station's raw-outputs file fitted, budgeted, decided
+and (where it fails) attributed — the records of the certificates (calibration.json).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import pandas as pd
+from pydantic import ValidationError
+
+from .._repr import compact
+from .._version import __version__
+from ..analysis.attribution import UnitData
+from ..analysis.calibration import calibrate_batch
+from ..analysis.calibration_results import CalibrationFile, CheckResult
+from ..analysis.certify import unit_records
+from ..analysis.wording import with_words
+from ..config.campaign import Campaign
+from ..config.loading import describe_error
+from ..config.schema import LabSpec
+from ..errors import InputError
+from ..io.measured import as_source
+from ..io.station import output_limit, read_station
+from ..physics.coefficients import COEFFICIENTS
+from .attribution import attribute_on
+from .common import as_campaign, honoured
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """The result of :func:`calibrate` (frozen).
+
+    Attributes
+    ----------
+    campaign : Campaign
+    file : CalibrationFile
+        The content of calibration.json (typed).
+    stations : dict[str, StationData]
+        The station outputs as read, per unit.
+    attributions : dict[str, UnitAttribution]
+        The attribution of each unit that failed its tolerances (when enabled).
+    raw_bytes : bytes
+        The raw input file, for the certificates' attachments.
+    """
+
+    campaign: Campaign
+    file: CalibrationFile = field(repr=False)
+    stations: dict = field(repr=False)
+    attributions: dict = field(repr=False)
+    raw_bytes: bytes = field(repr=False, default=b"")
+
+    def __repr__(self) -> str:
+        """One line: the campaign, the units and how many meet the specification."""
+        ok = sum(u.decision.conforms for u in self.units)
+        return compact("CalibrationResult", self.campaign.name, units=len(self.units), conform=ok)
+
+    @property
+    def units(self) -> list:
+        """The units' :class:`~mcal.analysis.calibration_results.UnitCalibration`, in order."""
+        return list(self.file.units.values())
+
+    @property
+    def summary(self) -> dict:
+        """calibration.json as a dict."""
+        return self.file.model_dump(mode="json")
+
+    def coefficients_frame(self) -> pd.DataFrame:
+        """coefficients.csv: one row per unit, ``unit`` and k0_x … E_zy in the config's form —
+        the plain least-squares (eq. 9) estimates, which is what ``mcal infer --measured``
+        models (the tilted table's coefficients), so the two commands chain.
+        """
+        rows = [
+            {"unit": u.serial, **{n: u.coefficients[n].least_squares for n in COEFFICIENTS}}
+            for u in self.units
+        ]
+        return pd.DataFrame(rows, columns=["unit", *COEFFICIENTS])
+
+    def summary_frame(self) -> pd.DataFrame:
+        """summary.csv: one row per unit — decision, verdict, tilt, checks, and each
+        coefficient with its expanded uncertainty.
+        """
+        rows = []
+        for u in self.units:
+            row = {
+                "unit": u.serial,
+                "certificate": u.certificate_id,
+                "conforms": u.decision.conforms,
+                "statement": u.decision.statement,
+                "failed": " ".join(u.decision.failed),
+                "verdict": u.verdict.verdict if u.verdict else "",
+                "tilt_alpha_arcsec": u.tilt.alpha,
+                "tilt_beta_arcsec": u.tilt.beta,
+                "warnings": sum(c.severity == "warning" for c in u.checks),
+            }
+            for n in COEFFICIENTS:
+                row[n] = u.coefficients[n].value
+                row[f"U_{n}"] = u.coefficients[n].U
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+
+def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
+    """The lab section with ``--lab key=value`` overrides, each checked as the config's own
+    value would be (one line naming ``--lab key``: unknown items, a levelling spec that is
+    not a positive number, control characters or newlines in a text).
+    """
+    data = campaign.spec.lab.model_dump()
+    for key, value in (overrides or {}).items():
+        if key not in LabSpec.model_fields:
+            raise InputError(
+                f"--lab {key}={value}: unknown item {key!r}; allowed "
+                + ", ".join(LabSpec.model_fields)
+            )
+        if key == "levelling_spec":
+            try:
+                value = float(value)
+            except ValueError:
+                raise InputError(f"--lab levelling_spec={value}: not a number (arcsec)") from None
+        try:
+            LabSpec.model_validate({key: value})
+        except ValidationError as e:
+            raise InputError(f"--lab {describe_error(e.errors()[0])}") from None
+        data[key] = value
+    if data.get("levelling_spec") is None:
+        data["levelling_spec"] = float(
+            campaign.inference_problem(with_acceptance=False).spec_arcsec
+        )
+    return data
+
+
+def calibrate(
+    config,
+    raw,
+    lab: dict | None = None,
+    attribution: bool | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    scheduler: str | None = None,
+    fit_progress: Callable[[int, int], None] | None = None,
+    staging: str | Path | None = None,
+) -> CalibrationResult:
+    """Calibrate every unit of a raw-outputs file (``mcal calibrate`` without the files).
+
+    Parameters
+    ----------
+    config : Campaign, dict or path
+    raw : path or pandas.DataFrame
+        The station's outputs (:mod:`mcal.io.station` layouts).
+    lab : dict, optional
+        Overrides of the config's lab section (``--lab key=value``).
+    attribution : bool, optional
+        Attribute the failing units (default ``calibration.attribution``).
+    progress : callable(done, total), optional
+        Called as the failing units' attributions finish.
+    scheduler : str, optional
+        A Dask scheduler's address for the attributions.
+    fit_progress : callable(done, total), optional
+        Called as the units' fits finish.
+    staging : str or Path, optional
+        Where a Dask LocalCluster keeps its scratch folders.
+    """
+    campaign = config if isinstance(config, Campaign) else as_campaign(config)
+    honoured("calibrate", campaign)
+    t0 = time.perf_counter()
+    details = lab_details(campaign, lab)
+    src = as_source(raw, "<raw DataFrame>")
+    setup = campaign.calibration_setup()
+    stations = read_station(src, campaign.scheme.codes, limit=output_limit(setup.nominal_out))
+    raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
+    serials = list(stations)
+    fit = calibrate_batch(setup, serials, [stations[s] for s in serials], fit_progress)
+    date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d")
+    records = unit_records(
+        fit,
+        [stations[s] for s in serials],
+        campaign,
+        date,
+        campaign.spec.lab.certificate_prefix,
+        float(details["levelling_spec"]),
+    )
+    attributions: dict = {}
+    do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
+
+    # Units whose checks found a data problem (outlier, mis-set position, a tilt at the fit's
+    # bound) are not attributed: no explanation of a unit or a table fits wrong data.
+    data_problem = {"outlier", "orientation", "tilt-bound"}
+    failing = [
+        r
+        for r in records
+        if r.decision.failed and not any(c.kind in data_problem for c in r.checks)
+    ]
+    if do_attr:
+        skipped = CheckResult(
+            kind="info",
+            severity="info",
+            message="not attributed: the residual checks found a data problem, and neither a "
+            "tilted table nor a changed unit explains wrong data; resolve it and calibrate again",
+        )
+        records = [
+            r.model_copy(update={"checks": [*r.checks, skipped]})
+            if r.decision.failed and any(c.kind in data_problem for c in r.checks)
+            else r
+            for r in records
+        ]
+    if do_attr and failing:
+        problem = campaign.inference_problem()
+        index = {s: k for k, s in enumerate(serials)}
+        units = [
+            UnitData(r.serial, fit.eq9[index[r.serial]], stations[r.serial].outputs)
+            for r in failing
+        ]
+        for res in attribute_on(problem, units, progress, campaign, scheduler, staging):
+            res = replace(res, verdict=with_words(res.verdict))
+            attributions[res.verdict.serial] = res
+        records = [
+            r.model_copy(update={"verdict": attributions[r.serial].verdict})
+            if r.serial in attributions
+            else r
+            for r in records
+        ]
+    source_name = str(raw) if isinstance(raw, str | Path) else "<raw DataFrame>"
+    file = CalibrationFile(
+        mcal_version=__version__,
+        name=campaign.name,
+        description=campaign.spec.description,
+        config_sha256=campaign.sha256,
+        raw=source_name,
+        raw_sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        form=campaign.form,
+        scheme={"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        convention=campaign.spec.tilt.convention,
+        noise=campaign.spec.calibration.noise,
+        coverage_probability=setup.coverage,
+        coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
+        decision_rule=campaign.decision_rule.describe(),
+        lab=details,
+        units={r.serial: r for r in records},
+        run_info={
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "date": date,
+            "elapsed_s": round(time.perf_counter() - t0, 3),
+        },
+    )
+    return CalibrationResult(campaign, file, stations, attributions, raw_bytes)

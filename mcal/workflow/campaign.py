@@ -1,0 +1,391 @@
+"""``mcal run``: a campaign in, its runs and summary out.
+
+``run(campaign)`` performs one engine run per sweep value (each with its own random stream)
+and assembles the :class:`CampaignResult`. Nothing here writes files but
+:meth:`CampaignResult.save`; see :mod:`mcal.io`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from .._repr import compact
+from .._version import __version__
+from ..analysis.adaptive import campaign_samples
+from ..analysis.budget import budget, gum_validation
+from ..analysis.campaign_results import CampaignSummary
+from ..analysis.summary import summarise_run
+from ..compute import from_spec
+from ..config import load_config
+from ..config.campaign import Campaign
+from ..engine.kernel import resolve as resolve_kernel
+from ..engine.simulate import BLOCK, SimulationResult, simulate
+from ..errors import ConfigError
+from ..io.folder import claim
+from ..io.results import write_results
+from ..io.samples import SampleStore
+from ..physics.coefficients import COEFFICIENTS
+from .common import honoured
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """The result of :func:`run` (frozen).
+
+    Attributes
+    ----------
+    campaign : Campaign
+    runs : list[SimulationResult]
+        One per sweep value (one without a sweep).
+    store : SampleStore or None
+        The per-sample table, streamed to a parquet file as the run went (None if
+        ``output.samples`` is false); :attr:`samples` reads it.
+    preview : pandas.DataFrame
+        The first samples of each run (always kept, for plots).
+    record : CampaignSummary
+        The typed summary; summary.json is its serialisation.
+    """
+
+    campaign: Campaign
+    runs: list[SimulationResult] = field(repr=False)
+    store: SampleStore | None = field(repr=False)
+    preview: pd.DataFrame = field(repr=False)
+    record: CampaignSummary = field(repr=False)
+
+    def __repr__(self) -> str:
+        """One line: the campaign, its calibrations and the pass rate of each run."""
+        rates = [f"{r.pass_all.rate:.4f}" for r in self.record.results]
+        return compact(
+            "CampaignResult",
+            self.campaign.name,
+            samples=self.record.samples,
+            runs=len(self.runs),
+            pass_rate=", ".join(rates[:4]) + (" …" if len(rates) > 4 else ""),
+        )
+
+    def _repr_html_(self) -> str:
+        """In a notebook: the tidy coefficient table."""
+        return self.coefficients.to_html(index=False, float_format=lambda x: f"{x:.4g}")
+
+    @property
+    def samples(self) -> pd.DataFrame | None:
+        """The per-sample table (DESIGN §3 columns, plus ``sweep_value`` for a sweep), read
+        from its parquet file — the whole table in memory; None if ``output.samples`` is
+        false.
+        """
+        return None if self.store is None else self.store.read()
+
+    @property
+    def summary(self) -> dict:
+        """The content of summary.json as a dict (DESIGN §3)."""
+        return self.record.as_dict()
+
+    @property
+    def coefficients(self) -> pd.DataFrame:
+        """A tidy table of the summary: one row per sweep value × coefficient."""
+        rows = []
+        for run in self.record.results:
+            for name, c in run.coefficients.items():
+                d, cf = c.decision, c.conformity
+                rows.append(
+                    {
+                        "sweep_value": run.sweep_value,
+                        "coefficient": name,
+                        "unit": c.unit,
+                        "nominal": c.nominal,
+                        "mean_err": c.mean_err,
+                        "mean_err_se": c.mean_err_se,
+                        "std_err": c.std_err,
+                        "ci95_lo": c.ci95[0],
+                        "ci95_hi": c.ci95[1],
+                        "max_abs_err": c.max_abs_err,
+                        "tolerance": c.tolerance,
+                        "lower": c.lower,
+                        "upper": c.upper,
+                        "u": d.u if d else None,
+                        "U": d.U if d else None,
+                        "w": d.w if d else None,
+                        "pass_rate": c.pass_.rate if c.checked else None,
+                        "pass_rate_se": c.pass_.se if c.checked else None,
+                        "consumer_risk": cf.consumer_risk.rate if c.checked else None,
+                        "producer_risk": cf.producer_risk.rate if c.checked else None,
+                    }
+                )
+        return pd.DataFrame(rows)
+
+    def save(self, folder=None, report: bool = True, replace: bool = False):
+        """Write exactly what ``mcal run`` writes (summary.json, config.yaml, preview.parquet,
+        samples.parquet, report.pdf, manifest.json) into ``folder`` (default the campaign's
+        output folder); returns the :class:`~mcal.io.atomic.Outputs` (written, removed and
+        foreign files). A folder holding another command's results is refused unless
+        ``replace`` (:mod:`mcal.io.folder`).
+        """
+        out = Path(folder) if folder is not None else self.campaign.output_dir
+        with claim(out, "run", replace=replace) as claimed:
+            extra = None
+            if report:
+                # optional heavy dependency: the report extra (matplotlib, WeasyPrint)
+                from ..report import campaign_report_writer
+
+                extra = campaign_report_writer(self)
+            return write_results(self, claimed, extra=extra)
+
+
+def _sink(store, value):
+    """Write each chunk's samples (with the sweep value) to the store as it is made."""
+
+    def write(frame: pd.DataFrame) -> None:
+        out = _with_sweep(frame, value)
+        assert out is not None
+        store.write(out)
+
+    return write
+
+
+def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
+    if frame is None or value is None:
+        return frame
+    frame = frame.copy()
+    frame.insert(0, "sweep_value", value)
+    return frame
+
+
+def _add_budget(
+    entry: dict,
+    model,
+    res,
+    n: int,
+    seed: int,
+    index: int,
+    n_dig: int,
+    ex=None,
+    kernel=None,
+    chunk: int = 16384,
+) -> None:
+    """The budget and the GUM validation of one run, into its summary entry."""
+    b = budget(model, n, seed, index, executor=ex, kernel=kernel, chunk=chunk)
+    g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
+    entry["budget_sources"] = b["sources"]
+    entry["budget_samples"] = b["samples"]
+    for name, c in entry["coefficients"].items():
+        c["budget"] = b["coefficients"][name]["budget"]
+        c["u_combined"] = b["coefficients"][name]["u_combined"]
+        c["gum"] = g[name]
+
+
+def _adaptive_record(a, n_dig: int) -> dict:
+
+    crit = {}
+    for i, name in enumerate(COEFFICIENTS):
+        if a.criteria:
+            crit[name] = {
+                "y": float(a.criteria["s_y"][i]),
+                "u": float(a.criteria["s_u"][i]),
+                "low": float(a.criteria["s_low"][i]),
+                "high": float(a.criteria["s_high"][i]),
+                "delta": float(a.criteria["delta"][i]),
+            }
+    return {
+        "batches": a.batches,
+        "batch_size": a.batch_size,
+        "samples": a.samples,
+        "decided_by": a.decided_by,
+        "n_dig": n_dig,
+        "criteria": crit,
+    }
+
+
+def run(
+    campaign,
+    progress: Callable[[int, int], None] | None = None,
+    scheduler: str | None = None,
+    staging: str | Path | None = None,
+) -> CampaignResult:
+    """Run every calibration of a campaign.
+
+    Parameters
+    ----------
+    campaign : Campaign, dict or path
+        From :func:`mcal.load_config`, or what it takes (a mapping or a YAML file).
+    progress : callable(done, total), optional
+        Called after each chunk with the calibrations done so far, over all sweep values.
+    scheduler : str, optional
+        A Dask scheduler's address (implies ``compute.backend: dask``).
+    staging : str or Path, optional
+        Where the per-sample table is streamed while the run goes (``mcal run``: its claimed
+        output folder's staging area, :mod:`mcal.io.folder`); the system's temporary folder
+        if None.
+
+    Returns
+    -------
+    CampaignResult
+    """
+    if not isinstance(campaign, Campaign):
+        campaign = load_config(campaign)
+    honoured("run", campaign)
+    if campaign.spec.monte_carlo.budget:
+        honoured("budget", campaign)
+    _check_disk(campaign, staging)
+    with from_spec(campaign.spec.compute, scheduler, staging) as ex:
+        return _run(campaign, progress, ex, staging)
+
+
+def _check_disk(campaign: Campaign, staging) -> None:
+    """Refuse a run whose per-sample table would not fit where it is staged (at most 90 %
+    of the free space): one line naming monte_carlo.samples.
+    """
+    need = campaign.sample_table_bytes
+    if not need:
+        return
+    where = Path(staging) if staging is not None else Path(tempfile.gettempdir())
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        return
+    if need > 0.9 * free:
+        shown = where.parents[1] if staging is not None else where  # DIR of DIR/.mcal/staging-*
+        mc = campaign.spec.monte_carlo
+        n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
+        runs = len(campaign.sweep_values)
+        most = int(0.9 * free / (need / n))
+        raise ConfigError(
+            f"monte_carlo.samples = {n}"
+            + (f" × {runs} sweep values" if runs > 1 else "")
+            + f": keeping the per-sample table needs about {need / 1e9:.1f} GB of disk but "
+            f"{free / 1e9:.1f} GB is free in {shown}; "
+            f"set output.samples: false (--no-samples) or use at most {most} samples"
+        )
+
+
+def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
+    spec = campaign.spec
+    mc = spec.monte_carlo
+    values = campaign.sweep_values
+    auto = mc.samples == "auto"
+    n = mc.max_samples if auto else int(mc.samples)
+    total = n * len(values)
+    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
+    # blocks (none when the per-sample table is kept: those runs are numpy's)
+    blocks = 0 if spec.output.samples else -(-total // BLOCK)
+    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
+    t0 = time.perf_counter()
+    runs, previews, entries = [], [], []
+    store = None
+    if spec.output.samples:
+        store = SampleStore(Path(staging) if staging is not None else None)
+    lower, upper = campaign.limits
+    rule = campaign.decision_rule
+    done_before = 0
+    workers = ex.workers
+    for k, value in enumerate(values):
+        acceptance = campaign.acceptance(value, k)
+        model = campaign.simulation_model(value, acceptance)
+        adaptive = None
+        n_run = n
+        if auto:
+            adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
+            n_run = adaptive.samples
+            if adaptive.decided_by == "max_samples":
+                warnings.warn(
+                    f"monte_carlo.samples = auto reached max_samples = {mc.max_samples} before "
+                    f"every coefficient was stable to {mc.n_dig} significant digits; the "
+                    "summary says which criteria were not met",
+                    stacklevel=2,
+                )
+        offset = done_before
+
+        def report(done, _n, offset=offset, n_run=n_run):
+            if progress is not None:
+                progress(offset + done, offset + n_run if auto else total)
+
+        res = simulate(
+            model,
+            n_run,
+            seed=spec.seed,
+            stream=k,
+            chunk=mc.chunk,
+            keep_samples=spec.output.samples,
+            progress=report,
+            workers=workers,
+            sink=None if store is None else _sink(store, value),
+            executor=ex,
+            kernel=kernel,
+        )
+        done_before += n_run
+        runs.append(res)
+        previews.append(_with_sweep(res.preview, value))
+        entry = summarise_run(
+            res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
+        )
+        if mc.budget:
+            _add_budget(
+                entry,
+                model,
+                res,
+                min(mc.budget_samples, n_run),
+                spec.seed,
+                k,
+                mc.n_dig,
+                ex,
+                kernel,
+                mc.chunk,
+            )
+        if adaptive is not None:
+            entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
+        entries.append({"sweep_value": value, **entry})
+    n = sum(r.n for r in runs) // len(runs) if auto else n
+    summary = {
+        "mcal_version": __version__,
+        "name": spec.name,
+        "description": spec.description,
+        "serial": spec.unit.serial,
+        "seed": spec.seed,
+        "samples": n,
+        "form": campaign.form,
+        "scheme": {"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        "convention": spec.tilt.convention,
+        "config_sha256": campaign.sha256,
+        "source": campaign.source,
+        "source_sha256": campaign.source_sha256,
+        "overrides": campaign.overrides,
+        "decision_rule": {
+            "rule": rule.rule,
+            "coverage_factor": rule.k,
+            "guard": {
+                "r": rule.r,
+                "consumer_risk": rule.consumer_risk,
+                "w_given": rule.w is not None,
+            },
+            "uncertainty": "the standard deviation of each coefficient's estimation error in "
+            f"{campaign.spec.decision.uncertainty_samples} pilot calibrations of this campaign "
+            "(noise, tilt, scheme)",
+            "description": rule.describe(),
+        },
+        "sweep": (
+            {"angle": spec.sweep.angle, "values": spec.sweep.values, "unit": spec.tilt.unit}
+            if spec.sweep
+            else None
+        ),
+        "results": entries,
+        "run_info": {
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "elapsed_s": round(time.perf_counter() - t0, 3),
+        },
+    }
+
+    return CampaignResult(
+        campaign=campaign,
+        runs=runs,
+        store=store,
+        preview=pd.concat(previews, ignore_index=True),
+        record=CampaignSummary.model_validate(summary),
+    )
