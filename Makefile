@@ -72,11 +72,13 @@ $(VENV)/.installed-dev: pyproject.toml $(VENV)/.installed
 docs: $(VENV)/.installed-dev
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
-# ruff (lint, numpy docstring convention, format) and mypy on the package; run by .ci/run.
+# ruff (lint, numpy docstring convention, format), mypy on the package, and the layers of
+# .importlinter (lint-imports; docs/development.md "Layers"); run by .ci/run.
 lint: $(VENV)/.installed-dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 clean:
 	rm -rf $(VENV) reports/demo reports/demo-calibration reports/demo-design reports/xu2019 \

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
 import importlib.util
 import platform
 import resource
@@ -49,6 +50,14 @@ import time
 import numpy as np
 import yaml
 
+from . import runtime
+from .analysis.attribution import UnitData, attribute, attribute_task
+from .analysis.validation import simulate_measurement
+from .analysis.wording import with_words
+from .compute import LocalExecutor, executor
+from .config import load_config
+from .engine import allocator
+from .engine import kernel as engine_kernel
 from .engine.distributions import Normal, Uniform
 from .engine.simulate import (
     BLOCK,
@@ -59,8 +68,13 @@ from .engine.simulate import (
     simulate,
     task_chunks,
 )
+from .errors import EXTRAS
+from .paper.xu2019 import data_path
+from .parallel import available_cpus, pmap
 from .physics.coefficients import to_matrices
 from .physics.schemes import build_scheme
+from .workflow import verdict_file
+from .workflow.campaign import _run
 
 ARCSEC = np.pi / 648000.0
 
@@ -182,11 +196,6 @@ def bench_inference(serial_only: bool = False) -> dict:
     4500″), with the configured workers and serially (``serial_only``: serially alone, the
     quick pass — one unit is one fit, so the workers cannot speed it up).
     """
-    from .analysis.attribution import UnitData, attribute
-    from .analysis.validation import simulate_measurement
-    from .config import load_config
-    from .paper.xu2019 import data_path
-
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
     problem = load_config(cfg).inference_problem()
     measured, _ = simulate_measurement(
@@ -224,11 +233,6 @@ def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
     """The worked example's problem (configs/xu2019-attribution.yaml) and ``units`` simulated
     units of it, alternately on a level table (3″) and one tilted by 4500″.
     """
-    from .analysis.attribution import UnitData
-    from .analysis.validation import simulate_measurement
-    from .config import load_config
-    from .paper.xu2019 import data_path
-
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
     problem = load_config(cfg).inference_problem()
     rng = np.random.default_rng(seed)
@@ -248,11 +252,7 @@ def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[di
     tests/test_inference.py), which it treats as mcal's own, as a Dask worker is
     (:mod:`mcal.runtime`; ``mcal.options(malloc_tuning=False)`` before it: glibc's own rule).
     """
-    from . import runtime
-
     runtime.adopt(runtime.snapshot())
-    from .analysis.attribution import attribute_task
-    from .engine import allocator
 
     if thresholds is not None:
         mmap, trim = thresholds
@@ -281,11 +281,6 @@ def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
     ``mcal infer`` does it with an acceptance PDF per unit (``fleet_pdf_units_per_s``: the
     attribution, the words and the PDFs, each over the workers).
     """
-    from .analysis.attribution import attribute
-    from .analysis.wording import with_words
-    from .errors import EXTRAS
-    from .parallel import pmap
-
     problem, data = worked_example_fleet(units, 11)
     attribute(problem, data[:1])  # the kernel and the pool's imports, outside the timing
     t0 = time.perf_counter()
@@ -293,8 +288,8 @@ def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
     dt = time.perf_counter() - t0
     out = {"fleet_units": units, "fleet_units_per_s": units / dt, "fleet_pdf_units_per_s": None}
     if pdfs and all(importlib.util.find_spec(m) for m in EXTRAS["report"]):
+        # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
         from .report.acceptance import acceptance_pdf_task
-        from .workflow import verdict_file
 
         t0 = time.perf_counter()
         results = attribute(problem, data)
@@ -363,12 +358,6 @@ def bench_scale(
     (``dask{w}_startup_s``, ``dask{w}_worker_import_s``; the ``*_cold_over_local`` ratios add
     the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
     """
-    from .analysis.attribution import attribute
-    from .compute import executor
-    from .config import load_config
-    from .parallel import available_cpus
-    from .workflow.campaign import _run
-
     workers = available_cpus()
     cfg = {
         "name": "scale",
@@ -423,9 +412,11 @@ def bench_scale(
 
 
 def _import_mcal() -> None:
-    """What a Dask worker imports for mcal's tasks (engine and attribution)."""
-    import mcal.analysis.attribution  # noqa: F401
-    import mcal.engine.simulate  # noqa: F401
+    """What a Dask worker imports for mcal's tasks (engine and attribution), by name: the
+    worker's import time is what this measures.
+    """
+    for name in ("mcal.analysis.attribution", "mcal.engine.simulate"):
+        importlib.import_module(name)
 
 
 def run_bench(
@@ -453,9 +444,6 @@ def run_bench(
 
     from dataclasses import replace
 
-    from .engine import kernel as engine_kernel
-    from .parallel import available_cpus
-
     model = bench_model()
     full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")
     P = model.scheme.n_positions
@@ -468,7 +456,6 @@ def run_bench(
         "numpy", "full_numpy",
     )  # fmt: skip
     t = dict.fromkeys(keys, np.inf)
-    from .compute import LocalExecutor
 
     # The pool of worker processes is started once, as `mcal run` keeps one for a run (its
     # sweep values, budget runs): its start-up (fork, the workers' first pages) is measured

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 from . import runtime
 from .errors import McalError, require_extra
+from .parallel import new_pool, pimap, resolve_workers
 
 if TYPE_CHECKING:
     from .parallel import WorkerPool
@@ -82,8 +83,6 @@ class LocalExecutor:
         window: int | None = None,
     ) -> Iterator:
         """``fn`` over ``items`` in order (see the module docstring)."""
-        from .parallel import new_pool, pimap
-
         if self.keep and self.workers > 1 and self._pool is None:
             self._pool = new_pool(self.workers)
         return pimap(fn, items, self.workers, progress, window, pool=self._pool)
@@ -299,8 +298,6 @@ def from_spec(compute, scheduler: str | None = None, local_directory=None):
     """The executor context of a config's ``compute`` section (``--scheduler`` overrides);
     ``local_directory``: see :func:`executor`.
     """
-    from .parallel import resolve_workers
-
     backend = "dask" if scheduler else compute.backend
     return executor(
         backend,

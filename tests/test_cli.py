@@ -252,7 +252,7 @@ class _Terminal(io.StringIO):
 
 
 def test_progress_bar_only_on_a_terminal():
-    from mcal.cli import Progress
+    from mcal.commands.common import Progress
 
     tty, log = _Terminal(), io.StringIO()
     for stream in (tty, log):
@@ -280,11 +280,11 @@ def test_a_run_imports_no_sampler_stats_or_pdf_engine():
 
 
 def test_quiet_turns_the_bar_off(monkeypatch):
-    import mcal.cli
+    import mcal.commands.common
 
     tty = _Terminal()
-    monkeypatch.setattr(mcal.cli, "QUIET", True)
-    bar = mcal.cli.Progress("mcal run x", delay=0.0, stream=tty)
+    monkeypatch.setattr(mcal.commands.common, "QUIET", True)
+    bar = mcal.commands.common.Progress("mcal run x", delay=0.0, stream=tty)
     for done in (0, 5, 10):
         bar(done, 10)
     assert tty.getvalue() == ""

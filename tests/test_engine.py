@@ -324,8 +324,8 @@ def test_the_allocator_is_tuned_only_in_mcals_own_processes_unless_asked(monkeyp
     """
     import mcal
     from mcal import runtime
-    from mcal.parallel import pmap
     from mcal.engine import allocator
+    from mcal.parallel import pmap
 
     calls = []
     monkeypatch.setattr(allocator, "_mallopt", lambda: lambda p, v: calls.append(p) or 1)

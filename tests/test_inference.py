@@ -36,7 +36,6 @@ from mcal.analysis import sampling
 from mcal.analysis.attribution import WITHHELD, UnitData, attribute, coefficients_from_raw
 from mcal.analysis.decision import RULES, DecisionInput, decide
 from mcal.analysis.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
-from mcal.parallel import pmap
 from mcal.analysis.posterior import likelihood_of
 from mcal.analysis.priors import (
     X_INDEX,
@@ -54,15 +53,16 @@ from mcal.analysis.validation import (
     prior_predictive_study,
     simulate_measurement,
 )
+from mcal.analysis.wording import decision_rule, with_words
 from mcal.cli import main
 from mcal.engine.kernel import installed as kernel_installed
 from mcal.errors import InputError
+from mcal.parallel import pmap
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.model import noise_free_estimate
 from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.report.acceptance import render_acceptance
-from mcal.analysis.wording import decision_rule, with_words
 from mcal.workflow import infer
 
 from . import forward

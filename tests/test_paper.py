@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from mcal.paper.reproduce import reproduce_table1
 from mcal.paper.xu2019 import (
     CONFIG_NAME,
     K0_COLUMNS,
@@ -21,7 +22,6 @@ from mcal.paper.xu2019 import (
     fit_misalignments,
     load_table1,
 )
-from mcal.paper.reproduce import reproduce_table1
 from mcal.physics.coefficients import AXES
 
 

@@ -8,9 +8,9 @@ import yaml
 
 import mcal
 from mcal import runtime
-from mcal.parallel import resolve_workers
 from mcal.cli import main
 from mcal.errors import ConfigError
+from mcal.parallel import resolve_workers
 
 from .conftest import base_config
 

@@ -268,8 +268,8 @@ def test_an_interrupt_python_swallowed_still_stops_the_command_and_writes_nothin
     assert interrupts.pending() is None  # cleared for the next command
     # A signal recorded once a command has written nothing left to write: still 130.
     monkeypatch.setattr(mcal.workflow.campaign, "summarise_run", real)
-    import mcal.cli
+    import mcal.commands.schemes
 
-    monkeypatch.setattr(mcal.cli, "_cmd_schemes", lambda args: interrupts.record(2) or 0)
+    monkeypatch.setattr(mcal.commands.schemes, "main", lambda args: interrupts.record(2) or 0)
     assert main(["schemes"]) == 130
     assert "interrupted after the command had finished" in capsys.readouterr().err

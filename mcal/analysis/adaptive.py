@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..engine.simulate import BLOCK, simulate_arrays
 from .budget import numerical_tolerance
 
 
@@ -124,7 +125,6 @@ def campaign_samples(model, seed: int, stream: int, p: float, n_dig: int, max_sa
     of the run's own stream, so that the h batches are exactly the first h·16384 samples of
     the run that follows. Quantities: each coefficient's estimation error.
     """
-    from ..engine.simulate import BLOCK, simulate_arrays
 
     def batch(h: int) -> np.ndarray:
         true, est = simulate_arrays(model, BLOCK, seed, stream, first_block=h)

@@ -24,6 +24,7 @@ import pandas as pd
 from scipy import stats
 
 from .._repr import compact
+from ..conformity import conformance_probability
 from ..engine.allocator import keep_freed_memory
 from ..parallel import pmap
 from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
@@ -32,6 +33,7 @@ from ..seeds import ATTRIBUTION, SHARED, child, stream
 from . import sampling
 from .decision import DecisionInput, decide
 from .likelihood import resolve_kernel
+from .modes import _global_patterns
 from .posterior import (
     PILOT_SLACK,
     CommonNumbers,
@@ -45,6 +47,7 @@ from .posterior import (
     numbers,
     pilot_p_beyond,
     within_mode_sd,
+    zeta_changed,
 )
 from .priors import ANGLES, PATTERNS, X_INDEX
 from .problem import InferenceProblem
@@ -229,8 +232,6 @@ def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
     """
     from scipy.optimize import minimize
 
-    from .modes import _global_patterns
-
     free = problem.tilt.free
     bounds = []
     for j in free:
@@ -284,7 +285,6 @@ def _map_patterns(fit: TiltFit, k: int, problem: InferenceProblem) -> np.ndarray
     """The most probable change pattern of each accelerometer at the posterior mode, [3]."""
     if fit.map_terms is not None:
         return np.argmax(fit.map_terms[k] + problem.unit.log_pattern_prior, axis=-1)
-    from .posterior import zeta_changed
 
     assert fit.map_zeta is not None  # the full path keeps its mode
     changed = zeta_changed(fit.map_zeta[None], problem.unit, problem.shape)[0] > 0.5
@@ -413,8 +413,6 @@ def summarise(
     statements = problem.statements(unit.measured)
     acc = problem.acceptance
     if acc is not None:
-        from ..conformity import conformance_probability
-
         p_c = np.asarray(
             conformance_probability(unit.measured, acc.u, problem.lower, problem.upper).p_c
         )

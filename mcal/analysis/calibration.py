@@ -41,6 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ConfigError, InputError
+from ..model.sources import SOURCES, force_draws
 from ..physics.coefficients import AXES, convert
 from ..physics.model import (
     CONVENTIONS,
@@ -52,6 +54,7 @@ from ..physics.model import (
 from ..physics.positions import all_right_handed, position_matrix, specific_force
 from ..physics.rotations import rotation_soa
 from ..physics.schemes import Scheme
+from ..physics.turntable import forces
 
 ARCSEC = math.pi / 648000.0
 #: Accelerometer (0 x, 1 y, 2 z) and column q of M = [k0, f_x, f_y, f_z] of each coefficient.
@@ -272,9 +275,6 @@ def table_sources(scheme: Scheme, convention: str, errors, n: int, rng_of) -> li
     :class:`ForceSource` terms, each from ``n`` draws of it alone on a level table, drawn by
     the registry's own draw (the engine's); ``rng_of(name)`` is the source's generator.
     """
-    from ..model.sources import SOURCES, force_draws
-    from ..physics.turntable import forces
-
     P = scheme.n_positions
     draws = force_draws(errors, P, n, rng_of)
     I = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n))
@@ -782,8 +782,6 @@ def calibrate_batch(
     ident = identifiability(sch, setup.convention, K_nominal)
     joint = setup.tilt_choice == "joint" or (setup.tilt_choice == "auto" and ident.identified)
     if joint and not ident.identified:
-        from ..errors import ConfigError
-
         raise ConfigError(f"calibration.tilt = joint: {ident.reason}")
     tilt = tilt_cov = None
     s_fit, dof_fit, res_fit = s, float(dof), res
@@ -822,8 +820,6 @@ def calibrate_batch(
     ses = [d.se for d in stations]
     have_se = all(x is not None for x in ses)
     if choice == "per-position" and not have_se:
-        from ..errors import InputError
-
         raise InputError(
             "calibration.noise = per-position needs the per-position std (columns n, std_x, "
             "std_y, std_z) or a time series; the raw file has only the averaged outputs"
@@ -852,8 +848,6 @@ def calibrate_batch(
             )
         )
     elif choice == "residuals":
-        from ..errors import InputError
-
         raise InputError(
             f"calibration.noise = residuals: the scheme's {P} positions leave no residual "
             "degrees of freedom; use per-position or model"
@@ -892,8 +886,6 @@ def calibrate_batch(
             )
         )
     elif choice == "model":
-        from ..errors import InputError
-
         raise InputError(
             "calibration.noise = model: the noise section is all zero; give noise.white (or "
             "quantization, bias_drift) or use residuals"

@@ -16,7 +16,7 @@ from scipy import stats
 
 from ..physics.coefficients import AXES, COEFFICIENTS, UNITS, group_of
 from ..specbase import file_stem
-from .calibration import BatchFit, Term, coverage_factor
+from .calibration import TILT_BOUND, BatchFit, Term, coverage_factor
 from .calibration_results import (
     BudgetLine,
     CheckResult,
@@ -209,7 +209,6 @@ def unit_records(
             )
             for f in fit.findings[u]
         ]
-        from .calibration import TILT_BOUND
 
         if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
             TILT_BOUND

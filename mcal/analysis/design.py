@@ -31,6 +31,8 @@ import numpy as np
 
 from ..conformity import mc_rate, prior_of
 from ..engine.distributions import Uniform
+from ..engine.simulate import simulate_arrays
+from ..model.sources import require_honoured
 from ..parallel import pmap
 from ..physics.coefficients import COEFFICIENTS, convert
 from ..physics.model import CONVENTIONS, coefficients_from_M
@@ -104,8 +106,6 @@ def _tilt_within(campaign, spec: float):
 
 def scheme_curves(task: DesignTask) -> dict:
     """Risks of the unit against the levelling spec for one scheme."""
-    from ..engine.simulate import simulate_arrays
-
     campaign = task.campaign
     scheme = build_scheme(task.scheme if task.scheme != "config" else campaign.spec.scheme)
     base = replace(campaign.simulation_model(), scheme=scheme)
@@ -183,8 +183,6 @@ def design(
     curves run on ``workers`` processes or a :mod:`mcal.compute` executor (a Dask cluster),
     with the same numbers; ``progress(done, total)`` is called as schemes finish.
     """
-    from ..model.sources import require_honoured
-
     require_honoured("design", campaign.simulation_model())
     specs = tuple(sorted(float(s) for s in specs))
     tasks = [

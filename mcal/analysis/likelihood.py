@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import runtime
+from ..engine.kernel import installed
 from ..errors import ConfigError, MissingExtra, require_extra
 from ..physics.coefficients import convert
 from ..physics.model import CONVENTIONS
@@ -240,6 +241,7 @@ _broken = False
 def _load():
     global _compiled
     if _compiled is None:
+        # optional heavy dependency: numba (mcal[fast]), loaded only when chosen
         from . import _numba_terms
 
         # One call compiles it (or reads numba's cache) here, so that forked workers inherit
@@ -270,8 +272,6 @@ def resolve_kernel(kernel: str = "auto") -> str:
     if kernel == "numba":
         require_extra("fast", f"{source}: numba")
     else:
-        from ..engine.kernel import installed
-
         if _broken or not installed():
             return "numpy"
     try:

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from ..analysis.acceptance import Tolerance
+from ..conformity import mc_rate
 from ..engine.simulate import SimulationResult
 from ..physics.coefficients import COEFFICIENTS, UNITS, group_of
 
@@ -32,7 +33,6 @@ def _num(x) -> float | None:
 
 
 def _rate(k: int, n: int) -> dict:
-    from ..conformity import mc_rate
 
     return mc_rate(k, n)
 

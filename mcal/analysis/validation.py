@@ -30,6 +30,7 @@ from ..physics.model import lsq_estimate, noise_free_estimate, outputs, specific
 from ..physics.rotations import rotation_soa
 from ..seeds import VALIDATION, generator, stream
 from .attribution import attribute_task, coefficients_from_raw
+from .decision import VERDICTS
 from .likelihood import ARCSEC
 from .posterior import UnitData
 from .priors import ANGLES
@@ -401,7 +402,6 @@ def fleet(
                 ),
             }
         )
-    from .decision import VERDICTS
 
     families = {}
     for family in families_run:

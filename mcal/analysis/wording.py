@@ -6,6 +6,7 @@ same sentences into verdict.json that the acceptance report prints.
 
 from __future__ import annotations
 
+from ..physics.model import CONVENTIONS
 from .decision import QUALIFIERS, REASONS, RULES
 from .results import UnitVerdict
 
@@ -207,8 +208,6 @@ def warnings(v: UnitVerdict) -> list[str]:
     for key, a in ({} if v.withheld else v.tilt).items():
         name = key.split("_")[0]
         if not a.sampled:
-            from ..physics.model import CONVENTIONS
-
             note = CONVENTIONS[v.convention].fixed_angle_note
             out.append(f"The tilt angle {name} is not sampled: {note}.")
         elif not a.identified:

@@ -21,13 +21,25 @@ import yaml
 from pydantic import ValidationError
 
 from .._repr import compact
-from ..analysis.acceptance import Tolerance, expand, limits
+from ..analysis.acceptance import Tolerance, apply_rule, expand, limits
+from ..analysis.calibration import (
+    CalibrationSetup,
+    coverage_probability,
+    levelling_moments,
+    table_sources,
+)
+from ..analysis.priors import AngleDensity, TiltPrior, UnitPrior
+from ..analysis.problem import InferenceProblem, SamplerSettings
+from ..conformity import DecisionRule, prior_of
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
 from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
 from ..errors import ConfigError, SchemeError
+from ..model.sources import SOURCES
 from ..parallel import resolve_workers
-from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
+from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, convert, group_of
+from ..physics.model import CONVENTIONS
 from ..physics.schemes import Scheme, build_scheme
+from ..seeds import CALIBRATION, UNCERTAINTY_STREAM, generator, stream
 from .loading import read_yaml, schema_error
 from .schema import (
     DEFAULT_TILT_PRIOR_ARCSEC,
@@ -361,8 +373,6 @@ class Campaign:
     @cached_property
     def decision_rule(self):
         """The config's ILAC-G8 decision rule (:class:`mcal.conformity.DecisionRule`)."""
-        from ..conformity import DecisionRule
-
         d = self.spec.decision
         g = d.guard
         if d.rule != "simple" and g is None:
@@ -385,8 +395,6 @@ class Campaign:
         for a risk-based guard band; None each otherwise (nothing else uses them, and
         scipy.stats need not be imported for a run).
         """
-        from ..conformity import prior_of
-
         if self.decision_rule.consumer_risk is None:
             return [None] * 12
         return [prior_of(self.nominal[i], self.spread[i]) for i in range(12)]
@@ -396,8 +404,6 @@ class Campaign:
         estimation error in this campaign's own simulation (noise, tilt, scheme), from
         ``decision.uncertainty_samples`` pilot calibrations on their own random stream.
         """
-        from ..seeds import UNCERTAINTY_STREAM
-
         n = self.spec.decision.uncertainty_samples
         res = simulate(
             self.simulation_model(sweep_value), n, self.spec.seed, UNCERTAINTY_STREAM + index
@@ -409,8 +415,6 @@ class Campaign:
         """The decision rule applied to this run's coefficients
         (:class:`~mcal.analysis.acceptance.Acceptance`).
         """
-        from ..analysis.acceptance import apply_rule
-
         u, u_se, n = self.measurement_uncertainty(sweep_value, index)
         lower, upper = self.limits
         priors = self.priors
@@ -483,9 +487,6 @@ class Campaign:
         the decision rule applied (u from a pilot simulation of this campaign; skipped with
         ``with_acceptance=False``, as by ``check``).
         """
-        from ..analysis.priors import AngleDensity, TiltPrior, UnitPrior
-        from ..analysis.problem import InferenceProblem, SamplerSettings
-
         inf = self.spec.inference
         where = f"config error in {self.source}: inference"
         ref = self.nominal.copy()
@@ -543,7 +544,6 @@ class Campaign:
                     "the spec on both sides"
                 )
             angles.append(AngleDensity(spec, low, high, inf.beyond_spec_prior))
-        from ..physics.model import CONVENTIONS
 
         free = CONVENTIONS[self.spec.tilt.convention].free_angles
         tilt_angles = [a if k in free else None for k, a in enumerate(angles)]  # fixed at 0
@@ -615,14 +615,6 @@ class Campaign:
         section's moments for the levelling term (own random stream), the coverage probability
         of the configured k.
         """
-        from ..analysis.calibration import (
-            CalibrationSetup,
-            coverage_probability,
-            levelling_moments,
-        )
-        from ..physics.coefficients import convert
-        from ..seeds import CALIBRATION, generator, stream
-
         cal = self.spec.calibration
         tilt = self.tilt(None)
         rng = generator(stream(self.spec.seed, CALIBRATION, 0))
@@ -658,10 +650,6 @@ class Campaign:
         ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
         terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
         """
-        from ..analysis.calibration import table_sources
-        from ..model.sources import SOURCES
-        from ..seeds import CALIBRATION, generator, stream
-
         seed = self.spec.seed
         return tuple(
             table_sources(

@@ -106,6 +106,7 @@ def load():
     """The compiled kernel (imported, and compiled or read from numba's cache, once)."""
     global _post
     if _post is None:
+        # optional heavy dependency: numba (mcal[fast]), loaded only when chosen
         from . import _numba_post
 
         n = 3  # one call compiles (or loads) it: every argument has one type

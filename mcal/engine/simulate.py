@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from .._repr import compact
+from ..compute import LocalExecutor
 from ..model.sources import SOURCES, absent, force_draws
 from ..physics import turntable
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
@@ -636,8 +637,6 @@ def _simulate(
         workers = executor.workers
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats.binned:
-        from ..compute import LocalExecutor
-
         ex = executor if executor is not None else LocalExecutor(workers)
         k = task_chunks(len(rest), workers, per_chunk, keep_samples)
         groups = [rest[i : i + k] for i in range(0, len(rest), k)]

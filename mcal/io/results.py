@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..analysis.campaign_results import SCHEMA_VERSION, CampaignSummary
 from ..errors import InputError
 from .atomic import atomic_outputs
 from .folder import OutputFolder
@@ -87,8 +88,6 @@ def read_results(folder: str | Path):
             f"run 'mcal run CONFIG -o {folder}' first"
         )
     from pydantic import ValidationError
-
-    from ..analysis.campaign_results import SCHEMA_VERSION, CampaignSummary
 
     text = (folder / SUMMARY).read_text(encoding="utf-8")
     try:

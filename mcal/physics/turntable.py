@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .positions import E_UP
+from .positions import E_UP, position_matrix
 from .schemes import Scheme
 
 ARCSEC = np.pi / 648000.0
@@ -48,8 +48,6 @@ ARCSEC = np.pi / 648000.0
 @functools.cache
 def _gimbal(codes: tuple[str, ...]) -> np.ndarray:
     from scipy.spatial.transform import Rotation
-
-    from .positions import position_matrix
 
     C = np.stack([position_matrix(c) for c in codes])
     with warnings.catch_warnings():

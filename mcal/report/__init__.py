@@ -15,6 +15,7 @@ require_extra("report", "the PDF reports")
 
 from .campaign import CampaignReport, from_folder, render_campaign  # noqa: E402
 from .pdf import pdf_bytes, write_pdf  # noqa: E402
+from .reproduction import render_reproduction  # noqa: E402
 
 REPORT = "report.pdf"
 
@@ -49,8 +50,6 @@ def write_reproduction_report(reproduction, folder: OutputFolder | str | Path) -
     """Write the seed-paper reproduction report to ``folder/report.pdf`` (the folder is
     ``mcal reproduce``'s: claimed, or a path claimed here).
     """
-    from .reproduction import render_reproduction
-
     data = pdf_bytes(render_reproduction(reproduction))
     with atomic_outputs(folder, {"command": "reproduce", "paper": "xu2019"}) as temp:
         temp(REPORT).write_bytes(data)

@@ -125,7 +125,7 @@ def acceptance_pdf_task(task) -> bytes:
     """(unit, verdict file, source) -> PDF bytes: a picklable unit of work, so the reports of
     a fleet render on the attribution's worker processes.
     """
-    from .pdf import pdf_bytes
+    from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     unit, file, source = task
     return pdf_bytes(render_acceptance(unit, file, source))

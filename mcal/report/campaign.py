@@ -14,6 +14,8 @@ import pandas as pd
 import yaml
 
 from ..analysis.summary import mean_estimate
+from ..engine.distributions import describe_config
+from ..io.results import read_results
 from ..physics.coefficients import (
     AXES,
     COEFFICIENTS,
@@ -23,6 +25,7 @@ from ..physics.coefficients import (
     convert,
     group_of,
 )
+from ..physics.model import CONVENTIONS
 from ..physics.positions import specific_force
 from . import format as fmt
 from . import plots
@@ -56,8 +59,6 @@ class CampaignReport:
 
 def describe_value(v, unit: str) -> str:
     """A config value (number or distribution mapping) in words (the registry's wording)."""
-    from ..engine.distributions import describe_config
-
     return describe_config(v, unit)
 
 
@@ -403,7 +404,6 @@ def context(rep: CampaignReport) -> dict:
 
 
 def _convention_words(name: str) -> str:
-    from ..physics.model import CONVENTIONS
 
     c = CONVENTIONS[name]
     return f"{c.description}. {c.angle_words}."
@@ -416,7 +416,5 @@ def render_campaign(rep: CampaignReport) -> str:
 
 def from_folder(folder: str | Path) -> CampaignReport:
     """A report of a saved run folder (summary.json, preview.parquet, config.yaml)."""
-    from ..io.results import read_results
-
     summary, preview, config_yaml = read_results(folder)
     return CampaignReport(summary=summary, preview=preview, config_yaml=config_yaml)

@@ -144,7 +144,7 @@ def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
 
 def certificate_pdf_task(task) -> bytes:
     """(unit, file, config_yaml, lines) -> PDF/A-3b bytes (picklable, for worker processes)."""
-    from .pdf import pdf_bytes
+    from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     unit, file, config_yaml, lines = task
     return pdf_bytes(
@@ -203,7 +203,7 @@ def summary_context(result) -> dict:
 
 def summary_pdf(result) -> bytes:
     """summary.pdf of a calibration run."""
-    from .pdf import pdf_bytes
+    from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     return pdf_bytes(render("calibration_summary.html", **summary_context(result)))
 

@@ -1,0 +1,74 @@
+"""``mcal calibrate CONFIG --raw FILE``: the station's units calibrated, calibration.json and
+the certificates.
+"""
+
+from __future__ import annotations
+
+from ..config import load_config
+from ..errors import McalError
+from ..io.calibration import write_calibration
+from ..parallel import pmap, resolve_workers
+from ..workflow import calibrate
+from .common import Progress, claim, print_outputs
+
+
+def _lab_options(items: list[str] | None) -> dict:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise McalError(f"--lab {item!r}: expected key=value (e.g. --lab customer='ACME')")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def main(args) -> int:
+    """``mcal calibrate`` with the parsed arguments ``args``; the exit status."""
+    campaign = load_config(args.config)
+    lab = _lab_options(args.lab)
+    with claim(args.output or campaign.folder("calibrate"), "calibrate", args) as folder:
+        result = calibrate(
+            campaign,
+            args.raw,
+            lab=lab,
+            attribution=False if args.no_attribution else None,
+            progress=Progress(f"mcal calibrate {campaign.name} (attribution)", unit="units"),
+            scheduler=args.scheduler,
+            fit_progress=Progress(f"mcal calibrate {campaign.name} (fit)", unit="units"),
+            staging=folder.staging,
+        )
+        certificates = summary = None
+        if not args.no_report:
+            # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
+            from ..report.certificate import certificate_pdf_task, summary_pdf
+
+            config_yaml = campaign.resolved_yaml()
+            tasks = [
+                (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
+            ]
+            data = pmap(
+                certificate_pdf_task,
+                tasks,
+                resolve_workers(campaign.spec.compute.workers),
+                Progress("certificates", unit="PDFs"),
+            )
+            certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
+            summary = summary_pdf(result)
+        outputs = write_calibration(result, folder, certificates, summary)
+    units = result.units
+    ok = sum(u.decision.conforms for u in units)
+    print(
+        f"{campaign.name}: {len(units)} unit(s) from {args.raw}: {ok} meet the specification, "
+        f"{len(units) - ok} do not or are conditional; {result.file.run_info['elapsed_s']:.1f} s"
+    )
+    for u in units:
+        if u.decision.conforms and not any(c.severity == "warning" for c in u.checks):
+            continue
+        verdict = f"; attribution: {u.verdict.verdict}" if u.verdict else ""
+        failed = f" ({', '.join(u.decision.failed)})" if u.decision.failed else ""
+        print(f"  {u.serial}: {u.decision.statement}{failed}{verdict}")
+        for c in u.checks:
+            if c.severity == "warning":
+                print(f"    warning: {c.message}")
+    print_outputs(outputs)
+    return 0

@@ -1,0 +1,93 @@
+"""``mcal design CONFIG``: the levelling spec and scheme against target risks."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from ..analysis.design import DEFAULT_SPECS, design
+from ..compute import from_spec
+from ..config import load_config
+from ..errors import McalError
+from ..io.atomic import atomic_outputs
+from ..parallel import resolve_workers
+from ..physics.schemes import SCHEMES
+from .common import Progress, claim, print_outputs
+
+
+def main(args) -> int:
+    """``mcal design`` with the parsed arguments ``args``; the exit status."""
+    campaign = load_config(args.config)
+    names = [s.strip() for s in args.schemes.split(",")] if args.schemes else list(SCHEMES)
+    if not args.schemes and not isinstance(campaign.spec.scheme, str):
+        names.append("config")
+    unknown = [n for n in names if n not in SCHEMES and n != "config"]
+    if unknown:
+        raise McalError(
+            f"--schemes: unknown scheme {unknown[0]!r}; named schemes are {', '.join(SCHEMES)}"
+            " (or 'config' for the config's own list of positions)"
+        )
+    for flag, v in (
+        ("--producer-risk", args.producer_risk),
+        ("--consumer-risk", args.consumer_risk),
+    ):
+        if not 0.0 < v < 1.0:
+            raise McalError(f"{flag} = {v:g}: a risk target must be in (0, 1)")
+    specs = DEFAULT_SPECS
+    if args.specs:
+        try:
+            specs = tuple(float(x) for x in args.specs.split(","))
+        except ValueError:
+            raise McalError(
+                f"--specs = {args.specs!r}: expected numbers in arcsec, comma separated"
+            ) from None
+        if any(x < 0 or x != x for x in specs):
+            raise McalError(f"--specs = {args.specs!r}: a levelling spec must be >= 0 arcsec")
+    with claim(args.output or campaign.folder("design"), "design", args) as folder:
+        t0 = time.perf_counter()
+
+        with from_spec(campaign.spec.compute, args.scheduler, folder.staging) as ex:
+            result = design(
+                campaign,
+                names,
+                specs,
+                args.samples,
+                args.producer_risk,
+                args.consumer_risk,
+                resolve_workers(campaign.spec.inference.workers),
+                executor=ex if ex.backend == "dask" else None,
+                progress=Progress(f"mcal design {campaign.name}", unit="schemes"),
+            )
+        result["name"] = campaign.name
+        result["config_sha256"] = campaign.sha256
+        result["elapsed_s"] = round(time.perf_counter() - t0, 3)
+        pdf = None
+        if not args.no_report:
+            # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
+            from ..report.design import render_design
+            from ..report.pdf import pdf_bytes  # WeasyPrint (the report extra)
+
+            pdf = pdf_bytes(render_design(result, campaign.name, campaign.sha256))
+        run_id = {"command": "design", "name": campaign.name, "config_sha256": campaign.sha256}
+        with atomic_outputs(folder, run_id) as temp:
+            temp("design.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+            if pdf is not None:
+                temp("design.pdf").write_bytes(pdf)
+    print(
+        f"{campaign.name}: design over {len(names)} scheme(s) × {len(specs)} levelling specs × "
+        f"{args.samples:,} calibrations, {result['elapsed_s']:.1f} s"
+    )
+    for n, v in result["schemes"].items():
+        m = v["max_spec_arcsec"]
+        print(
+            f"  {n}: "
+            + (
+                "no spec is level enough (even a level table exceeds a target: noise and "
+                "unit spread)"
+                if m is None
+                else f"levelling spec up to ±{m:g}″"
+            )
+        )
+    print(f"  recommended: {result['recommended'] or 'none'}")
+    print_outputs(temp)
+    return 0

@@ -1,0 +1,18 @@
+"""``mcal validate CONFIG``: the resolved config, or one line naming what is wrong."""
+
+from __future__ import annotations
+
+import sys
+
+from ..config import load_config
+
+
+def main(args) -> int:
+    """``mcal validate`` with the parsed arguments ``args``; the exit status."""
+    campaign = load_config(args.config)
+    sys.stdout.write(campaign.resolved_yaml())
+    print(
+        f"# {args.config}: valid; scheme {campaign.scheme.name} with "
+        f"{campaign.scheme.n_positions} positions; config SHA-256 {campaign.sha256}"
+    )
+    return 0
