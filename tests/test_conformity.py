@@ -425,6 +425,18 @@ def test_design_answers_the_question(tmp_path):
     assert rp == sorted(rp) and rp[0] == 0 and rp[-1] > 0.01
     assert d["recommended"] == "xu2019" and (out / "design.pdf").exists()
     assert set(a["sensitivity"]) == set(COEFFICIENTS)
+    # design.json is the typed DesignFile and valid against its shipped JSON Schema
+    import jsonschema
+
+    from mcal import schemas
+    from mcal.analysis.design_results import DesignFile
+
+    jsonschema.validate(d, schemas.load("design.schema.json"))
+    typed = DesignFile.from_json((out / "design.json").read_text())
+    assert typed.schemes["xu2019"].max_spec_arcsec == a["max_spec_arcsec"]
+    broken = {**d, "schemes": {"xu2019": {**a, "risks": [{"spec_arcsec": 0.0}]}}}
+    with pytest.raises(jsonschema.ValidationError, match="consumer_risk"):
+        jsonschema.validate(broken, schemas.load("design.schema.json"))
     for args, msg in (
         (["--schemes", "bogus"], "unknown scheme 'bogus'"),
         (["--producer-risk", "1.5"], "a risk target must be in (0, 1)"),

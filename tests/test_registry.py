@@ -98,8 +98,8 @@ def test_a_toy_source_registered_once_reaches_all_five_commands(toy):
         level = design(load_config(_demo()), ["twelve-180"], specs=(0.0,), samples=4000)
     finally:
         model_sources.register(toy)
-    rate = with_toy["schemes"]["twelve-180"]["risks"][0]["pass"]["rate"]
-    assert rate < 0.5 * level["schemes"]["twelve-180"]["risks"][0]["pass"]["rate"]
+    rate = with_toy.schemes["twelve-180"].risks[0].pass_.rate
+    assert rate < 0.5 * level.schemes["twelve-180"].risks[0].pass_.rate
     # calibrate: a Type B line with the closed form
     cal = mcal.calibrate(_demo(), "configs/demo-station.csv", attribution=False)
     unit = cal.units[0]

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._version import __version__
 from ..conformity import mc_rate, prior_of
 from ..engine.distributions import Uniform
 from ..engine.simulate import simulate_arrays
@@ -39,6 +40,7 @@ from ..physics.model import CONVENTIONS, coefficients_from_M
 from ..physics.schemes import build_scheme
 from ..seeds import DESIGN_STREAM
 from .acceptance import apply_rule
+from .design_results import DesignFile
 from .priors import ANGLES, output_jacobian
 
 if TYPE_CHECKING:
@@ -178,10 +180,11 @@ def design(
     workers: int = 1,
     executor=None,
     progress=None,
-) -> dict:
-    """The design study (module docstring) as a JSON-ready dict (design.json); the schemes'
-    curves run on ``workers`` processes or a :mod:`mcal.compute` executor (a Dask cluster),
-    with the same numbers; ``progress(done, total)`` is called as schemes finish.
+) -> DesignFile:
+    """The design study (module docstring) as the typed design.json
+    (:class:`~.design_results.DesignFile`); the schemes' curves run on ``workers`` processes
+    or a :mod:`mcal.compute` executor (a Dask cluster), with the same numbers;
+    ``progress(done, total)`` is called as schemes finish.
     """
     require_honoured("design", campaign.simulation_model())
     specs = tuple(sorted(float(s) for s in specs))
@@ -212,26 +215,31 @@ def design(
         }
     feasible = {k: v["max_spec_arcsec"] for k, v in out.items() if v["max_spec_arcsec"] is not None}
     recommended = max(feasible, key=lambda k: feasible[k]) if feasible else None
-    return {
-        "convention": convention,
-        "form": campaign.form,
-        "samples": samples,
-        "targets": {"producer_risk": producer, "consumer_risk": consumer},
-        "specs_arcsec": list(specs),
-        "decision_rule": campaign.decision_rule.describe(),
-        "tilt_model": (
-            "α, β"
-            + (", γ" if convention == "body" else "")
-            + " uniform on ±spec; everything else (noise, unit spread, tolerances, rule) from "
-            "the config; the same random stream at every spec (common random numbers)"
-        ),
-        "risk_definitions": {
-            "consumer_risk": "P(the unit is non-conforming and accepted), joint, JCGM 106 §9.5",
-            "producer_risk": "P(the unit is conforming and rejected), joint, JCGM 106 §9.5",
-        },
-        "schemes": out,
-        "recommended": recommended,
-    }
+    return DesignFile.model_validate(
+        {
+            "mcal_version": __version__,
+            "name": campaign.name,
+            "config_sha256": campaign.sha256,
+            "convention": convention,
+            "form": campaign.form,
+            "samples": samples,
+            "targets": {"producer_risk": producer, "consumer_risk": consumer},
+            "specs_arcsec": list(specs),
+            "decision_rule": campaign.decision_rule.describe(),
+            "tilt_model": (
+                "α, β"
+                + (", γ" if convention == "body" else "")
+                + " uniform on ±spec; everything else (noise, unit spread, tolerances, rule) from "
+                "the config; the same random stream at every spec (common random numbers)"
+            ),
+            "risk_definitions": {
+                "consumer_risk": "P(the unit is non-conforming and accepted), joint, JCGM 106 §9.5",
+                "producer_risk": "P(the unit is conforming and rejected), joint, JCGM 106 §9.5",
+            },
+            "schemes": out,
+            "recommended": recommended,
+        }
+    )
 
 
 __all__ = ["DEFAULT_SPECS", "design", "largest_spec", "scheme_curves", "sensitivity"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 
 from ..analysis.design import DEFAULT_SPECS, design
@@ -58,9 +57,7 @@ def main(args) -> int:
                 executor=ex if ex.backend == "dask" else None,
                 progress=Progress(f"mcal design {campaign.name}", unit="schemes"),
             )
-        result["name"] = campaign.name
-        result["config_sha256"] = campaign.sha256
-        result["elapsed_s"] = round(time.perf_counter() - t0, 3)
+        result = result.model_copy(update={"elapsed_s": round(time.perf_counter() - t0, 3)})
         pdf = None
         if not args.no_report:
             # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
@@ -70,15 +67,15 @@ def main(args) -> int:
             pdf = pdf_bytes(render_design(result, campaign.name, campaign.sha256))
         run_id = {"command": "design", "name": campaign.name, "config_sha256": campaign.sha256}
         with atomic_outputs(folder, run_id) as temp:
-            temp("design.json").write_text(json.dumps(result, indent=2, allow_nan=False) + "\n")
+            temp("design.json").write_text(result.to_json())
             if pdf is not None:
                 temp("design.pdf").write_bytes(pdf)
     print(
         f"{campaign.name}: design over {len(names)} scheme(s) × {len(specs)} levelling specs × "
-        f"{args.samples:,} calibrations, {result['elapsed_s']:.1f} s"
+        f"{args.samples:,} calibrations, {result.elapsed_s:.1f} s"
     )
-    for n, v in result["schemes"].items():
-        m = v["max_spec_arcsec"]
+    for n, v in result.schemes.items():
+        m = v.max_spec_arcsec
         print(
             f"  {n}: "
             + (
@@ -88,6 +85,6 @@ def main(args) -> int:
                 else f"levelling spec up to ±{m:g}″"
             )
         )
-    print(f"  recommended: {result['recommended'] or 'none'}")
+    print(f"  recommended: {result.recommended or 'none'}")
     print_outputs(temp)
     return 0

@@ -1,9 +1,11 @@
 """The design report (``mcal design``): risk against levelling spec per scheme, the
-first-order sensitivities, the recommendation. Reads only design.json's content.
+first-order sensitivities, the recommendation. Reads only design.json's content, the typed
+:class:`~mcal.analysis.design_results.DesignFile`.
 """
 
 from __future__ import annotations
 
+from ..analysis.design_results import DesignFile
 from . import format as fmt
 from . import plots
 from .render import issued_now, render, svg_data_url
@@ -11,30 +13,30 @@ from .render import issued_now, render, svg_data_url
 TITLE = "Turntable and scheme design report"
 
 
-def context(d: dict, name: str, sha: str) -> dict:
+def context(d: DesignFile, name: str, sha: str) -> dict:
     """Everything the design template shows."""
     schemes = []
-    for s, v in d["schemes"].items():
+    for s, v in d.schemes.items():
         sens = [
             {"name": c, **{a: fmt.sig(x, 3) if abs(x) > 0 else "0" for a, x in row.items()}}
-            for c, row in v["sensitivity"].items()
+            for c, row in v.sensitivity.items()
         ]
         table = [
             {
-                "spec": fmt.sig(r["spec_arcsec"], 4),
-                "rp": fmt.rate(r["producer_risk"]),
-                "rc": fmt.rate(r["consumer_risk"]),
-                "pass": fmt.rate(r["pass"]),
+                "spec": fmt.sig(r.spec_arcsec, 4),
+                "rp": fmt.rate(r.producer_risk.as_dict()),
+                "rc": fmt.rate(r.consumer_risk.as_dict()),
+                "pass": fmt.rate(r.pass_.as_dict()),
             }
-            for r in v["risks"]
+            for r in v.risks
         ]
         schemes.append(
             {
                 "name": s,
-                "codes": " ".join(v["codes"]),
+                "codes": " ".join(v.codes),
                 "sens": sens,
-                "free": v["first_order_free"],
-                "max_spec": v["max_spec_arcsec"],
+                "free": v.first_order_free,
+                "max_spec": v.max_spec_arcsec,
                 "table": table,
             }
         )
@@ -46,13 +48,16 @@ def context(d: dict, name: str, sha: str) -> dict:
         "d": d,
         "schemes": schemes,
         "curves": svg_data_url(
-            plots.risk_curves({k: v["risks"] for k, v in d["schemes"].items()}, d["targets"])
+            plots.risk_curves(
+                {k: [r.as_dict() for r in v.risks] for k, v in d.schemes.items()},
+                d.targets.as_dict(),
+            )
         ),
         "sig": fmt.sig,
         "pct": fmt.percent,
     }
 
 
-def render_design(d: dict, name: str = "", sha: str = "") -> str:
+def render_design(d: DesignFile, name: str = "", sha: str = "") -> str:
     """The design report as HTML."""
     return render("design.html", **context(d, name, sha))

@@ -1,0 +1,90 @@
+"""Typed results of a design study (``mcal design``): what design.json holds, as frozen
+pydantic models. ``DesignFile`` is the whole file (JSON Schema shipped as
+``mcal/schemas/design.schema.json``); ``SchemeDesign`` one scheme's risk curve and its
+largest levelling spec; ``RiskRow`` one levelling spec of it. The risks are joint
+probabilities of the unit (all coefficients), JCGM 106 §9.5, each a Monte Carlo
+:class:`~.campaign_results.Rate` with its binomial standard error.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from .campaign_results import Rate, _Frozen
+
+SCHEMA_VERSION = 1
+
+
+class RiskRow(_Frozen):
+    """The risks at one levelling spec (α, β — and γ in the body convention — uniform on
+    ±spec_arcsec).
+    """
+
+    spec_arcsec: float
+    consumer_risk: Rate
+    """P(the unit is non-conforming and accepted), joint."""
+    producer_risk: Rate
+    """P(the unit is conforming and rejected), joint."""
+    pass_: Rate = Field(alias="pass")
+    """P(the unit is accepted)."""
+    p_conforming: Rate
+    """P(the unit is conforming)."""
+
+
+class SchemeDesign(_Frozen):
+    """One scheme of the study."""
+
+    codes: list[str]
+    """Its position codes."""
+    sensitivity: dict[str, dict[str, float]]
+    """d(estimated coefficient)/d(angle) at zero tilt [the coefficient's unit per arcsec],
+    coefficient -> {alpha, beta, gamma}."""
+    first_order_free: list[str]
+    """The coefficients no angle moves to first order."""
+    max_spec_arcsec: float | None
+    """The largest levelling spec at and below which both risks meet their targets (grid
+    value refined by bisection); None when even a level table does not."""
+    max_spec_grid_arcsec: float | None
+    """The same on the grid alone."""
+    risks: list[RiskRow]
+    """The risk curve, one row per spec of the grid and of the bisection."""
+
+
+class Targets(_Frozen):
+    """The risk targets a spec must meet."""
+
+    producer_risk: float
+    consumer_risk: float
+
+
+class RiskDefinitions(_Frozen):
+    """Each risk's definition in words."""
+
+    consumer_risk: str
+    producer_risk: str
+
+
+class DesignFile(_Frozen):
+    """design.json: the design study of one campaign."""
+
+    schema_version: int = SCHEMA_VERSION
+    mcal_version: str = ""
+    name: str = ""
+    config_sha256: str = ""
+    elapsed_s: float | None = None
+    convention: str
+    form: str
+    samples: int
+    """Calibrations per scheme and spec."""
+    targets: Targets
+    specs_arcsec: list[float]
+    decision_rule: str
+    tilt_model: str
+    risk_definitions: RiskDefinitions
+    schemes: dict[str, SchemeDesign]
+    recommended: str | None
+    """The scheme with the loosest levelling spec meeting both targets (the first of equals),
+    None when no scheme meets them."""
+
+
+__all__ = ["SCHEMA_VERSION", "DesignFile", "RiskDefinitions", "RiskRow", "SchemeDesign", "Targets"]
