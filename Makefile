@@ -47,8 +47,9 @@ demo: $(VENV)/.installed fonts
 	@echo "  reports/xu2019/report.pdf   reproduction of the seed paper's Table 1"
 	@echo "  reports/xu2019-attribution/acceptance_SN-{A,B,C}.pdf   acceptance reports"
 	@echo "      (accepted, turntable suspected, unit rejected; verdict.json beside them)"
-	@echo "  reports/demo-calibration/certificate_ST-0{1..5}.pdf   calibration certificates"
-	@echo "      (PDF/A-3b) of five units from the station's raw outputs, and summary.pdf"
+	@echo "  reports/demo-calibration/certificate_ST-0{1,2,3,5}.pdf   calibration certificates"
+	@echo "      (PDF/A-3b) from the station's raw outputs, invalid_ST-04.pdf (positions"
+	@echo "      exchanged: no certificate), and summary.pdf"
 
 # Pages of the demo report as PNGs for the docs (needs pdftoppm from poppler-utils).
 readme-figure: demo

@@ -333,7 +333,9 @@ def test_exchanged_positions_are_named():
     u = calibrate(cfg, rows, attribution=False).units[0]
     msgs = [c.message for c in u.checks]
     assert any("positions 3 (DSW) and 9 (ENU) look exchanged" in m for m in msgs), msgs
-    assert not u.decision.conforms or "resolve it" in u.decision.text
+    # exchanged positions make the data not valid: no certificate number, no decision
+    assert u.status == "invalid" and u.certificate_id is None and u.decision is None
+    assert "orientation" in {c.kind for c in u.invalid_checks}
 
 
 def test_wrong_orientation_is_named_by_its_up_axis():
@@ -348,6 +350,103 @@ def test_wrong_orientation_is_named_by_its_up_axis():
     msgs = " | ".join(c.message for c in u.checks)
     assert "position 7 (SDE, y down) looks like UNW (x up), not SDE" in msgs
     assert "studentised residual" in msgs
+    assert u.status == "invalid" and u.decision is None  # a mis-set position: not valid
+
+
+def _noisy(cfg: dict, factor: float, seed: int) -> pd.DataFrame:
+    """One unit whose outputs carry white noise ``factor`` × the config's noise model."""
+    frame, _ = simulate_units(cfg, 1, seed, white=0.01 * factor)
+    return frame
+
+
+def test_validity_at_the_p_invalid_limit_follows_its_definition():
+    """checks.p_invalid: a unit whose residual level is beyond the noise model at a p-value
+    below it is not valid, at a p-value above it valid (with its warning) — checked on both
+    sides of the unit's own χ² p-value (1.5 % either way), so the limit is where it is
+    defined, not somewhere near it."""
+    cfg = demo_like(calibration={"noise": "model", "levelling_samples": 4000})
+    frame = _noisy(cfg, 3.0, 41)  # about 9× the model's variance: p far below 1e-3
+    first = calibrate(cfg, frame, attribution=False).units[0]
+    ps = [c.p_value for c in first.checks if c.kind == "noise-level"]
+    assert ps and all(p is not None for p in ps), first.checks
+    p = min(ps)
+    assert 0 < p < 1e-3
+    above = calibrate({**cfg, "checks": {"p_invalid": p * 1.015}}, frame, attribution=False)
+    below = calibrate({**cfg, "checks": {"p_invalid": p / 1.015}}, frame, attribution=False)
+    u_above, u_below = above.units[0], below.units[0]
+    assert u_above.status == "invalid" and u_above.certificate_id is None
+    assert u_above.decision is None and above.file.counts["invalid"] == 1
+    assert {c.kind for c in u_above.invalid_checks} == {"noise-level"}
+    assert u_below.status == "valid" and u_below.certificate_id and u_below.decision
+    assert any(c.kind == "noise-level" and not c.invalidates for c in u_below.checks)
+    assert below.file.counts["invalid"] == 0
+
+
+def test_implausible_values_make_the_data_not_valid():
+    """A unit whose scale factors are 10× nominal (outputs in the wrong unit; the fit itself
+    is perfect and no residual check fires) is implausible, not valid; at 1.9× nominal it is
+    still plausible by the rule (factor 2) and simply fails its tolerances."""
+    cfg = demo_like()
+    c = load_config(cfg)
+    frames = []
+    for serial, factor, seed in (("TEN", 10.0, 42), ("NEAR", 1.9, 43)):
+        truth = convert(c.nominal, c.form, "output").copy()
+        truth[3:6] *= factor
+        f, _ = simulate_units(cfg, 1, seed, truth_out=truth)
+        frames.append(f.assign(unit=serial))
+    r = calibrate(cfg, pd.concat(frames, ignore_index=True), attribution=False)
+    ten, near = r.units
+    assert ten.status == "invalid" and ten.decision is None
+    assert {c.kind for c in ten.invalid_checks} == {"implausible"}
+    assert "10× its nominal" in ten.invalid_checks[0].message
+    assert near.status == "valid" and near.decision is not None  # fails its tolerances, valid
+    assert r.file.counts == {
+        "conforms": 0, "does not conform": 1, "conditional": 0, "invalid": 1
+    }  # fmt: skip
+
+
+def test_an_invalid_unit_gets_a_not_valid_report_and_no_certificate(tmp_path, capsys):
+    """mcal calibrate on a file with one unit whose positions are exchanged: that unit gets
+    invalid_<unit>.pdf naming the failed check and what to do, no certificate, no statement
+    and no printed results; the others their certificates; calibration.json validates and
+    counts the invalid unit apart."""
+    import jsonschema
+
+    from mcal import schemas
+
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 2, 43)
+    cols = ["out_x", "out_y", "out_z"]
+    bad = frame.index[frame.unit == "U001"]
+    a, b = bad[2], bad[8]
+    frame.loc[a, cols], frame.loc[b, cols] = frame.loc[b, cols].values, frame.loc[a, cols].values
+    raw = tmp_path / "raw.csv"
+    frame.to_csv(raw, index=False)
+    conf = tmp_path / "c.yaml"
+    conf.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "out"
+    assert main(["calibrate", str(conf), "--raw", str(raw), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "1 measurement(s) not valid (no certificate)" in text
+    assert "U001: measurement not valid (" in text and "failed: position 3 (DSW" in text
+    line = [x for x in text.splitlines() if x.startswith("  U001")][0]
+    assert "reject" not in line and "accept" not in line
+    assert (out / "certificate_U000.pdf").exists() and not (out / "certificate_U001.pdf").exists()
+    import pypdf
+
+    page = " ".join(p.extract_text() for p in pypdf.PdfReader(out / "invalid_U001.pdf").pages)
+    page = " ".join(page.split())
+    assert "The measurement of U001 is not valid" in page and "No certificate is issued" in page
+    assert "position 3 (DSW" in page and "check the order of the positions" in page
+    assert "CAL-" not in page  # no certificate number
+    data = json.loads((out / "calibration.json").read_text())
+    jsonschema.validate(data, schemas.load("calibration.schema.json"))
+    u1 = data["units"]["U001"]
+    assert u1["status"] == "invalid" and u1["certificate_id"] is None and u1["decision"] is None
+    assert data["counts"]["invalid"] == 1
+    summary = pd.read_csv(out / "summary.csv")
+    row = summary[summary.unit == "U001"].iloc[0]
+    assert row["statement"] == "measurement not valid" and pd.isna(row["k1_x"])
 
 
 def test_clean_units_raise_few_outlier_alarms():

@@ -130,6 +130,7 @@ class Finding:
     message: str
     position: int | None = None  # 1-based
     axis: str | None = None
+    p: float | None = None  # the test's p-value (noise-level, between-within)
 
 
 @dataclass(frozen=True)
@@ -665,10 +666,13 @@ def _checks(
     u: int,
     limit: float,
     joint: bool = False,
+    p_invalid: float = 0.0,
 ) -> list[Finding]:
     """Findings of unit ``u`` (t, z: its studentised residuals [P, 3] and their normal
-    equivalents; s [3]; ``level`` the batch's level tests).
+    equivalents; s [3]; ``level`` the batch's level tests). A level test is reported below
+    :data:`CHECK_P`, or below ``p_invalid`` (``checks.p_invalid``) where that is larger.
     """
+    check_p = max(CHECK_P, p_invalid)
     out: list[Finding] = []
     if dof < 2:
         out.append(
@@ -695,7 +699,7 @@ def _checks(
         )
         if p not in flagged:
             flagged.append(int(p))
-    for i in np.flatnonzero(level.chi2_p[u] < CHECK_P):
+    for i in np.flatnonzero(level.chi2_p[u] < check_p):
         out.append(
             Finding(
                 "noise-level",
@@ -706,6 +710,7 @@ def _checks(
                 f"{_p(level.chi2_p[u, i])}): an effect the noise model does not hold (outlier, "
                 "position error, drift) or a noise model that is too optimistic",
                 axis=AXES[i],
+                p=float(level.chi2_p[u, i]),
             )
         )
     # Several wrong positions mask each other in the studentised residuals (each inflates the
@@ -717,7 +722,7 @@ def _checks(
         found = orientation_search(scheme, Y, candidates, limit, joint)
         if found is not None:
             out.insert(0, found)  # the most useful finding first
-    for i in np.flatnonzero(level.F_p[u] < CHECK_P):
+    for i in np.flatnonzero(level.F_p[u] < check_p):
         F = level.F[u, i]
         out.append(
             Finding(
@@ -728,6 +733,7 @@ def _checks(
                 f"(F = {F:.4g}, {_p(level.F_p[u, i])}): a systematic effect per position "
                 "(tilt, position error, drift) that the per-position std does not see",
                 axis=AXES[i],
+                p=float(level.F_p[u, i]),
             )
         )
     return out
@@ -753,6 +759,8 @@ class CalibrationSetup:
     nominal_out: np.ndarray  # [12] output form
     coverage: float
     outlier_limit: float
+    #: checks.p_invalid: a residual level below this p-value makes the data not valid
+    p_invalid: float = 1e-6
     #: The configured turntable and gravity sources (:func:`table_sources`), Type B terms.
     table: tuple[ForceSource, ...] = ()
 
@@ -944,6 +952,7 @@ def calibrate_batch(
             idx,
             setup.outlier_limit,
             joint,
+            setup.p_invalid,
         )
         + ([note] if note is not None else [])
         for idx in range(n_units)

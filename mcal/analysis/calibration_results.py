@@ -11,12 +11,14 @@ measured value) of a t (or Gaussian) measurement with that u and ν (JCGM 106 §
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict
 
 from .._repr import compact, scalar_fields
 from .results import UnitVerdict
 
-SCHEMA_VERSION = 2  # 2: the verdicts of schema 3 (withheld probabilities)
+SCHEMA_VERSION = 3  # 3: status, a unit whose data are not valid has no certificate or decision
 
 
 class _Frozen(BaseModel):
@@ -82,6 +84,8 @@ class CheckResult(_Frozen):
     message: str
     position: int | None = None
     axis: str | None = None
+    p_value: float | None = None  # the test's p-value (residual level, between/within)
+    invalidates: bool = False  # the finding makes the measurement not valid
 
 
 class ResidualsResult(_Frozen):
@@ -109,7 +113,10 @@ class UnitCalibration(_Frozen):
     """One unit's calibration."""
 
     serial: str
-    certificate_id: str
+    status: Literal["valid", "invalid"] = "valid"
+    """'invalid': a check found the data not valid (see ``checks``, ``invalidates``): no
+    certificate number, no conformity statement, and the fit's values are not results."""
+    certificate_id: str | None
     layout: str
     positions: int
     coefficients: dict[str, CoefficientResult]
@@ -118,12 +125,14 @@ class UnitCalibration(_Frozen):
     residuals: ResidualsResult
     tilt: TiltResult
     checks: list[CheckResult]
-    decision: DecisionResult
+    decision: DecisionResult | None
     verdict: UnitVerdict | None = None
     input_sha256: str
 
     def __repr__(self) -> str:
         """One line: serial, certificate and the decision."""
+        if self.decision is None:
+            return compact("UnitCalibration", self.serial, status=self.status)
         return compact(
             "UnitCalibration",
             self.serial,
@@ -131,6 +140,16 @@ class UnitCalibration(_Frozen):
             conforms=self.decision.conforms,
             failed=", ".join(self.decision.failed) or "none",
         )
+
+    @property
+    def valid(self) -> bool:
+        """Whether the data passed the validity checks (a certificate is issued)."""
+        return self.status == "valid"
+
+    @property
+    def invalid_checks(self) -> list[CheckResult]:
+        """The findings that made the measurement not valid."""
+        return [c for c in self.checks if c.invalidates]
 
 
 class CalibrationFile(_Frozen):
@@ -152,7 +171,23 @@ class CalibrationFile(_Frozen):
     decision_rule: str
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
+    counts: dict[str, int] = {}
+    """Units by outcome, the invalid apart: 'conforms', 'does not conform', 'conditional',
+    'invalid' (measurement not valid: no certificate)."""
     run_info: dict
+
+    def outcome(self, unit: UnitCalibration) -> str:
+        """The key of ``counts`` a unit falls under."""
+        return unit_outcome(unit)
+
+
+def unit_outcome(unit: UnitCalibration) -> str:
+    """'invalid', 'conforms', 'does not conform' or 'conditional'."""
+    if unit.decision is None:
+        return "invalid"
+    if unit.decision.conforms:
+        return "conforms"
+    return "does not conform" if unit.decision.failed else "conditional"
 
 
 #: The certificate items of ISO/IEC 17025:2017 §7.8.2.1 taken from the lab section, in the

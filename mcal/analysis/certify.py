@@ -117,6 +117,54 @@ def certificate_id(prefix: str, date: str, serial: str, sha: str) -> str:
     return f"{prefix}-{date.replace('-', '')}-{file_stem(serial)}-{sha[:6]}"
 
 
+#: Findings that make the data not valid whatever their p-value: exchanged or mis-set positions.
+INVALID_KINDS = ("orientation",)
+#: A scale factor further than this factor from its nominal is implausible (a wrong unit, a
+#: wrong column or a wrong sign).
+SCALE_FACTOR_RANGE = 2.0
+
+
+def _invalidates(finding, p_invalid: float) -> bool:
+    """Whether a check's finding makes the measurement not valid: exchanged or mis-set
+    positions, or a residual level beyond the noise model at p < ``checks.p_invalid``.
+    """
+    if finding.kind in INVALID_KINDS:
+        return True
+    return finding.kind == "noise-level" and finding.p is not None and finding.p < p_invalid
+
+
+def _implausible(y: np.ndarray, nominal: np.ndarray, form: str) -> list[CheckResult]:
+    """Findings of implausible values: an estimate that is not finite, a scale factor off
+    its nominal by more than :data:`SCALE_FACTOR_RANGE` (or of the other sign).
+    """
+    out = []
+    bad = [n for n, v in zip(COEFFICIENTS, y, strict=True) if not np.isfinite(v)]
+    if bad:
+        out.append(
+            CheckResult(
+                kind="implausible",
+                severity="warning",
+                invalidates=True,
+                message=f"the fit gives no finite value for {', '.join(bad)}",
+            )
+        )
+    for axis, k1, k1_nominal in zip(AXES, y[3:6], nominal[3:6], strict=True):
+        ratio = k1 / k1_nominal if k1_nominal else np.nan
+        if np.isfinite(ratio) and not 1 / SCALE_FACTOR_RANGE <= ratio <= SCALE_FACTOR_RANGE:
+            out.append(
+                CheckResult(
+                    kind="implausible",
+                    severity="warning",
+                    invalidates=True,
+                    axis=axis,
+                    message=f"accelerometer {axis}: scale factor {k1:.6g} is {ratio:.3g}× its "
+                    f"nominal {k1_nominal:.6g} (outside 1/{SCALE_FACTOR_RANGE:g}-"
+                    f"{SCALE_FACTOR_RANGE:g}×): a wrong output unit, axis column or sign",
+                )
+            )
+    return out
+
+
 def unit_records(
     fit: BatchFit,
     stations: list,
@@ -124,8 +172,12 @@ def unit_records(
     date: str,
     prefix: str,
     levelling_spec: float,
+    p_invalid: float = 1e-6,
 ) -> list[UnitCalibration]:
-    """The :class:`UnitCalibration` of every unit of a batch fit."""
+    """The :class:`UnitCalibration` of every unit of a batch fit. A unit whose checks find
+    its data not valid (:func:`_invalidates`, :func:`_implausible`, a tilt at the fit's bound)
+    gets status 'invalid', no certificate number and no decision.
+    """
     rule = campaign.decision_rule
     k_cfg = float(campaign.spec.decision.coverage_factor)
     lower, upper = campaign.limits
@@ -206,9 +258,12 @@ def unit_records(
                 message=f.message,
                 position=f.position,
                 axis=f.axis,
+                p_value=f.p,
+                invalidates=_invalidates(f, p_invalid),
             )
             for f in fit.findings[u]
         ]
+        checks += _implausible(y, campaign.nominal, campaign.form)
 
         if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
             TILT_BOUND
@@ -217,6 +272,7 @@ def unit_records(
                 CheckResult(
                     kind="tilt-bound",
                     severity="warning",
+                    invalidates=True,
                     message=f"the joint tilt estimate reached the fit's bound ±{TILT_BOUND:g}″: "
                     "the outputs do not fit a tilted table (see the outliers), and the tilt and "
                     "the coefficients of this fit are not meaningful",
@@ -248,10 +304,13 @@ def unit_records(
             )
         lines = stations[u].lines
         sha = hashlib.sha256("\n".join(lines).encode("utf-8")).hexdigest()
+        invalid = any(c.invalidates for c in checks)
         records.append(
             UnitCalibration(
                 serial=serial,
-                certificate_id=certificate_id(prefix, date, serial, sha),
+                status="invalid" if invalid else "valid",
+                # no certificate number and no conformity statement on data that are not valid
+                certificate_id=None if invalid else certificate_id(prefix, date, serial, sha),
                 layout=stations[u].layout,
                 positions=campaign.scheme.n_positions,
                 coefficients=coeffs,
@@ -260,7 +319,7 @@ def unit_records(
                 residuals=residuals,
                 tilt=tilt,
                 checks=checks,
-                decision=decision,
+                decision=None if invalid else decision,
                 input_sha256=sha,
             )
         )

@@ -37,36 +37,52 @@ def main(args) -> int:
             fit_progress=Progress(f"mcal calibrate {campaign.name} (fit)", unit="units"),
             staging=folder.staging,
         )
-        certificates = summary = None
+        certificates = summary = invalid = None
         if not args.no_report:
             # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
-            from ..report.certificate import certificate_pdf_task, summary_pdf
+            from ..report.certificate import certificate_pdf_task, invalid_pdf_task, summary_pdf
 
             config_yaml = campaign.resolved_yaml()
-            tasks = [
-                (u, result.file, config_yaml, result.stations[u.serial].lines) for u in result.units
-            ]
+            valid = [u for u in result.units if u.valid]
+            tasks = [(u, result.file, config_yaml, result.stations[u.serial].lines) for u in valid]
             data = pmap(
                 certificate_pdf_task,
                 tasks,
                 resolve_workers(campaign.spec.compute.workers),
                 Progress("certificates", unit="PDFs"),
             )
-            certificates = {u.serial: d for u, d in zip(result.units, data, strict=True)}
+            certificates = {u.serial: d for u, d in zip(valid, data, strict=True)}
+            p_invalid = float(campaign.spec.checks.p_invalid)
+            invalid = {
+                u.serial: invalid_pdf_task((u, result.file, p_invalid))
+                for u in result.units
+                if not u.valid
+            }
             summary = summary_pdf(result)
-        outputs = write_calibration(result, folder, certificates, summary)
+        outputs = write_calibration(result, folder, certificates, summary, invalid)
     units = result.units
-    ok = sum(u.decision.conforms for u in units)
+    counts = result.file.counts
+    ok, bad = counts.get("conforms", 0), counts.get("invalid", 0)
     print(
         f"{campaign.name}: {len(units)} unit(s) from {args.raw}: {ok} meet the specification, "
-        f"{len(units) - ok} do not or are conditional; {result.file.run_info['elapsed_s']:.1f} s"
+        f"{len(units) - ok - bad} do not or are conditional"
+        + (f", {bad} measurement(s) not valid (no certificate)" if bad else "")
+        + f"; {result.file.run_info['elapsed_s']:.1f} s"
     )
     for u in units:
-        if u.decision.conforms and not any(c.severity == "warning" for c in u.checks):
+        if not u.valid:  # no results of a fit the checks rejected, no statement
+            kinds = ", ".join(sorted({c.kind for c in u.invalid_checks}))
+            print(f"  {u.serial}: measurement not valid ({kinds}): no certificate")
+            for c in u.invalid_checks:
+                print(f"    failed: {c.message}")
+            continue
+        d = u.decision
+        assert d is not None  # a valid unit has its decision
+        if d.conforms and not any(c.severity == "warning" for c in u.checks):
             continue
         verdict = f"; attribution: {u.verdict.verdict}" if u.verdict else ""
-        failed = f" ({', '.join(u.decision.failed)})" if u.decision.failed else ""
-        print(f"  {u.serial}: {u.decision.statement}{failed}{verdict}")
+        failed = f" ({', '.join(d.failed)})" if d.failed else ""
+        print(f"  {u.serial}: {d.statement}{failed}{verdict}")
         for c in u.checks:
             if c.severity == "warning":
                 print(f"    warning: {c.message}")

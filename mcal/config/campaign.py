@@ -640,6 +640,7 @@ class Campaign:
             nominal_out=convert(self.nominal, self.form, "output"),
             coverage=coverage_probability(float(self.spec.decision.coverage_factor)),
             outlier_limit=float(cal.outlier_limit),
+            p_invalid=float(self.spec.checks.p_invalid),
             table=self.table_sources,
         )
 

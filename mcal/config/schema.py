@@ -639,6 +639,20 @@ class CalibrationSpec(_Model):
     """
 
 
+class ChecksSpec(_Model):
+    """When ``mcal calibrate`` calls a measurement not valid: no certificate, no conformity
+    statement, an ``invalid_<unit>.pdf`` naming the failed checks instead.
+    """
+
+    p_invalid: Probability = 1e-6
+    """A unit whose residual level is beyond the noise model at a p-value below this (χ² of
+    the residual standard deviation against the noise model, any accelerometer) is not valid;
+    so is a unit with exchanged or mis-set positions or implausible values (an estimate that
+    is not finite, a scale factor off its nominal by more than a factor of 2, a tilt at the
+    fit's bound), whatever this is.
+    """
+
+
 class LabSpec(_Model):
     """The laboratory and the job, for the calibration certificate (ISO/IEC 17025:2017
     §7.8.2.1). Anything not given is printed as "not stated". Also settable with
@@ -727,6 +741,8 @@ class CampaignSpec(_Model):
     """Where the work runs (worker processes)."""
     calibration: CalibrationSpec = CalibrationSpec()
     """Calibration from the station's raw outputs (mcal calibrate)."""
+    checks: ChecksSpec = ChecksSpec()
+    """When a calibration's data are not valid (mcal calibrate)."""
     lab: LabSpec = LabSpec()
     """The laboratory and the job, for the calibration certificate."""
 

@@ -16,8 +16,11 @@ def write_calibration(
     folder: OutputFolder | str | Path,
     certificates: dict[str, bytes] | None = None,
     summary_pdf=None,
+    invalid: dict[str, bytes] | None = None,
 ):
-    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF.
+    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF
+    (``certificate_<unit>.pdf``, valid units only), ``invalid`` the "measurement not valid"
+    reports of the others (``invalid_<unit>.pdf``).
     The serials were checked as they were read (one file name each, :mod:`mcal.io.text`); the
     CSV files' text cells are neutralised against spreadsheet formulas.
     """
@@ -39,7 +42,13 @@ def write_calibration(
         )
         if certificates is not None:
             for u in result.units:
-                temp(f"certificate_{file_stem(u.serial)}.pdf").write_bytes(certificates[u.serial])
+                if u.valid:
+                    pdf = certificates[u.serial]
+                    temp(f"certificate_{file_stem(u.serial)}.pdf").write_bytes(pdf)
+        if invalid is not None:
+            for u in result.units:
+                if not u.valid:
+                    temp(f"invalid_{file_stem(u.serial)}.pdf").write_bytes(invalid[u.serial])
         if summary_pdf is not None:
             temp("summary.pdf").write_bytes(summary_pdf)
     return temp

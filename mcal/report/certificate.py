@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import json
 
-from ..analysis.calibration_results import LAB_ITEMS, NOT_STATED
+from .._version import __version__
+from ..analysis.calibration_results import LAB_ITEMS, NOT_STATED, unit_outcome
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from . import format as fmt
 from . import plots
@@ -116,6 +117,46 @@ def render_certificate(unit, file) -> str:
     return render("certificate.html", **context(unit, file))
 
 
+#: What to do about each kind of failed check (the "measurement not valid" report).
+ADVICE = {
+    "orientation": "check the order of the positions in the file against the run, or the "
+    "table's position settings; measure again",
+    "noise-level": "check the station (noise, drift, a loose mount) and the configured noise "
+    "model; measure again",
+    "implausible": "check the output unit, the axis columns and their signs in the file; "
+    "measure again",
+    "tilt-bound": "the outputs fit no tilted table: look for the outliers and mis-set "
+    "positions above; measure again",
+}
+
+
+def invalid_context(unit, file, p_invalid: float) -> dict:
+    """Template context of a unit's "measurement not valid" report."""
+    return {
+        "title": "Measurement not valid",
+        "u": unit,
+        "file": file,
+        "lab": file.lab,
+        "issued": issued_now(),
+        "version": __version__,
+        "failed": unit.invalid_checks,
+        "others": [c for c in unit.checks if not c.invalidates and c.severity == "warning"],
+        "advice": {
+            k: ADVICE.get(k, "measure again once the cause is found")
+            for k in {c.kind for c in unit.checks}
+        },
+        "p_invalid": f"{p_invalid:g}",
+    }
+
+
+def invalid_pdf_task(task) -> bytes:
+    """(unit, file, p_invalid) -> the PDF of a unit's "measurement not valid" report."""
+    from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
+
+    unit, file, p_invalid = task
+    return pdf_bytes(render("invalid.html", **invalid_context(unit, file, p_invalid)))
+
+
 def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
     """The certificate's associated files: the unit's results, the config, the raw rows."""
     header = file.model_dump(mode="json", exclude={"units"})
@@ -162,28 +203,28 @@ def summary_context(result) -> dict:
     decisions: dict[str, int] = {}
     verdicts: dict[str, int] = {}
     for u in units:
-        key = (
-            "conforms"
-            if u.decision.conforms
-            else ("does not conform" if u.decision.failed else "conditional")
-        )
+        key = unit_outcome(u)
+        key = "measurement not valid (no certificate)" if key == "invalid" else key
         decisions[key] = decisions.get(key, 0) + 1
         v = u.verdict.verdict if u.verdict else "not attributed"
         verdicts[v] = verdicts.get(v, 0) + 1
     lower, upper = result.campaign.limits
+    valid = [u for u in units if u.valid]  # a rejected fit's values are not results
     figures = {
-        g: svg_data_url(plots.fleet_strip(units, names, lower, upper, g))
+        g: svg_data_url(plots.fleet_strip(valid, names, lower, upper, g))
         for g, names in GROUPS.items()
     }
     rows = [
         {
             "serial": u.serial,
-            "certificate": u.certificate_id,
-            "statement": u.decision.statement,
-            "conforms": u.decision.conforms,
-            "failed": ", ".join(u.decision.failed) or "—",
+            "certificate": u.certificate_id or "none (not valid)",
+            "statement": "measurement not valid" if u.decision is None else u.decision.statement,
+            "conforms": u.decision is not None and u.decision.conforms,
+            "failed": "—" if u.decision is None else ", ".join(u.decision.failed) or "—",
             "verdict": u.verdict.verdict if u.verdict else "—",
-            "tilt": "—" if u.tilt.alpha is None else f"{u.tilt.alpha:+.1f}, {u.tilt.beta:+.1f}",
+            "tilt": "—"
+            if u.tilt.alpha is None or not u.valid
+            else f"{u.tilt.alpha:+.1f}, {u.tilt.beta:+.1f}",
             "warnings": sum(c.severity == "warning" for c in u.checks),
         }
         for u in units
@@ -211,6 +252,8 @@ def summary_pdf(result) -> bytes:
 __all__ = [
     "attachments",
     "certificate_pdf_task",
+    "invalid_context",
+    "invalid_pdf_task",
     "context",
     "render_certificate",
     "summary_context",

@@ -18,7 +18,7 @@ from .._repr import compact
 from .._version import __version__
 from ..analysis.attribution import UnitData
 from ..analysis.calibration import calibrate_batch
-from ..analysis.calibration_results import CalibrationFile, CheckResult
+from ..analysis.calibration_results import CalibrationFile, CheckResult, unit_outcome
 from ..analysis.certify import unit_records
 from ..analysis.wording import with_words
 from ..config.campaign import Campaign
@@ -57,8 +57,15 @@ class CalibrationResult:
 
     def __repr__(self) -> str:
         """One line: the campaign, the units and how many meet the specification."""
-        ok = sum(u.decision.conforms for u in self.units)
-        return compact("CalibrationResult", self.campaign.name, units=len(self.units), conform=ok)
+        ok = sum(u.decision is not None and u.decision.conforms for u in self.units)
+        invalid = sum(not u.valid for u in self.units)
+        return compact(
+            "CalibrationResult",
+            self.campaign.name,
+            units=len(self.units),
+            conform=ok,
+            invalid=invalid,
+        )
 
     @property
     def units(self) -> list:
@@ -87,22 +94,32 @@ class CalibrationResult:
         """
         rows = []
         for u in self.units:
+            d = u.decision
             row = {
                 "unit": u.serial,
-                "certificate": u.certificate_id,
-                "conforms": u.decision.conforms,
-                "statement": u.decision.statement,
-                "failed": " ".join(u.decision.failed),
+                "status": u.status,
+                "certificate": u.certificate_id or "",
+                "conforms": "" if d is None else d.conforms,
+                "statement": "measurement not valid" if d is None else d.statement,
+                "failed": "" if d is None else " ".join(d.failed),
                 "verdict": u.verdict.verdict if u.verdict else "",
-                "tilt_alpha_arcsec": u.tilt.alpha,
-                "tilt_beta_arcsec": u.tilt.beta,
+                "tilt_alpha_arcsec": u.tilt.alpha if u.valid else None,
+                "tilt_beta_arcsec": u.tilt.beta if u.valid else None,
                 "warnings": sum(c.severity == "warning" for c in u.checks),
             }
-            for n in COEFFICIENTS:
-                row[n] = u.coefficients[n].value
-                row[f"U_{n}"] = u.coefficients[n].U
+            for n in COEFFICIENTS:  # a fit the checks rejected has no results
+                row[n] = u.coefficients[n].value if u.valid else None
+                row[f"U_{n}"] = u.coefficients[n].U if u.valid else None
             rows.append(row)
         return pd.DataFrame(rows)
+
+
+def _counts(records) -> dict[str, int]:
+    """Units by outcome, the invalid apart (calibration.json ``counts``)."""
+    out = {"conforms": 0, "does not conform": 0, "conditional": 0, "invalid": 0}
+    for r in records:
+        out[unit_outcome(r)] += 1
+    return out
 
 
 def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
@@ -182,6 +199,7 @@ def calibrate(
         date,
         campaign.spec.lab.certificate_prefix,
         float(details["levelling_spec"]),
+        float(campaign.spec.checks.p_invalid),
     )
     attributions: dict = {}
     do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
@@ -192,7 +210,9 @@ def calibrate(
     failing = [
         r
         for r in records
-        if r.decision.failed and not any(c.kind in data_problem for c in r.checks)
+        if r.decision is not None
+        and r.decision.failed
+        and not any(c.kind in data_problem for c in r.checks)
     ]
     if do_attr:
         skipped = CheckResult(
@@ -203,7 +223,9 @@ def calibrate(
         )
         records = [
             r.model_copy(update={"checks": [*r.checks, skipped]})
-            if r.decision.failed and any(c.kind in data_problem for c in r.checks)
+            if r.decision is not None
+            and r.decision.failed
+            and any(c.kind in data_problem for c in r.checks)
             else r
             for r in records
         ]
@@ -240,6 +262,7 @@ def calibrate(
         decision_rule=campaign.decision_rule.describe(),
         lab=details,
         units={r.serial: r for r in records},
+        counts=_counts(records),
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "date": date,
