@@ -282,6 +282,12 @@ def test_numerical_tolerance_follows_jcgm101():
     assert numerical_tolerance(5.53e-4, 2) == pytest.approx(0.5e-5)  # 55 × 10⁻⁵
     assert numerical_tolerance(2.0, 2) == pytest.approx(0.05)  # 20 × 10⁻¹
     assert numerical_tolerance(10.15, 1) == pytest.approx(5.0)  # 1 × 10¹
+    assert numerical_tolerance(0.0025, 2) == pytest.approx(0.5e-4)  # JCGM 101 §7.9.2: 25 × 10⁻⁴
+    # u that rounds up to the next decade: 9.96e-6 is 1.0e-5 = 10 × 10⁻⁶ at two digits
+    assert numerical_tolerance(9.96e-6, 2) == pytest.approx(5e-7)
+    assert numerical_tolerance(9.94e-6, 2) == pytest.approx(5e-8)  # 99 × 10⁻⁸
+    assert numerical_tolerance(0.96, 1) == pytest.approx(0.5)  # 1 × 10⁰
+    assert numerical_tolerance(0.94, 1) == pytest.approx(0.05)  # 9 × 10⁻¹
 
 
 def test_campaign_samples_auto_runs_exactly_the_adaptive_batches():

@@ -303,10 +303,16 @@ def budget(
 
 
 def numerical_tolerance(u: float, n_dig: int) -> float:
-    """δ = ½·10^l with u = c·10^l and c an integer of n_dig digits (JCGM 101 §7.9.2)."""
+    """δ = ½·10^l with u = c·10^l and c an integer of n_dig digits (JCGM 101 §7.9.2): l from
+    u *rounded* to n_dig significant digits (9.96e-6 at two digits is 1.0e-5 = 10·10⁻⁶, so
+    δ = 5e-7, not the 5e-8 of u's own exponent).
+    """
     if not u > 0:
         return 0.0
     ell = math.floor(math.log10(abs(u))) - (n_dig - 1)
+    c = round(abs(u) / 10.0**ell)  # the n_dig-digit integer; n_dig + 1 digits when it rounds up
+    if c >= 10**n_dig:
+        ell += 1
     return 0.5 * 10.0**ell
 
 
