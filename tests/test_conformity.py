@@ -491,3 +491,20 @@ def test_campaign_report_names_probabilities_by_definition(tmp_path):
     ):
         assert part in html, part
     assert "false accept" not in html.lower() and "false reject" not in html.lower()
+
+
+def test_jcgm106_example_9_5_4_one_sided_gamma_prior():
+    """JCGM 106:2012 §9.5.4: a gamma prior of the true values (shape 4, scale 0.25), a
+    one-sided upper tolerance limit T_U = 2 and a measurement with u = 0.25. The published
+    figures, to their printed digits: R_C = 0.00802, R_P = 0.01744, and the acceptance limit
+    A_U = 1.6718 for R_C = 0.1 %. Passing a lower limit of 0 (the gamma's own support bound,
+    which a measured value can cross) is a different problem: R_P = 0.03131."""
+    prior = stats.gamma(4, scale=0.25)
+    g = global_risks(prior, 0.25, -math.inf, 2.0)
+    assert round(g.consumer, 5) == 0.00802 and round(g.producer, 5) == 0.01744
+    assert round(global_risks(prior, 0.25, 0.0, 2.0).producer, 5) == 0.03131
+    a = acceptance_limits(-math.inf, 2.0, prior=prior, u=0.25, consumer_risk=0.001)
+    assert round(a.upper, 4) == 1.6718 and a.lower == -math.inf
+    assert global_risks(prior, 0.25, -math.inf, 2.0, None, a.upper).consumer == pytest.approx(
+        0.001, rel=1e-9
+    )
