@@ -333,14 +333,17 @@ class DecisionRule:
         s = np.asarray(statement)
         return (s == "accept") | (s == "pass")
 
-    def describe(self) -> str:
-        """The rule in words a reviewer can sign."""
-        k = f"{self.k:g}"
+    def describe(self, coverage: str | None = None) -> str:
+        """The rule in words a reviewer can sign. ``coverage``: how U is formed where it is
+        not the configured k·u — ``mcal calibrate``'s "k·u, k = t_ν(p) = 2.12 …"
+        (:func:`t_coverage_words`); default "k·u" with the configured k.
+        """
+        U = f"{self.k:g}·u" if coverage is None else coverage
         if self.rule == "simple":
             return (
                 "Simple acceptance (ILAC-G8:09/2019 §4.2.1): a coefficient is accepted when its "
                 "measured value lies within its tolerance (guard band w = 0); the expanded "
-                f"uncertainty U = {k}·u is stated but not used in the decision."
+                f"uncertainty U = {U} is stated but not used in the decision."
             )
         if self.consumer_risk is not None:
             how = (
@@ -350,7 +353,7 @@ class DecisionRule:
         elif self.w is not None:
             how = "the guard band w of each coefficient is given in the configuration"
         else:
-            how = f"w = {self.r if self.r is not None else 1.0:g}·U with U = {k}·u"
+            how = f"w = {self.r if self.r is not None else 1.0:g}·U with U = {U}"
         if self.rule == "guarded":
             return (
                 "Guarded acceptance, binary (ILAC-G8:09/2019 §4.2.2): a coefficient is accepted "
@@ -363,6 +366,25 @@ class DecisionRule:
             "band), conditional fail (outside the tolerance by at most w), fail (outside by more "
             f"than w); {how}. Only a pass is an unconditional acceptance."
         )
+
+
+def t_coverage_words(k, nu, p: float) -> str:
+    """How U = k·u is formed with a t coverage factor per coefficient, from the factors ``k``
+    and effective degrees of freedom ``nu`` in use: "k·u, k = t_ν(95.45 %) = 2.12 (ν_eff =
+    22)", or the range of k when they differ.
+    """
+    k = np.asarray(k, dtype=float)
+    nu = np.asarray(nu, dtype=float)
+    live = np.isfinite(k)
+    pct = f"{100 * p:.2f} %"
+    if not live.any():
+        return f"k·u, k = t_ν({pct})"
+    lo, hi = float(k[live].min()), float(k[live].max())
+    if round(lo, 2) == round(hi, 2):
+        at = nu[live][np.argmin(k[live])]
+        dof = "∞" if not np.isfinite(at) else f"{at:.0f}"
+        return f"k·u, k = t_ν({pct}) = {lo:.2f} (ν_eff = {dof})"
+    return f"k·u, k = t_ν({pct}) from each coefficient's ν_eff, {lo:.2f} to {hi:.2f}"
 
 
 def prior_of(nominal: float, spread) -> object:
@@ -394,4 +416,5 @@ __all__ = [
     "global_risks",
     "mc_rate",
     "prior_of",
+    "t_coverage_words",
 ]

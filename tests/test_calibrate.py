@@ -955,3 +955,22 @@ def test_the_turntable_and_gravity_sources_enter_the_certificates_uncertainty():
         assert g[f"k1_{axis}"] == pytest.approx(abs(k1) * 2e-4 / 9.80665, rel=0.03)
     ortho = max(lines["table: ortho"].u.values())
     assert ortho == pytest.approx(20 * math.pi / 648000, rel=1e-6)
+
+
+def test_the_rules_words_name_the_coverage_factor_the_certificate_uses():
+    """The rule reads "w = r·U, U = k·u, k = t_ν(p) = 2.12", the k the coefficients' U were
+    formed with (it read "U = 2·u", the configured k, while U used t on 22 degrees of freedom)."""
+    import re
+
+    cfg = demo_like(decision={"rule": "guarded", "guard": {"r": 1.0}, "coverage_factor": 2})
+    frame, _ = simulate_units(cfg, 3, 44)
+    r = calibrate(cfg, frame, attribution=False)
+    words = r.file.decision_rule
+    assert "w = 1·U with U = k·u, k = t_ν(95.45 %)" in words and "2·u" not in words
+    ks = [c.k for u in r.units for c in u.coefficients.values()]
+    one = re.search(r"t_ν\(95\.45 %\) = ([0-9.]+) \(ν_eff", words)
+    span = re.search(r"ν_eff, ([0-9.]+) to ([0-9.]+)", words)
+    assert one or span, words
+    lo, hi = (float(one.group(1)),) * 2 if one else (float(span.group(1)), float(span.group(2)))
+    assert (lo, hi) == (round(min(ks), 2), round(max(ks), 2))
+    assert 2.0 < lo <= hi < 2.5  # t on tens of degrees of freedom at 95.45 %, not the normal's 2

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from pydantic import ValidationError
 
@@ -24,6 +25,7 @@ from ..analysis.wording import with_words
 from ..config.campaign import Campaign
 from ..config.loading import describe_error
 from ..config.schema import LabSpec
+from ..conformity import t_coverage_words
 from ..errors import InputError
 from ..io.measured import as_source
 from ..io.station import output_limit, read_station
@@ -112,6 +114,16 @@ class CalibrationResult:
                 row[f"U_{n}"] = u.coefficients[n].U if u.valid else None
             rows.append(row)
         return pd.DataFrame(rows)
+
+
+def _coverage_words(records, coverage: float) -> str:
+    """How the certificates' U is formed (k = t_ν(p) per coefficient), for the rule's words."""
+    valid = [r for r in records if r.valid] or records
+    ks = [c.k for r in valid for c in r.coefficients.values()]
+    nus = [
+        np.inf if c.dof_eff is None else c.dof_eff for r in valid for c in r.coefficients.values()
+    ]
+    return t_coverage_words(ks, nus, coverage)
 
 
 def _counts(records) -> dict[str, int]:
@@ -259,7 +271,7 @@ def calibrate(
         noise=campaign.spec.calibration.noise,
         coverage_probability=setup.coverage,
         coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
-        decision_rule=campaign.decision_rule.describe(),
+        decision_rule=campaign.decision_rule.describe(_coverage_words(records, setup.coverage)),
         lab=details,
         units={r.serial: r for r in records},
         counts=_counts(records),
