@@ -968,8 +968,8 @@ def test_the_rules_words_name_the_coverage_factor_the_certificate_uses():
     words = r.file.decision_rule
     assert "w = 1·U with U = k·u, k = t_ν(95.45 %)" in words and "2·u" not in words
     ks = [c.k for u in r.units for c in u.coefficients.values()]
-    one = re.search(r"t_ν\(95\.45 %\) = ([0-9.]+) \(ν_eff", words)
-    span = re.search(r"ν_eff, ([0-9.]+) to ([0-9.]+)", words)
+    one = re.search(r"t_ν\(95\.45 %\) = ([0-9]+\.[0-9]+) \(ν_eff", words)
+    span = re.search(r"ν_eff, ([0-9]+\.[0-9]+) to ([0-9]+\.[0-9]+)", words)
     assert one or span, words
     lo, hi = (float(one.group(1)),) * 2 if one else (float(span.group(1)), float(span.group(2)))
     assert (lo, hi) == (round(min(ks), 2), round(max(ks), 2))
