@@ -181,7 +181,7 @@ def test_report_of_a_folder_from_another_schema_version_is_one_line(small, tmp_p
     s = json.loads((folder / "summary.json").read_text())
     s["schema_version"] = 1
     (folder / "summary.json").write_text(json.dumps(s))
-    with pytest.raises(InputError, match="schema version 1 .*reads version 2"):
+    with pytest.raises(InputError, match="schema version 1 .*reads version 3"):
         read_results(folder)
 
 

@@ -175,8 +175,13 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     assert k1["beta"]["u_second"] == pytest.approx(math.sqrt(0.5) * theta**2, rel=1e-6)
     assert k1["beta"]["u_mc"] == pytest.approx(k1["beta"]["u_second"], rel=4 / math.sqrt(2 * n))
     res = simulate(m, n, 6)
-    g = gum_validation(b["_gum"], res.errors, 2, n)
-    assert not g["k1_x"]["validated"] and "non-linearity" in g["k1_x"]["reason"]
+    g = gum_validation(b["_gum"], res.errors, 1, n)
+    # the GUM framework's estimate is the model at the input estimates: 0 (no mean shift);
+    # its first-order u misses most of the Monte Carlo u, and the mean shift is named
+    k1x = g["k1_x"]
+    assert k1x["estimate"] == pytest.approx(0.0, abs=1e-12) and k1x["decided"]
+    assert not k1x["validated"] and "below Monte Carlo" in k1x["reason"]
+    assert "Monte Carlo's mean shifted by -" in k1x["reason"]
     assert g["E_xy"]["validated"], g["E_xy"]
 
 
@@ -400,8 +405,11 @@ def test_summary_json_carries_the_budget_and_validates(tmp_path):
 
 def test_the_issues_body_convention_case_reproduces():
     """k1 = 1000, white 1e-3, σ_tilt = 100″ (body): first-order GUM u(k1) = 5.0e-4, the
-    second-order u and Monte Carlo 5.5e-4 (= √(5e-4² + (k1σ²)²)), and the GUM interval is not
-    validated (asymmetric), while E and k0 are (200 000 samples: s.e. of u 0.16 %).
+    second-order u and Monte Carlo 5.5e-4 (= √(5e-4² + (k1σ²)²)). The GUM framework's
+    estimate is the model at the input estimates (0, not the mean shift), and its interval is
+    not validated — the reason gives the shortfall, "first-order u 10 % below Monte Carlo"
+    and the mean shift — while E and k0 are (200 000 samples, n_dig 1: the endpoints' s.e.
+    within δ/5; at n_dig 2 they are "not decided").
     """
     tilt = {
         "convention": "body",
@@ -413,7 +421,7 @@ def test_the_issues_body_convention_case_reproduces():
         tilt=tilt,
         noise={"white": 1e-3},
         tolerances={},
-        monte_carlo={"samples": 200_000, "budget_samples": 50_000},
+        monte_carlo={"samples": 200_000, "budget_samples": 50_000, "n_dig": 1},
         output={"samples": False},
     )
     e = run(cfg).summary["results"][0]["coefficients"]
@@ -424,8 +432,16 @@ def test_the_issues_body_convention_case_reproduces():
     assert g["u_first"] == pytest.approx(5.0e-4, rel=1e-9)
     assert g["u_second"] == pytest.approx(exact, rel=1e-6)
     assert e["k1_x"]["std_err"] == pytest.approx(exact, rel=4 / math.sqrt(4e5))
-    assert not g["validated"] and "asymmetry" in g["reason"]
+    assert g["estimate"] == pytest.approx(0.0, abs=1e-12)
+    assert not g["validated"] and "first-order u 10% below Monte Carlo" in g["reason"]
+    shift = e["k1_x"]["mean_err"]
+    assert f"mean shifted by {shift:+.3g}" in g["reason"]
+    assert shift == pytest.approx(-1000 * (100 * ARCSEC) ** 2, rel=0.02)  # −k1(β² + γ²)/2
+    assert not g["higher_order"]["validated"]  # right u, but a one-sided distribution
     assert e["E_xy"]["gum"]["validated"] and e["k0_x"]["gum"]["validated"]
+    cfg["monte_carlo"]["n_dig"] = 2
+    e2 = run(cfg).summary["results"][0]["coefficients"]
+    assert not e2["E_xy"]["gum"]["decided"] and "δ/5" in e2["E_xy"]["gum"]["reason"]
 
 
 def test_gum_validation_near_the_numerical_tolerance():

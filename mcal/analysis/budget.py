@@ -19,11 +19,13 @@ Budget (per coefficient, per source):
   u's, their relative difference (the sources' interaction: quantisation is deterministic
   alone and random with noise, for one), and the GUM first- and second-order u's.
 
-GUM validation (JCGM 101 §8): the GUM estimate (the noise-free error at the expectations plus
-the second-order mean shift ½ Σ ∂²y/∂x_k² u_k²), its standard uncertainty (first and second
-order), the 95 % interval y ± 1.96 u beside the Monte Carlo one; d_low = |y − U − y_low|,
-d_high = |y + U − y_high| against δ = ½·10^l, where the Monte Carlo u written with ``n_dig``
-significant digits is c·10^l; validated when both are ≤ δ.
+GUM validation (JCGM 101 §8): the GUM uncertainty framework's estimate (the model at the input
+estimates: the noise-free error at the expectations) and first-order u, the 95 % interval
+y ± 1.96 u beside the Monte Carlo one; d_low = |y − U − y_low|, d_high = |y + U − y_high|
+against δ = ½·10^l, where the Monte Carlo u rounded to ``n_dig`` significant digits is
+c·10^l; validated when both are ≤ δ and the Monte Carlo endpoints are good to δ/5 (or the run
+is adaptive). The higher-order u (GUM 5.1.2, for normal inputs) is a second, labelled result
+with its own check.
 """
 
 from __future__ import annotations
@@ -295,7 +297,10 @@ def budget(
         "sources": [{"name": s, "label": model_sources.SOURCES[s].label} for s in sources],
         "coefficients": coefficients,
         "_gum": {
-            "estimate": y0 + shift,
+            # the GUM framework's estimate: the model at the input estimates (the mean shift
+            # ½ Σ ∂²y/∂x² u² is the Monte Carlo's to show, not the estimate's)
+            "estimate": y0,
+            "mean_shift": shift,
             "u_first": np.sqrt(first2),
             "u_second": np.sqrt(first2 + second2),
         },
@@ -316,14 +321,54 @@ def numerical_tolerance(u: float, n_dig: int) -> float:
     return 0.5 * 10.0**ell
 
 
-def gum_validation(gum: dict, errors, n_dig: int, n: int, p: float = 0.95) -> dict:
-    """JCGM 101 §8 per coefficient: the GUM (second-order) interval against the Monte Carlo
-    one of the run's n errors (``ColumnStats``: mean, std, quantiles at (1 ± p)/2).
+def _interval_check(y, U, y_low, y_high, delta) -> tuple[float, float, bool]:
+    d_low, d_high = abs(y - U - y_low), abs(y + U - y_high)
+    return d_low, d_high, bool(d_low <= delta and d_high <= delta)
+
+
+def _shortfall(y, u1, u_mc, mean, y_low, y_high, delta, kp) -> str:
+    """Why the GUM framework's interval misses the Monte Carlo one, with the numbers."""
+    parts = []
+    if u1 == 0 < u_mc:
+        parts.append("non-linearity: the first-order u vanishes")
+    elif abs(u1 - u_mc) > delta:
+        short = (u_mc - u1) / u_mc
+        parts.append(
+            f"first-order u {abs(short):.0%} {'below' if short > 0 else 'above'} Monte Carlo "
+            f"({u1:.3g} against {u_mc:.3g})"
+        )
+    if abs(mean - y) > delta:
+        parts.append(f"Monte Carlo's mean shifted by {mean - y:+.3g} from the estimate")
+    asym = (y_high - mean) - (mean - y_low)
+    if abs(asym) > delta:
+        parts.append(
+            f"asymmetry: the Monte Carlo interval reaches {y_high - mean:.3g} above and "
+            f"{mean - y_low:.3g} below its mean"
+        )
+    if not parts:
+        parts.append(
+            f"the distribution is not normal: y ± {kp:.2f}u misses the Monte Carlo quantiles"
+        )
+    return "; ".join(parts)
+
+
+def gum_validation(
+    gum: dict, errors, n_dig: int, n: int, p: float = 0.95, adaptive: bool = False
+) -> dict:
+    """JCGM 101 §8 per coefficient: the GUM uncertainty framework's interval against the
+    Monte Carlo one of the run's n errors (``ColumnStats``: mean, std, quantiles at
+    (1 ± p)/2).
+
+    The GUM framework's result is the model at the input estimates (``gum["estimate"]``: the
+    noise-free error at the inputs' expectations, no mean shift) with the first-order u of
+    the law of propagation; that interval y ± k_p·u is the one validated (d_low, d_high
+    against δ from the Monte Carlo u rounded to ``n_dig`` digits). The higher-order u (GUM
+    5.1.2) is a second, labelled result (``higher_order``) validated the same way.
 
     The Monte Carlo endpoints have a standard error ≈ √(p'(1 − p')/n)/pdf(endpoint), p' =
-    (1 − p)/2, here with the normal pdf of the Monte Carlo u; a d above δ by less than twice
-    that is not decided by the data, and the reason says so (more samples, or
-    ``samples: auto``, would decide it).
+    (1 − p)/2 (the normal pdf at the Monte Carlo u); unless the run is adaptive (JCGM 101
+    §7.9, ``samples: auto``) the comparison is decided only when that is at most δ/5, and is
+    "not decided" otherwise (more samples would decide it).
     """
     from scipy.special import ndtri
 
@@ -333,55 +378,58 @@ def gum_validation(gum: dict, errors, n_dig: int, n: int, p: float = 0.95) -> di
     for i, name in enumerate(COEFFICIENTS):
         y = float(gum["estimate"][i])
         u1, u2 = float(gum["u_first"][i]), float(gum["u_second"][i])
-        U = kp * u2
         y_low, y_high = float(errors.quantiles[lo_q][i]), float(errors.quantiles[hi_q][i])
         u_mc = float(errors.std[i])
+        mean = float(errors.mean[i])
         delta = numerical_tolerance(u_mc, n_dig)
-        d_low, d_high = abs(y - U - y_low), abs(y + U - y_high)
-        ok = d_low <= delta and d_high <= delta
+        d_low, d_high, ok = _interval_check(y, kp * u1, y_low, y_high, delta)
+        h_low, h_high, ok2 = _interval_check(y, kp * u2, y_low, y_high, delta)
         pdf = math.exp(-0.5 * kp * kp) / math.sqrt(2 * math.pi) / u_mc if u_mc > 0 else np.inf
         se_end = math.sqrt(lo_q * (1 - lo_q) / n) / pdf if u_mc > 0 else 0.0
-        reason = ""
-        if not ok and max(d_low, d_high) <= delta + 2 * se_end:
+        # A pass needs endpoints good to δ/5 (or an adaptive run); a failure is decided when
+        # d exceeds δ by more than twice the endpoints' own standard error.
+        precise = adaptive or se_end <= delta / 5
+        decided = precise if ok else max(d_low, d_high) > delta + 2 * se_end
+        h_decided = precise if ok2 else max(h_low, h_high) > delta + 2 * se_end
+        if not decided and ok:
             reason = (
-                f"not decided: d = {max(d_low, d_high):.2g} exceeds δ = {delta:.2g} by less than "
-                f"twice the Monte Carlo endpoints' standard error {se_end:.2g} ({n} samples); "
-                "more samples (samples: auto) would decide it"
+                f"not decided: the Monte Carlo endpoints' standard error {se_end:.2g} "
+                f"({n} samples) exceeds δ/5 = {delta / 5:.2g}; more samples (samples: auto) "
+                "would decide it"
             )
-        elif not ok:
-            mean = float(errors.mean[i])
-            asym = (y_high - mean) - (mean - y_low)
-            parts = []
-            if u2 > 1.5 * u1 or u1 == 0:
-                parts.append(
-                    "non-linearity: the first-order term "
-                    + ("vanishes" if u1 == 0 else f"is {u1 / u2:.0%} of the second-order u")
-                )
-            if abs(asym) > delta:
-                parts.append(
-                    f"asymmetry: the Monte Carlo interval reaches {y_high - mean:.3g} above "
-                    f"and {mean - y_low:.3g} below the mean"
-                )
-            if abs(u2 - u_mc) > delta:
-                parts.append(f"the GUM u {u2:.3g} differs from the Monte Carlo u {u_mc:.3g}")
-            if not parts:
-                parts.append(
-                    "the distribution is not normal: the GUM interval y ± 1.96u misses the "
-                    "Monte Carlo quantiles"
-                )
-            reason = "; ".join(parts)
+        elif not decided:
+            reason = (
+                f"not decided: d = {max(d_low, d_high):.2g} exceeds δ = {delta:.2g} by less "
+                f"than twice the Monte Carlo endpoints' standard error {se_end:.2g} ({n} "
+                "samples); more samples (samples: auto) would decide it"
+            )
+        elif ok:
+            reason = ""
+        else:
+            reason = _shortfall(y, u1, u_mc, mean, y_low, y_high, delta, kp)
         out[name] = {
             "estimate": y,
             "u_first": u1,
             "u_second": u2,
-            "interval": [y - U, y + U],
+            "interval": [y - kp * u1, y + kp * u1],
             "mc_interval": [y_low, y_high],
+            "mc_mean": mean,
             "d_low": d_low,
             "d_high": d_high,
             "delta": delta,
             "mc_endpoint_se": se_end,
-            "validated": bool(ok),
+            "decided": bool(decided),
+            "validated": bool(ok and decided),
             "reason": reason,
+            "higher_order": {
+                "u": u2,
+                "mean": y + float(gum["mean_shift"][i]) if "mean_shift" in gum else y,
+                "interval": [y - kp * u2, y + kp * u2],
+                "d_low": h_low,
+                "d_high": h_high,
+                "decided": bool(h_decided),
+                "validated": bool(ok2 and precise),
+            },
         }
     return out
 

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .._repr import compact, scalar_fields
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: the GUM framework's estimate and first-order interval, higher order apart
 
 
 class _Frozen(BaseModel):
@@ -105,20 +105,37 @@ class CombinedU(_Frozen):
     gum_second: float
 
 
+class HigherOrderGum(_Frozen):
+    """The higher-order GUM result (GUM 5.1.2, normal inputs), checked as the first-order one."""
+
+    u: float
+    mean: float  # the estimate plus the second-order mean shift ½ Σ ∂²y/∂x² u²
+    interval: list[float]  # estimate ± k_p·u
+    d_low: float
+    d_high: float
+    decided: bool
+    validated: bool
+
+
 class GumValidation(_Frozen):
-    """JCGM 101 §8: the GUM (second-order) result against the Monte Carlo one."""
+    """JCGM 101 §8: the GUM uncertainty framework's result — the model at the input
+    estimates, the first-order u of the law of propagation — against the Monte Carlo one.
+    """
 
     estimate: float
     u_first: float
     u_second: float
-    interval: list[float]
+    interval: list[float]  # estimate ± k_p·u_first
     mc_interval: list[float]
+    mc_mean: float
     d_low: float
     d_high: float
     delta: float
     mc_endpoint_se: float  # standard error of the Monte Carlo interval endpoints
+    decided: bool  # the endpoints good to δ/5 (or an adaptive run)
     validated: bool
     reason: str
+    higher_order: HigherOrderGum
 
 
 class AdaptiveCriterion(_Frozen):

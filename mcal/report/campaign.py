@@ -172,7 +172,9 @@ def _budget_context(entry: dict, figures: bool) -> dict:
                 "gum_first": fmt.sig(uc["gum_first"], 3),
                 "gum_second": fmt.sig(uc["gum_second"], 3),
                 "validated": g["validated"],
-                "undecided": g["reason"].startswith("not decided"),
+                "undecided": not g["decided"],
+                "higher": g["higher_order"]["validated"],
+                "higher_undecided": not g["higher_order"]["decided"],
             }
         )
         if not g["validated"]:

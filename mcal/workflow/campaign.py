@@ -170,10 +170,13 @@ def _add_budget(
     ex=None,
     kernel=None,
     chunk: int = 16384,
+    adaptive: bool = False,
 ) -> None:
-    """The budget and the GUM validation of one run, into its summary entry."""
+    """The budget and the GUM validation of one run, into its summary entry (``adaptive``:
+    the run's samples came from JCGM 101 §7.9's adaptive procedure).
+    """
     b = budget(model, n, seed, index, executor=ex, kernel=kernel, chunk=chunk)
-    g = gum_validation(b["_gum"], res.errors, n_dig, res.n)
+    g = gum_validation(b["_gum"], res.errors, n_dig, res.n, adaptive=adaptive)
     entry["budget_sources"] = b["sources"]
     entry["budget_samples"] = b["samples"]
     for name, c in entry["coefficients"].items():
@@ -338,6 +341,7 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
                 ex,
                 kernel,
                 mc.chunk,
+                adaptive is not None,
             )
         if adaptive is not None:
             entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
