@@ -323,3 +323,32 @@ def test_acceptance_markup_in_a_serial_is_text(attributed):
     bad = dc_replace(unit, verdict=unit.verdict.model_copy(update={"serial": "<b>x</b> & y"}))
     html = render_acceptance(bad, attributed.file)
     assert "&lt;b&gt;x&lt;/b&gt; &amp; y" in html and "<b>x</b>" not in html
+
+
+@pytest.mark.parametrize(
+    ("value", "U", "printed"),
+    [
+        # the issue's certificate line: 0.00019529999 ± 5.39e-06 printed with 11 digits
+        (0.00019529999, 5.39e-6, ("0.0001953", "0.0000054")),
+        (0.00019529999, 5.31e-6, ("0.0001953", "0.0000054")),  # U rounds *up*
+        (1000.00441, 0.0044, ("1000.0044", "0.0044")),
+        (1000.00441, 0.00441, ("1000.0044", "0.0045")),
+        (2.2e-5, 9.96e-6, ("0.000022", "0.000010")),  # up to the next decade: 1.0e-5
+        (12.345, 0.1, ("12.35", "0.10")),  # half away from zero
+        (-0.33333, 0.55, ("-0.33", "0.55")),
+        (749.99, 391.0, ("750", "400")),
+        (5e-9, 1.234e-10, ("5.00e-9", "1.3e-10")),  # scientific, same decimal place
+    ],
+)
+def test_results_are_rounded_as_gum_and_ilac_p14_ask(value, U, printed):
+    """GUM 7.2.6 / ILAC-P14 §5.4: U to two significant digits rounded up, the value to the
+    same decimal place; what the certificate and the acceptance report print."""
+    from decimal import Decimal
+
+    from mcal.report.format import result
+
+    v_text, U_text = result(value, U)
+    assert (v_text, U_text) == printed
+    assert float(U_text) >= U  # never smaller than the computed U
+    # the same decimal place: the two texts' last digits are at one power of ten
+    assert Decimal(v_text).as_tuple().exponent == Decimal(U_text).as_tuple().exponent

@@ -50,8 +50,7 @@ def _rows(v: UnitVerdict) -> list[dict]:
                 "result": result,
                 "failed": c.measured_passes is False,
                 "corrected": (
-                    f"{fmt.sig(c.corrected.median, 8)} [{fmt.sig(c.corrected.lo, 8)}, "
-                    f"{fmt.sig(c.corrected.hi, 8)}]"
+                    fmt.interval(c.corrected.median, c.corrected.lo, c.corrected.hi)
                     if c.corrected is not None
                     else "—"
                 ),

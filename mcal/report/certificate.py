@@ -37,12 +37,13 @@ def _result_rows(unit) -> list[dict]:
     rows = []
     for n in COEFFICIENTS:
         c = unit.coefficients[n]
+        value, U = fmt.result(c.value, c.U)  # GUM 7.2.6, ILAC-P14: U up to 2 digits
         rows.append(
             {
                 "name": n,
                 "unit": c.unit,
-                "value": fmt.sig(c.value, 8),
-                "U": fmt.sig(c.U, 3),
+                "value": value,
+                "U": U,
                 "k": f"{c.k:.2f}",
                 "dof": "∞" if c.dof_eff is None else f"{c.dof_eff:.1f}",
                 "tolerance": c.tolerance or "not checked",

@@ -9,6 +9,7 @@ deterministic) are shown with six significant digits.
 from __future__ import annotations
 
 import math
+from decimal import ROUND_CEILING, ROUND_HALF_UP, Decimal
 
 import numpy as np
 
@@ -38,6 +39,49 @@ def mc(value: float | None, se: float | None) -> str:
         return f"{v:.{max(0, -step_exp)}f}"
     e = math.floor(math.log10(abs(v)))
     return f"{v:.{max(0, e - step_exp)}e}"
+
+
+def _at(x: Decimal, exponent: int, plain: bool) -> str:
+    """A decimal quantised to 10^exponent: plain, or scientific with every digit down to
+    10^exponent.
+    """
+    if plain:
+        return f"{x:.{max(0, -exponent)}f}"
+    lead = exponent if x == 0 else x.adjusted()
+    return f"{x:.{max(0, lead - exponent)}e}"
+
+
+def result(value: float, U: float, digits: int = 2) -> tuple[str, str]:
+    """A measured value and its expanded uncertainty as printed on a certificate (GUM 7.2.6,
+    ILAC-P14:09/2020 §5.4): U to ``digits`` significant digits, rounded *up*, and the value to
+    the same decimal place (half away from zero). Both plain where the value's magnitude is
+    moderate (10⁻⁵ to 10⁶), else both scientific. ``(value, U)`` as text; where U is not a
+    positive finite number, the value to 8 significant digits and U as it is.
+    """
+    if not (math.isfinite(U) and U > 0 and math.isfinite(value)):
+        return sig(value, 8), sig(U, 3)
+    u = Decimal(repr(float(U)))
+    exponent = u.adjusted() - (digits - 1)
+    up = (u.scaleb(-exponent)).to_integral_value(ROUND_CEILING)
+    if up >= 10**digits:  # 9.96 at two digits rounds up to 10: one decimal place less
+        exponent += 1
+        up = (u.scaleb(-exponent)).to_integral_value(ROUND_CEILING)
+    U_r = up.scaleb(exponent)
+    v_r = Decimal(repr(float(value))).quantize(Decimal(1).scaleb(exponent), ROUND_HALF_UP)
+    lead = max(U_r.adjusted(), v_r.adjusted() if v_r != 0 else U_r.adjusted())
+    plain = -5 <= lead <= 6 and exponent >= -10
+    return _at(v_r, exponent, plain), _at(U_r, exponent, plain)
+
+
+def interval(centre: float, lo: float, hi: float, digits: int = 2) -> str:
+    """A value with its interval, "c [lo, hi]", every number to the decimal place of the
+    interval's half-width at ``digits`` significant digits (as :func:`result`).
+    """
+    half = 0.5 * (hi - lo)
+    c, _ = result(centre, half, digits)
+    a, _ = result(lo, half, digits)
+    b, _ = result(hi, half, digits)
+    return f"{c} [{a}, {b}]"
 
 
 def sig(value: float | None, digits: int = 4) -> str:
