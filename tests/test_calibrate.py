@@ -974,3 +974,36 @@ def test_the_rules_words_name_the_coverage_factor_the_certificate_uses():
     lo, hi = (float(one.group(1)),) * 2 if one else (float(span.group(1)), float(span.group(2)))
     assert (lo, hi) == (round(min(ks), 2), round(max(ks), 2))
     assert 2.0 < lo <= hi < 2.5  # t on tens of degrees of freedom at 95.45 %, not the normal's 2
+
+
+def test_capability_is_stated_below_min_tur_under_simple_acceptance():
+    """TUR = tolerance half-width / U per coefficient; under simple acceptance a coefficient
+    whose TUR is below decision.min_tur gets the capability statement (JCGM 106 §8, ILAC-G8
+    §4.2.1) — checked just above and just below the misalignments' own TUR — and a guarded
+    rule, which bounds the risk itself, none."""
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 1, 45)
+    u = calibrate(cfg, frame, attribution=False).units[0]
+    e = u.coefficients["E_xy"]
+    assert e.tur == pytest.approx(4e-5 / e.U, rel=1e-12)  # |E| ≤ 4e-5: half-width 4e-5
+    k = u.coefficients["k1_x"]
+    assert k.tur == pytest.approx(0.5 * (k.upper - k.lower) / k.U, rel=1e-12)
+    t = e.tur
+
+    def capability(**decision):
+        r = calibrate({**cfg, "decision": decision}, frame, attribution=False).units[0]
+        return [c.message for c in r.checks if c.kind == "capability"]
+
+    above = capability(min_tur=t * 1.001)
+    assert len(above) == 1 and "E_xy (TUR" in above[0] and "JCGM 106 §8" in above[0]
+    assert capability(min_tur=t * 0.999) == [] or "E_xy" not in capability(min_tur=t * 0.999)[0]
+    assert capability(rule="guarded", min_tur=t * 1.001) == []
+
+
+def test_a_min_tur_that_is_not_positive_is_a_one_line_error(tmp_path, capsys):
+    cfg = demo_like(decision={"min_tur": 0})
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    assert main(["validate", str(p)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "decision.min_tur" in err[0], err

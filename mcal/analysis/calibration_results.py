@@ -58,6 +58,7 @@ class CoefficientResult(_Frozen):
     w: float  # guard band
     statement: str | None  # 'accept'/'reject' or the non-binary statements; None unchecked
     p_c: float | None
+    tur: float | None = None  # test uncertainty ratio: tolerance half-width / U (two-sided)
 
 
 class TiltResult(_Frozen):

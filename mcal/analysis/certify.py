@@ -165,6 +165,33 @@ def _implausible(y: np.ndarray, nominal: np.ndarray, form: str) -> list[CheckRes
     return out
 
 
+def _tur(lower: float, upper: float, U: float) -> float | None:
+    """The test uncertainty ratio of a two-sided tolerance: half-width / U (None one-sided)."""
+    if not (np.isfinite(lower) and np.isfinite(upper)) or not U > 0:
+        return None
+    return float(0.5 * (upper - lower) / U)
+
+
+def _capability(coeffs: dict, min_tur: float) -> list[CheckResult]:
+    """The statement simple acceptance owes at a low capability (JCGM 106 §8, ILAC-G8
+    §4.2.1): the coefficients whose TUR is below ``decision.min_tur``.
+    """
+    low = [(n, c.tur) for n, c in coeffs.items() if c.tur is not None and c.tur < min_tur]
+    if not low:
+        return []
+    listed = ", ".join(f"{n} (TUR {t:.2g})" for n, t in low)
+    return [
+        CheckResult(
+            kind="capability",
+            severity="warning",
+            message=f"simple acceptance at a test uncertainty ratio below {min_tur:g} "
+            f"(decision.min_tur): {listed}. At this capability simple acceptance shares the "
+            "risk of a wrong decision between the laboratory and the customer (JCGM 106 §8; "
+            "ILAC-G8:09/2019 §4.2.1); a guarded rule or a smaller U would bound it",
+        )
+    ]
+
+
 def unit_records(
     fit: BatchFit,
     stations: list,
@@ -211,6 +238,7 @@ def unit_records(
                 w=float(w[i]),
                 statement=None if not checked else str(st[i]),
                 p_c=float(pc[i]) if checked else None,
+                tur=_tur(lower[i], upper[i], float(fit.U[u, i])) if checked else None,
             )
         decision = decision_record(rule, st, serial, None)
         t = fit.studentised[u]
@@ -264,6 +292,8 @@ def unit_records(
             for f in fit.findings[u]
         ]
         checks += _implausible(y, campaign.nominal, campaign.form)
+        if rule.rule == "simple":
+            checks += _capability(coeffs, float(campaign.spec.decision.min_tur))
 
         if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
             TILT_BOUND

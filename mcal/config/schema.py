@@ -546,6 +546,11 @@ class DecisionSpec(_Model):
     """k of the expanded uncertainty U = k·u."""
     uncertainty_samples: Annotated[int, BeforeValidator(_integral), Field(ge=1000)] = 20000
     """Size of the pilot simulation giving each coefficient's standard uncertainty u (≥ 1000)."""
+    min_tur: Positive = 4.0
+    """The smallest test uncertainty ratio (TUR = tolerance half-width / U) at which simple
+    acceptance is stated without a word on capability: below it, mcal calibrate says that
+    simple acceptance shares the risk at this capability (JCGM 106 §8; ILAC-G8 §4.2.1).
+    """
 
     @model_validator(mode="after")
     def _guard_needs_rule(self):

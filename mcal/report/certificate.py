@@ -48,6 +48,7 @@ def _result_rows(unit) -> list[dict]:
                 "dof": "∞" if c.dof_eff is None else f"{c.dof_eff:.1f}",
                 "tolerance": c.tolerance or "not checked",
                 "p_c": "—" if c.p_c is None else fmt.percent(c.p_c),
+                "tur": "—" if c.tur is None else f"{c.tur:.2g}",
                 "statement": "—" if c.statement is None else STATEMENT_WORDS[c.statement],
                 "failed": c.statement in ("reject", "fail"),
             }
