@@ -54,8 +54,8 @@ def _at(x: Decimal, exponent: int, plain: bool) -> str:
 def result(value: float, U: float, digits: int = 2) -> tuple[str, str]:
     """A measured value and its expanded uncertainty as printed on a certificate (GUM 7.2.6,
     ILAC-P14:09/2020 §5.4): U to ``digits`` significant digits, rounded *up*, and the value to
-    the same decimal place (half away from zero). Both plain where the value's magnitude is
-    moderate (10⁻⁵ to 10⁶), else both scientific. ``(value, U)`` as text; where U is not a
+    the same decimal place (half away from zero). Both plain where that place is 10⁻⁷ or above
+    and the magnitude below 10⁷, else both scientific. ``(value, U)`` as text; where U is not a
     positive finite number, the value to 8 significant digits and U as it is.
     """
     if not (math.isfinite(U) and U > 0 and math.isfinite(value)):
@@ -68,8 +68,10 @@ def result(value: float, U: float, digits: int = 2) -> tuple[str, str]:
         up = (u.scaleb(-exponent)).to_integral_value(ROUND_CEILING)
     U_r = up.scaleb(exponent)
     v_r = Decimal(repr(float(value))).quantize(Decimal(1).scaleb(exponent), ROUND_HALF_UP)
+    # plain down to a last digit of 10⁻⁷ (one style for every value of a given U: a column
+    # of misalignments reads alike), scientific beyond it or above 10⁶
     lead = max(U_r.adjusted(), v_r.adjusted() if v_r != 0 else U_r.adjusted())
-    plain = -5 <= lead <= 6 and exponent >= -10
+    plain = exponent >= -7 and lead <= 6
     return _at(v_r, exponent, plain), _at(U_r, exponent, plain)
 
 
