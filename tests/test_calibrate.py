@@ -1007,3 +1007,43 @@ def test_a_min_tur_that_is_not_positive_is_a_one_line_error(tmp_path, capsys):
     assert main(["validate", str(p)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "decision.min_tur" in err[0], err
+
+
+def test_the_certificate_names_the_output_unit_g_the_nominal_and_the_limits():
+    """unit.output_unit names the output (k1 in pulse/s per g); g is defined (the standard
+    9.80665 m/s², or the local value with its u and source); each coefficient carries its
+    nominal and both limits, printed to the value's decimal place."""
+    from mcal.report.certificate import _result_rows, gravity_words
+
+    cfg = demo_like(unit={**demo_like()["unit"], "output_unit": "pulse/s"})
+    frame, _ = simulate_units(cfg, 1, 46)
+    r = calibrate(cfg, frame, attribution=False)
+    u = r.units[0]
+    assert u.coefficients["k1_x"].unit == "pulse/s/g" and u.coefficients["k0_x"].unit == "g"
+    assert u.coefficients["k1_x"].nominal == 1000.0
+    assert gravity_words(r.file).startswith("g is the standard acceleration of gravity, 9.80665")
+    row = {x["name"]: x for x in _result_rows(u)}["k1_x"]
+    assert row["nominal"] == "1000.0000" and row["limits"] == "999.9500 to 1000.0500"
+    assert len(row["U"].split(".")[1]) == 4  # U 0.00xx: the decimal place of every number
+    local = {**cfg, "gravity": {"value": 9.80123, "u": 2e-5, "source": "survey station 42"}}
+    r2 = calibrate(local, frame, attribution=False)
+    words = gravity_words(r2.file)
+    assert "local acceleration of gravity, 9.80123 m/s²" in words and "survey station 42" in words
+
+
+@pytest.mark.parametrize(
+    ("over", "key"),
+    [
+        ({"gravity": {"value": 9.9}}, "gravity.value"),
+        ({"gravity": {"value": 9.7}}, "gravity.value"),
+        ({"unit": {**demo_like()["unit"], "output_unit": "a;b<c>"}}, "unit.output_unit"),
+        ({"checks": {"p_invalid": 1.5}}, "checks.p_invalid"),
+    ],
+)
+def test_certificate_inputs_out_of_range_are_one_line(tmp_path, capsys, over, key):
+    cfg = demo_like(**over)
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(cfg, allow_unicode=True))
+    assert main(["validate", str(p)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0], err

@@ -59,6 +59,7 @@ class CoefficientResult(_Frozen):
     statement: str | None  # 'accept'/'reject' or the non-binary statements; None unchecked
     p_c: float | None
     tur: float | None = None  # test uncertainty ratio: tolerance half-width / U (two-sided)
+    nominal: float | None = None  # the specification's nominal value
 
 
 class TiltResult(_Frozen):
@@ -172,6 +173,9 @@ class CalibrationFile(_Frozen):
     decision_rule: str
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
+    gravity: dict = {}
+    """The g the outputs are per: value [m/s²], u, source, and whether it is the standard
+    gravity 9.80665 m/s²."""
     counts: dict[str, int] = {}
     """Units by outcome, the invalid apart: 'conforms', 'does not conform', 'conditional',
     'invalid' (measurement not valid: no certificate)."""

@@ -14,7 +14,7 @@ import hashlib
 import numpy as np
 from scipy import stats
 
-from ..physics.coefficients import AXES, COEFFICIENTS, UNITS, group_of
+from ..physics.coefficients import AXES, COEFFICIENTS, group_of, units_of
 from ..specbase import file_stem
 from .calibration import TILT_BOUND, BatchFit, Term, coverage_factor
 from .calibration_results import (
@@ -209,7 +209,7 @@ def unit_records(
     k_cfg = float(campaign.spec.decision.coverage_factor)
     lower, upper = campaign.limits
     priors = campaign.priors
-    unit_of = UNITS[campaign.form]
+    unit_of = units_of(campaign.form, campaign.spec.unit.output_unit)
     tol = campaign.tolerances
     codes = campaign.scheme.codes
     P = campaign.scheme.n_positions
@@ -239,6 +239,7 @@ def unit_records(
                 statement=None if not checked else str(st[i]),
                 p_c=float(pc[i]) if checked else None,
                 tur=_tur(lower[i], upper[i], float(fit.U[u, i])) if checked else None,
+                nominal=float(campaign.nominal[i]),
             )
         decision = decision_record(rule, st, serial, None)
         t = fit.studentised[u]

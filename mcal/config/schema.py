@@ -12,6 +12,7 @@ import re
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeAlias, Union
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     Discriminator,
@@ -129,11 +130,28 @@ def _check_names(value: dict, what: str) -> dict:
     return value
 
 
+_OUTPUT_UNIT = re.compile(r"^[A-Za-z0-9 /·.^_µΩ%-]{1,24}$")
+
+
+def _output_unit(v: str) -> str:
+    if not _OUTPUT_UNIT.match(v) or not v.strip():
+        raise PydanticCustomError(
+            "output_unit",
+            "not a unit: letters, digits, spaces and / · . ^ - _ µ Ω %, at most 24 characters "
+            "(e.g. 'pulse/s', 'mA')",
+        )
+    return v.strip()
+
+
 class UnitSpec(_Model):
     """The unit under calibration: nominal coefficients, their form and their spread."""
 
     serial: Serial | None = None
     """The unit's serial number, printed on the reports (one line, at most 64 characters)."""
+    output_unit: Annotated[str, AfterValidator(_output_unit)] = "output"
+    """The unit of the accelerometers' output, as the certificate prints it ("pulse/s",
+    "mA", "V"): letters, digits, spaces and / · . ^ - _ µ Ω %, at most 24 characters; k1 is
+    then in output_unit per g. Default "output" (unnamed)."""
     form: Literal["output", "normalised"] = "output"
     """The form of the coefficients: 'output' (output units, E in output/g) or 'normalised' (K0 =
     k0/k1 in g, E/k1 in rad).
@@ -585,10 +603,14 @@ class TurntableSpec(_Model):
 class GravitySpec(_Model):
     """The local gravity the calibration assumes, and its standard uncertainty."""
 
-    value: Positive = 9.80665
-    """Stated local g [m/s²]."""
+    value: Annotated[float, Field(allow_inf_nan=False, ge=9.76, le=9.84)] = 9.80665
+    """Stated g [m/s²]: the standard gravity 9.80665 (the default), or the local value, which
+    on the Earth's surface lies between 9.76 and 9.84."""
     u: NonNegative = 0.0
     """Its standard uncertainty [m/s²]; the true g is drawn N(value, u²)."""
+    source: Line | None = None
+    """Where the local value comes from (a gravity survey, an absolute gravimeter's
+    certificate), printed on the certificate beside it."""
 
 
 class ComputeSpec(_Model):

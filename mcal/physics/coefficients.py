@@ -56,6 +56,18 @@ UNITS = {
 }
 
 
+def units_of(form: str, output_unit: str = "output") -> dict[str, str]:
+    """The units of each coefficient group in ``form`` with the output named ``output_unit``
+    (``unit.output_unit``; "output" leaves :data:`UNITS` as it is): k1 in output_unit/g.
+    """
+    if output_unit == "output":
+        return dict(UNITS[form])
+    per_g = f"{output_unit}/g"
+    if form == "output":
+        return {"k0": output_unit, "k1": per_g, "E": per_g}
+    return {"k0": "g", "k1": per_g, "E": "rad"}
+
+
 def group_of(name: str) -> str:
     """The group ('k0', 'k1' or 'E') a coefficient name belongs to."""
     return name.split("_")[0]

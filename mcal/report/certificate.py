@@ -38,12 +38,28 @@ def _result_rows(unit) -> list[dict]:
     for n in COEFFICIENTS:
         c = unit.coefficients[n]
         value, U = fmt.result(c.value, c.U)  # GUM 7.2.6, ILAC-P14: U up to 2 digits
+
+        def at(x, c=c):  # the nominal and the limits to the value's decimal place
+            return fmt.result(x, c.U)[0] if x is not None else None
+
+        lo, hi = at(c.lower), at(c.upper)
+        limits = (
+            "—"
+            if lo is None and hi is None
+            else f"≤ {hi}"
+            if lo is None
+            else f"≥ {lo}"
+            if hi is None
+            else f"{lo} to {hi}"
+        )
         rows.append(
             {
                 "name": n,
                 "unit": c.unit,
                 "value": value,
                 "U": U,
+                "nominal": at(c.nominal) or "—",
+                "limits": limits,
                 "k": f"{c.k:.2f}",
                 "dof": "∞" if c.dof_eff is None else f"{c.dof_eff:.1f}",
                 "tolerance": c.tolerance or "not checked",
@@ -81,6 +97,20 @@ def _budget_rows(unit) -> tuple[list[dict], list[dict]]:
     return heads, rows
 
 
+def gravity_words(file) -> str:
+    """What g is on the certificate: the standard gravity, or the local value and its source."""
+    g = file.gravity or {"value": 9.80665, "u": 0.0, "source": None, "standard": True}
+    if g.get("standard"):
+        text = "g is the standard acceleration of gravity, 9.80665 m/s²"
+        if g.get("u"):
+            text += f" (standard uncertainty {fmt.sig(g['u'], 2)} m/s² of the local g against it)"
+        return text
+    text = f"g is the local acceleration of gravity, {g['value']:.6g} m/s²"
+    if g.get("u"):
+        text += f" (standard uncertainty {fmt.sig(g['u'], 2)} m/s²)"
+    return text + (f", from {g['source']}" if g.get("source") else ", source not stated")
+
+
 def context(unit, file) -> dict:
     """Template context of one unit's certificate."""
     lab = file.lab
@@ -103,6 +133,7 @@ def context(unit, file) -> dict:
         "lab_rows": _lab_rows(lab),
         "issued": issued_now(),
         "results": _result_rows(unit),
+        "gravity": gravity_words(file),
         "budget_heads": heads,
         "budget": budget,
         "residuals": residuals,

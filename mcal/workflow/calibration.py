@@ -126,6 +126,12 @@ def _coverage_words(records, coverage: float) -> str:
     return t_coverage_words(ks, nus, coverage)
 
 
+def _gravity(campaign: Campaign) -> dict:
+    """The g the coefficients are per (the certificate defines it)."""
+    g = campaign.spec.gravity
+    return {"value": g.value, "u": g.u, "source": g.source, "standard": g.value == 9.80665}
+
+
 def _counts(records) -> dict[str, int]:
     """Units by outcome, the invalid apart (calibration.json ``counts``)."""
     out = {"conforms": 0, "does not conform": 0, "conditional": 0, "invalid": 0}
@@ -275,6 +281,7 @@ def calibrate(
         lab=details,
         units={r.serial: r for r in records},
         counts=_counts(records),
+        gravity=_gravity(campaign),
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "date": date,
