@@ -9,6 +9,7 @@ description: Demo lot — 12 positions (180° pairs), table levelled to σ = 5�
 seed: 1
 unit:
   serial: LOT-2026-12
+  output_unit: pulse/s                   # the output k1 is per g of (the certificate prints it)
   form: normalised                       # K0 in g, E in rad
   k0: [2.0e-4, -1.5e-4, 1.0e-4]          # K0 [g]
   k1: [1000.0, 1000.0, 1000.0]           # pulses/s per g
@@ -28,6 +29,7 @@ noise:
   white: 0.01                            # pulses per position (accumulated output)
   quantization: 0.001                    # output resolution
 tolerances:
+  source: "illustrative specification DS-ACC-01 rev. A (not a real product)"
   k0: {abs: 5.0e-5}                      # g (50 µg)
   k1: {rel: 5.0e-5}                      # 50 ppm of nominal
   E: {abs: 4.0e-5}                       # rad (about 8″)

@@ -1047,3 +1047,23 @@ def test_certificate_inputs_out_of_range_are_one_line(tmp_path, capsys, over, ke
     assert main(["validate", str(p)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0], err
+
+
+def test_the_specifications_source_is_stated_and_text_is_not_a_tolerance(tmp_path, capsys):
+    """tolerances.source names the specification on the certificate (and in
+    calibration.json); text where a tolerance belongs is a one-line error naming the key."""
+    from mcal.report.certificate import context
+
+    tol = {**demo_like()["tolerances"], "source": "data sheet ACC-7 rev. B, table 3"}
+    cfg = demo_like(tolerances=tol)
+    frame, _ = simulate_units(cfg, 1, 47)
+    r = calibrate(cfg, frame, attribution=False)
+    assert r.file.specification == "data sheet ACC-7 rev. B, table 3"
+    assert r.units[0].coefficients["k0_x"].tolerance  # the tolerances still apply
+    assert context(r.units[0], r.file)["file"].specification.startswith("data sheet")
+    bad = demo_like(tolerances={"k0": "tight"})
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(bad))
+    assert main(["validate", str(p)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tolerances" in err[0] and "k0" in err[0], err

@@ -173,6 +173,8 @@ class CalibrationFile(_Frozen):
     decision_rule: str
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
+    specification: str | None = None
+    """The specification the tolerances come from (``tolerances.source``)."""
     gravity: dict = {}
     """The g the outputs are per: value [m/s²], u, source, and whether it is the standard
     gravity 9.80665 m/s²."""

@@ -274,8 +274,15 @@ class Campaign:
         raw = {
             k: Tolerance("abs", v.abs) if v.abs is not None else Tolerance("rel", _given(v.rel))
             for k, v in self.spec.tolerances.items()
+            if not isinstance(v, str)  # tolerances.source is the specification's name
         }
         return expand(raw)
+
+    @property
+    def tolerance_source(self) -> str | None:
+        """The specification the tolerances come from (``tolerances.source``), if stated."""
+        source = self.spec.tolerances.get("source")
+        return source if isinstance(source, str) else None
 
     @cached_property
     def limits(self) -> tuple[np.ndarray, np.ndarray]:

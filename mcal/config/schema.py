@@ -746,9 +746,10 @@ class CampaignSpec(_Model):
     """The turntable's tilt."""
     noise: NoiseSpec = NoiseSpec()
     """Output noise."""
-    tolerances: dict[str, ToleranceSpec] = {}
+    tolerances: dict[str, ToleranceSpec | Line] = {}
     """Tolerance per group (k0, k1, E) or coefficient name; a coefficient without one is not
-    checked.
+    checked. ``source``: the specification the tolerances come from (a data sheet, a
+    customer's procedure), printed on the certificate.
     """
     monte_carlo: MonteCarloSpec = MonteCarloSpec()
     """Monte Carlo settings."""
@@ -805,4 +806,18 @@ class CampaignSpec(_Model):
     @field_validator("tolerances")
     @classmethod
     def _tolerance_names(cls, v):
-        return _check_names(v, "tolerance")
+        for key, value in v.items():
+            if key == "source":
+                if not isinstance(value, str):
+                    raise PydanticCustomError(
+                        "tolerance_source", "source: the specification's name, one line of text"
+                    )
+            elif isinstance(value, str):
+                raise PydanticCustomError(
+                    "tolerance_kind",
+                    "{key}: expected a tolerance {{abs: ...}} or {{rel: ...}}, not text",
+                    {"key": key},
+                )
+        return _check_names({k: x for k, x in v.items() if k != "source"}, "tolerance") | (
+            {"source": v["source"]} if "source" in v else {}
+        )

@@ -282,6 +282,7 @@ def calibrate(
         units={r.serial: r for r in records},
         counts=_counts(records),
         gravity=_gravity(campaign),
+        specification=campaign.tolerance_source,
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "date": date,
