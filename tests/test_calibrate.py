@@ -681,6 +681,15 @@ def test_certificate_is_pdfa3_with_round_tripping_attachments(calibrated):
     assert all(cid in t for t in pages)  # the unique id on every page
     text = "\n".join(pages)
     assert f"End of certificate {cid}" in pages[-1]
+    # the end mark never stands alone: the authorisation and its lines are on its page
+    assert "8 Authorisation" in pages[-1] and "Signature" in pages[-1] and "Date" in pages[-1]
+    # the code's identity for the lab's software validation record (§7.11.2)
+    from mcal._version import code_sha256
+
+    sha = code_sha256()
+    assert len(sha) == 64 and full["software"]["sha256"] == sha
+    assert sha in text.replace("\n", "") and "§7.11.2" in text
+    assert "Customer's contact details" in text
     assert "Inertial Lab" in text and "ACME Navigation" in text and "TT-3" in text
     assert "not stated" in text  # e.g. the address: listed, never dropped
     assert full["raw_sha256"] in text.replace("\n", "")

@@ -48,7 +48,7 @@ COMMANDS = {
     ),
 }
 #: fields that identify the run (when, where, which build), not its numbers
-VOLATILE_TOP = {"mcal_version", "config_sha256", "source", "overrides"}
+VOLATILE_TOP = {"mcal_version", "config_sha256", "source", "overrides", "software"}
 VOLATILE_RUN_INFO = {"created_utc", "elapsed_s", "date"}
 
 

@@ -173,6 +173,8 @@ class CalibrationFile(_Frozen):
     decision_rule: str
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
+    software: dict = {}
+    """The code that computed it: mcal's version and the SHA-256 of its installed files."""
     specification: str | None = None
     """The specification the tolerances come from (``tolerances.source``)."""
     gravity: dict = {}
@@ -204,6 +206,7 @@ LAB_ITEMS = (
     ("address", "Address"),
     ("location", "Location of the calibration"),
     ("customer", "Customer"),
+    ("customer_address", "Customer's contact details"),
     ("item", "Item calibrated"),
     ("condition", "Condition on receipt"),
     ("received", "Date of receipt"),

@@ -694,6 +694,8 @@ class LabSpec(_Model):
     """Where the calibration was performed, if not at the laboratory's address."""
     customer: Line | None = None
     """The customer's name and contact."""
+    customer_address: Line | None = None
+    """The customer's contact details (address, e-mail), printed under the customer."""
     item: Line | None = None
     """Description of the item calibrated (type, manufacturer)."""
     condition: Line | None = None

@@ -16,7 +16,7 @@ import pandas as pd
 from pydantic import ValidationError
 
 from .._repr import compact
-from .._version import __version__
+from .._version import __version__, code_sha256
 from ..analysis.attribution import UnitData
 from ..analysis.calibration import calibrate_batch
 from ..analysis.calibration_results import CalibrationFile, CheckResult, unit_outcome
@@ -283,6 +283,7 @@ def calibrate(
         counts=_counts(records),
         gravity=_gravity(campaign),
         specification=campaign.tolerance_source,
+        software={"mcal": __version__, "sha256": code_sha256()},
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "date": date,
