@@ -508,3 +508,37 @@ def test_jcgm106_example_9_5_4_one_sided_gamma_prior():
     assert global_risks(prior, 0.25, -math.inf, 2.0, None, a.upper).consumer == pytest.approx(
         0.001, rel=1e-9
     )
+
+
+def test_design_ranks_every_scheme_and_names_what_binds(tmp_path, capsys):
+    """mcal design always ranks the schemes — by the worse joint risk over its target, then
+    R_C, then R_P, at the lab's levelling spec — and names the binding constraint with its
+    numbers: a level table that already misses a target means the unit (its spread under the
+    rule, the measurement's U) binds, not the tilt, with the guard band as a lever."""
+    from mcal.analysis.design import rank_schemes
+
+    # the ranking rule on a hand-made table (no simulation): worse-over-target first
+    def scheme(rc, rp):
+        rate = {"rate": 0.0, "se": 0.0, "count": 0, "n": 1}
+        return {"risks": [{"spec_arcsec": 10.0, "consumer_risk": {**rate, "rate": rc},
+                           "producer_risk": {**rate, "rate": rp}}]}  # fmt: skip
+
+    table = {"a": scheme(0.018, 0.47), "b": scheme(0.0194, 0.0416), "c": scheme(0.0005, 0.009)}
+    order = [r["scheme"] for r in rank_schemes(table, 10.0, 0.01, 0.001)]
+    assert order == ["c", "b", "a"]  # c meets both (0.9× its target); a's R_P is 47×
+    cfg = yaml.safe_load(open("configs/demo.yaml"))
+    p = tmp_path / "demo.yaml"
+    p.write_text(yaml.safe_dump(cfg, allow_unicode=True))
+    out = tmp_path / "d"
+    argv = ["design", str(p), "-o", str(out), "--schemes", "twelve-180,twentyfour,xu2019"]
+    assert main([*argv, "--samples", "20000", "--specs", "0,10,100", "--no-report"]) == 0
+    text = capsys.readouterr().out
+    d = json.loads((out / "design.json").read_text())
+    assert d["reference_spec_arcsec"] == 10.0  # the lab's levelling spec
+    ranked = [r["scheme"] for r in d["ranking"]]
+    assert sorted(ranked) == ["twelve-180", "twentyfour", "xu2019"]
+    worst = [r["worst_over_target"] for r in d["ranking"]]
+    assert worst == sorted(worst)
+    assert d["binding"].startswith("the unit, not the tilt") and "P(conforming)" in d["binding"]
+    assert any("guard band" in lever for lever in d["levers"])
+    assert "ranking at ±10″" in text and "binding: the unit" in text and "lever:" in text

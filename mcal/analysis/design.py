@@ -127,12 +127,19 @@ def scheme_curves(task: DesignTask) -> dict:
         passed = ((est >= acc.accept_lower[:, None]) & (est <= acc.accept_upper[:, None]))[
             checked
         ].all(axis=0)
+        two_sided = np.isfinite(lower) & np.isfinite(upper) & (u > 0)
+        tur = np.where(
+            two_sided, 0.5 * (upper - lower) / (rule.k * np.where(u > 0, u, 1.0)), np.inf
+        )
+        worst = int(np.argmin(tur))
         return {
             "spec_arcsec": float(spec),
             "consumer_risk": mc_rate(int((~good & passed).sum()), n),
             "producer_risk": mc_rate(int((good & ~passed).sum()), n),
             "pass": mc_rate(int(passed.sum()), n),
             "p_conforming": mc_rate(int(good.sum()), n),
+            "tur_min": float(tur[worst]) if np.isfinite(tur[worst]) else None,
+            "tur_min_coefficient": COEFFICIENTS[worst] if np.isfinite(tur[worst]) else None,
         }
 
     rows = [row(spec) for spec in task.specs]
@@ -155,6 +162,84 @@ def scheme_curves(task: DesignTask) -> dict:
         "max_spec_grid": grid,
         "max_spec": refined,
     }
+
+
+def _row_at(scheme: dict, spec: float) -> dict:
+    return min(scheme["risks"], key=lambda r: abs(r["spec_arcsec"] - spec))
+
+
+def rank_schemes(schemes: dict, spec: float, producer: float, consumer: float) -> list[dict]:
+    """The schemes at the table's levelling spec, best first: by how many times the worse of
+    the two joint risks exceeds its target (max(R_C/target, R_P/target); below 1 both are
+    met), then by R_C, then by R_P. A plain R_C-then-R_P order would put a scheme first whose
+    R_P is 47 % (the seed paper's six positions on the demo lot) for a 0.1 % lower R_C.
+    """
+    rows = []
+    for name, v in schemes.items():
+        r = _row_at(v, spec)
+        rc, rp = r["consumer_risk"]["rate"], r["producer_risk"]["rate"]
+        rows.append(
+            {
+                "scheme": name,
+                "spec_arcsec": r["spec_arcsec"],
+                "consumer_risk": rc,
+                "producer_risk": rp,
+                "worst_over_target": max(rc / consumer, rp / producer),
+                "tur_min": r.get("tur_min"),
+            }
+        )
+    return sorted(
+        rows, key=lambda r: (r["worst_over_target"], r["consumer_risk"], r["producer_risk"])
+    )
+
+
+def binding_constraint(schemes, ranking, spec, producer, consumer, campaign) -> tuple:
+    """What limits the best scheme — the unit (its spread under the rule, the measurement's U)
+    or the tilt — in words with its numbers, and the levers that would move it.
+    """
+    best = ranking[0]["scheme"]
+    v = schemes[best]
+    level = v["risks"][0]  # the smallest spec of the grid: a level table when it is 0
+    at = _row_at(v, spec)
+    rc0, rp0 = level["consumer_risk"]["rate"], level["producer_risk"]["rate"]
+    conf = level["p_conforming"]["rate"]
+    tur, worst = level.get("tur_min"), level.get("tur_min_coefficient")
+    tur_words = f"; the smallest TUR is {tur:.2g} ({worst})" if tur is not None else ""
+    rule = campaign.decision_rule
+    levers = []
+    if rc0 > consumer or rp0 > producer:
+        binding = (
+            f"the unit, not the tilt: even on a level table ({level['spec_arcsec']:g}″) {best} "
+            f"has R_C = {rc0:.3g} (target {consumer:g}) and R_P = {rp0:.3g} (target "
+            f"{producer:g}), from the lot's spread (P(conforming) = {conf:.3g}) under the "
+            f"{rule.rule} rule and the measurement's U{tur_words}"
+        )
+        if rc0 > consumer and rule.rule == "simple":
+            levers.append(
+                "a guard band (decision.rule: guarded with guard.r, or guard.consumer_risk to "
+                f"solve it): it lowers R_C below {rc0:.3g} at the cost of a larger R_P "
+                f"(now {rp0:.3g})"
+            )
+        levers.append(
+            "a smaller U (more samples per position, a scheme with more positions)" + tur_words
+        )
+        if conf < 0.999:
+            levers.append(
+                f"a narrower lot (P(conforming) = {conf:.3g}): fewer units near the limits"
+            )
+    elif v["max_spec_arcsec"] is not None and v["max_spec_arcsec"] < spec:
+        binding = (
+            f"the tilt: {best} meets both targets up to ±{v['max_spec_arcsec']:.3g}″, tighter "
+            f"than the table's ±{spec:g}″ (there R_C = {at['consumer_risk']['rate']:.3g}, "
+            f"R_P = {at['producer_risk']['rate']:.3g})"
+        )
+        levers.append(f"re-level the table to ±{v['max_spec_arcsec']:.3g}″")
+    else:
+        binding = (
+            f"none: {best} meets both targets at the table's ±{spec:g}″ (R_C = "
+            f"{at['consumer_risk']['rate']:.3g}, R_P = {at['producer_risk']['rate']:.3g})"
+        )
+    return binding, levers
 
 
 def largest_spec(curve: list[dict], producer: float, consumer: float) -> float | None:
@@ -187,7 +272,8 @@ def design(
     ``progress(done, total)`` is called as schemes finish.
     """
     require_honoured("design", campaign.simulation_model())
-    specs = tuple(sorted(float(s) for s in specs))
+    reference = campaign.spec.lab.levelling_spec  # the table's own spec, where stated
+    specs = tuple(sorted({float(s) for s in specs} | ({float(reference)} if reference else set())))
     tasks = [
         DesignTask(campaign, s, specs, samples, k, producer, consumer)
         for k, s in enumerate(schemes)
@@ -215,6 +301,9 @@ def design(
         }
     feasible = {k: v["max_spec_arcsec"] for k, v in out.items() if v["max_spec_arcsec"] is not None}
     recommended = max(feasible, key=lambda k: feasible[k]) if feasible else None
+    ref = float(reference) if reference else specs[0]
+    ranking = rank_schemes(out, ref, producer, consumer)
+    binding, levers = binding_constraint(out, ranking, ref, producer, consumer, campaign)
     return DesignFile.model_validate(
         {
             "mcal_version": __version__,
@@ -238,6 +327,10 @@ def design(
             },
             "schemes": out,
             "recommended": recommended,
+            "reference_spec_arcsec": ref,
+            "ranking": ranking,
+            "binding": binding,
+            "levers": levers,
         }
     )
 

@@ -29,6 +29,10 @@ class RiskRow(_Frozen):
     """P(the unit is accepted)."""
     p_conforming: Rate
     """P(the unit is conforming)."""
+    tur_min: float | None = None
+    """The smallest test uncertainty ratio (tolerance half-width / k·u) of the checked
+    coefficients at this spec."""
+    tur_min_coefficient: str | None = None
 
 
 class SchemeDesign(_Frozen):
@@ -48,6 +52,18 @@ class SchemeDesign(_Frozen):
     """The same on the grid alone."""
     risks: list[RiskRow]
     """The risk curve, one row per spec of the grid and of the bisection."""
+
+
+class RankEntry(_Frozen):
+    """One scheme's place in the ranking: its risks at the table's levelling spec."""
+
+    scheme: str
+    spec_arcsec: float
+    consumer_risk: float
+    producer_risk: float
+    worst_over_target: float
+    """max(R_C / its target, R_P / its target): below 1 both targets are met."""
+    tur_min: float | None = None
 
 
 class Targets(_Frozen):
@@ -85,6 +101,23 @@ class DesignFile(_Frozen):
     recommended: str | None
     """The scheme with the loosest levelling spec meeting both targets (the first of equals),
     None when no scheme meets them."""
+    reference_spec_arcsec: float = 0.0
+    """The spec the ranking is at: the lab's levelling spec, or the grid's smallest."""
+    ranking: list[RankEntry] = []
+    """The schemes at the reference spec, best first: by the worse risk over its target, then
+    R_C, then R_P."""
+    binding: str = ""
+    """What limits the best scheme (the unit or the tilt), with its numbers."""
+    levers: list[str] = []
+    """What would move it."""
 
 
-__all__ = ["SCHEMA_VERSION", "DesignFile", "RiskDefinitions", "RiskRow", "SchemeDesign", "Targets"]
+__all__ = [
+    "SCHEMA_VERSION",
+    "DesignFile",
+    "RankEntry",
+    "RiskDefinitions",
+    "RiskRow",
+    "SchemeDesign",
+    "Targets",
+]

@@ -86,5 +86,18 @@ def main(args) -> int:
             )
         )
     print(f"  recommended: {result.recommended or 'none'}")
+    print(
+        f"  ranking at ±{result.reference_spec_arcsec:g}″ (by the worse risk over its target, "
+        "then R_C, then R_P):"
+    )
+    for k, r in enumerate(result.ranking, 1):
+        tur = f", smallest TUR {r.tur_min:.2g}" if r.tur_min is not None else ""
+        print(
+            f"    {k}. {r.scheme}: R_C {r.consumer_risk:.3g}, R_P {r.producer_risk:.3g} "
+            f"({r.worst_over_target:.3g}× its target){tur}"
+        )
+    print(f"  binding: {result.binding}")
+    for lever in result.levers:
+        print(f"  lever: {lever}")
     print_outputs(temp)
     return 0
