@@ -1076,3 +1076,39 @@ def test_the_specifications_source_is_stated_and_text_is_not_a_tolerance(tmp_pat
     assert main(["validate", str(p)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "tolerances" in err[0] and "k0" in err[0], err
+
+
+def test_no_u_is_reported_below_the_laboratorys_cmc(tmp_path, capsys):
+    """lab.cmc (ILAC-P14 §5.2): a coefficient whose computed U is below the CMC reports the
+    CMC, marked so, and the decision and TUR use it; one above it is unchanged; a CMC that
+    is not a positive number is one line, and --lab cannot set it."""
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 1, 48)
+    plain = calibrate(cfg, frame, attribution=False).units[0]
+    U_e = plain.coefficients["E_xy"].U
+    floored = calibrate(
+        {**cfg, "lab": {**cfg.get("lab", {}), "cmc": {"E": 2 * U_e, "k0_x": 1e-12}}},
+        frame,
+        attribution=False,
+    )
+    u = floored.units[0]
+    assert floored.file.cmc == {"E": 2 * U_e, "k0_x": 1e-12}
+    e = u.coefficients["E_xy"]
+    assert e.U == pytest.approx(2 * U_e) and e.cmc_floor
+    assert e.tur == pytest.approx(plain.coefficients["E_xy"].tur / 2)
+    k = u.coefficients["k0_x"]  # a CMC below the computed U changes nothing
+    assert k.U == plain.coefficients["k0_x"].U and not k.cmc_floor
+    bad = demo_like(lab={"cmc": {"E": -1e-5}})
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(bad))
+    assert main(["validate", str(p)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lab.cmc" in err[0], err
+    good = tmp_path / "g.yaml"
+    good.write_text(yaml.safe_dump(cfg))
+    raw = tmp_path / "raw.csv"
+    frame.to_csv(raw, index=False)
+    argv = ["calibrate", str(good), "--raw", str(raw), "-o", str(tmp_path / "o"), "--lab"]
+    assert main([*argv, "cmc=1e-5"]) == 1
+    assert "set lab.cmc in the config" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

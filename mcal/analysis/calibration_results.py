@@ -60,6 +60,7 @@ class CoefficientResult(_Frozen):
     p_c: float | None
     tur: float | None = None  # test uncertainty ratio: tolerance half-width / U (two-sided)
     nominal: float | None = None  # the specification's nominal value
+    cmc_floor: bool = False  # U is the laboratory's CMC (the computed U was below it)
 
 
 class TiltResult(_Frozen):
@@ -173,6 +174,8 @@ class CalibrationFile(_Frozen):
     decision_rule: str
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
+    cmc: dict[str, float] = {}
+    """The laboratory's CMC (lab.cmc): no U reported below it."""
     software: dict = {}
     """The code that computed it: mcal's version and the SHA-256 of its installed files."""
     specification: str | None = None

@@ -165,6 +165,15 @@ def _implausible(y: np.ndarray, nominal: np.ndarray, form: str) -> list[CheckRes
     return out
 
 
+def _cmc_vector(cmc: dict) -> np.ndarray:
+    """lab.cmc per coefficient (groups expanded, a name overriding its group; 0 where none)."""
+    out = np.zeros(12)
+    for i, n in enumerate(COEFFICIENTS):
+        g = group_of(n)
+        out[i] = cmc.get(n, cmc.get(g, 0.0))
+    return out
+
+
 def _tur(lower: float, upper: float, U: float) -> float | None:
     """The test uncertainty ratio of a two-sided tolerance: half-width / U (None one-sided)."""
     if not (np.isfinite(lower) and np.isfinite(upper)) or not U > 0:
@@ -215,10 +224,13 @@ def unit_records(
     P = campaign.scheme.n_positions
     dof_acc = P - 4.0 - (2.0 / 3.0 if fit.tilt_mode == "joint" else 0.0)
     k_tilt = float(coverage_factor(np.array([fit.dof]), fit.coverage)[0])
+    cmc = _cmc_vector(campaign.spec.lab.cmc)
     records = []
     for u, serial in enumerate(fit.serials):
         y = fit.estimate[u]
-        w, st = unit_decision(rule, y, fit.U[u], lower, upper, priors, k_cfg)
+        # ILAC-P14 §5.2: no U below the laboratory's CMC; the decision uses the U reported
+        U_rep = np.maximum(fit.U[u], cmc)
+        w, st = unit_decision(rule, y, U_rep, lower, upper, priors, k_cfg)
         pc = conformance_t(y, fit.u[u], fit.nu_eff[u], lower, upper)
         coeffs = {}
         for i, n in enumerate(COEFFICIENTS):
@@ -230,7 +242,7 @@ def unit_records(
                 u=float(fit.u[u, i]),
                 dof_eff=_num(fit.nu_eff[u, i]),
                 k=float(fit.k[u, i]),
-                U=float(fit.U[u, i]),
+                U=float(U_rep[i]),
                 least_squares=float(fit.eq9[u, i]),
                 lower=_num(lower[i]),
                 upper=_num(upper[i]),
@@ -238,8 +250,9 @@ def unit_records(
                 w=float(w[i]),
                 statement=None if not checked else str(st[i]),
                 p_c=float(pc[i]) if checked else None,
-                tur=_tur(lower[i], upper[i], float(fit.U[u, i])) if checked else None,
+                tur=_tur(lower[i], upper[i], float(U_rep[i])) if checked else None,
                 nominal=float(campaign.nominal[i]),
+                cmc_floor=bool(cmc[i] > fit.U[u, i]),
             )
         decision = decision_record(rule, st, serial, None)
         t = fit.studentised[u]

@@ -696,6 +696,16 @@ class LabSpec(_Model):
     """The customer's name and contact."""
     customer_address: Line | None = None
     """The customer's contact details (address, e-mail), printed under the customer."""
+    cmc: dict[str, Positive] = {}
+    """The laboratory's calibration and measurement capability, an expanded uncertainty per
+    group (k0, k1, E) or coefficient name in the coefficients' units: the U a certificate
+    reports is never below it (ILAC-P14:09/2020 §5.2)."""
+
+    @field_validator("cmc")
+    @classmethod
+    def _cmc_names(cls, v):
+        return _check_names(v, "cmc entry")
+
     item: Line | None = None
     """Description of the item calibrated (type, manufacturer)."""
     condition: Line | None = None

@@ -57,7 +57,7 @@ def _result_rows(unit) -> list[dict]:
                 "name": n,
                 "unit": c.unit,
                 "value": value,
-                "U": U,
+                "U": U + (" (CMC)" if c.cmc_floor else ""),
                 "nominal": at(c.nominal) or "—",
                 "limits": limits,
                 "k": f"{c.k:.2f}",

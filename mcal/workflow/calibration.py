@@ -152,6 +152,10 @@ def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
                 f"--lab {key}={value}: unknown item {key!r}; allowed "
                 + ", ".join(LabSpec.model_fields)
             )
+        if key == "cmc":
+            raise InputError(
+                f"--lab cmc={value}: the CMC is per coefficient group; set lab.cmc in the config"
+            )
         if key == "levelling_spec":
             try:
                 value = float(value)
@@ -278,7 +282,8 @@ def calibrate(
         coverage_probability=setup.coverage,
         coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
         decision_rule=campaign.decision_rule.describe(_coverage_words(records, setup.coverage)),
-        lab=details,
+        lab={k: v for k, v in details.items() if k != "cmc"},
+        cmc=dict(campaign.spec.lab.cmc),
         units={r.serial: r for r in records},
         counts=_counts(records),
         gravity=_gravity(campaign),
