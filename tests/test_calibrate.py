@@ -1005,7 +1005,8 @@ def test_capability_is_stated_below_min_tur_under_simple_acceptance():
 
     above = capability(min_tur=t * 1.001)
     assert len(above) == 1 and "E_xy (TUR" in above[0] and "JCGM 106 §8" in above[0]
-    assert capability(min_tur=t * 0.999) == [] or "E_xy" not in capability(min_tur=t * 0.999)[0]
+    below = capability(min_tur=t * 0.999)
+    assert not below or "E_xy" not in below[0]  # E_xy is at or above the limit there
     assert capability(rule="guarded", min_tur=t * 1.001) == []
 
 

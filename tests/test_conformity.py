@@ -542,3 +542,41 @@ def test_design_ranks_every_scheme_and_names_what_binds(tmp_path, capsys):
     assert d["binding"].startswith("the unit, not the tilt") and "P(conforming)" in d["binding"]
     assert any("guard band" in lever for lever in d["levers"])
     assert "ranking at ±10″" in text and "binding: the unit" in text and "lever:" in text
+
+
+@pytest.mark.parametrize(
+    ("rc0", "max_spec", "binds"),
+    [
+        (0.001, 2.0, "the tilt"),  # R_C exactly at its target on a level table: met
+        (0.001 * (1 + 1e-9), 2.0, "the unit, not the tilt"),  # just beyond it: the unit binds
+        (0.02, None, "the unit, not the tilt"),  # many times the target
+        (0.0005, 50.0, "none"),  # met on a table looser than its ±10″
+        (0.0005, 10.0, "none"),  # met exactly up to its ±10″
+        (0.0005, 9.99, "the tilt"),  # met only just inside it
+    ],
+)
+def test_the_binding_constraint_at_its_limits(rc0, max_spec, binds):
+    """binding_constraint's three answers on hand-made curves, at and beside each boundary:
+    a level-table risk equal to its target meets it (the definition is R ≤ target); a
+    largest spec equal to the table's own meets it."""
+    from types import SimpleNamespace
+
+    from mcal.analysis.design import binding_constraint, rank_schemes
+
+    def rate(r):
+        return {"rate": r, "se": 0.0, "count": 0, "n": 1}
+
+    rows = [
+        {"spec_arcsec": s, "consumer_risk": rate(c), "producer_risk": rate(0.005),
+         "p_conforming": rate(0.99), "tur_min": 4.5, "tur_min_coefficient": "E_xy"}
+        for s, c in ((0.0, rc0), (10.0, max(rc0, 0.002)))
+    ]  # fmt: skip
+    schemes = {"s": {"risks": rows, "max_spec_arcsec": max_spec}}
+    campaign = SimpleNamespace(decision_rule=SimpleNamespace(rule="simple"))
+    ranking = rank_schemes(schemes, 10.0, 0.01, 0.001)
+    text, levers = binding_constraint(schemes, ranking, 10.0, 0.01, 0.001, campaign)
+    assert text.startswith(binds), text
+    if binds == "the tilt":
+        assert levers == [f"re-level the table to ±{max_spec:.3g}″"]
+    if binds.startswith("the unit"):
+        assert any("guard band" in lever for lever in levers)

@@ -90,7 +90,9 @@ def test_a_toy_source_registered_once_reaches_all_five_commands(toy):
     assert labels["toy_lift"] == "toy lift"
     line = entry["coefficients"]["k1_x"]["budget"]["toy_lift"]
     assert line["u_mc"] / k1 == pytest.approx(U_TOY, rel=0.03)  # the Monte Carlo's
-    assert line["u_first"] / k1 == pytest.approx(U_TOY, rel=1e-3)  # the GUM's
+    # the GUM's: central differences of a map linear in the scale are exact to rounding
+    # (measured 9e-13 relative), so 1e-9 leaves only floating-point room
+    assert line["u_first"] / k1 == pytest.approx(U_TOY, rel=1e-9)
     # design: a 3e-4 scale error against a 50 ppm k1 tolerance fails most units
     with_toy = design(campaign, ["twelve-180"], specs=(0.0,), samples=4000)
     model_sources.SOURCES.unregister("toy_lift")
@@ -139,6 +141,9 @@ def test_a_name_registered_twice_is_refused_and_the_registry_is_unchanged(capsys
         DISTRIBUTIONS.register("normal", DISTRIBUTIONS["uniform"])
     with pytest.raises(RegistryError, match="registered twice"):
         DISTRIBUTIONS["fixed"] = DISTRIBUTIONS["normal"]
+    with pytest.raises(RegistryError, match="'uniform' is registered twice"):
+        DISTRIBUTIONS.update({"uniform": DISTRIBUTIONS["normal"]})  # no silent replacement
+    assert DISTRIBUTIONS.setdefault("normal", DISTRIBUTIONS["fixed"]).__name__ == "Normal"
     assert dict(model_sources.SOURCES) == before
     assert DISTRIBUTIONS["normal"].__name__ == "Normal"
     with pytest.raises(

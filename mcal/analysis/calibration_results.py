@@ -188,10 +188,6 @@ class CalibrationFile(_Frozen):
     'invalid' (measurement not valid: no certificate)."""
     run_info: dict
 
-    def outcome(self, unit: UnitCalibration) -> str:
-        """The key of ``counts`` a unit falls under."""
-        return unit_outcome(unit)
-
 
 def unit_outcome(unit: UnitCalibration) -> str:
     """'invalid', 'conforms', 'does not conform' or 'conditional'."""

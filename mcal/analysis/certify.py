@@ -133,7 +133,7 @@ def _invalidates(finding, p_invalid: float) -> bool:
     return finding.kind == "noise-level" and finding.p is not None and finding.p < p_invalid
 
 
-def _implausible(y: np.ndarray, nominal: np.ndarray, form: str) -> list[CheckResult]:
+def _implausible(y: np.ndarray, nominal: np.ndarray) -> list[CheckResult]:
     """Findings of implausible values: an estimate that is not finite, a scale factor off
     its nominal by more than :data:`SCALE_FACTOR_RANGE` (or of the other sign).
     """
@@ -305,7 +305,7 @@ def unit_records(
             )
             for f in fit.findings[u]
         ]
-        checks += _implausible(y, campaign.nominal, campaign.form)
+        checks += _implausible(y, campaign.nominal)
         if rule.rule == "simple":
             checks += _capability(coeffs, float(campaign.spec.decision.min_tur))
 

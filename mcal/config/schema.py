@@ -24,7 +24,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from ..engine.distributions import DISTRIBUTIONS, Fixed, Normal, TruncNormal, Uniform
-from ..physics.coefficients import COEFFICIENTS, GROUPS
+from ..physics.coefficients import COEFFICIENTS, GROUPS, STANDARD_GRAVITY
 from ..physics.model import CONVENTIONS
 from ..specbase import (  # noqa: F401 - re-exported for the config modules
     Count,
@@ -603,7 +603,7 @@ class TurntableSpec(_Model):
 class GravitySpec(_Model):
     """The local gravity the calibration assumes, and its standard uncertainty."""
 
-    value: Annotated[float, Field(allow_inf_nan=False, ge=9.76, le=9.84)] = 9.80665
+    value: Annotated[float, Field(allow_inf_nan=False, ge=9.76, le=9.84)] = STANDARD_GRAVITY
     """Stated g [m/s²]: the standard gravity 9.80665 (the default), or the local value, which
     on the Earth's surface lies between 9.76 and 9.84."""
     u: NonNegative = 0.0

@@ -96,14 +96,10 @@ class TableErrors:
         """Whether no turntable error is modelled."""
         return (
             all(
-                _absent(d)
-                for d in (self.setting, self.wobble, self.inner_middle, self.middle_outer)
+                absent(d) for d in (self.setting, self.wobble, self.inner_middle, self.middle_outer)
             )
             and self.gravity_u == 0
         )
-
-
-_absent = absent  # None, or fixed at 0 (mcal.model.sources)
 
 
 @dataclass(frozen=True)

@@ -50,5 +50,14 @@ class Registry(dict[str, T]):
         """``registry[name] = entry`` is :meth:`register`: it never replaces an entry."""
         self.register(name, entry)
 
+    def update(self, *args, **kwargs) -> None:
+        """Register each entry (dict.update would replace one silently)."""
+        for name, entry in dict(*args, **kwargs).items():
+            self.register(name, entry)
+
+    def setdefault(self, name: str, entry: T) -> T:
+        """The entry under ``name``, registering ``entry`` there if there is none."""
+        return self[name] if name in self else self.register(name, entry)
+
 
 __all__ = ["Registry"]

@@ -49,6 +49,8 @@ E_POSITIONS: dict[str, tuple[int, int]] = {
     f"E_{AXES[i]}{AXES[j]}": (i, j) for i in range(3) for j in range(3) if i != j
 }
 RAD_TO_ARCSEC = 180.0 / np.pi * 3600.0
+#: The standard acceleration of gravity [m/s²] (CGPM 1901), the default stated g.
+STANDARD_GRAVITY = 9.80665
 
 UNITS = {
     "output": {"k0": "output units", "k1": "output/g", "E": "output/g"},

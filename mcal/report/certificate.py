@@ -9,7 +9,7 @@ import json
 
 from .._version import __version__
 from ..analysis.calibration_results import LAB_ITEMS, NOT_STATED, unit_outcome
-from ..physics.coefficients import COEFFICIENTS, GROUPS
+from ..physics.coefficients import COEFFICIENTS, GROUPS, STANDARD_GRAVITY
 from . import format as fmt
 from . import plots
 from .render import issued_now, render, svg_data_url
@@ -43,15 +43,10 @@ def _result_rows(unit) -> list[dict]:
             return fmt.result(x, c.U)[0] if x is not None else None
 
         lo, hi = at(c.lower), at(c.upper)
-        limits = (
-            "—"
-            if lo is None and hi is None
-            else f"≤ {hi}"
-            if lo is None
-            else f"≥ {lo}"
-            if hi is None
-            else f"{lo} to {hi}"
-        )
+        if lo is not None and hi is not None:
+            limits = f"{lo} to {hi}"
+        else:
+            limits = f"≤ {hi}" if hi is not None else f"≥ {lo}" if lo is not None else "—"
         rows.append(
             {
                 "name": n,
@@ -99,9 +94,9 @@ def _budget_rows(unit) -> tuple[list[dict], list[dict]]:
 
 def gravity_words(file) -> str:
     """What g is on the certificate: the standard gravity, or the local value and its source."""
-    g = file.gravity or {"value": 9.80665, "u": 0.0, "source": None, "standard": True}
+    g = file.gravity or {"value": STANDARD_GRAVITY, "u": 0.0, "source": None, "standard": True}
     if g.get("standard"):
-        text = "g is the standard acceleration of gravity, 9.80665 m/s²"
+        text = f"g is the standard acceleration of gravity, {STANDARD_GRAVITY:g} m/s²"
         if g.get("u"):
             text += f" (standard uncertainty {fmt.sig(g['u'], 2)} m/s² of the local g against it)"
         return text

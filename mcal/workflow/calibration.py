@@ -29,7 +29,7 @@ from ..conformity import t_coverage_words
 from ..errors import InputError
 from ..io.measured import as_source
 from ..io.station import output_limit, read_station
-from ..physics.coefficients import COEFFICIENTS
+from ..physics.coefficients import COEFFICIENTS, STANDARD_GRAVITY
 from .attribution import attribute_on
 from .common import as_campaign, honoured
 
@@ -129,7 +129,7 @@ def _coverage_words(records, coverage: float) -> str:
 def _gravity(campaign: Campaign) -> dict:
     """The g the coefficients are per (the certificate defines it)."""
     g = campaign.spec.gravity
-    return {"value": g.value, "u": g.u, "source": g.source, "standard": g.value == 9.80665}
+    return {"value": g.value, "u": g.u, "source": g.source, "standard": g.value == STANDARD_GRAVITY}
 
 
 def _counts(records) -> dict[str, int]:
