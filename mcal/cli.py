@@ -130,6 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     inf.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     inf.add_argument("--no-report", action="store_true", help="do not build acceptance PDFs")
+    inf.add_argument(
+        "--pool-by",
+        metavar="COLUMNS",
+        help="pool the units that share a turntable's levelling: one tilt per group with the "
+        "same values of these columns of the measured or raw file (table,session; or table, "
+        "or session), each unit with its own changes; 'none' fits each unit alone (default: "
+        "inference.pool_by, 'auto': by the table and session columns the file has)",
+    )
     inf.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     inf.set_defaults(command="infer")
 

@@ -54,6 +54,9 @@ class UnitData:
     serial: str
     measured: np.ndarray  # [12]
     raw: np.ndarray | None = None  # [P, 3] outputs per position
+    #: The pooling columns' values ({table: T-01, session: 2026-12-01}): units with the same
+    #: values share one tilt (:mod:`.pooling`); None: the unit is fitted alone.
+    pool: dict[str, str] | None = None
 
 
 def likelihood_of(problem: InferenceProblem, unit: UnitData, prior: UnitPrior | None = None):

@@ -65,6 +65,10 @@ class InferenceProblem:
         Shape of the spike and of the slab (uniform: the full path).
     shared_tilt : bool
         All units of a file measured on one table: one tilt.
+    pool_by : 'auto' or tuple of str
+        The columns (of ``table``, ``session``) whose values group the units that share one
+        tilt (:func:`.attribution.attribute`); ``()`` each unit alone, 'auto' by the pooling
+        columns the input has.
     seed : int
     """
 
@@ -82,6 +86,7 @@ class InferenceProblem:
     method: str = "closed-form"
     shape: str = "normal"
     shared_tilt: bool = False
+    pool_by: str | tuple[str, ...] = ()
     seed: int = 0
     sampler: SamplerSettings = field(default_factory=SamplerSettings)
     name: str = ""

@@ -23,7 +23,9 @@ from pydantic import BaseModel, ConfigDict
 
 from .._repr import compact, scalar_fields
 
-SCHEMA_VERSION = 4  # 4: diagnostics.sampler; 3: probabilities null when withheld, fit.largest
+# 5: pools, units' pool, settings.pool_by; 4: diagnostics.sampler; 3: probabilities null
+# when withheld, fit.largest
+SCHEMA_VERSION = 5
 
 
 class _Frozen(BaseModel):
@@ -189,6 +191,12 @@ class UnitVerdict(_Frozen):
     convention: str
     shared_tilt: bool = False
     units_sharing: int = 1
+    #: The pooling columns' values of the units whose tilt this unit shares ({table: T-01,
+    #: session: 2026-12-01}); None when the unit was fitted alone by choice (no pooling).
+    pool: dict[str, str] | None = None
+    #: The pooled model did not fit this unit's data: it was attributed alone, outside its
+    #: pool's shared tilt (:mod:`.pooling`).
+    pool_excluded: bool = False
     measured: dict[str, float]
     recommendation: str | None = None
     warnings: list[str] = []
@@ -225,7 +233,30 @@ class InferenceSettingsRecord(_Frozen):
     credible: float
     method: str
     shared_tilt: bool
+    pool_by: list[str] = []  # the pooling columns (empty: each unit alone)
     tilt_bounds_arcsec: dict[str, list[float]]
+
+
+class PoolRecord(_Frozen):
+    """One pool of verdict.json: the units that shared one levelling of a turntable (the same
+    values of the pooling columns) and the table's state given all of them.
+
+    ``p_tilt_beyond_spec`` is P(some identified angle beyond the spec | every pooled unit's
+    data), under the tilt's mixture prior and each unit's own spike-and-slab; ``table_state``
+    is 'beyond spec' when it reaches the threshold, 'within spec' when it is at most 1 −
+    threshold, 'undetermined' between and 'not observed' when the data identify no angle.
+    """
+
+    label: str
+    columns: dict[str, str]
+    units: list[str]  # the units pooled, in the input's order
+    excluded: list[str] = []  # fit check rejected: refitted alone, outside the pool's tilt
+    p_tilt_beyond_spec: float | None
+    p_tilt_beyond_spec_se: float | None
+    beyond_spec_angles: list[str]
+    tilt: dict[str, AngleSummary]
+    table_state: str
+    threshold: float
 
 
 class VerdictFile(_Frozen):
@@ -245,6 +276,7 @@ class VerdictFile(_Frozen):
     decision: DecisionRecord | None = None  # the conformity decision rule (ILAC-G8)
     decision_rule: str  # the attribution's rule in words
     units: dict[str, UnitVerdict]
+    pools: list[PoolRecord] = []  # inference.pool_by: one per table and session pooled
     run_info: dict[str, float | str]
 
 
@@ -257,6 +289,7 @@ __all__ = [
     "FitCheck",
     "InferenceSettingsRecord",
     "Interval",
+    "PoolRecord",
     "SensitivityCase",
     "UnitVerdict",
     "VerdictFile",

@@ -32,6 +32,7 @@ from ..seeds import VALIDATION, generator, stream
 from .attribution import attribute_task, coefficients_from_raw
 from .decision import VERDICTS
 from .likelihood import ARCSEC
+from .pooling import attribute_pooled
 from .posterior import UnitData
 from .priors import ANGLES
 from .problem import InferenceProblem
@@ -70,7 +71,7 @@ __all__ = ["noise_free", "simulate_measurement"]
 
 # --- studies -----------------------------------------------------------------------------------
 
-PRIOR_STUDY, FLEET_STUDY = 1, 2
+PRIOR_STUDY, FLEET_STUDY, POOL_STUDY = 1, 2, 3
 
 
 def _attribute_all(problem: InferenceProblem, units: list, problems=None, executor=None) -> list:
@@ -145,6 +146,67 @@ def prior_predictive_study(
         "draws": draws,
         "credible": problem.credible,
         "withheld": withheld,
+    }
+
+
+def pooled_prior_predictive_study(
+    problem: InferenceProblem, n_pools: int, units_per_pool: int, seed: int, raw: bool = True
+) -> dict:
+    """Pools drawn from the model's own prior, attributed pooled (:mod:`.pooling`): per pool
+    one tilt from the mixture prior shared by ``units_per_pool`` units, each unit's
+    coefficients unchanged or changed with probability p_change. Returns per pool the pooled
+    P(beyond spec | every unit) with the truth of the same event (the identified angles), for
+    the same checks as :func:`prior_predictive_study`: the mean P(beyond) against the
+    observed frequency, and the reliability table.
+    """
+    prior = problem.unit
+    units, truths = [], []
+    for g in range(n_pools):
+        rng = generator(stream(seed, VALIDATION, POOL_STUDY, 0, g))
+        theta = problem.tilt.sample(rng, 1)[0]
+        truths.append(theta)
+        for k in range(units_per_pool):
+            changed = rng.random(12) < prior.p_change
+            c = prior.reference + prior.sample_changes(rng, changed)
+            measured, outputs = simulate_measurement(problem, c, theta, rng, raw=raw)
+            pool = {"session": f"pool-{g}"}
+            units.append(UnitData(f"pool-{g}-{k}", measured, outputs, pool=pool))
+    results = attribute_pooled(problem, units)
+    records, withheld = [], 0
+    for g, theta in enumerate(truths):
+        vs = [r.verdict for r in results[g * units_per_pool : (g + 1) * units_per_pool]]
+        told = [v for v in vs if v.withheld is None and not v.pool_excluded]
+        if not told or told[0].p_tilt_beyond_spec is None:
+            withheld += 1
+            continue
+        v = told[0]
+        idx = [ANGLES.index(a) for a in v.beyond_spec_angles]
+        records.append(
+            {
+                "p_beyond": v.p_tilt_beyond_spec,
+                "beyond": bool(np.any(np.abs(theta[idx]) > problem.spec_arcsec)),
+                "units": len(told),
+                "converged": v.diagnostics.converged,
+            }
+        )
+    return {"records": records, "withheld": withheld, "units_per_pool": units_per_pool}
+
+
+def pooled_calibration_summary(study: dict) -> dict:
+    """Mean pooled P(beyond) against the observed frequency, with the binomial sd of the
+    frequency given the predictions (each pool its own Bernoulli), and the reliability table.
+    """
+    recs = study["records"]
+    p = np.array([r["p_beyond"] for r in recs])
+    truth = np.array([r["beyond"] for r in recs])
+    return {
+        "pools": len(recs),
+        "withheld": study["withheld"],
+        "converged": int(sum(r["converged"] for r in recs)),
+        "mean_p_beyond": float(p.mean()),
+        "observed_beyond": float(truth.mean()),
+        "sd_observed_given_p": float(np.sqrt((p * (1 - p)).sum()) / len(p)),
+        "reliability_beyond": reliability(p, truth),
     }
 
 
@@ -425,6 +487,8 @@ def fleet(
 __all__ += [
     "FAMILIES",
     "calibration_summary",
+    "pooled_calibration_summary",
+    "pooled_prior_predictive_study",
     "confidently_wrong",
     "fleet",
     "prior_predictive_study",

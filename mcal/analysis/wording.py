@@ -224,6 +224,19 @@ def warnings(v: UnitVerdict) -> list[str]:
                     "level table from a tilted one, and P(beyond spec) leaves it out"
                 )
             out.append(f"The data constrain the tilt angle {name} {what}.")
+    if v.pool is not None:
+        where = ", ".join(f"{c} {x}" for c, x in v.pool.items())
+        if v.pool_excluded:
+            out.append(
+                f"Left out of the pooled tilt of {where}: the pooled model does not fit this "
+                "unit's data, so it is attributed alone."
+            )
+        elif v.units_sharing > 1:
+            out.append(
+                f"The tilt is pooled over the {v.units_sharing} units of {where}: the table's "
+                "tilt and P(beyond spec) are given all their data, and this unit's "
+                "probabilities are conditioned on that shared tilt."
+            )
     if v.cause_identifiable_reason:
         out.append(f"Cause not identifiable from the data alone: {v.cause_identifiable_reason}.")
     if v.fit.misfit:

@@ -17,6 +17,8 @@ from .common import Progress, claim, print_outputs
 def main(args) -> int:
     """``mcal infer`` with the parsed arguments ``args``; the exit status."""
     campaign = load_config(args.config)
+    if args.pool_by is not None:
+        campaign = campaign.with_overrides({"inference.pool_by": args.pool_by})
     if args.measured is None and args.raw is None:
         raise McalError("mcal infer needs --measured FILE, --raw FILE or both")
     history = open_history(campaign.spec.history.url) if campaign.spec.history.url else None
@@ -62,6 +64,13 @@ def main(args) -> int:
                 f"P(out of tolerance) = {pct((v.p_out_of_tolerance or {}).get('any'))}"
             )
         print(f"  {v.serial}: {v.verdict}  ({numbers}{changed}{failed})")
+    for p in result.file.pools:
+        if len(p.units) > 1:
+            left = f"; left out (fit check): {', '.join(p.excluded)}" if p.excluded else ""
+            print(
+                f"  pool {p.label}: {len(p.units)} units, table {p.table_state} "
+                f"(P(beyond spec | all {len(p.units)} units) = {pct(p.p_tilt_beyond_spec)}){left}"
+            )
     print_outputs(outputs)
     if history is not None:  # the committed folder, whole, in one transaction
         n = history.append_folder(folder.path)

@@ -573,6 +573,11 @@ class Campaign:
                 f"{where}.method = closed-form needs Gaussian coefficient priors; "
                 "spread_shape: uniform needs method full (or auto)"
             )
+        if isinstance(inf.pool_by, list) and method == "full":
+            raise ConfigError(
+                f"{where}.pool_by: pooling units needs method closed-form (Gaussian coefficient "
+                "priors); the full-dimensional path fits one unit at a time"
+            )
         if inf.shared_tilt and method == "full":
             raise ConfigError(
                 f"{where}.shared_tilt: a shared tilt needs method closed-form (Gaussian "
@@ -608,6 +613,11 @@ class Campaign:
             method=method,
             shape=inf.spread_shape,
             shared_tilt=bool(inf.shared_tilt),
+            pool_by=(
+                tuple(inf.pool_by)
+                if isinstance(inf.pool_by, list)
+                else ("auto" if inf.pool_by == "auto" and not inf.shared_tilt else ())
+            ),
             seed=int(self.spec.seed),
             sampler=SamplerSettings(
                 walkers=int(inf.walkers),

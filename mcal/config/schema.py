@@ -464,6 +464,13 @@ class InferenceSpec(_Model):
     """... up to this cap."""
     shared_tilt: bool = False
     """All units of the file were measured on one table: one tilt posterior from all of them."""
+    pool_by: Literal["auto", "none"] | list[Literal["table", "session"]] = "auto"
+    """Pool the units that share a turntable's levelling: one tilt posterior per group of
+    units with the same values of these columns of the measured or raw file (``[table,
+    session]``: per table and session), each unit with its own change patterns. 'auto': by
+    the columns among table and session that the file has (none: each unit alone); 'none':
+    each unit alone whatever the file has.
+    """
     spread_shape: Literal["normal", "uniform"] = "normal"
     """Shape of the spikes and slabs: 'normal' (closed form) or 'uniform' (full path)."""
     method: Literal["auto", "closed-form", "full"] = "auto"
@@ -490,6 +497,37 @@ class InferenceSpec(_Model):
         if v != "auto" and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
             raise PydanticCustomError("workers", "allowed: 'auto' or a whole number >= 1")
         return v
+
+    @field_validator("pool_by", mode="before")
+    @classmethod
+    def _pool_by(cls, v):
+        if not isinstance(v, str | list):
+            raise PydanticCustomError(
+                "pool_by", "allowed: 'auto', 'none' or a list of the columns table, session"
+            )
+        if isinstance(v, str) and v not in ("auto", "none"):
+            v = [c.strip() for c in v.split(",")]  # "table,session", as on the command line
+        if isinstance(v, list):
+            if not v:
+                raise PydanticCustomError(
+                    "pool_by", "an empty list; allowed: 'auto', 'none' or columns of table, session"
+                )
+            if len(set(v)) != len(v):
+                raise PydanticCustomError("pool_by", "a column named twice")
+            if any(c not in ("table", "session") for c in v):
+                raise PydanticCustomError(
+                    "pool_by", "allowed: 'auto', 'none' or a list of the columns table, session"
+                )
+        return v
+
+    @model_validator(mode="after")
+    def _pooling(self):
+        if self.shared_tilt and isinstance(self.pool_by, list):
+            raise PydanticCustomError(
+                "pool_by",
+                "shared_tilt pools every unit of the file and pool_by pools by columns; choose one",
+            )
+        return self
 
     @field_validator("reference_sigma", "changed_sigma", "change_low", "change_range")
     @classmethod

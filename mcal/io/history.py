@@ -8,10 +8,12 @@ or a lab's server (``postgresql://…``). What is stored, per result folder (a *
   with its own SHA-256), the command, the campaign's name and config SHA-256, the time and the
   folder. Appending a folder whose manifest is already stored adds nothing: the same run
   twice is stored once.
-- ``records``: one row per unit of the run — serial, turntable (``lab.turntable``), station
-  (``lab.station``), session (the run's date), time, status, decision, attribution verdict,
-  P(table beyond its levelling spec), the tilt estimates (α, β with their u: the joint fit of
-  ``mcal calibrate``, or attribution's posterior median and sd).
+- ``records``: one row per unit of the run — serial, turntable (``lab.turntable``, or the
+  unit's ``table`` column when ``mcal infer`` pooled by it), station (``lab.station``),
+  session (the run's date, or the unit's ``session`` column when pooled by it), time, status,
+  decision, attribution verdict, P(table beyond its levelling spec), the tilt estimates (α,
+  β with their u: the joint fit of ``mcal calibrate``, or attribution's posterior median and
+  sd).
 - ``coefficients``: one row per record and coefficient (and fitted term) with value and U.
 
 One folder is appended in one transaction: concurrent writers each add whole runs or nothing.
@@ -242,14 +244,16 @@ class History:
     def session_tilts(self):
         """Each turntable's tilt per session, as a DataFrame (turntable, session, units,
         alpha, u_alpha, beta, u_beta [arcsec]): the inverse-variance mean of the session's
-        valid records that carry a tilt estimate with its u, sessions in date order.
+        valid records that carry a tilt estimate with its u, sessions in date order. Records
+        of one run with the same estimate (``mcal infer``'s pooled units share one tilt
+        posterior) count as one estimate, not as independent ones.
         """
         import numpy as np
         import pandas as pd
         import sqlalchemy as sa
 
         r = self.tables["records"]
-        q = sa.select(r.c.turntable, r.c.session, r.c.tilt_alpha, r.c.u_tilt_alpha,
+        q = sa.select(r.c.run_id, r.c.turntable, r.c.session, r.c.tilt_alpha, r.c.u_tilt_alpha,
                       r.c.tilt_beta, r.c.u_tilt_beta).where(r.c.status == "valid")  # fmt: skip
         with self.engine.connect() as conn:
             f = pd.read_sql(q, conn)
@@ -258,6 +262,9 @@ class History:
         rows = []
         for (table, session), g in f.groupby(["turntable", "session"], dropna=False):
             row = {"turntable": table, "session": session, "units": len(g)}
+            g = g.drop_duplicates(
+                ["run_id", "tilt_alpha", "u_tilt_alpha", "tilt_beta", "u_tilt_beta"]
+            )
             for a in ("alpha", "beta"):
                 w = 1.0 / np.square(g[f"u_tilt_{a}"].to_numpy())
                 row[a] = float(np.sum(w * g[f"tilt_{a}"].to_numpy()) / np.sum(w))
@@ -405,11 +412,12 @@ def _read_folder(folder: Path) -> tuple[dict, list]:
             rec, coefficients = _calibration_record(u)
         else:
             rec, coefficients = _verdict_record(u)
+        pool = u.get("pool") or {}  # mcal infer's pooling columns name the table and session
         rec.update(
             unit=serial,
-            turntable=lab.get("turntable"),
+            turntable=pool.get("table", lab.get("turntable")),
             station=lab.get("station"),
-            session=session,
+            session=pool.get("session", session),
             time_utc=created,
         )
         records.append((rec, coefficients))

@@ -2,7 +2,9 @@
 
 Measured file: CSV with a ``unit`` column (serial) and one column per coefficient name
 (k0_x … E_zy) in the config's ``unit.form``; an optional ``form`` column, if present, must
-name that form.
+name that form. Optional ``table`` and ``session`` columns (:data:`POOL_COLUMNS`, in this file
+or the raw outputs') say which units shared a turntable's levelling: ``mcal infer`` pools them
+(:func:`pool_labels`).
 
 Every problem is one :class:`~mcal.errors.InputError` line naming the file, the line and the
 column.
@@ -18,7 +20,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..physics.coefficients import COEFFICIENTS, convert
-from .text import check_serial, restore
+from .text import SERIAL_MAX, check_serial, restore, text_problem
 
 
 class Source:
@@ -124,16 +126,16 @@ def read_measured(
     header, rows = _rows(path, "measured")
     expected = ["unit", *COEFFICIENTS]
     missing = [c for c in expected if c not in header]
-    extra = [c for c in header if c not in expected and c != "form"]
+    extra = [c for c in header if c not in expected and c not in ("form", *POOL_COLUMNS)]
     if missing:
         raise InputError(
             f"{path}, line 1: missing column(s) {', '.join(missing)}; expected "
-            "unit, k0_x ... E_zy (and optionally form)"
+            "unit, k0_x ... E_zy (and optionally form, table, session)"
         )
     if extra:
         raise InputError(
             f"{path}, line 1: unknown column(s) {', '.join(extra)}; expected "
-            "unit, k0_x ... E_zy (and optionally form)"
+            "unit, k0_x ... E_zy (and optionally form, table, session)"
         )
     out: list = []
     seen: dict[str, int] = {}
@@ -158,6 +160,58 @@ def read_measured(
             _check_form(path, line, values, form, other, reference, scale)
             _check_plausible(path, line, values, reference, scale)
         out.append((serial, values, line))
+    return out
+
+
+#: The columns that say which units shared one levelling of a turntable (``mcal infer
+#: --pool-by``): the turntable's id and the session (a day, a shift: the table is not
+#: re-levelled within it).
+POOL_COLUMNS = ("table", "session")
+
+
+def pool_columns(path) -> list[str]:
+    """Which of :data:`POOL_COLUMNS` the file (or :class:`Source`) ``path`` has."""
+    header, _ = _iter_rows(path, "input")
+    return [c for c in POOL_COLUMNS if c in header]
+
+
+def pool_labels(path, columns: tuple[str, ...], what: str) -> dict[str, tuple[str, ...]]:
+    """{serial: the unit's values of ``columns``} from a measured or raw-outputs file (a raw
+    file has a row per position: every row of a unit must carry the same values).
+
+    One :class:`~mcal.errors.InputError` line for a missing column ("pooling columns
+    missing"), an empty cell or a unit whose rows disagree.
+    """
+    header, rows = _iter_rows(path, what)
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise InputError(
+            f"{path}, line 1: pooling by {', '.join(columns)} needs the column(s) "
+            f"{', '.join(missing)} (the turntable's id and the session of each unit); add "
+            "them, or pool by the columns the file has (--pool-by), or --pool-by none"
+        )
+    out: dict[str, tuple[str, ...]] = {}
+    first: dict[str, int] = {}
+    for line, row in rows:
+        values = tuple(row[c].strip() for c in columns)
+        for c, v in zip(columns, values, strict=True):
+            if not v:
+                raise InputError(
+                    f"{path}, line {line}, column {c}: empty; every unit needs its {c} to be "
+                    "pooled (or --pool-by none)"
+                )
+            problem = text_problem(v, max_length=SERIAL_MAX)
+            if problem:
+                raise InputError(f"{path}, line {line}, column {c}: {v[:40]!r} {problem}")
+        serial = row["unit"]
+        if serial in out and out[serial] != values:
+            raise InputError(
+                f"{path}, line {line}: unit {serial!r} has {', '.join(columns)} = "
+                f"{', '.join(values)} but {', '.join(out[serial])} on line {first[serial]}; a "
+                "unit is measured in one session on one table"
+            )
+        out.setdefault(serial, values)
+        first.setdefault(serial, line)
     return out
 
 

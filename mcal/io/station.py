@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..physics.coefficients import to_matrices
 from ..physics.positions import all_right_handed
-from .measured import Source, _iter_rows, _number
+from .measured import POOL_COLUMNS, Source, _iter_rows, _number
 from .text import check_serial
 
 #: Why a zero spread of a position's samples is refused (identical readings: the spread is
@@ -189,16 +189,17 @@ def read_station(
     required: tuple[str, ...]
     allowed: tuple[str, ...]
     if "t" in cols:
-        layout, required, allowed = "time-series", SERIES, (*SERIES, "temperature")
+        layout, required, allowed = "time-series", SERIES, (*SERIES, "temperature", *POOL_COLUMNS)
     else:
-        layout, required, allowed = "per-position", PER_POSITION, PER_POSITION + OPTIONAL
+        layout, required = "per-position", PER_POSITION
+        allowed = PER_POSITION + OPTIONAL + POOL_COLUMNS
     missing = [c for c in required if c not in cols]
     extra = [c for c in header if c not in allowed]
     if missing or extra:
         raise InputError(
             f"{path}, line 1: columns must be {', '.join(PER_POSITION)} (optionally "
-            f"{', '.join(OPTIONAL)}) or, for a time series, {', '.join(SERIES)} (optionally "
-            "temperature)"
+            f"{', '.join(OPTIONAL + POOL_COLUMNS)}) or, for a time series, {', '.join(SERIES)} "
+            "(optionally temperature, table, session)"
             + (f"; missing {', '.join(missing)}" if missing else "")
             + (f"; unknown {', '.join(extra)}" if extra else "")
         )

@@ -16,6 +16,7 @@ from .._repr import compact
 from .._version import __version__
 from ..analysis.attribution import UnitData, coefficients_from_raw
 from ..analysis.attribution import attribute as attribute_units
+from ..analysis.pooling import attribute_pooled, pool_records
 from ..analysis.priors import from_blocks
 from ..analysis.problem import InferenceProblem
 from ..analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
@@ -25,7 +26,7 @@ from ..config import load_config
 from ..config.campaign import Campaign
 from ..config.schema import ComputeSpec
 from ..errors import InputError
-from ..io.measured import as_source, read_measured
+from ..io.measured import POOL_COLUMNS, as_source, pool_columns, pool_labels, read_measured
 from ..io.station import output_limit, raw_outputs
 from ..physics.coefficients import COEFFICIENTS, convert
 from .common import honoured
@@ -122,16 +123,75 @@ def _as_frame(measured):
     return frame
 
 
+def pooling_columns(problem, m_src, r_src) -> tuple[str, ...]:
+    """The columns that pool the units (:mod:`~mcal.analysis.pooling`): ``problem.pool_by``,
+    or with 'auto' those of table and session that the input files have; () for none.
+    """
+    if problem.pool_by != "auto":
+        return tuple(problem.pool_by)
+    found: list[str] = []
+    for src in (m_src, r_src):
+        if src is not None:
+            found += [c for c in pool_columns(src) if c not in found]
+    return tuple(c for c in POOL_COLUMNS if c in found)
+
+
+def _pools(columns, m_src, r_src) -> dict[str, dict[str, str]] | None:
+    """{serial: {column: value}} of the pooling ``columns``, from the measured file and/or
+    the raw outputs (each file that has the columns; where both have them they must agree).
+    """
+    if not columns:
+        return None
+    have = [s for s in (m_src, r_src) if s is not None and set(columns) <= set(pool_columns(s))]
+    if not have:  # neither file has them: the error names the first file
+        pool_labels(m_src if m_src is not None else r_src, columns, "input")
+    labels = [pool_labels(s, columns, "input") for s in have]
+    if len(labels) == 2:
+        for serial, values in labels[0].items():
+            other = labels[1].get(serial)
+            if other is not None and other != values:
+                raise InputError(
+                    f"unit {serial!r}: {', '.join(columns)} = {', '.join(values)} in {have[0]} "
+                    f"but {', '.join(other)} in {have[1]}; the two files must agree"
+                )
+    merged: dict[str, tuple[str, ...]] = {}
+    for lab in reversed(labels):
+        merged.update(lab)
+    return {s: dict(zip(columns, v, strict=True)) for s, v in merged.items()}
+
+
 def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> list:
     """The units to attribute from a measured-coefficients table and/or raw outputs (paths or
     DataFrames). With raw outputs alone the coefficients are fitted (eq. 9); with both, the
-    fit must agree with the measured coefficients.
+    fit must agree with the measured coefficients. With pooling (``problem.pool_by``, or
+    'auto' and table/session columns in the input) each unit carries its pool.
     """
     if measured is None and raw is None:
         raise InputError("give the measured coefficients (--measured) or the raw outputs (--raw)")
     measured = _as_frame(measured)
     m_src = as_source(measured, "<measured DataFrame>") if measured is not None else None
     r_src = as_source(raw, "<raw DataFrame>") if raw is not None else None
+    columns = pooling_columns(problem, m_src, r_src)
+    if columns and problem.method == "full":
+        raise InputError(
+            f"pooling the units by {', '.join(columns)} needs inference.method closed-form; "
+            "the full-dimensional path fits one unit at a time (set inference.pool_by: none "
+            "to fit each unit alone)"
+        )
+    pools = _pools(columns, m_src, r_src)
+    units = _read_units(problem, m_src, r_src, reference, scale)
+    if pools is None:
+        return units
+    lacking = [u.serial for u in units if u.serial not in pools]
+    if lacking:
+        raise InputError(
+            f"unit {lacking[0]!r} has no {', '.join(columns)}: it is not in the file that "
+            "carries the pooling columns; give them for every unit, or --pool-by none"
+        )
+    return [replace(u, pool=pools[u.serial]) for u in units]
+
+
+def _read_units(problem, m_src, r_src, reference, scale) -> list:
     codes = problem.scheme.codes
     limit = output_limit(convert(problem.unit.reference, problem.form, "output"))
     units = []
@@ -154,11 +214,12 @@ def attribute_on(problem, units, progress, config, scheduler, staging=None):
     folders in ``staging``).
     """
     compute = config.spec.compute if isinstance(config, Campaign) else None
+    run = attribute_pooled if any(u.pool is not None for u in units) else attribute_units
     if scheduler is None and (compute is None or compute.backend == "local"):
-        return attribute_units(problem, units, progress)
+        return run(problem, units, progress)
 
     with from_spec(compute or ComputeSpec(), scheduler, staging) as ex:
-        return attribute_units(problem, units, progress, ex)
+        return run(problem, units, progress, ex)
 
 
 def attribute(config, measured=None, raw=None, progress=None) -> list:
@@ -206,6 +267,7 @@ def infer(
         honoured("infer", campaign)
         problem = campaign.inference_problem()
     units = read_units(problem, measured, raw, problem.unit.reference, problem.unit.changed_sigma)
+    problem = replace(problem, pool_by=tuple(units[0].pool) if units[0].pool else ())
     t0 = time.perf_counter()
     results = attribute_on(problem, units, progress, config, scheduler, staging)
     results = [replace(r, verdict=with_words(r.verdict)) for r in results]
@@ -237,6 +299,7 @@ def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0
             credible=problem.credible,
             method=problem.method,
             shared_tilt=problem.shared_tilt,
+            pool_by=[] if problem.pool_by == "auto" else list(problem.pool_by),
             tilt_bounds_arcsec={
                 a: [tilt.angles[k].low, tilt.angles[k].high]
                 for k, a in enumerate(("alpha", "beta", "gamma"))
@@ -255,6 +318,7 @@ def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0
         ),
         decision_rule=decision_rule(problem.threshold, problem.spec_arcsec),
         units={r.verdict.serial: r.verdict for r in results},
+        pools=pool_records(results, problem.threshold),
         run_info={
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "elapsed_s": round(elapsed_s, 3),
