@@ -61,7 +61,18 @@ def _fit_pool(problem: InferenceProblem, units: list[UnitData], key: int) -> lis
     for k, unit in enumerate(units):
         crn = CommonNumbers.draw(child(ss, 1, k), problem.sampler.coefficient_draws)
         out.append(summarise(problem, unit, k, fit, liks, crn, units_sharing=len(units)))
-    return out
+    # One posterior of the table's tilt: every unit reports the first unit's summary of it
+    # (the units' own resamples of the same weighted draws differ by Monte Carlo noise only).
+    told = [r for r in out if r.verdict.withheld is None]
+    if not told:
+        return out
+    tilt = told[0].verdict.tilt
+    return [
+        r
+        if r.verdict.withheld
+        else dataclasses.replace(r, verdict=r.verdict.model_copy(update={"tilt": tilt}))
+        for r in out
+    ]
 
 
 def _with_pool(r: UnitAttribution, pool: dict[str, str]) -> UnitAttribution:
