@@ -256,6 +256,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="status: also write each turntable's charts and alarms as DIR/turntable_<id>.pdf",
     )
     hi.add_argument("-o", "--output", default="history.parquet", help="export: the file")
+    hi.add_argument(
+        "--table", metavar="ID", help="list, export, status: only this turntable's records"
+    )
+    hi.add_argument("--session", metavar="S", help="list, export: only this session's records")
     hi.set_defaults(command="history")
     return p
 

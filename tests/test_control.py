@@ -6,6 +6,8 @@ in-control behaviour, and ``mcal history status`` naming a table that drifts tow
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -161,3 +163,38 @@ def test_status_charts_a_reference_units_coefficients(tmp_path, capsys):
     assert main(["history", "status", "--db", url, "--reference", "NOPE"]) == 1
     cap = capsys.readouterr()
     assert cap.out == "" and "--reference NOPE: no valid calibration of it" in cap.err
+
+
+def test_history_selects_a_table_or_session_and_refuses_an_unknown_one(tmp_path, capsys):
+    """--table and --session select records for list, export and (--table) status; an unknown
+    turntable or session, or a selection an action does not take, is one line, exit 1, and
+    no file is written."""
+    url = f"sqlite:///{tmp_path / 'h.db'}"
+    h = open_history(url)
+    t = h.tables
+    with h.engine.begin() as conn:
+        conn.execute(t["runs"].insert().values(run_id=1, manifest_sha256="1" * 64,
+                                               command="infer"))  # fmt: skip
+        rows = [{"run_id": 1, "unit": f"U{k}-{table}", "turntable": table, "session": s,
+                 "status": "valid", "tilt_alpha": 1.0, "u_tilt_alpha": 0.5, "tilt_beta": 0.0,
+                 "u_tilt_beta": 0.5}
+                for table in ("T-01", "T-02") for s in ("2026-12-01", "2026-12-02")
+                for k in range(2)]  # fmt: skip
+        conn.execute(t["records"].insert(), rows)
+    assert main(["history", "list", "--db", url, "--table", "T-02", "--session", "2026-12-02"]) == 0
+    out = capsys.readouterr().out
+    assert "selected: 2 record(s)" in out and "turntable T-01" not in out
+    assert main(["history", "status", "--db", url, "--table", "T-01"]) == 0
+    out = capsys.readouterr().out
+    assert "turntable T-01: 2 sessions" in out and "T-02" not in out
+    for argv, words in [
+        (["list", "--table", "T-09"], "--table T-09: no such turntable in the history"),
+        (["export", "--table", "T-01", "--session", "2027-01-01", "-o", str(tmp_path / "x.pq")],
+         "--session 2027-01-01: no such session of turntable T-01"),
+        (["status", "--session", "2026-12-01"], "does not select by session"),
+        (["intervals", "--table", "T-01"], "does not select by table"),
+    ]:  # fmt: skip
+        r = subprocess.run([sys.executable, "-m", "mcal", "history", *argv, "--db", url],
+                           capture_output=True, text=True)  # fmt: skip
+        assert r.returncode == 1 and r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
+    assert not (tmp_path / "x.pq").exists()

@@ -33,8 +33,9 @@ def main(args) -> int:
         print(f"{url}: {len(folders)} result folder(s) read, {added} record(s) added")
         return 0
     h = open_history(url, create=False)  # reading: a history that is not there is an error
+    table, session = _selection(h, url, args)
     if args.action == "export":
-        frame = h.frame()
+        frame = _selected(h.frame(), table, session)
         out = Path(args.output)
         if out.is_dir() or not out.parent.is_dir():
             raise InputError(f"-o {out}: give a file in an existing folder (history.parquet)")
@@ -55,7 +56,7 @@ def main(args) -> int:
                 known = ", ".join(sorted(set(frame.unit))[:8]) or "none"
                 raise InputError(f"--reference {serial}: no valid calibration of it in the "
                                  f"history (units: {known})")  # fmt: skip
-        status = _status(h, url, args.spec, args.baseline, args.report)
+        status = _status(h, url, args.spec, args.baseline, args.report, table)
         if serials:
             assert frame is not None
             _reference_units(frame, serials, args.baseline)
@@ -67,7 +68,9 @@ def main(args) -> int:
     counts = h.counts()
     print(f"{url}: {counts['runs']} run(s), {counts['records']} record(s), "
           f"{counts['coefficients']} coefficient row(s)")  # fmt: skip
-    frame = h.frame()
+    frame = _selected(h.frame(), table, session)
+    if table or session:
+        print(f"  selected: {len(frame.drop_duplicates(['manifest_sha256', 'unit']))} record(s)")
     if len(frame):
         per = frame.drop_duplicates(["manifest_sha256", "unit"]).groupby(
             ["turntable", "session"], dropna=False
@@ -77,12 +80,61 @@ def main(args) -> int:
     return 0
 
 
-def _status(h, url: str, spec: float | None, baseline: int, report: str | None = None) -> int:
+#: The actions each selection applies to (elsewhere it is refused, never ignored).
+SELECTS = {"table": ("list", "export", "status"), "session": ("list", "export")}
+
+
+def _selection(h, url: str, args) -> tuple[str | None, str | None]:
+    """``--table`` and ``--session``, checked against the history before anything is printed
+    or written: an unknown turntable or session, or a selection the action does not take, is
+    one line.
+    """
+    table, session = getattr(args, "table", None), getattr(args, "session", None)
+    for key, value in (("table", table), ("session", session)):
+        if value is not None and args.action not in SELECTS[key]:
+            raise InputError(
+                f"--{key} {value}: mcal history {args.action} does not select by {key} "
+                f"(it is for {', '.join(SELECTS[key])})"
+            )
+    if table is None and session is None:
+        return None, None
+    frame = h.frame()[["turntable", "session"]].drop_duplicates()
+    tables = sorted(set(frame.turntable.dropna()))
+    if table is not None and table not in tables:
+        raise InputError(
+            f"--table {table}: no such turntable in the history {url} (it holds: "
+            f"{', '.join(tables[:8]) or 'none'})"
+        )
+    if session is not None:
+        own = frame if table is None else frame[frame.turntable == table]
+        sessions = sorted(set(own.session.dropna()))
+        if session not in sessions:
+            where = f" of turntable {table}" if table else ""
+            raise InputError(
+                f"--session {session}: no such session{where} in the history {url} (it holds: "
+                f"{', '.join(sessions[-8:]) or 'none'})"
+            )
+    return table, session
+
+
+def _selected(frame, table: str | None, session: str | None):
+    if table is not None:
+        frame = frame[frame.turntable == table]
+    if session is not None:
+        frame = frame[frame.session == session]
+    return frame
+
+
+def _status(
+    h, url: str, spec: float | None, baseline: int, report: str | None = None, table=None
+) -> int:
     """Each turntable's tilt per session on its control charts (centre line and σ from its
     first ``baseline`` sessions), and the alarms; with ``report`` a ``turntable_<id>.pdf`` per
-    table in that folder.
+    table in that folder; with ``table`` that turntable's only.
     """
     tilts = h.session_tilts()
+    if table is not None:
+        tilts = tilts[tilts.turntable == table]
     if tilts.empty:
         print(f"{url}: no session with a tilt estimate (calibrate's joint tilt or infer's)")
         return 0
