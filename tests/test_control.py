@@ -144,8 +144,10 @@ def test_status_charts_a_reference_units_coefficients(tmp_path, capsys):
             when = (dt.datetime(2026, 1, 1, tzinfo=dt.UTC) + dt.timedelta(days=7 * k)).isoformat()
             conn.execute(t["runs"].insert().values(run_id=k + 1, manifest_sha256=f"{k:064d}",
                                                    command="calibrate", name="ref"))  # fmt: skip
-            conn.execute(t["records"].insert().values(record_id=k + 1, run_id=k + 1, unit="REF-1",
-                                                      time_utc=when, status="valid"))  # fmt: skip
+            conn.execute(t["records"].insert().values(
+                record_id=k + 1, run_id=k + 1, unit="REF-1", time_utc=when, status="valid",
+                turntable="T-REF", session=when[:10], tilt_alpha=rng.normal(0, 0.5),
+                u_tilt_alpha=0.5, tilt_beta=rng.normal(0, 0.5), u_tilt_beta=0.5))  # fmt: skip
             k0 = 1e-4 + rng.normal(0, 1e-6) + (5e-6 if k >= 20 else 0.0)
             conn.execute(t["coefficients"].insert(), [
                 {"record_id": k + 1, "name": "k0_x", "value": k0, "U": 2e-6},
@@ -160,6 +162,17 @@ def test_status_charts_a_reference_units_coefficients(tmp_path, capsys):
     # k1_x expects about 0.2 false alarms over 30 calibrations (2 or fewer: 99.9 %)
     assert len(k0) >= 8 and all(line[10:20] >= "2026-05-21" for line in k0)
     assert len(alarms) - len(k0) <= 2
+    # the table's report: the reference unit's coefficients, k0_x in alarm with its chart
+    from pypdf import PdfReader
+
+    pdf = tmp_path / "charts" / "turntable_T-REF.pdf"
+    argv = ["history", "status", "--db", url, "--reference", "REF-1", "--report", str(pdf.parent)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    text = "".join(p.extract_text() for p in PdfReader(pdf).pages)
+    assert "4 Reference units" in text and "REF-1: 30 calibrations" in text
+    assert "REF-1, k0_x: the calibrations (dots)" in text
+    assert "REF-1, k1_x: the calibrations" not in text or len(alarms) > len(k0)
     assert main(["history", "status", "--db", url, "--reference", "NOPE"]) == 1
     cap = capsys.readouterr()
     assert cap.out == "" and "--reference NOPE: no valid calibration of it" in cap.err

@@ -6,6 +6,7 @@ calibration intervals and name the coefficients that drift.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..analysis.control import L_EWMA, LAMBDA, chart
@@ -56,10 +57,9 @@ def main(args) -> int:
                 known = ", ".join(sorted(set(frame.unit))[:8]) or "none"
                 raise InputError(f"--reference {serial}: no valid calibration of it in the "
                                  f"history (units: {known})")  # fmt: skip
-        status = _status(h, url, args.spec, args.baseline, args.report, table)
-        if serials:
-            assert frame is not None
-            _reference_units(frame, serials, args.baseline)
+        refs = [] if frame is None else _reference_units(frame, serials, args.baseline)
+        status = _status(h, url, args.spec, args.baseline, args.report, table, refs)
+        _print_reference_units(refs)
         return status
     if args.action == "intervals":
         return _intervals(h, url, args.target)
@@ -126,11 +126,18 @@ def _selected(frame, table: str | None, session: str | None):
 
 
 def _status(
-    h, url: str, spec: float | None, baseline: int, report: str | None = None, table=None
+    h,
+    url: str,
+    spec: float | None,
+    baseline: int,
+    report: str | None = None,
+    table=None,
+    refs: list[ReferenceUnit] | None = None,
 ) -> int:
     """Each turntable's tilt per session on its control charts (centre line and σ from its
     first ``baseline`` sessions), and the alarms; with ``report`` a ``turntable_<id>.pdf`` per
-    table in that folder; with ``table`` that turntable's only.
+    table in that folder, with the charts of the reference units ``refs`` calibrated on that
+    table; with ``table`` that turntable's only.
     """
     tilts = h.session_tilts()
     if table is not None:
@@ -177,7 +184,8 @@ def _status(
         for line in alarms:
             print(f"    alarm {line}")
         if report:
-            pdfs[name] = (g, charts, alarms)
+            own = [r for r in refs or [] if name in r.turntables and r.charts]
+            pdfs[name] = (g, charts, alarms, own)
     if report and pdfs:
         _write_reports(Path(report), pdfs, url, spec)
     return 0
@@ -189,8 +197,8 @@ def _write_reports(folder: Path, pdfs: dict, url: str, spec) -> None:
     from ..report.turntable import turntable_pdf
 
     data = {
-        f"turntable_{file_stem(name)}.pdf": turntable_pdf(name, g, charts, alarms, url, spec)
-        for name, (g, charts, alarms) in pdfs.items()
+        f"turntable_{file_stem(name)}.pdf": turntable_pdf(name, g, charts, alarms, url, spec, refs)
+        for name, (g, charts, alarms, refs) in pdfs.items()
     }
     with atomic_outputs(folder, {"command": "history"}, merge=True) as temp:
         for fname, b in data.items():
@@ -237,25 +245,41 @@ def _drift(h, url: str, p_max: float) -> int:
     return 0
 
 
-def _reference_units(frame, serials: list[str], baseline: int) -> None:
+@dataclass
+class ReferenceUnit:
+    """One reference unit's coefficients over its valid calibrations (``mcal history status
+    --reference``): the turntables it was calibrated on, each coefficient's chart with the
+    calibration times, and the alarms.
+    """
+
+    serial: str
+    calibrations: int
+    turntables: list[str]
+    charts: dict = field(default_factory=dict)  # coefficient -> (Chart, [time])
+    alarms: list[str] = field(default_factory=list)
+
+
+def _reference_units(frame, serials: list[str], baseline: int) -> list[ReferenceUnit]:
     """Each reference unit's coefficients (``frame``: the history's rows, read once by the
     caller) over its valid calibrations on the individuals and EWMA charts (centre and σ from
     its first ``baseline`` calibrations), with the alarms.
     """
     f = frame[(frame.command == "calibrate") & (frame.status == "valid")].dropna(subset=["value"])
+    out = []
     for serial in serials:
         g = f[f.unit == serial]
         runs = g.drop_duplicates("manifest_sha256").sort_values("time_utc")
+        ref = ReferenceUnit(serial, len(runs), sorted(set(runs.turntable.dropna())))
+        out.append(ref)
         if len(runs) < 2:
-            print(f"  reference unit {serial}: 1 calibration; a chart needs two or more")
             continue
-        alarms = []
         for name, c in g.groupby("coefficient"):
             c = c.sort_values("time_utc")
             if len(c) < 2:
                 continue
             ch = chart(c.value.to_numpy(), baseline=baseline)
-            times = c.time_utc.tolist()
+            times = [str(x) for x in c.time_utc.tolist()]
+            ref.charts[name] = (ch, times)
             for k in range(len(c)):
                 if ch.shewhart_alarm[k] or ch.ewma_alarm[k]:
                     which = " and ".join(
@@ -266,10 +290,18 @@ def _reference_units(frame, serials: list[str], baseline: int) -> None:
                         )
                         if a  # fmt: skip
                     )
-                    alarms.append(f"{str(times[k])[:10]}: {name} = {ch.values[k]:.6g} beyond the "
-                                  f"{which} chart's limits (centre {ch.centre:.6g}, σ "
-                                  f"{ch.sigma:.2g})")  # fmt: skip
-        state = f"{len(alarms)} alarm(s)" if alarms else "every coefficient in control"
-        print(f"  reference unit {serial}: {len(runs)} calibrations, {state}")
-        for line in alarms:
+                    ref.alarms.append(f"{times[k][:10]}: {name} = {ch.values[k]:.6g} beyond the "
+                                      f"{which} chart's limits (centre {ch.centre:.6g}, σ "
+                                      f"{ch.sigma:.2g})")  # fmt: skip
+    return out
+
+
+def _print_reference_units(refs: list[ReferenceUnit]) -> None:
+    for ref in refs:
+        if ref.calibrations < 2:
+            print(f"  reference unit {ref.serial}: 1 calibration; a chart needs two or more")
+            continue
+        state = f"{len(ref.alarms)} alarm(s)" if ref.alarms else "every coefficient in control"
+        print(f"  reference unit {ref.serial}: {ref.calibrations} calibrations, {state}")
+        for line in ref.alarms:
             print(f"    alarm {line}")

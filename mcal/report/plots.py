@@ -393,14 +393,18 @@ def temperature_fit(model, points: dict) -> str:
         return to_svg(fig)
 
 
-def control_chart(chart, sessions: Sequence[str], angle: str, spec: float | None) -> str:
+def control_chart(
+    chart, sessions: Sequence[str], angle: str, spec: float | None, ylabel: str | None = None
+) -> str:
     """One angle's individuals and EWMA charts (:class:`~mcal.analysis.control.Chart`) over a
-    table's sessions, with half the levelling spec where given.
+    table's sessions, with half the levelling spec where given; ``ylabel`` for another
+    quantity (a reference unit's coefficient over its calibrations).
     """
     with matplotlib.rc_context(_STYLE):
         fig, ax = _subplots(figsize=(6.6, 2.4))
         x = np.arange(len(sessions))
-        ax.plot(x, chart.values, "o", ms=3, color=BAR_COLOUR, label="session")
+        point = "session" if ylabel is None else "calibration"
+        ax.plot(x, chart.values, "o", ms=3, color=BAR_COLOUR, label=point)
         for y in (chart.ucl, chart.lcl):
             ax.axhline(y, color=LIMIT_COLOUR, ls="--", lw=0.8)
         ax.axhline(chart.centre, color="0.5", lw=0.6)
@@ -414,7 +418,7 @@ def control_chart(chart, sessions: Sequence[str], angle: str, spec: float | None
         ax.plot(x[bad], chart.values[bad], "o", ms=4.5, mfc="none", color=LIMIT_COLOUR)
         step = max(1, len(sessions) // 10)
         ax.set_xticks(x[::step], [s[:10] for s in sessions][::step], rotation=30, ha="right")
-        ax.set_ylabel(f"{angle} [″]")
+        ax.set_ylabel(f"{angle} [″]" if ylabel is None else ylabel)
         ax.legend(loc="upper left")
         fig.tight_layout()
         return to_svg(fig)

@@ -7,12 +7,47 @@ from __future__ import annotations
 from . import plots
 from .render import issued_now, render, svg_data_url
 
+#: The reference-unit charts a report draws per unit: its coefficients with alarms, at most.
+MAX_REFERENCE_FIGURES = 4
 
-def turntable_context(name: str, sessions, charts: dict, alarms: list[str], url: str, spec):
+
+def _reference_context(ref) -> dict:
+    """One reference unit's table rows and figures (the coefficients with alarms)."""
+    rows, figures = [], {}
+    for coef, (c, times) in ref.charts.items():
+        alarmed = bool((c.shewhart_alarm | c.ewma_alarm).any())
+        rows.append(
+            {
+                "name": coef,
+                "n": len(times),
+                "centre": f"{c.centre:.6g}",
+                "sigma": f"{c.sigma:.2g}",
+                "last": f"{c.values[-1]:.6g}",
+                "ewma": f"{c.ewma[-1]:.6g}",
+                "state": "alarm" if alarmed else "in control",
+            }
+        )
+        if alarmed and len(figures) < MAX_REFERENCE_FIGURES:
+            figures[coef] = svg_data_url(plots.control_chart(c, times, coef, None, ylabel=coef))
+    return {
+        "serial": ref.serial,
+        "calibrations": ref.calibrations,
+        "rows": rows,
+        "figures": figures,
+        "alarms": ref.alarms,
+    }
+
+
+def turntable_context(
+    name: str, sessions, charts: dict, alarms: list[str], url: str, spec, refs=()
+):
     """Template context: ``sessions`` the table's rows of ``History.session_tilts``, ``charts``
-    angle → :class:`~mcal.analysis.control.Chart`.
+    angle → :class:`~mcal.analysis.control.Chart`, ``refs`` the reference units calibrated on
+    this table (``mcal history status --reference``).
     """
     return {
+        "references": [_reference_context(r) for r in refs],
+        "max_reference_figures": MAX_REFERENCE_FIGURES,
         "title": f"Turntable {name}: levelling across sessions",
         "campaign_line": f"turntable {name} · {len(sessions)} sessions",
         "issued": issued_now(),
