@@ -13,7 +13,8 @@ MAX_REFERENCE_FIGURES = 4
 
 def _reference_context(ref) -> dict:
     """One reference unit's table rows and figures (the coefficients with alarms)."""
-    rows, figures = [], {}
+    rows: list[dict] = []
+    figures: dict[str, str] = {}
     for coef, (c, times) in ref.charts.items():
         alarmed = bool((c.shewhart_alarm | c.ewma_alarm).any())
         rows.append(
