@@ -32,7 +32,8 @@ TILT = (15.0, -8.0, 5.0)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    """Simulate the session, time it pooled and alone, print the figures as JSON."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--units", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()

@@ -84,6 +84,27 @@ def test_fleet_on_dask_equals_the_local_run(cluster):
     assert local == remote
 
 
+def test_pooled_sessions_on_dask_equal_the_local_run(cluster):
+    """Two pools (table, session) of the worked example's units: each pool one task on the
+    cluster, verdict.json equal to the local run's."""
+    import pandas as pd
+
+    with open("configs/xu2019-attribution.yaml") as fh:
+        cfg = yaml.safe_load(fh)
+    measured = pd.read_csv("configs/xu2019-measured.csv", comment="#")
+    measured = pd.concat([measured, measured.assign(unit=measured.unit + "-2")])
+    measured = measured.assign(table="T-01", session=["S1"] * 3 + ["S2"] * 3)
+    local = mcal.infer(cfg, measured).summary
+    remote = mcal.infer(cfg, measured, scheduler=cluster.scheduler_address).summary
+    for d in (local, remote):
+        d.pop("run_info")
+    assert local == remote
+    assert [p["label"] for p in local["pools"]] == [
+        "table T-01, session S1",
+        "table T-01, session S2",
+    ]
+
+
 def _local_and_dask(tmp_path: Path, argv: list[str], address: str, result: str) -> tuple:
     """The CLI's ``result`` file, without when and how long it ran, from ``argv`` run locally
     and with ``--scheduler address``, both into the same folder (``-o``: the output folder is
