@@ -277,3 +277,20 @@ def test_pooled_p_beyond_is_calibrated_on_the_prior_full(white):
     summary = pooled_calibration_summary(pooled_prior_predictive_study(p, 200, 4, 7))
     print(json.dumps(summary))
     _check_calibration(summary)
+
+
+def test_a_pool_left_with_one_unit_is_that_units_own_fit():
+    """Two units, one with a gross output error: the other is fitted alone (units_sharing 1)
+    and the pool's record is its; with both in error no probability is given for the table."""
+    campaign = load_config(_config())
+    raw = _raw(campaign, {"S": (2, TILTED)}, seed=5)
+    kick = 1000 * campaign.spec.noise.white
+    raw.loc[(raw.unit == "S-1") & (raw.position == raw.position.iloc[3]), "out_x"] += kick
+    r = mcal.infer(campaign, raw=raw)
+    (p,) = r.file.pools
+    v = {x.serial: x for x in r.verdicts}
+    assert p.units == ["S-0"] and p.excluded == ["S-1"] and v["S-0"].units_sharing == 1
+    assert p.p_tilt_beyond_spec == v["S-0"].p_tilt_beyond_spec is not None
+    raw.loc[(raw.unit == "S-0") & (raw.position == raw.position.iloc[3]), "out_x"] += kick
+    (p,) = mcal.infer(campaign, raw=raw).file.pools
+    assert p.p_tilt_beyond_spec is None and p.table_state.startswith("not determined")
