@@ -645,7 +645,7 @@ def test_calibration_json_validates_against_the_shipped_schema(calibrated):
     jsonschema.validate(data, schemas.load("calibration.schema.json"))
     u = data["units"]["U000"]
     assert "covariance" not in u and "values" not in u["residuals"]  # in calibration.parquet
-    assert data["schema_version"] == 6
+    assert data["schema_version"] == 7
     assert data["lab"]["customer"] == "ACME Navigation"
 
 

@@ -294,3 +294,38 @@ def test_a_pool_left_with_one_unit_is_that_units_own_fit():
     raw.loc[(raw.unit == "S-0") & (raw.position == raw.position.iloc[3]), "out_x"] += kick
     (p,) = mcal.infer(campaign, raw=raw).file.pools
     assert p.p_tilt_beyond_spec is None and p.table_state.startswith("not determined")
+
+
+def test_calibrate_records_the_table_and_session_columns(tmp_path):
+    """The same raw file feeds mcal calibrate: each unit's record and certificate name its
+    table and session, the history takes them, and a table other than lab.turntable (whose
+    errors and certificate the budget uses) is one line, exit 1, nothing written."""
+    from pypdf import PdfReader
+
+    raw = pd.read_csv(ROOT / "configs" / "demo-station.csv", comment="#")
+    table = load_config(ROOT / "configs" / "demo.yaml").spec.lab.turntable
+    raw = raw.assign(table=table, session="2026-12-10 shift A")
+    path = tmp_path / "station.csv"
+    raw.to_csv(path, index=False)
+    cfg = yaml.safe_load((ROOT / "configs" / "demo.yaml").read_text())
+    cfg["history"] = {"url": f"sqlite:///{tmp_path / 'h.db'}"}
+    config = tmp_path / "demo.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "cal"
+    argv = ["calibrate", str(config), "--raw", str(path), "--no-attribution", "-o", str(out)]
+    r = _cli(*argv, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "calibration.json").read_text())
+    u = doc["units"]["ST-01"]
+    assert u["table"] == table and u["session"] == "2026-12-10 shift A"
+    text = "".join(p.extract_text() for p in PdfReader(out / "certificate_ST-01.pdf").pages)
+    assert "session 2026-12-10 shift A" in " ".join(text.split())
+    from mcal.io.history import open_history
+
+    f = open_history(cfg["history"]["url"]).frame()
+    assert set(f.session) == {"2026-12-10 shift A"} and set(f.turntable) == {table}
+    raw.assign(table="TT-9").to_csv(path, index=False)
+    r = _cli(*argv[:-2], "-o", str(tmp_path / "cal2"), cwd=ROOT)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert "measured on table 'TT-9' but lab.turntable is" in r.stderr
+    assert not (tmp_path / "cal2").exists()

@@ -21,7 +21,7 @@ from .results import UnitVerdict
 #: 3: status, a unit whose data are not valid has no certificate or decision; 4: the per-unit
 #: covariance and per-position residuals moved to calibration.parquet; 5: the fitted IEEE 1293
 #: terms (unit.terms); 6: temperature (unit.temperature_c, unit.item, file.temperature).
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7  # 7: units' table and session
 
 
 class _Frozen(BaseModel):
@@ -222,6 +222,10 @@ class UnitCalibration(_Frozen):
     item: str | None = None
     """The unit's serial when this record is one run of a calibration at several
     temperatures (its temperature model: the file's ``temperature[item]``)."""
+    table: str | None = None
+    """The turntable from the raw file's ``table`` column (None without it: ``lab.turntable``)."""
+    session: str | None = None
+    """The session from the raw file's ``session`` column (None without it: the run's date)."""
 
     def __repr__(self) -> str:
         """One line: serial, certificate and the decision."""

@@ -9,8 +9,8 @@ or a lab's server (``postgresql://…``). What is stored, per result folder (a *
   folder. Appending a folder whose manifest is already stored adds nothing: the same run
   twice is stored once.
 - ``records``: one row per unit of the run — serial, turntable (``lab.turntable``, or the
-  unit's ``table`` column when ``mcal infer`` pooled by it), station (``lab.station``),
-  session (the run's date, or the unit's ``session`` column when pooled by it), time, status,
+  unit's ``table`` column of the raw or measured file), station (``lab.station``), session
+  (the run's date, or the unit's ``session`` column), time, status,
   decision, attribution verdict, P(table beyond its levelling spec), the tilt estimates (α,
   β with their u: the joint fit of ``mcal calibrate``, or attribution's posterior median and
   sd).
@@ -412,12 +412,13 @@ def _read_folder(folder: Path) -> tuple[dict, list]:
             rec, coefficients = _calibration_record(u)
         else:
             rec, coefficients = _verdict_record(u)
-        pool = u.get("pool") or {}  # mcal infer's pooling columns name the table and session
+        # the input's table and session columns (infer's pool, calibrate's own fields)
+        where = {**{k: u.get(k) for k in ("table", "session") if u.get(k)}, **(u.get("pool") or {})}
         rec.update(
             unit=serial,
-            turntable=pool.get("table", lab.get("turntable")),
+            turntable=where.get("table", lab.get("turntable")),
             station=lab.get("station"),
-            session=pool.get("session", session),
+            session=where.get("session", session),
             time_utc=created,
         )
         records.append((rec, coefficients))

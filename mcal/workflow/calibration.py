@@ -28,7 +28,7 @@ from ..config.loading import describe_error
 from ..config.schema import LabSpec
 from ..conformity import t_coverage_words
 from ..errors import InputError
-from ..io.measured import as_source
+from ..io.measured import as_source, pool_columns, pool_labels
 from ..io.station import output_limit, read_station
 from ..model.sources import References
 from ..physics.coefficients import COEFFICIENTS, STANDARD_GRAVITY
@@ -197,6 +197,30 @@ def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
     return data
 
 
+def _table_and_session(src, stations: dict, turntable: str | None) -> dict[str, dict]:
+    """{serial: {table, session}} from the raw file's optional ``table`` and ``session``
+    columns (the same columns ``mcal infer`` pools by): each unit's certificate and history
+    record name them. A unit's table other than ``lab.turntable`` is one line: the budget's
+    turntable errors and their certificate are that table's.
+    """
+    columns = tuple(pool_columns(src))
+    if not columns:
+        return {}
+    labels = pool_labels(src, columns, "raw outputs")
+    out = {}
+    for serial, d in stations.items():
+        values = dict(zip(columns, labels[d.item or serial], strict=True))
+        table = values.get("table")
+        if table is not None and turntable and table != turntable:
+            raise InputError(
+                f"{src}: unit {d.item or serial!r} was measured on table {table!r} but "
+                f"lab.turntable is {turntable!r}, whose errors and certificate the budget "
+                "uses; calibrate each table's units with its own lab section"
+            )
+        out[serial] = values
+    return out
+
+
 def calibrate(
     config,
     raw,
@@ -234,6 +258,7 @@ def calibrate(
     src = as_source(raw, "<raw DataFrame>")
     setup = campaign.calibration_setup()
     stations = read_station(src, campaign.scheme.codes, limit=output_limit(setup.nominal_out))
+    where = _table_and_session(src, stations, details.get("turntable"))
     raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
     serials = list(stations)
     fit = calibrate_batch(setup, serials, [stations[s] for s in serials], fit_progress)
@@ -251,6 +276,7 @@ def calibrate(
         float(campaign.spec.checks.p_invalid),
         references,
     )
+    records = [r.model_copy(update=where[r.serial]) if r.serial in where else r for r in records]
     attributions: dict = {}
     do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
 
