@@ -97,6 +97,13 @@ def test_pooled_table_state_is_decided_where_each_unit_alone_is_not(sessions):
     assert pools["S-tilted"].p_tilt_beyond_spec >= t
     assert pools["S-level"].table_state == "within spec"
     assert pools["S-level"].p_tilt_beyond_spec <= 1 - t
+    # the pool's number under the other priors: monotone in the prior odds of beyond spec
+    for p in pools.values():
+        under = p.p_tilt_beyond_spec_under
+        assert len(under) == 4
+        lo, hi = under["prior_beyond_spec halved"], under["prior_beyond_spec doubled"]
+        assert lo <= p.p_tilt_beyond_spec <= hi
+        assert p.table_state_robust is True  # both decided well clear of the threshold
     for name, truth in (("S-tilted", TILTED), ("S-level", LEVEL)):
         p = pools[name]
         assert p.units == [f"{name}-{k}" for k in range(8)] and p.excluded == []

@@ -165,6 +165,14 @@ def pool_records(results: list[UnitAttribution], threshold: float) -> list[PoolR
     for r in results:
         if r.verdict.pool is not None:
             groups.setdefault(pool_label(r.verdict.pool), []).append(r)
+
+    def state_of(p: float | None) -> str:
+        if p is None:
+            return "not observed"
+        if p >= threshold:
+            return "beyond spec"
+        return "within spec" if p <= 1 - threshold else "undetermined"
+
     out = []
     for label, rs in groups.items():
         pooled = [r.verdict for r in rs if not r.verdict.pool_excluded]
@@ -172,16 +180,12 @@ def pool_records(results: list[UnitAttribution], threshold: float) -> list[PoolR
         told = [v for v in pooled if v.withheld is None]
         head = told[0] if told else None
         p = None if head is None else head.p_tilt_beyond_spec
-        if head is None:
-            state = "not determined: the fit check rejects every explanation"
-        elif p is None:
-            state = "not observed"
-        elif p >= threshold:
-            state = "beyond spec"
-        elif p <= 1 - threshold:
-            state = "within spec"
-        else:
-            state = "undetermined"
+        state = "not determined: the fit check rejects every explanation"
+        under: dict[str, float | None] = {}
+        if head is not None:
+            state = state_of(p)
+            under = {s.label: s.p_tilt_beyond_spec for s in head.prior_sensitivity}
+        robust = None if head is None else all(state_of(q) == state for q in under.values())
         out.append(
             PoolRecord(
                 label=label,
@@ -194,6 +198,8 @@ def pool_records(results: list[UnitAttribution], threshold: float) -> list[PoolR
                 tilt={} if head is None else dict(head.tilt),
                 table_state=state,
                 threshold=threshold,
+                p_tilt_beyond_spec_under=under,
+                table_state_robust=robust,
             )
         )
     return out

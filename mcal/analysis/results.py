@@ -257,6 +257,11 @@ class PoolRecord(_Frozen):
     tilt: dict[str, AngleSummary]
     table_state: str
     threshold: float
+    #: P(beyond spec | every pooled unit) under the other reasonable priors of the
+    #: sensitivity check (label -> probability): the pool's number depends on
+    #: prior_beyond_spec and p_change as a unit's does.
+    p_tilt_beyond_spec_under: dict[str, float | None] = {}
+    table_state_robust: bool | None = None  # the same state under every one of those priors
 
 
 class VerdictFile(_Frozen):

@@ -67,9 +67,11 @@ def main(args) -> int:
     for p in result.file.pools:
         if len(p.units) > 1:
             left = f"; left out (fit check): {', '.join(p.excluded)}" if p.excluded else ""
+            robust = "" if p.table_state_robust is not False else "; depends on the priors"
             print(
                 f"  pool {p.label}: {len(p.units)} units, table {p.table_state} "
-                f"(P(beyond spec | all {len(p.units)} units) = {pct(p.p_tilt_beyond_spec)}){left}"
+                f"(P(beyond spec | all {len(p.units)} units) = {pct(p.p_tilt_beyond_spec)}"
+                f"{robust}){left}"
             )
     print_outputs(outputs)
     if history is not None:  # the committed folder, whole, in one transaction
