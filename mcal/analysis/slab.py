@@ -36,7 +36,6 @@ from functools import lru_cache
 
 import numpy as np
 from scipy import special
-from scipy.integrate import cumulative_trapezoid
 
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 #: Grid of log H: s = asinh(x) in [0, S_MAX] by DS, l = ln ρ in [L_MIN, L_MAX] by DL.
@@ -89,7 +88,10 @@ def table() -> np.ndarray:
     # integrand in ln u: N(x; 0, 1 + u²)
     f = np.exp(-0.5 * x**2 / (1.0 + u2) - 0.5 * np.log1p(u2) - _LOG_SQRT_2PI)
     tail = np.exp(_log_h_closed_large_rho(x[:, 0], np.exp(_TOP)))[:, None]
-    # H(x, ρ) = ∫_{ln ρ}^{TOP} f + tail: the reverse cumulative integral.
+    # H(x, ρ) = ∫_{ln ρ}^{TOP} f + tail: the reverse cumulative integral (scipy.integrate is
+    # imported here, once per process: at import it cost every command 0.3 s of start-up)
+    from scipy.integrate import cumulative_trapezoid
+
     full = cumulative_trapezoid(f, ell, axis=1, initial=0.0)
     h = full[:, -1:] - full + tail
     # the grid's ln ρ values are every (DL / STEP)-th node
