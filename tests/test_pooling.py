@@ -86,7 +86,7 @@ def test_pooled_table_state_is_decided_where_each_unit_alone_is_not(sessions):
     campaign, _, pooled, alone = sessions
     t = campaign.inference_problem().threshold
     pools = {p.columns["session"]: p for p in pooled.file.pools}
-    # measured (seed 21): all 8 tilted-table units undetermined alone (P 0.06-0.53), and 5 of
+    # measured (seed 21): all 8 tilted-table units undetermined alone (P 0.06-0.53), and 3 of
     # the 8 level-table units (P 0.02-0.26); pooled 0.9987 and 0.023
     for name, least in (("S-tilted", 7), ("S-level", 3)):
         p_alone = [v.p_tilt_beyond_spec for v in alone.verdicts if v.serial.startswith(name)]
