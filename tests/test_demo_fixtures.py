@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -54,11 +55,21 @@ VOLATILE_TOP = {"mcal_version", "config_sha256", "source", "overrides", "softwar
 VOLATILE_RUN_INFO = {"created_utc", "elapsed_s", "date"}
 
 
+#: The issue date inside a certificate number (``CAL-20261223-ST-01-f9b35e``): the day the
+#: demo ran, not a number of it.
+CERTIFICATE_DATE = re.compile(r"-\d{8}-")
+
+
 def normalised(doc: dict) -> dict:
-    """The result document without the fields that name the run rather than its numbers."""
+    """The result document without the fields that name the run rather than its numbers
+    (and with the issue date in each certificate number replaced by ``YYYYMMDD``).
+    """
     out = {k: v for k, v in doc.items() if k not in VOLATILE_TOP}
     if isinstance(out.get("run_info"), dict):
         out["run_info"] = {k: v for k, v in out["run_info"].items() if k not in VOLATILE_RUN_INFO}
+    for u in (out.get("units") or {}).values():
+        if isinstance(u, dict) and isinstance(u.get("certificate_id"), str):
+            u["certificate_id"] = CERTIFICATE_DATE.sub("-YYYYMMDD-", u["certificate_id"], count=1)
     return out
 
 
