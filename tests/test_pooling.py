@@ -22,7 +22,7 @@ import yaml
 import mcal
 from mcal.config import load_config
 from mcal.errors import McalError
-from mcal.physics.coefficients import convert
+from mcal.physics.coefficients import COEFFICIENTS, convert
 
 from . import forward
 
@@ -92,7 +92,12 @@ def test_pooled_table_state_is_decided_where_each_unit_alone_is_not(sessions):
         p_alone = [v.p_tilt_beyond_spec for v in alone.verdicts if v.serial.startswith(name)]
         undetermined = sum(1 - t < p < t for p in p_alone)
         assert undetermined >= least, (name, p_alone)
-        assert min(p_alone) < pools[name].p_tilt_beyond_spec or name == "S-level"
+        # pooling sharpens: above every unit alone on the tilted table (0.9987 against at most
+        # 0.53), below the median unit alone on the level one (0.023 against 0.042)
+        if name == "S-tilted":
+            assert pools[name].p_tilt_beyond_spec > max(p_alone)
+        else:
+            assert pools[name].p_tilt_beyond_spec < np.median(p_alone)
     assert pools["S-tilted"].table_state == "beyond spec"
     assert pools["S-tilted"].p_tilt_beyond_spec >= t
     assert pools["S-level"].table_state == "within spec"
@@ -243,7 +248,9 @@ def test_cli_pools_prints_the_pool_and_records_it_in_the_history(files):
     assert list(tilts.turntable) == ["T-01"] and list(tilts.session) == ["S"]
     assert int(tilts.units.iloc[0]) == 2
     # the two records share one pooled posterior: one estimate, its u not divided by √2
-    assert tilts.u_alpha.iloc[0] == pytest.approx(doc["pools"][0]["tilt"]["alpha_arcsec"]["sd"])
+    # 1/√(1/u²) of the one estimate: u back to rounding (a few ulp), not u/√2
+    sd = doc["pools"][0]["tilt"]["alpha_arcsec"]["sd"]
+    assert tilts.u_alpha.iloc[0] == pytest.approx(sd, rel=1e-12)
 
 
 # --- prior-predictive calibration of the pooled P(beyond) -------------------------------------
@@ -284,6 +291,35 @@ def test_pooled_p_beyond_is_calibrated_on_the_prior_full(white):
     summary = pooled_calibration_summary(pooled_prior_predictive_study(p, 200, 4, 7))
     print(json.dumps(summary))
     _check_calibration(summary)
+
+
+@pytest.mark.parametrize("times", [10.0, 100.0])
+def test_a_gross_change_in_one_pooled_unit_is_that_units_change(times):
+    """Four units on a level table, one with E_xy changed by 10 or 100 tolerance half-widths
+    (the forward model of tests/forward.py, from the changed coefficients): that unit is
+    reject-unit with P(E_xy changed) ≥ 0.99 and stays in the pool (a change is never a
+    misfit); the table stays within spec and the other units are accepted."""
+    campaign = load_config(_config())
+    problem = campaign.inference_problem()
+    raw = _raw(campaign, {"S": (4, LEVEL)}, seed=8)
+    j = COEFFICIENTS.index("E_xy")
+    c = problem.unit.reference.copy()
+    c[j] += times * (problem.upper[j] - problem.lower[j]) / 2
+    c_out = convert(c, problem.form, "output")
+    rng = np.random.default_rng(9)
+    out = forward.outputs(
+        c_out, problem.scheme.codes, "level", (LEVEL[0] * ARCSEC, LEVEL[1] * ARCSEC, 0.0)
+    )
+    out = out + campaign.spec.noise.white * rng.standard_normal(out.shape)
+    rows = raw.unit == "S-1"
+    raw.loc[rows, ["out_x", "out_y", "out_z"]] = out
+    r = mcal.infer(campaign, raw=raw)
+    (p,) = r.file.pools
+    assert p.excluded == [] and p.units == [f"S-{k}" for k in range(4)]
+    assert p.table_state == "within spec"
+    v = {x.serial: x for x in r.verdicts}
+    assert v["S-1"].verdict == "reject-unit" and v["S-1"].p_changed["E_xy"] >= 0.99
+    assert all(v[s].verdict == "accept" for s in ("S-0", "S-2", "S-3"))
 
 
 def test_a_pool_left_with_one_unit_is_that_units_own_fit():

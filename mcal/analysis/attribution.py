@@ -653,8 +653,11 @@ def attribute_task(task) -> UnitAttribution:
     return _retried(lambda p: _one_unit(p, unit, k), problem)[0]
 
 
-def _shared(problem: InferenceProblem, units: list[UnitData]) -> list[UnitAttribution]:
-    ss = stream(problem.seed, ATTRIBUTION, SHARED)
+def _shared(problem: InferenceProblem, units: list[UnitData], *key: int) -> list[UnitAttribution]:
+    """One tilt fit of ``units`` together and each unit's summary of it; its streams are
+    ``stream(seed, ATTRIBUTION, SHARED, *key)`` (``key``: a pool's, :mod:`.pooling`).
+    """
+    ss = stream(problem.seed, ATTRIBUTION, SHARED, *key)
     keep_freed_memory()
     liks = [likelihood_of(problem, u) for u in units]
     fit = fit_closed_form(liks, problem.tilt, problem, child(ss, 0))

@@ -29,12 +29,10 @@ from __future__ import annotations
 import dataclasses
 import zlib
 
-from ..engine.allocator import keep_freed_memory
-from ..parallel import pmap
-from ..seeds import ATTRIBUTION, SHARED, child, stream
-from .attribution import UnitAttribution, _retried, attribute_task, summarise
+from ..parallel import pimap
+from .attribution import UnitAttribution, _retried, _shared, attribute_task
 from .likelihood import resolve_kernel
-from .posterior import CommonNumbers, UnitData, fit_closed_form, likelihood_of
+from .posterior import UnitData
 from .problem import InferenceProblem
 from .results import PoolRecord
 
@@ -53,14 +51,7 @@ def _pool_key(label: str) -> int:
 
 
 def _fit_pool(problem: InferenceProblem, units: list[UnitData], key: int) -> list[UnitAttribution]:
-    ss = stream(problem.seed, ATTRIBUTION, SHARED, key)
-    keep_freed_memory()
-    liks = [likelihood_of(problem, u) for u in units]
-    fit = fit_closed_form(liks, problem.tilt, problem, child(ss, 0))
-    out = []
-    for k, unit in enumerate(units):
-        crn = CommonNumbers.draw(child(ss, 1, k), problem.sampler.coefficient_draws)
-        out.append(summarise(problem, unit, k, fit, liks, crn, units_sharing=len(units)))
+    out = _shared(problem, units, key)
     # One posterior of the table's tilt: every unit reports the first unit's summary of it
     # (the units' own resamples of the same weighted draws differ by Monte Carlo noise only).
     told = [r for r in out if r.verdict.withheld is None]
@@ -135,25 +126,18 @@ def attribute_pooled(
     groups = pools_of(units)
     resolve_kernel(problem.sampler.kernel)  # loaded here, so forked workers inherit it
     tasks = [(problem, [units[k] for k in ks], ks) for ks in groups.values()]
-    sizes = [len(ks) for ks in groups.values()]
-    done = [0, 0]  # pools, units
-
-    def counted(n_pools: int, _total: int) -> None:  # pools done (in order) -> units done
-        if progress is None:
-            return
-        while done[0] < n_pools:
-            done[1] += sizes[done[0]]
-            done[0] += 1
-        progress(done[1], len(units))
-
     if executor is not None:
-        results = list(executor.imap(pool_task, tasks, counted))
+        results = executor.imap(pool_task, tasks)
     else:
-        results = pmap(pool_task, tasks, problem.sampler.workers, counted)
+        results = pimap(pool_task, tasks, problem.sampler.workers)
     out: list = [None] * len(units)
-    for ks, rs in zip(groups.values(), results, strict=True):
+    done = 0
+    for ks, rs in zip(groups.values(), results, strict=True):  # the pools in order
         for k, r in zip(ks, rs, strict=True):
             out[k] = r
+        done += len(ks)
+        if progress is not None:  # units whose pool has come back
+            progress(done, len(units))
     return out
 
 

@@ -123,28 +123,27 @@ def _as_frame(measured):
     return frame
 
 
-def pooling_columns(problem, m_src, r_src) -> tuple[str, ...]:
+def pooling_columns(problem, present: dict) -> tuple[str, ...]:
     """The columns that pool the units (:mod:`~mcal.analysis.pooling`): ``problem.pool_by``,
-    or with 'auto' those of table and session that the input files have; () for none.
+    or with 'auto' those of table and session that the input files have (``present``: each
+    source's pooling columns); () for none.
     """
     if problem.pool_by != "auto":
         return tuple(problem.pool_by)
-    found: list[str] = []
-    for src in (m_src, r_src):
-        if src is not None:
-            found += [c for c in pool_columns(src) if c not in found]
+    found = {c for cols in present.values() for c in cols}
     return tuple(c for c in POOL_COLUMNS if c in found)
 
 
-def _pools(columns, m_src, r_src) -> dict[str, dict[str, str]] | None:
+def _pools(columns, present: dict) -> dict[str, dict[str, str]] | None:
     """{serial: {column: value}} of the pooling ``columns``, from the measured file and/or
-    the raw outputs (each file that has the columns; where both have them they must agree).
+    the raw outputs (``present``: each source's pooling columns; every file that has them,
+    and where both do they must agree).
     """
     if not columns:
         return None
-    have = [s for s in (m_src, r_src) if s is not None and set(columns) <= set(pool_columns(s))]
+    have = [src for src, cols in present.items() if set(columns) <= set(cols)]
     if not have:  # neither file has them: the error names the first file
-        pool_labels(m_src if m_src is not None else r_src, columns, "input")
+        pool_labels(next(iter(present)), columns, "input")
     labels = [pool_labels(s, columns, "input") for s in have]
     if len(labels) == 2:
         for serial, values in labels[0].items():
@@ -171,14 +170,16 @@ def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> 
     measured = _as_frame(measured)
     m_src = as_source(measured, "<measured DataFrame>") if measured is not None else None
     r_src = as_source(raw, "<raw DataFrame>") if raw is not None else None
-    columns = pooling_columns(problem, m_src, r_src)
+    # each file's header read once: (measured first) source -> its pooling columns
+    present = {src: pool_columns(src) for src in (m_src, r_src) if src is not None}
+    columns = pooling_columns(problem, present)
     if columns and problem.method == "full":
         raise InputError(
             f"pooling the units by {', '.join(columns)} needs inference.method closed-form; "
             "the full-dimensional path fits one unit at a time (set inference.pool_by: none "
             "to fit each unit alone)"
         )
-    pools = _pools(columns, m_src, r_src)
+    pools = _pools(columns, present)
     units = _read_units(problem, m_src, r_src, reference, scale)
     if pools is None:
         return units
