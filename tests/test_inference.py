@@ -1478,3 +1478,37 @@ def test_a_unit_on_a_wobbly_table_is_not_called_changed_for_the_wobble(kind):
         assert v.verdict not in ("reject-unit", "turntable-and-unit"), v.verdict
     fails = sum(not plain.measured_passes(u.measured).all() for u in units)
     assert fails >= 2, fails
+
+
+@pytest.mark.parametrize(
+    "verdict", ["accept", "suspect-turntable", "reject-unit", "turntable-and-unit", "inconclusive"]
+)
+def test_a_bounded_probability_is_never_printed_as_equal_to_a_bound(verdict):
+    """A probability printed as a bound reads 'P(beyond) < 0.1 %', never 'P(beyond) = < 0.1 %'
+    (the demo's ST-03 recommendation read that way). Every verdict's words, with the tilt and
+    change probabilities at 0, 1e-6, 1 - 1e-6 and 1, from the committed demo verdicts.
+    """
+    from mcal.analysis.wording import recommendation
+
+    fixture = Path(__file__).with_name("fixtures") / "demo" / "verdict.json"
+    units = json.loads(fixture.read_text(encoding="utf-8"))["units"]
+    base = UnitVerdict.model_validate(next(iter(units.values())))
+    seen_bound = False
+    for p in (0.0, 1e-6, 1 - 1e-6, 1.0):
+        v = base.model_copy(
+            update={
+                "verdict": verdict,
+                "withheld": None,
+                "failed": ["E_xy"],
+                "changed": ["E_xy"],
+                "p_tilt_beyond_spec": p,
+                "p_changed": {"E_xy": p},
+                "p_out_of_tolerance": {"any": p},
+                "p_within_tolerance": {"all": 1 - p},
+                "reasons": ["hidden-failure"] if verdict == "inconclusive" else [],
+            }
+        )
+        text = recommendation(v)
+        assert "= <" not in text and "= >" not in text, text
+        seen_bound |= "< 0.1 %" in text or "> 99.9 %" in text
+    assert seen_bound  # the bounds were printed, so the check above saw them

@@ -127,5 +127,13 @@ def test_a_time_series_file_carries_its_noise_to_calibration_json_and_the_checks
     caption = "Allan deviation of each accelerometer's time series, pooled over the positions"
     assert caption in render_certificate(u, r.file)
     assert caption not in render_certificate(per_position.units[0], per_position.file)
-    assert summary_context(r)["adev"].startswith("data:image/svg+xml;base64,")
-    assert summary_context(r)["adev_units"] == 1 and summary_context(per_position)["adev"] is None
+    assert summary_context(r.file, r.units, r.campaign.limits)["adev"].startswith(
+        "data:image/svg+xml;base64,"
+    )
+    assert (
+        summary_context(r.file, r.units, r.campaign.limits)["adev_units"] == 1
+        and summary_context(per_position.file, per_position.units, per_position.campaign.limits)[
+            "adev"
+        ]
+        is None
+    )

@@ -151,3 +151,25 @@ def test_bad_temperature_input_is_one_line():
     with pytest.raises(InputError, match=r"runs 1 and 2 are both at 25.0 °C"):
         calibrate(cfg, pd.concat([frame, frame]), attribution=False)
     assert math.isfinite(frame["temperature"].mean())
+
+
+def test_a_certificate_task_carries_its_unit_and_its_runs_only(monkeypatch):
+    """``mcal calibrate`` sends each certificate's worker the unit and the other runs of its
+    item, not the whole file (pickled once per certificate, that was quadratic in the fleet).
+    The certificate is the same page for page: its HTML from the slim file equals the one from
+    the full file (the issue time fixed).
+    """
+    from mcal.report import certificate
+
+    monkeypatch.setattr(certificate, "issued_now", lambda: "2026-12-24 00:00 UTC")
+    cfg = demo_like(calibration={"reference_temperature": 25.0, "attribution": False,
+                                 "levelling_samples": 2000})  # fmt: skip
+    r = calibrate(cfg, _runs(2, seed=4, cfg=cfg), attribution=False)
+    assert len(r.file.units) == 2 * len(TEMPS)
+    unit = r.units[1]
+    slim = certificate.unit_file(unit, r.file)
+    assert sorted(slim.units) == sorted(r.file.temperature[unit.item].runs)
+    assert len(slim.units) == len(TEMPS)
+    full_html = certificate.render_certificate(unit, r.file)
+    assert "several temperatures" in full_html
+    assert certificate.render_certificate(unit, slim) == full_html

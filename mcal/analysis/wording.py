@@ -13,6 +13,13 @@ from .results import UnitVerdict
 ANSWER_WORDS = {"yes": "≥ {t}", "no": "≤ {nt}"}
 
 
+def _is(text: str) -> str:
+    """'= 12.3 %' for a printed probability, or the bound itself ('< 0.1 %', '> 99.9 %'):
+    never '= < 0.1 %'.
+    """
+    return text if text[:1] in "<>" else f"= {text}"
+
+
 def pct(p: float | None, digits: int = 1) -> str:
     """A probability as a percentage; values within 10^-digits % of 0 or 1 (including an
     estimate of exactly 0 or 1, which a Monte Carlo estimate never justifies) are written as
@@ -60,7 +67,7 @@ def decision_rule(threshold: float, spec_arcsec: float) -> str:
 
 def _coef_list(names: list[str], v: UnitVerdict) -> str:
     p = v.p_changed or {}
-    return ", ".join(f"{n} (P(changed) = {pct(p.get(n))})" for n in names)
+    return ", ".join(f"{n} (P(changed) {_is(pct(p.get(n)))})" for n in names)
 
 
 def _corrected(names: list[str], v: UnitVerdict) -> str:
@@ -121,14 +128,14 @@ def recommendation(v: UnitVerdict) -> str:
         text = "Accept the unit: every measured coefficient is within its tolerance."
         if (v.p_tilt_beyond_spec or 0.0) > 0.5:
             text += (
-                f" The table is probably out of its {spec} levelling spec{scope} (P = {pb}): "
+                f" The table is probably out of its {spec} levelling spec{scope} (P {_is(pb)}): "
                 "re-level it before the next calibration."
             )
         return text + prior_note
     if v.verdict == "suspect-turntable":
         return (
             f"Re-level the turntable and recalibrate. The failure of {failed} is explained by "
-            f"the table's tilt: P(table beyond its {spec} spec{scope}) = {pb}; with the tilt "
+            f"the table's tilt: P(table beyond its {spec} spec{scope}) {_is(pb)}; with the tilt "
             f"removed every coefficient is within tolerance with probability {p_ok} "
             f"({_corrected(v.failed, v)}, {100 * v.credible:g} % intervals)." + prior_note
         )
@@ -146,34 +153,34 @@ def recommendation(v: UnitVerdict) -> str:
                 f"Reject the unit: it is out of tolerance with probability {p_out} once the "
                 f"tilt is removed, in every explanation of the data; most probably changed: "
                 f"{_coef_list(changed, v)}. Whether the table is within its {spec} spec the "
-                f"data cannot tell: {QUALIFIERS['table-prior-decided']} (P(beyond) = {pb}, "
+                f"data cannot tell: {QUALIFIERS['table-prior-decided']} (P(beyond) {_is(pb)}, "
                 "from the prior). To settle it, re-level and recalibrate, or calibrate another "
                 "unit on the same table."
             )
         return (
             f"Reject the unit: {_coef_list(changed, v)} changed. The table is within its "
-            f"{spec} levelling spec{scope} (P(beyond) = {pb}), and the unit is out of "
+            f"{spec} levelling spec{scope} (P(beyond) {_is(pb)}), and the unit is out of "
             f"tolerance with probability {p_out} once the tilt is removed." + prior_note
         )
     if v.verdict == "turntable-and-unit":
         return (
             f"Re-level the turntable, and reject the unit: the table is beyond its {spec} "
-            f"spec{scope} (P = {pb}) and even with the tilt removed the unit is out of tolerance "
-            f"(P = {p_out}); changed: {_coef_list(changed, v)}." + prior_note
+            f"spec{scope} (P {_is(pb)}) and even with the tilt removed the unit is out of "
+            f"tolerance (P {_is(p_out)}); changed: {_coef_list(changed, v)}." + prior_note
         )
     steps = "; ".join(NEXT_STEPS[r] for r in v.reasons)
     if "hidden-failure" in v.reasons:
         return (
             "Inconclusive: every measured coefficient is within its tolerance, but a tilt may "
-            f"hide a change: P(out) = {p_out} once the tilt is removed (P(table beyond its "
-            f"{spec} spec{scope}) = {pb}); an accept needs P(out) ≤ "
+            f"hide a change: P(out) {_is(p_out)} once the tilt is removed (P(table beyond its "
+            f"{spec} spec{scope}) {_is(pb)}); an accept needs P(out) ≤ "
             f"{pct(1 - v.threshold)}. What would decide it: {steps}." + prior_note
         )
     why = "; ".join(REASONS[r] for r in v.reasons)
     if v.p_tilt_beyond_spec is None:
         table = "the table's level is not observed by these data"
     else:
-        table = f"P(table beyond its {spec} spec{scope}) = {pb}"
+        table = f"P(table beyond its {spec} spec{scope}) {_is(pb)}"
     return (
         f"Inconclusive: {why} ({table}, P(out of tolerance once the tilt is removed) = "
         f"{p_out}). What would decide it: {steps}." + prior_note

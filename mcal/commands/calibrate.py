@@ -42,27 +42,26 @@ def main(args) -> int:
         certificates = summary = invalid = dccs = None
         if not args.no_report:
             # optional heavy dependency: the report extra (WeasyPrint, matplotlib)
-            from ..report.certificate import certificate_pdf_task, invalid_pdf_task, summary_pdf
+            from ..report.certificate import report_task, report_tasks
             from ..report.dcc import dcc_xml  # the report package loads WeasyPrint
 
-            config_yaml = campaign.resolved_yaml()
-            valid = [u for u in result.units if u.valid]
-            tasks = [(u, result.file, config_yaml, result.stations[u.serial].lines) for u in valid]
-            data = pmap(
-                certificate_pdf_task,
-                tasks,
-                resolve_workers(campaign.spec.compute.workers),
-                Progress("certificates", unit="PDFs"),
+            jobs = report_tasks(
+                result, campaign.resolved_yaml(), float(campaign.spec.checks.p_invalid)
             )
-            certificates = {u.serial: d for u, d in zip(valid, data, strict=True)}
-            dccs = {u.serial: dcc_xml(u, result.file) for u in valid}
-            p_invalid = float(campaign.spec.checks.p_invalid)
-            invalid = {
-                u.serial: invalid_pdf_task((u, result.file, p_invalid))
-                for u in result.units
-                if not u.valid
-            }
-            summary = summary_pdf(result)
+            data = pmap(
+                report_task,
+                jobs,
+                resolve_workers(campaign.spec.compute.workers),
+                Progress("certificates and reports", unit="PDFs"),
+            )
+            made: dict[str, dict[str, bytes]] = {"certificate": {}, "invalid": {}}
+            for (kind, serial, _), pdf in zip(jobs, data, strict=True):
+                if kind == "summary":
+                    summary = pdf
+                else:
+                    made[kind][serial] = pdf
+            certificates, invalid = made["certificate"], made["invalid"]
+            dccs = {u.serial: dcc_xml(u, result.file) for u in result.units if u.valid}
         outputs = write_calibration(result, folder, certificates, summary, invalid, dccs)
     units = result.units
     counts = result.file.counts

@@ -329,6 +329,16 @@ def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
     ]
 
 
+def unit_file(unit, file):
+    """``file`` with only the units one certificate reads: ``unit`` and the other runs of its
+    item at other temperatures. A worker's task then carries one unit's results, not the
+    fleet's (a 1000-unit run pickled the whole file for every certificate).
+    """
+    model = file.temperature.get(unit.item) if unit.item else None
+    keep = {unit.serial, *(model.runs if model is not None else ())}
+    return file.model_copy(update={"units": {s: u for s, u in file.units.items() if s in keep}})
+
+
 def certificate_pdf_task(task) -> bytes:
     """(unit, file, config_yaml, lines) -> PDF/A-3b bytes (picklable, for worker processes)."""
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
@@ -342,10 +352,10 @@ def certificate_pdf_task(task) -> bytes:
 # --- the fleet summary -------------------------------------------------------------------------
 
 
-def summary_context(result) -> dict:
-    """Template context of summary.pdf."""
-    file = result.file
-    units = result.units
+def summary_context(file, units, limits) -> dict:
+    """Template context of summary.pdf: the calibration ``file``, its ``units`` in the input's
+    order and the campaign's tolerance ``limits`` (lower, upper) in the file's form.
+    """
     decisions: dict[str, int] = {}
     verdicts: dict[str, int] = {}
     for u in units:
@@ -354,7 +364,7 @@ def summary_context(result) -> dict:
         decisions[key] = decisions.get(key, 0) + 1
         v = u.verdict.verdict if u.verdict else "not attributed"
         verdicts[v] = verdicts.get(v, 0) + 1
-    lower, upper = result.campaign.limits
+    lower, upper = limits
     valid = [u for u in units if u.valid]  # a rejected fit's values are not results
     figures = {
         g: svg_data_url(plots.fleet_strip(valid, names, lower, upper, g))
@@ -393,10 +403,49 @@ def summary_context(result) -> dict:
 
 
 def summary_pdf(result) -> bytes:
-    """summary.pdf of a calibration run."""
+    """summary.pdf of a calibration run (a :class:`~mcal.workflow.CalibrationResult`)."""
+    return summary_pdf_task((result.file, result.units, result.campaign.limits))
+
+
+def summary_pdf_task(task) -> bytes:
+    """(file, units, limits) -> summary.pdf's bytes (picklable, for worker processes)."""
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
-    return pdf_bytes(render("calibration_summary.html", **summary_context(result)))
+    return pdf_bytes(render("calibration_summary.html", **summary_context(*task)))
+
+
+#: The PDFs of ``mcal calibrate``, by kind: what :func:`report_task` makes of each.
+REPORT_TASKS = {
+    "certificate": certificate_pdf_task,
+    "invalid": invalid_pdf_task,
+    "summary": summary_pdf_task,
+}
+
+
+def report_tasks(result, config_yaml: str, p_invalid: float) -> list[tuple[str, str, tuple]]:
+    """Every PDF of a calibration run as (kind, serial, task) for :func:`report_task`, the
+    fleet summary first: on a pool, its figures are drawn while the other workers make
+    certificates, instead of after them. Each certificate's task carries its own unit's
+    results only (:func:`unit_file`).
+    """
+    file = result.file
+    jobs: list[tuple[str, str, tuple]] = [
+        ("summary", "", (file, result.units, result.campaign.limits))
+    ]
+    for u in result.units:
+        slim = unit_file(u, file)
+        if u.valid:
+            lines = result.stations[u.serial].lines
+            jobs.append(("certificate", u.serial, (u, slim, config_yaml, lines)))
+        else:
+            jobs.append(("invalid", u.serial, (u, slim, p_invalid)))
+    return jobs
+
+
+def report_task(job: tuple[str, str, tuple]) -> bytes:
+    """One PDF of :func:`report_tasks` (a module-level function: it runs on worker processes)."""
+    kind, _, task = job
+    return REPORT_TASKS[kind](task)
 
 
 __all__ = [
@@ -410,4 +459,9 @@ __all__ = [
     "render_certificate",
     "summary_context",
     "summary_pdf",
+    "summary_pdf_task",
+    "report_task",
+    "report_tasks",
+    "REPORT_TASKS",
+    "unit_file",
 ]
