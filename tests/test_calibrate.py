@@ -874,7 +874,7 @@ def test_conformance_probability_near_a_limit():
     """
     from scipy import stats
 
-    from mcal.analysis.certify import conformance_t
+    from mcal.analysis.calibration.certify import conformance_t
 
     lo, hi, u = -1.0, 1.0, 0.1
     y = np.array([1.0, 0.9, 1.1, 0.0, -1.0])
@@ -894,7 +894,7 @@ def test_non_binary_statements_at_the_guard_band_edges():
     up to the limit (inclusive), conditional fail up to limit + w (inclusive), fail beyond —
     each checked just either side of its edge; the unit's statement is its worst.
     """
-    from mcal.analysis.certify import decision_record, unit_decision
+    from mcal.analysis.calibration.certify import decision_record, unit_decision
     from mcal.conformity import DecisionRule
 
     rule = DecisionRule(rule="non-binary", k=2.0, r=1.0)
@@ -1244,7 +1244,7 @@ def test_each_coefficients_statement_reads_as_ilac_g8_words_it(rule, value, stat
     specific false-accept risk 1 − p_c (p_c from a normal here, u = U/2)."""
     from scipy import stats
 
-    from mcal.analysis.calibration_results import CoefficientResult
+    from mcal.analysis.calibration.results import CoefficientResult
     from mcal.report import format as fmt
     from mcal.report.certificate import conformity_words
 
@@ -1297,7 +1297,7 @@ def test_the_batched_joint_fit_finds_the_per_unit_fits_minimum():
     residual Y − A M of outputs near 1000 carries about 1e-13 of rounding, a relative 1e-11 in
     the sum), tilts within 1e-4 of their standard uncertainty and the same covariance to
     1e-9."""
-    from mcal.analysis import calibration as cal
+    from mcal.analysis.calibration import tilt as cal
     from mcal.physics.model import response_matrix
 
     sch = build_scheme("twentyfour")

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcal.analysis.temperature import QUADRATIC_P, fit_temperature
+from mcal.analysis.calibration.temperature import QUADRATIC_P, fit_temperature
 from mcal.config import load_config
 from mcal.errors import InputError
 from mcal.physics.coefficients import convert

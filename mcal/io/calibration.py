@@ -12,7 +12,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..analysis.calibration_results import CalibrationFile
+from ..analysis.calibration.results import CalibrationFile
 from .atomic import atomic_outputs
 from .folder import OutputFolder
 from .text import file_stem, safe_frame
@@ -111,7 +111,7 @@ def write_calibration(
 
 def read_calibration(folder: str | Path):
     """A calibrate folder's results as one
-    :class:`~mcal.analysis.calibration_results.CalibrationFile`: calibration.json with each
+    :class:`~mcal.analysis.calibration.results.CalibrationFile`: calibration.json with each
     unit's covariance and residuals from calibration.parquet.
     """
     folder = Path(folder)

@@ -10,7 +10,7 @@ import json
 import numpy as np
 
 from .._version import __version__
-from ..analysis.calibration_results import LAB_ITEMS, NOT_STATED, unit_outcome
+from ..analysis.calibration.results import LAB_ITEMS, NOT_STATED, unit_outcome
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..specbase import file_stem
 from . import format as fmt

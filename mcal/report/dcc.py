@@ -28,7 +28,7 @@ from __future__ import annotations
 import re
 import xml.etree.ElementTree as ET
 
-from ..analysis.calibration_results import NOT_STATED
+from ..analysis.calibration.results import NOT_STATED
 from ..physics.coefficients import COEFFICIENTS, STANDARD_GRAVITY
 from . import format as fmt
 from .statements import conformity_words, gravity_words

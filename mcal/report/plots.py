@@ -346,7 +346,7 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
 
 def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:
     """The Allan deviation per accelerometer, log-log: each ``(label, noise)`` of ``curves``
-    (``noise`` maps x, y, z to an :class:`~mcal.analysis.calibration_results.AllanNoise`),
+    (``noise`` maps x, y, z to an :class:`~mcal.analysis.calibration.results.AllanNoise`),
     with the white-noise line N/√τ and the minimum (the recommended dwell) of the first one
     marked. One unit's certificate draws one curve per axis; the fleet summary every unit's.
     """
@@ -373,7 +373,7 @@ def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:
 def temperature_fit(model, points: dict) -> str:
     """A unit's bias and scale factor against temperature: each run's value ±U (``points``:
     name -> (T, values, U) arrays) and the fitted model (``model``: a
-    :class:`~mcal.analysis.calibration_results.TemperatureModel`) with its reference marked.
+    :class:`~mcal.analysis.calibration.results.TemperatureModel`) with its reference marked.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(2, 3, figsize=(6.6, 3.6))

@@ -2,7 +2,7 @@
 
 ``summary.schema.json`` (:class:`mcal.analysis.campaign_results.CampaignSummary`) and
 ``verdict.schema.json`` (:class:`mcal.analysis.results.VerdictFile`) and
-``calibration.schema.json`` (:class:`mcal.analysis.calibration_results.CalibrationFile`) and
+``calibration.schema.json`` (:class:`mcal.analysis.calibration.results.CalibrationFile`) and
 ``design.schema.json`` (:class:`mcal.analysis.design_results.DesignFile`) ship with the
 package;
 ``python -m mcal.schemas`` regenerates them (a test checks that the shipped files equal the
@@ -17,7 +17,7 @@ from importlib import resources
 FILES = {
     "summary.schema.json": ("mcal.analysis.campaign_results", "CampaignSummary"),
     "verdict.schema.json": ("mcal.analysis.results", "VerdictFile"),
-    "calibration.schema.json": ("mcal.analysis.calibration_results", "CalibrationFile"),
+    "calibration.schema.json": ("mcal.analysis.calibration.results", "CalibrationFile"),
     "design.schema.json": ("mcal.analysis.design_results", "DesignFile"),
 }
 

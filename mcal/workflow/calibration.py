@@ -19,9 +19,9 @@ from .._repr import compact
 from .._version import __version__, code_sha256
 from ..analysis.attribution import UnitData
 from ..analysis.calibration import calibrate_batch
-from ..analysis.calibration_results import CalibrationFile, CheckResult, unit_outcome
-from ..analysis.certify import budget_references, traceability_words, unit_records
-from ..analysis.temperature import temperature_models
+from ..analysis.calibration.certify import budget_references, traceability_words, unit_records
+from ..analysis.calibration.results import CalibrationFile, CheckResult, unit_outcome
+from ..analysis.calibration.temperature import temperature_models
 from ..analysis.wording import with_words
 from ..config.campaign import Campaign
 from ..config.loading import describe_error
@@ -73,7 +73,7 @@ class CalibrationResult:
 
     @property
     def units(self) -> list:
-        """The units' :class:`~mcal.analysis.calibration_results.UnitCalibration`, in order."""
+        """The units' :class:`~mcal.analysis.calibration.results.UnitCalibration`, in order."""
         return list(self.file.units.values())
 
     @property

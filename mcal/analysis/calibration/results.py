@@ -15,8 +15,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from .._repr import compact, scalar_fields
-from .results import UnitVerdict
+from ..._repr import compact, scalar_fields
+from ..results import UnitVerdict
 
 #: 3: status, a unit whose data are not valid has no certificate or decision; 4: the per-unit
 #: covariance and per-position residuals moved to calibration.parquet; 5: the fitted IEEE 1293
@@ -86,8 +86,8 @@ class TermResult(_Frozen):
 
 
 class TemperatureCoefficient(_Frozen):
-    """One coefficient's temperature model (:mod:`mcal.analysis.temperature`): its value at
-    the reference temperature and its temperature coefficients, with u and U.
+    """One coefficient's temperature model (:mod:`mcal.analysis.calibration.temperature`): its
+    value at the reference temperature and its temperature coefficients, with u and U.
     """
 
     unit: str  # the coefficient's; the slope is per °C, the quadratic per °C²

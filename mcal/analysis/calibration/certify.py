@@ -14,21 +14,12 @@ import hashlib
 import numpy as np
 from scipy import stats
 
-from ..model.sources import References, force_sources
-from ..physics.coefficients import AXES, COEFFICIENTS, group_of, units_of
-from ..specbase import file_stem
-from .calibration import (
-    SHORT_JOINT_TILT,
-    SHORT_LEVELLING,
-    SHORT_NOISE_MODEL,
-    SHORT_PER_POSITION,
-    SHORT_RESIDUALS,
-    TILT_BOUND,
-    BatchFit,
-    Term,
-    coverage_factor,
-)
-from .calibration_results import (
+from ...model.sources import References, force_sources
+from ...physics.coefficients import AXES, COEFFICIENTS, group_of, units_of
+from ...specbase import file_stem
+from ..summary import _num
+from .batch import BatchFit
+from .results import (
     BudgetLine,
     CheckResult,
     CoefficientResult,
@@ -38,7 +29,16 @@ from .calibration_results import (
     TiltResult,
     UnitCalibration,
 )
-from .summary import _num
+from .terms import (
+    SHORT_JOINT_TILT,
+    SHORT_LEVELLING,
+    SHORT_NOISE_MODEL,
+    SHORT_PER_POSITION,
+    SHORT_RESIDUALS,
+    Term,
+    coverage_factor,
+)
+from .tilt import TILT_BOUND
 
 STATEMENT_ORDER = ("accept", "pass", "conditional pass", "conditional fail", "reject", "fail")
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import coverage_factor
-from .calibration_results import TemperatureCoefficient, TemperatureModel
+from .results import TemperatureCoefficient, TemperatureModel
+from .terms import coverage_factor
 
 #: The F-test's level for the quadratic term.
 QUADRATIC_P = 0.05
@@ -94,7 +94,7 @@ def fit_temperature(
 
 
 def temperature_models(records, coverage: float, reference: float | None) -> dict:
-    """The :class:`~mcal.analysis.calibration_results.TemperatureModel` of every unit with
+    """The :class:`~mcal.analysis.calibration.results.TemperatureModel` of every unit with
     runs at several temperatures (records with an ``item``), from its valid runs; a unit with
     fewer than two valid runs has none. ``coverage``: the coverage probability of U.
     """
