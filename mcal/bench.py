@@ -51,9 +51,9 @@ import numpy as np
 import yaml
 
 from . import runtime
-from .analysis.attribution import UnitData, attribute, attribute_task
-from .analysis.validation import simulate_measurement
-from .analysis.wording import with_words
+from .analysis.attribution.attribute import UnitData, attribute, attribute_task
+from .analysis.attribution.validation import simulate_measurement
+from .analysis.attribution.wording import with_words
 from .compute import LocalExecutor, executor
 from .config import load_config
 from .engine import allocator
@@ -415,7 +415,7 @@ def _import_mcal() -> None:
     """What a Dask worker imports for mcal's tasks (engine and attribution), by name: the
     worker's import time is what this measures.
     """
-    for name in ("mcal.analysis.attribution", "mcal.engine.simulate"):
+    for name in ("mcal.analysis.attribution.attribute", "mcal.engine.simulate"):
         importlib.import_module(name)
 
 

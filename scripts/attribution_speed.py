@@ -15,7 +15,7 @@ import sys
 import time
 
 import mcal.bench as bench
-from mcal.analysis.attribution import attribute
+from mcal.analysis.attribution.attribute import attribute
 
 
 def main(kernel: str, sampler: str, units: int) -> dict:

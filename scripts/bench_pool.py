@@ -6,8 +6,8 @@ with one shared tilt, against the same units each alone.
 
 The units: the worked example's (configs/xu2019-attribution.yaml, body convention, scheme
 xu2019), healthy, on a table tilted by (15, -8, 5)″ against its ±10″ spec, simulated with
-mcal.analysis.validation.simulate_measurement. Prints the wall time of the pooled fit (one
-task: a session is one unit of work on the executor), the time of the units alone on the
+mcal.analysis.attribution.validation.simulate_measurement. Prints the wall time of the pooled
+fit (one task: a session is one unit of work on the executor), the time of the units alone on the
 configured workers, and P(beyond spec) pooled and alone.
 """
 
@@ -20,11 +20,11 @@ import time
 import numpy as np
 import yaml
 
-from mcal.analysis.attribution import attribute
-from mcal.analysis.likelihood import resolve_kernel
-from mcal.analysis.pooling import attribute_pooled
-from mcal.analysis.posterior import UnitData
-from mcal.analysis.validation import simulate_measurement
+from mcal.analysis.attribution.attribute import attribute
+from mcal.analysis.attribution.likelihood import resolve_kernel
+from mcal.analysis.attribution.pooling import attribute_pooled
+from mcal.analysis.attribution.posterior import UnitData
+from mcal.analysis.attribution.validation import simulate_measurement
 from mcal.config import load_config
 from mcal.paper.xu2019 import data_path
 

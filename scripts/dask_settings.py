@@ -31,7 +31,7 @@ def _main_thread_cpu() -> float:
 def fleet(repeats: int) -> None:
     """The worker settings' rows."""
     import mcal.compute as compute
-    from mcal.analysis.attribution import attribute
+    from mcal.analysis.attribution.attribute import attribute
     from mcal.bench import worked_example_fleet
 
     problem, data = worked_example_fleet(40, 5, "S")
@@ -49,7 +49,7 @@ def fleet(repeats: int) -> None:
             compute.WORKER_CONFIG = cfg
             try:
                 with compute.executor("dask", 2) as ex:
-                    ex.client.run(lambda: __import__("mcal.analysis.attribution"))
+                    ex.client.run(lambda: __import__("mcal.analysis.attribution.attribute"))
                     c0 = ex.client.run(_main_thread_cpu)
                     t0 = time.perf_counter()
                     attribute(problem, data, executor=ex)

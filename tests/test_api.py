@@ -20,8 +20,8 @@ import yaml
 
 import mcal
 from mcal import schemas
+from mcal.analysis.attribution.results import VerdictFile
 from mcal.analysis.campaign_results import SCHEMA_VERSION, CampaignSummary
-from mcal.analysis.results import VerdictFile
 from mcal.cli import main
 from mcal.errors import ConfigError, InputError
 from mcal.io.results import read_results

@@ -333,8 +333,8 @@ def test_measured_units_get_uncertainty_conformance_probability_and_decision(tmp
     """mcal infer under a guarded rule: every checked coefficient has u, U, p_c and the rule's
     statement; a coefficient inside the tolerance but in the guard band is rejected, so the
     unit is attributed as failing."""
-    from mcal.analysis.attribution import UnitData, attribute
-    from mcal.analysis.validation import simulate_measurement
+    from mcal.analysis.attribution.attribute import UnitData, attribute
+    from mcal.analysis.attribution.validation import simulate_measurement
 
     cfg = yaml.safe_load(open("configs/validation-body.yaml"))
     cfg["decision"] = {"rule": "guarded", "guard": {"w": {"E": 1e-5}}}
@@ -363,8 +363,8 @@ def test_sensitivity_equals_finite_differences_and_the_body_symmetry():
     level convention nothing moves at first order."""
     from dataclasses import replace
 
+    from mcal.analysis.attribution.validation import noise_free
     from mcal.analysis.design import sensitivity
-    from mcal.analysis.validation import noise_free
     from mcal.physics.schemes import build_scheme
 
     c = mcal.load_config("configs/demo.yaml")

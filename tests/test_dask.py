@@ -159,7 +159,7 @@ def test_the_documented_cluster_recipe_runs_a_campaign_with_the_local_numbers(tm
 def test_validation_studies_on_dask_equal_the_local_run(cluster):
     """The validation fleets (prior-predictive units, units near every limit, each with its
     own problem) on the cluster: every record equal to the local run's."""
-    from mcal.analysis.validation import fleet, prior_predictive_study
+    from mcal.analysis.attribution.validation import fleet, prior_predictive_study
     from mcal.compute import executor
 
     problem = mcal.load_config(VALIDATION_LEVEL).inference_problem()
@@ -294,7 +294,7 @@ def test_a_worker_killed_mid_fleet_changes_no_number():
 
     import pandas as pd
 
-    from mcal.analysis.attribution import attribute
+    from mcal.analysis.attribution.attribute import attribute
     from mcal.compute import DaskExecutor
     from mcal.config import load_config
     from mcal.workflow import read_units

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -32,12 +33,12 @@ from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
 import mcal
-from mcal.analysis import sampling
-from mcal.analysis.attribution import WITHHELD, UnitData, attribute, coefficients_from_raw
-from mcal.analysis.decision import RULES, DecisionInput, decide
-from mcal.analysis.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
-from mcal.analysis.posterior import likelihood_of
-from mcal.analysis.priors import (
+from mcal.analysis.attribution import sampling
+from mcal.analysis.attribution.attribute import WITHHELD, UnitData, attribute, coefficients_from_raw
+from mcal.analysis.attribution.decision import RULES, DecisionInput, decide
+from mcal.analysis.attribution.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
+from mcal.analysis.attribution.posterior import likelihood_of
+from mcal.analysis.attribution.priors import (
     X_INDEX,
     AngleDensity,
     TiltPrior,
@@ -46,14 +47,14 @@ from mcal.analysis.priors import (
     output_jacobian,
     to_blocks,
 )
-from mcal.analysis.results import UnitVerdict, VerdictFile
-from mcal.analysis.validation import (
+from mcal.analysis.attribution.results import UnitVerdict, VerdictFile
+from mcal.analysis.attribution.validation import (
     calibration_summary,
     fleet,
     prior_predictive_study,
     simulate_measurement,
 )
-from mcal.analysis.wording import decision_rule, with_words
+from mcal.analysis.attribution.wording import decision_rule, with_words
 from mcal.cli import main
 from mcal.engine.kernel import installed as kernel_installed
 from mcal.errors import InputError
@@ -238,8 +239,8 @@ def test_pattern_terms_equal_brute_force_gaussians(form, kind, convention, schem
 def test_pattern_terms_do_not_depend_on_the_batching(problem):
     """The importance draws' terms are computed BATCH rows at a time: every row on its own, so
     one call, batches and single rows agree bit for bit."""
-    from mcal.analysis.likelihood import BATCH
-    from mcal.analysis.posterior import _batched
+    from mcal.analysis.attribution.likelihood import BATCH
+    from mcal.analysis.attribution.posterior import _batched
 
     lik = likelihood_of(problem, UnitData("x", problem.unit.reference))
     theta = np.random.default_rng(1).normal(0, 300, (3 * BATCH + 7, 3))
@@ -281,14 +282,15 @@ def test_units_after_an_engine_run_reuse_the_heap_instead_of_faulting_pages_in()
 
 
 def test_memoised_pattern_sums_equal_the_direct_marginal():
-    """The numbers of every prior variant reuse exp(terms − max) (posterior._pattern_sums):
+    """The numbers of every prior variant reuse exp(terms − max) (numbers._pattern_sums):
     log p(y | θ) and P(z | θ, y) against the direct log-sum-exp to 1e-12 — also where the
     only likely pattern has prior probability 0 and every allowed one is 1000 below it (the
     scaled sum underflows; those rows are summed exactly)."""
     from types import SimpleNamespace
 
-    from mcal.analysis.likelihood import combine
-    from mcal.analysis.posterior import TiltFit, _pattern_posterior, draw_log_like
+    from mcal.analysis.attribution.likelihood import combine
+    from mcal.analysis.attribution.numbers import _pattern_posterior, draw_log_like
+    from mcal.analysis.attribution.posterior import TiltFit
 
     rng = np.random.default_rng(2)
     terms = rng.normal(0, 30, (2, 500, 3, 16))
@@ -647,7 +649,7 @@ def test_accept_needs_the_confidence_a_reject_needs():
     assert not v.measured_fails
     assert v.p_out_of_tolerance["any"] > 0.05
     assert v.verdict == "inconclusive" and v.reasons == ["hidden-failure"]
-    assert "a tilt may hide a change: P(out) = " in v.recommendation
+    assert re.search(r"a tilt may hide a change: P\(out\) (= \d|[<>] )", v.recommendation)
 
 
 def test_reference_sigma_scales_with_k1():
@@ -789,8 +791,8 @@ def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(mo
     errors √(p(1 − p)/ESS). The pilot's P(beyond) agrees with the final one within 0.02 — the
     slack of the check that accepts the fit (4σ + PILOT_SLACK, σ ≈ 0 at P ≈ 1 here). A check
     that cannot be passed (a negative slack) hands the unit to emcee the same way."""
-    from mcal.analysis import posterior
-    from mcal.analysis.posterior import PILOT_SLACK
+    from mcal.analysis.attribution import posterior
+    from mcal.analysis.attribution.posterior import PILOT_SLACK
 
     m, _ = simulate_measurement(
         problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(1)
@@ -1270,7 +1272,12 @@ def test_the_misfit_and_short_chain_families_are_what_they_say():
     """The validation's two newest families, one unit each on raw outputs (validation-level):
     one output 1000 σ off is a misfit with its probabilities withheld; a unit fitted by chains
     of 200 steps runs emcee, never converges in the first try and is not confidently wrong."""
-    from mcal.analysis.validation import FAMILIES, RAW_ONLY, _fleet_unit, confidently_wrong
+    from mcal.analysis.attribution.validation import (
+        FAMILIES,
+        RAW_ONLY,
+        _fleet_unit,
+        confidently_wrong,
+    )
 
     assert set(RAW_ONLY) <= set(FAMILIES)
     p = mcal.load_config(VALIDATION_LEVEL).inference_problem().with_sampler(workers=1)
@@ -1346,7 +1353,7 @@ def test_newton_polish_finds_a_gaussian_mode_and_admits_a_flat_one():
     of each width (central differences are exact on a quadratic, so Newton's first step is
     the whole way up to rounding) and reports convergence; on a flat log density it reports
     none, and the caller falls back to Nelder-Mead."""
-    from mcal.analysis.sampling import newton_max
+    from mcal.analysis.attribution.sampling import newton_max
 
     sd = np.array([1.0, 3.0, 0.2])
     corr = np.array([[1.0, 0.8, 0.0], [0.8, 1.0, 0.3], [0.0, 0.3, 1.0]])
@@ -1372,7 +1379,11 @@ def test_cell_copies_where_the_mass_is_and_unbiased_where_they_are_dropped(centr
     copy it spends a quarter of them at the spec, where the posterior has e^-25 of its mass)."""
     from scipy.stats import norm
 
-    from mcal.analysis.sampling import cell_mixture_draws, evidence, weighted_probability
+    from mcal.analysis.attribution.sampling import (
+        cell_mixture_draws,
+        evidence,
+        weighted_probability,
+    )
 
     spec, top, p_out = 10.0, 100.0, 0.1
     inside, outside = (1 - p_out) / (2 * spec), p_out / (2 * (top - spec))
@@ -1488,7 +1499,7 @@ def test_a_bounded_probability_is_never_printed_as_equal_to_a_bound(verdict):
     (the demo's ST-03 recommendation read that way). Every verdict's words, with the tilt and
     change probabilities at 0, 1e-6, 1 - 1e-6 and 1, from the committed demo verdicts.
     """
-    from mcal.analysis.wording import recommendation
+    from mcal.analysis.attribution.wording import recommendation
 
     fixture = Path(__file__).with_name("fixtures") / "demo" / "verdict.json"
     units = json.loads(fixture.read_text(encoding="utf-8"))["units"]

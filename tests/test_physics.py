@@ -297,7 +297,7 @@ def test_the_tests_independent_forward_model_is_mcals(convention, scheme):
     and every sign shows), to 1e-12."""
     from dataclasses import replace
 
-    from mcal.analysis.validation import simulate_measurement
+    from mcal.analysis.attribution.validation import simulate_measurement
     from mcal.config import load_config
     from mcal.engine.simulate import Noise
 

@@ -270,7 +270,10 @@ def _check_calibration(summary: dict) -> None:
 def test_pooled_p_beyond_is_calibrated_on_the_prior():
     """16 pools of 3 units on the validation set-up (raw outputs; a pool's tilt from the
     mixture prior, each unit's changes from the spike-and-slab)."""
-    from mcal.analysis.validation import pooled_calibration_summary, pooled_prior_predictive_study
+    from mcal.analysis.attribution.validation import (
+        pooled_calibration_summary,
+        pooled_prior_predictive_study,
+    )
 
     p = load_config(ROOT / "configs" / "validation-level.yaml").inference_problem()
     p = p.with_sampler(importance_samples=8000)
@@ -283,7 +286,10 @@ def test_pooled_p_beyond_is_calibrated_on_the_prior_full(white):
     """200 pools of 4 units, at the validation set-up's noise and at the raised noise of the
     tests above (one unit resolves α to about ±9″: more pools near the spec);
     docs/validation.md#pooled-attribution."""
-    from mcal.analysis.validation import pooled_calibration_summary, pooled_prior_predictive_study
+    from mcal.analysis.attribution.validation import (
+        pooled_calibration_summary,
+        pooled_prior_predictive_study,
+    )
 
     cfg = yaml.safe_load((ROOT / "configs" / "validation-level.yaml").read_text())
     cfg["noise"]["white"] = white

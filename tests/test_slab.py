@@ -1,5 +1,6 @@
-"""The scale-free prior of a changed coefficient (mcal.analysis.slab) and its closed-form
-marginal: every number against scipy's adaptive quadrature written here, apart from the code.
+"""The scale-free prior of a changed coefficient (mcal.analysis.attribution.slab) and its
+closed-form marginal: every number against scipy's adaptive quadrature written here, apart
+from the code.
 """
 
 from __future__ import annotations
@@ -12,14 +13,14 @@ import pytest
 from scipy import integrate, stats
 from scipy.stats import multivariate_normal
 
-from mcal.analysis import slab
-from mcal.analysis.likelihood import (
+from mcal.analysis.attribution import slab
+from mcal.analysis.attribution.likelihood import (
     Observation,
     SpikeSlabLikelihood,
     TiltDesign,
     resolve_kernel,
 )
-from mcal.analysis.priors import PATTERNS, UnitPrior, to_blocks
+from mcal.analysis.attribution.priors import PATTERNS, UnitPrior, to_blocks
 from mcal.engine.kernel import installed as kernel_installed
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import convert

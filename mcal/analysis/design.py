@@ -41,8 +41,8 @@ from ..physics.model import CONVENTIONS, coefficients_from_M
 from ..physics.schemes import SCHEMES, build_scheme
 from ..seeds import DESIGN_STREAM
 from .acceptance import apply_rule
+from .attribution.priors import ANGLES, output_jacobian
 from .design_results import DesignFile
-from .priors import ANGLES, output_jacobian
 
 if TYPE_CHECKING:
     from ..config.campaign import Campaign

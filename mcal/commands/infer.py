@@ -4,7 +4,7 @@ PDFs.
 
 from __future__ import annotations
 
-from ..analysis.wording import pct
+from ..analysis.attribution.wording import pct
 from ..config import load_config
 from ..errors import McalError
 from ..io.history import open_history

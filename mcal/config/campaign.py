@@ -22,6 +22,8 @@ from pydantic import ValidationError
 
 from .._repr import compact
 from ..analysis.acceptance import Tolerance, apply_rule, expand, limits
+from ..analysis.attribution.priors import AngleDensity, TiltPrior, UnitPrior
+from ..analysis.attribution.problem import InferenceProblem, SamplerSettings
 from ..analysis.calibration import (
     CalibrationSetup,
     coverage_probability,
@@ -29,8 +31,6 @@ from ..analysis.calibration import (
     table_sources,
 )
 from ..analysis.estimator import build_estimator
-from ..analysis.priors import AngleDensity, TiltPrior, UnitPrior
-from ..analysis.problem import InferenceProblem, SamplerSettings
 from ..conformity import DecisionRule, prior_of
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
 from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
@@ -501,9 +501,9 @@ class Campaign:
 
     def inference_problem(self, with_acceptance: bool = True):
         """The ``inference`` section resolved to a frozen
-        :class:`~mcal.analysis.problem.InferenceProblem` (config form; angles in arcsec), with
-        the decision rule applied (u from a pilot simulation of this campaign; skipped with
-        ``with_acceptance=False``, as by ``check``).
+        :class:`~mcal.analysis.attribution.problem.InferenceProblem` (config form; angles in
+        arcsec), with the decision rule applied (u from a pilot simulation of this campaign;
+        skipped with ``with_acceptance=False``, as by ``check``).
         """
         inf = self.spec.inference
         where = f"config error in {self.source}: inference"

@@ -7,8 +7,8 @@ gravity) — how one calibration's worth of it is drawn. The engine draws such a
 that function on both paths (:mod:`mcal.engine.simulate`), ``mcal calibrate`` makes its
 Type B term from draws of it alone made by the same function
 (:func:`mcal.analysis.calibration.table_sources`), and ``mcal infer`` marginalises the same
-draws' second moment (:func:`mcal.analysis.likelihood.table_covariance`); the budget and the
-design loop over :data:`SOURCES` for their one-source runs and labels.
+draws' second moment (:func:`mcal.analysis.attribution.likelihood.table_covariance`); the
+budget and the design loop over :data:`SOURCES` for their one-source runs and labels.
 
 The five commands and what they do with a source are the keys of :attr:`Source.treatment`;
 a command whose entry is None cannot honour the source, and :func:`require_honoured` makes

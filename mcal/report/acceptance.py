@@ -5,8 +5,14 @@ rule and a signature block. Reads only the typed verdict and its posterior sampl
 
 from __future__ import annotations
 
-from ..analysis.results import UnitVerdict
-from ..analysis.wording import decision_rule, misfit_advice, pct, recommendation, warnings
+from ..analysis.attribution.results import UnitVerdict
+from ..analysis.attribution.wording import (
+    decision_rule,
+    misfit_advice,
+    pct,
+    recommendation,
+    warnings,
+)
 from . import format as fmt
 from . import plots
 from .render import issued_now, png_data_url, render
@@ -73,7 +79,7 @@ def _rows(v: UnitVerdict) -> list[dict]:
 
 
 def context(unit, file=None, source: str = "") -> dict:
-    """Template context from a :class:`~mcal.analysis.attribution.UnitAttribution`."""
+    """Template context from a :class:`~mcal.analysis.attribution.attribute.UnitAttribution`."""
     v: UnitVerdict = unit.verdict
     corner = None
     if unit.corner is not None and len(unit.corner):

@@ -1,7 +1,7 @@
 """JSON Schemas of mcal's result files, generated from the typed models.
 
 ``summary.schema.json`` (:class:`mcal.analysis.campaign_results.CampaignSummary`) and
-``verdict.schema.json`` (:class:`mcal.analysis.results.VerdictFile`) and
+``verdict.schema.json`` (:class:`mcal.analysis.attribution.results.VerdictFile`) and
 ``calibration.schema.json`` (:class:`mcal.analysis.calibration.results.CalibrationFile`) and
 ``design.schema.json`` (:class:`mcal.analysis.design_results.DesignFile`) ship with the
 package;
@@ -16,7 +16,7 @@ from importlib import resources
 
 FILES = {
     "summary.schema.json": ("mcal.analysis.campaign_results", "CampaignSummary"),
-    "verdict.schema.json": ("mcal.analysis.results", "VerdictFile"),
+    "verdict.schema.json": ("mcal.analysis.attribution.results", "VerdictFile"),
     "calibration.schema.json": ("mcal.analysis.calibration.results", "CalibrationFile"),
     "design.schema.json": ("mcal.analysis.design_results", "DesignFile"),
 }

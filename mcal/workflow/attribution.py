@@ -14,13 +14,13 @@ import pandas as pd
 
 from .._repr import compact
 from .._version import __version__
-from ..analysis.attribution import UnitData, coefficients_from_raw
-from ..analysis.attribution import attribute as attribute_units
-from ..analysis.pooling import attribute_pooled, pool_records
-from ..analysis.priors import from_blocks
-from ..analysis.problem import InferenceProblem
-from ..analysis.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
-from ..analysis.wording import decision_rule, with_words
+from ..analysis.attribution.attribute import UnitData, coefficients_from_raw
+from ..analysis.attribution.attribute import attribute as attribute_units
+from ..analysis.attribution.pooling import attribute_pooled, pool_records
+from ..analysis.attribution.priors import from_blocks
+from ..analysis.attribution.problem import InferenceProblem
+from ..analysis.attribution.results import DecisionRecord, InferenceSettingsRecord, VerdictFile
+from ..analysis.attribution.wording import decision_rule, with_words
 from ..compute import from_spec
 from ..config import load_config
 from ..config.campaign import Campaign
@@ -63,7 +63,7 @@ class InferenceResult:
 
     @property
     def verdicts(self) -> list:
-        """The units' :class:`~mcal.analysis.results.UnitVerdict`, in order."""
+        """The units' :class:`~mcal.analysis.attribution.results.UnitVerdict`, in order."""
         return [u.verdict for u in self.units]
 
     @property
@@ -124,9 +124,9 @@ def _as_frame(measured):
 
 
 def pooling_columns(problem, present: dict) -> tuple[str, ...]:
-    """The columns that pool the units (:mod:`~mcal.analysis.pooling`): ``problem.pool_by``,
-    or with 'auto' those of table and session that the input files have (``present``: each
-    source's pooling columns); () for none.
+    """The columns that pool the units (:mod:`~mcal.analysis.attribution.pooling`):
+    ``problem.pool_by``, or with 'auto' those of table and session that the input files have
+    (``present``: each source's pooling columns); () for none.
     """
     if problem.pool_by != "auto":
         return tuple(problem.pool_by)
@@ -277,8 +277,8 @@ def infer(
 
 
 def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0.0):
-    """verdict.json's content (a :class:`~.analysis.results.VerdictFile`) for ``results``
-    (their verdicts worded) of ``problem``.
+    """verdict.json's content (a :class:`~.analysis.attribution.results.VerdictFile`) for
+    ``results`` (their verdicts worded) of ``problem``.
     """
     tilt = problem.tilt
     return VerdictFile(

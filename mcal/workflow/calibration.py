@@ -17,12 +17,12 @@ from pydantic import ValidationError
 
 from .._repr import compact
 from .._version import __version__, code_sha256
-from ..analysis.attribution import UnitData
+from ..analysis.attribution.attribute import UnitData
+from ..analysis.attribution.wording import with_words
 from ..analysis.calibration import calibrate_batch
 from ..analysis.calibration.certify import budget_references, traceability_words, unit_records
 from ..analysis.calibration.results import CalibrationFile, CheckResult, unit_outcome
 from ..analysis.calibration.temperature import temperature_models
-from ..analysis.wording import with_words
 from ..config.campaign import Campaign
 from ..config.loading import describe_error
 from ..config.schema import LabSpec

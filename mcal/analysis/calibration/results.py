@@ -16,7 +16,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict
 
 from ..._repr import compact, scalar_fields
-from ..results import UnitVerdict
+from ..attribution.results import UnitVerdict
 
 #: 3: status, a unit whose data are not valid has no certificate or decision; 4: the per-unit
 #: covariance and per-position residuals moved to calibration.parquet; 5: the fitted IEEE 1293

@@ -23,32 +23,20 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .._repr import compact
-from ..conformity import conformance_probability
-from ..engine.allocator import keep_freed_memory
-from ..parallel import pmap
-from ..physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
-from ..physics.model import lsq_estimate
-from ..seeds import ATTRIBUTION, SHARED, child, stream
+from ..._repr import compact
+from ...conformity import conformance_probability
+from ...engine.allocator import keep_freed_memory
+from ...parallel import pmap
+from ...physics.coefficients import COEFFICIENTS, UNITS, convert, group_of
+from ...physics.model import lsq_estimate
+from ...seeds import ATTRIBUTION, SHARED, child, stream
 from . import sampling
 from .decision import DecisionInput, decide
+from .full import fit_full, zeta_changed
 from .likelihood import resolve_kernel
 from .modes import _global_patterns
-from .posterior import (
-    PILOT_SLACK,
-    CommonNumbers,
-    Numbers,
-    TiltFit,
-    UnitData,
-    chain_p_beyond,
-    fit_closed_form,
-    fit_full,
-    likelihood_of,
-    numbers,
-    pilot_p_beyond,
-    within_mode_sd,
-    zeta_changed,
-)
+from .numbers import CommonNumbers, Numbers, chain_p_beyond, numbers, pilot_p_beyond, within_mode_sd
+from .posterior import PILOT_SLACK, TiltFit, UnitData, fit_closed_form, likelihood_of
 from .priors import ANGLES, PATTERNS, X_INDEX
 from .problem import InferenceProblem
 from .results import (

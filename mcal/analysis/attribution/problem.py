@@ -9,14 +9,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._repr import compact
-from ..physics.coefficients import COEFFICIENTS
-from ..physics.schemes import Scheme
+from ..._repr import compact
+from ...physics.coefficients import COEFFICIENTS
+from ...physics.schemes import Scheme
 from .priors import ANGLES, TiltPrior, UnitPrior
 
 if TYPE_CHECKING:
-    from ..engine.simulate import Noise
-    from .acceptance import Acceptance
+    from ...engine.simulate import Noise
+    from ..acceptance import Acceptance
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from functools import cached_property
 import numpy as np
 from scipy.special import expit, logit
 
-from ..physics.coefficients import AXES, E_POSITIONS, INDEX, convert
+from ...physics.coefficients import AXES, E_POSITIONS, INDEX, convert
 from . import slab
 
 ANGLES = ("alpha", "beta", "gamma")

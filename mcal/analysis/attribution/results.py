@@ -21,7 +21,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from .._repr import compact, scalar_fields
+from ..._repr import compact, scalar_fields
 
 # 5: pools, units' pool, settings.pool_by; 4: diagnostics.sampler; 3: probabilities null
 # when withheld, fit.largest

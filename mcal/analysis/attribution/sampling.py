@@ -38,7 +38,7 @@ import numpy as np
 from scipy import optimize, stats
 from scipy.special import logsumexp
 
-from ..seeds import child, generator
+from ...seeds import child, generator
 
 #: Steps between convergence checks: with τ ≈ 10 steps a chain stops within 50 steps (5 τ)
 #: of reaching 50 τ (the worked example's units: 650 steps, where checks every 100 steps

@@ -1,6 +1,7 @@
-"""The posterior of attribution: one tilt fit, and every number a verdict needs from it.
+"""The posterior of attribution: one tilt fit (the numbers a verdict needs from it are in
+:mod:`.numbers`, the full-dimensional path in :mod:`.full`).
 
-Fit (:func:`fit_closed_form`, :func:`fit_full`)
+Fit (:func:`fit_closed_form`, :func:`.full.fit_full`)
     emcee samples the tilt in the unbounded coordinates of :class:`~.priors.TiltPrior` under
     the actual mixture prior (within spec / beyond spec) and the spike-and-slab marginal
     likelihood of :mod:`.likelihood` (closed form: the coefficients integrated out), or the
@@ -9,7 +10,7 @@ Fit (:func:`fit_closed_form`, :func:`fit_full`)
     (:func:`.sampling.cell_mixture_draws`), and the draws keep what is needed to re-weight them:
     the per-pattern log-likelihoods (closed form) or the coefficient offsets (full path).
 
-Numbers (:func:`numbers`)
+Numbers (:func:`.numbers.numbers`)
     For given priors (the configured ones, or the prior-sensitivity variants), the importance
     weights ``p(y | θ) π(θ) / q`` give the evidence, ``P(beyond spec | y)`` (the weight
     outside the spec box: the ratio of the within- and beyond-spec evidences), ``P(changed)``
@@ -27,10 +28,8 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
-from ..physics.coefficients import convert
-from ..seeds import child, generator
+from ...seeds import child, generator
 from . import modes as modes_mod
 from . import sampling
 from .likelihood import (
@@ -41,7 +40,7 @@ from .likelihood import (
     combine,
     raw_observation,
 )
-from .priors import PATTERNS, TiltPrior, UnitPrior, from_blocks, to_blocks
+from .priors import TiltPrior, UnitPrior
 from .problem import InferenceProblem
 
 _LOG2PI = np.log(2.0 * np.pi)
@@ -518,391 +517,11 @@ def _nearest(x: np.ndarray, modes: np.ndarray) -> np.ndarray:
     return np.argmin(dist, axis=1)
 
 
-# --- the full-dimensional path -----------------------------------------------------------------
-
-
-def _zeta_terms(zeta: np.ndarray, prior: UnitPrior, shape: str) -> tuple[np.ndarray, np.ndarray]:
-    """Log densities of ζ = (c − reference)/reference_sigma under the spike and under the
-    slab, each [n, 12]: the spike normal or uniform (``shape``), the slab the unit prior's
-    own (:meth:`.priors.UnitPrior.log_slab`; under the normal slab ``shape`` shapes it too).
-    """
-    h = np.sqrt(3.0)
-    if shape == "normal":
-        spike = -0.5 * zeta**2 - 0.5 * _LOG2PI
-    else:  # uniform with the same standard deviation: ±√3
-        spike = np.where(np.abs(zeta) <= h, -np.log(2 * h), -np.inf)
-    if prior.slab == "normal" and shape != "normal":
-        ratio = prior.changed_sigma / prior.reference_sigma  # slab width in ζ units
-        slab = np.where(np.abs(zeta) <= h * ratio, -np.log(2 * h * ratio), -np.inf)
-    else:
-        slab = prior.log_slab(zeta * prior.reference_sigma) + np.log(prior.reference_sigma)
-    return spike, slab
-
-
-def zeta_log_prior(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
-    """Log density of the standardised offsets ζ = (c − reference)/reference_sigma under the
-    spike and slab, summed over the 12 coefficients, [n].
-    """
-    spike, slab = _zeta_terms(zeta, prior, shape)
-    lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
-    return np.logaddexp(lq + spike, lp + slab).sum(axis=1)
-
-
-def zeta_changed(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
-    """P(changed | ζ) per coefficient, [n, 12]."""
-    spike, slab = _zeta_terms(zeta, prior, shape)
-    lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
-    a, b = lq + spike, lp + slab
-    return np.exp(b - np.logaddexp(a, b))
-
-
-def full_log_like(lik: SpikeSlabLikelihood, theta: np.ndarray, zeta: np.ndarray) -> np.ndarray:
-    """Log p(y | θ, c) with c = reference + reference_sigma·ζ carried to the output form
-    exactly (no linearisation), [n].
-    """
-    prior = lik.prior
-    c = prior.reference[None] + prior.reference_sigma[None] * zeta  # [n, 12]
-    x = to_blocks(convert(c.T, prior.form, "output"))  # [3, 4, n]
-    pred = np.einsum("nmk,ikn->nim", lik.design(theta), x)  # [n, 3, m]
-    Linv = lik.Linv if lik.per_acc else lik.Linv[None]  # [3 | 1, m, m]
-    w = np.einsum("ipm,nim->nip", Linv, lik.obs.y[None] - pred)
-    return -0.5 * (w**2).sum(axis=(1, 2)) + lik.const_total
-
-
-def fit_full(
-    lik: SpikeSlabLikelihood,
-    tilt: TiltPrior,
-    problem: InferenceProblem,
-    seed: np.random.SeedSequence,
-) -> TiltFit:
-    """Sample tilt and the 12 standardised coefficient offsets together (DESIGN §2.7's
-    full-dimensional path), for non-Gaussian (uniform) spikes and slabs. The modes are those
-    of the closed-form model (its Gaussian counterpart); at each, the offsets start at their
-    conditional mean under the most probable change pattern.
-    """
-    d = tilt.d
-    shape = problem.shape
-    prior = lik.prior
-    free = tilt.free
-
-    def lp_u(params):
-        params = np.atleast_2d(params)
-        u, zeta = params[:, :d], params[:, d:]
-        out = tilt.log_sampling_u(u) + zeta_log_prior(zeta, prior, shape)
-        ok = np.isfinite(out)
-        if ok.any():
-            out[ok] += full_log_like(lik, tilt.to_theta(u[ok]), zeta[ok])
-        return out
-
-    def lp_x(x):  # the same in (θ_free, ζ), for the Laplace widths
-        x = np.atleast_2d(x)
-        th, zeta = _embed(tilt, x[:, :d]), x[:, d:]
-        out = _log_h(tilt, th) + zeta_log_prior(zeta, prior, shape)
-        ok = np.isfinite(out)
-        if ok.any():
-            out[ok] += full_log_like(lik, th[ok], zeta[ok])
-        return out
-
-    modes = find_tilt_modes(lik.log_like, [lik], tilt, [gauss_newton_start(lik)])
-    terms = lik.pattern_terms(modes.theta)  # [k, 3, 16]
-    pats = np.argmax(terms + prior.log_pattern_prior, axis=-1)  # [k, 3]
-    c0 = lik.draw_coefficients(modes.theta, pats, np.zeros((4, len(pats), 3)))
-    zeta0 = (c0 - prior.reference) / prior.reference_sigma  # [k, 12]
-    if shape == "uniform" and prior.slab == "normal":  # inside the slab's support
-        edge = 0.99 * np.sqrt(3.0) * prior.changed_sigma / prior.reference_sigma
-        zeta0 = np.clip(zeta0, -edge, edge)
-    x0 = np.column_stack([tilt.to_u(modes.theta), zeta0])
-    cap = np.r_[tilt.u_scale(), np.maximum(np.abs(zeta0).max(axis=0), 1.0)]
-    chain = _chain_from(lp_u, tilt, modes, x0, cap, problem, seed)
-    chain_x = np.column_stack([tilt.to_theta(chain.samples[:, :d])[:, free], chain.samples[:, d:]])
-    modes_x = np.column_stack([modes.theta[:, free], zeta0])
-    fallback = np.maximum(chain_x.std(axis=0), np.r_[np.full(d, 1e-3 * tilt.spec), np.ones(12)])
-    comps = _components(chain_x, modes_x, lp_x, modes.score_actual, fallback)
-
-    def prior_sample(rng, n):
-        return np.column_stack([tilt.sample(rng, n)[:, free], _sample_zeta(rng, n, prior, shape)])
-
-    def prior_logpdf(x):
-        return tilt.logpdf(_embed(tilt, x)) + zeta_log_prior(x[:, d:], prior, shape)
-
-    x, log_q = sampling.cell_mixture_draws(
-        comps,
-        tilt.spec,
-        d,
-        problem.sampler.importance_samples,
-        generator(child(seed, 1)),
-        prior=(prior_sample, prior_logpdf),
-    )
-    theta, zeta = _embed(tilt, x), x[:, d:]
-    log_like = _batched(lambda i: full_log_like(lik, theta[i], zeta[i]), np.arange(len(x)))
-    best = int(np.argmax(modes.score_actual))
-    return TiltFit(
-        chain=dataclasses.replace(
-            chain,
-            samples=tilt.to_theta(chain.samples[:, :d]),
-            map_point=modes.theta[best],
-            tau=None if chain.tau is None else chain.tau[:d],
-            ess=None if chain.ess is None else chain.ess[:d],
-        ),
-        modes=modes.theta,
-        theta=theta,
-        log_q=log_q,
-        zeta=zeta,
-        log_like=log_like,
-        map_zeta=zeta0[best],
-        chain_zeta=chain.samples[:, d:],
-    )
-
-
-def _sample_zeta(rng, n, prior: UnitPrior, shape: str) -> np.ndarray:
-    changed = rng.random((n, 12)) < prior.p_change
-    if shape == "normal":
-        return prior.sample_changes(rng, changed) / prior.reference_sigma
-    h = np.sqrt(3.0)
-    z = rng.uniform(-h, h, (n, 12))
-    if prior.slab == "normal":
-        big = z * prior.changed_sigma / prior.reference_sigma
-    else:
-        big = prior.sample_changes(rng, np.ones((n, 12), dtype=bool)) / prior.reference_sigma
-    return np.where(changed, big, z)
-
-
-# --- numbers -------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class CommonNumbers:
-    """Common random numbers of one unit's posterior draws (reused by every prior variant)."""
-
-    resample: np.ndarray  # [Nc] stratified uniforms
-    pattern: np.ndarray  # [Nc, 3] uniforms
-    eps: np.ndarray  # [4, Nc, 3] standard normals
-
-    @classmethod
-    def draw(cls, seed: np.random.SeedSequence, n: int) -> CommonNumbers:
-        """Draw the common random numbers (pattern uniforms, ε) from ``seed``."""
-        rng = generator(seed)
-        return cls(
-            resample=(np.arange(n) + rng.random(n)) / n,
-            pattern=rng.random((n, 3)),
-            eps=rng.standard_normal((4, n, 3)),
-        )
-
-
-@dataclass(frozen=True)
-class Numbers:
-    """The posterior numbers of one unit under one choice of priors."""
-
-    log_z: float
-    log_z_se: float
-    importance_ess: float
-    log_z_within: float  # log ∫ p(y|θ) W(θ) dθ (the within-spec component alone)
-    log_z_beyond: float  # log ∫ p(y|θ) B(θ) dθ
-    log_bf_se: float  # standard error of log Z_beyond − log Z_within
-    log_lr_beyond: float  # max log p(y|θ) beyond spec − max within: the data's own answer
-    beyond_angles: list[int]  # the angles the beyond-spec event is about
-    identified: list[int]  # free angles whose posterior sd is within the spec
-    p_beyond: float
-    p_beyond_se: float
-    p_changed: np.ndarray  # [12]
-    theta: np.ndarray  # [Nc, 3] posterior draws of the tilt (resampled)
-    draws: np.ndarray  # [Nc, 12] posterior draws of the true coefficients, config form
-
-
-def log_weights(
-    fit: TiltFit, tilt: TiltPrior, unit: UnitPrior, shape: str, log_like: np.ndarray | None = None
-) -> np.ndarray:
-    """Importance log-weights of the draws, p(y | θ) π(θ) / q, for the given priors
-    (``log_like``: :func:`draw_log_like` if already computed).
-    """
-    if log_like is None:
-        log_like = draw_log_like(fit, unit, shape)
-    with np.errstate(invalid="ignore"):
-        out = log_like + tilt.logpdf(fit.theta) - fit.log_q
-    return np.where(np.isnan(out), -np.inf, out)
-
-
-def _scaled_terms(fit: TiltFit) -> tuple[np.ndarray, np.ndarray]:
-    """(exp(terms − m), m) with m the maximum over the patterns, [U, N, 3, 16] and [U, N, 3]."""
-    if "scaled" not in fit.memo:
-        assert fit.terms is not None
-        m = fit.terms.max(axis=-1)
-        fit.memo["scaled"] = (np.exp(fit.terms - m[..., None]), m)
-    return fit.memo["scaled"]
-
-
-def _pattern_sums(fit: TiltFit, unit: UnitPrior) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(π(z)·exp(terms − m) [U, N, 3, 16], their sum over z [U, N, 3], log Σ_z π(z) N_z
-    [U, N, 3]) for the unit prior's pattern probabilities, memoised per prior. Rows whose sum
-    underflows (every pattern the prior allows is more than ~700 below the best one it
-    forbids) are summed exactly.
-    """
-    lpz = unit.log_pattern_prior
-    key = lpz.tobytes()
-    if key not in fit.memo:
-        E, m = _scaled_terms(fit)
-        weighted = E * np.exp(lpz)
-        total = weighted.sum(axis=-1)
-        bad = ~(total > 0)
-        if bad.any():
-            assert fit.terms is not None
-            a = fit.terms[bad] + lpz[np.nonzero(bad)[2]]
-            top = a.max(axis=-1)
-            weighted[bad] = np.exp(a - top[:, None])
-            total[bad] = weighted[bad].sum(axis=-1)
-            m = m.copy()
-            m[bad] = top
-        fit.memo[key] = (weighted, total, np.log(total) + m)
-    return fit.memo[key]
-
-
-def draw_log_like(fit: TiltFit, unit: UnitPrior, shape: str) -> np.ndarray:
-    """Log p(y | θ) of every draw with the coefficients integrated out (closed form, every
-    unit of a shared fit), or log p(y, ζ | θ) (full path), [N].
-    """
-    if fit.terms is not None:
-        return _pattern_sums(fit, unit)[2].sum(axis=(0, 2))
-    assert fit.zeta is not None  # the full path keeps ζ
-    return fit.log_like + zeta_log_prior(fit.zeta, unit, shape)
-
-
-def _pattern_posterior(
-    fit: TiltFit, k: int, unit: UnitPrior, w: np.ndarray, idx: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Unit k's pattern posterior P(z | θ, y): averaged over the draws with weights ``w``
-    [3, 16], and at the resampled draws ``idx`` [Nc, 3, 16].
-    """
-    weighted, total, _ = _pattern_sums(fit, unit)
-    weighted, total = weighted[k], total[k]
-    scale = w[:, None] / total  # [N, 3]
-    mean = np.stack([scale[:, i] @ weighted[:, i] for i in range(weighted.shape[1])])
-    return mean, weighted[idx] / total[idx][..., None]
-
-
-def _log_ratio_se(log_w: np.ndarray, event: np.ndarray) -> float:
-    """Delta-method standard error of log(Σ w·1_event) − log(Σ w·1_not)."""
-    w = np.exp(log_w - np.max(log_w))
-    a, b = w * event, w * ~event
-    if a.sum() == 0 or b.sum() == 0:
-        return float("inf")
-    x = a / a.mean() - b / b.mean()
-    return float(x.std() / np.sqrt(len(w)))
-
-
-def numbers(
-    fit: TiltFit,
-    k: int,
-    liks: list[SpikeSlabLikelihood],
-    tilt: TiltPrior,
-    unit: UnitPrior,
-    crn: CommonNumbers,
-    shape: str = "normal",
-    beyond_angles: list[int] | None = None,
-) -> Numbers:
-    """Posterior numbers of unit ``k`` of ``fit`` with the priors ``tilt`` and ``unit``.
-
-    ``beyond_angles``: the angles P(beyond spec) is about; by default the free angles the
-    data identify (posterior sd within the spec), or all free angles if none is.
-    """
-    log_like = draw_log_like(fit, unit, shape)
-    log_w = log_weights(fit, tilt, unit, shape, log_like)
-    ev = sampling.evidence(log_w)
-    n = len(log_w)
-    w = np.exp(log_w - np.max(log_w))
-    w /= w.sum()
-    idx = np.minimum(np.searchsorted(np.cumsum(w), crn.resample), n - 1)
-    theta = fit.theta[idx]
-    sd = within_mode_sd(theta, fit.modes, tilt.free)
-    identified = [j for j in tilt.free if sd[j] <= tilt.spec]
-    if beyond_angles is None:
-        beyond_angles = identified  # no statement about an angle the data do not identify
-    beyond = ~tilt.inside(fit.theta, beyond_angles)
-    ok = np.isfinite(log_w)  # draws inside the prior's support
-    if beyond_angles:
-        p_beyond, se = sampling.weighted_probability(log_w, beyond)
-        l_out = np.max(log_like[beyond & ok], initial=-np.inf)
-        l_in = np.max(log_like[~beyond & ok], initial=-np.inf)
-    else:  # the table's state is not observed: no probability for it
-        p_beyond, se, l_out, l_in = float("nan"), float("nan"), 0.0, 0.0
-    inside_all = tilt.inside(fit.theta)
-    p = tilt.prior_beyond_spec
-    z_in = logsumexp(np.where(inside_all, log_w, -np.inf)) - np.log(n) - np.log1p(-p)
-    z_out = logsumexp(np.where(~inside_all, log_w, -np.inf)) - np.log(n) - np.log(p)
-    if fit.terms is not None:
-        mean_z, post_z = _pattern_posterior(fit, k, unit, w, idx)  # [3, 16], [Nc, 3, 16]
-        p_changed = np.clip(from_blocks(mean_z @ PATTERNS.astype(float)), 0.0, 1.0)
-        cum = np.cumsum(post_z, axis=-1)  # [Nc, 3, 16]
-        pat = np.minimum((cum < crn.pattern[..., None]).sum(axis=-1), 15)
-        if ("projected", k) not in fit.memo:  # once per fit: every variant resamples it
-            fit.memo["projected", k] = liks[k].projected(fit.theta)
-        draws = liks[k].draw_coefficients(fit.memo["projected", k].take(idx), pat, crn.eps)
-    else:
-        assert fit.zeta is not None  # the full path keeps ζ
-        p_changed = np.clip(w @ zeta_changed(fit.zeta, unit, shape), 0.0, 1.0)
-        draws = unit.reference[None] + unit.reference_sigma[None] * fit.zeta[idx]
-    return Numbers(
-        log_z=ev.log_z,
-        log_z_se=ev.se,
-        importance_ess=ev.ess,
-        log_z_within=float(z_in),
-        log_z_beyond=float(z_out),
-        log_bf_se=_log_ratio_se(log_w, ~inside_all),
-        log_lr_beyond=float(l_out - l_in),
-        beyond_angles=list(beyond_angles),
-        identified=identified,
-        p_beyond=p_beyond,
-        p_beyond_se=se,
-        p_changed=p_changed,
-        theta=theta,
-        draws=draws,
-    )
-
-
-def within_mode_sd(theta: np.ndarray, modes: np.ndarray, free: list[int]) -> np.ndarray:
-    """Posterior standard deviation of each angle within the modes (draws assigned to the
-    nearest mode, variances pooled), [3]. An angle the data resolve at each of several
-    discrete explanations is identified, although its overall spread is large.
-    """
-    labels = _nearest(theta[:, free], modes[:, free])
-    var = np.zeros(3)
-    for m in np.unique(labels):
-        x = theta[labels == m]
-        var += len(x) * x.var(axis=0)
-    return np.sqrt(var / len(theta))
-
-
-def pilot_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]):
-    """P(beyond spec) and its standard error from the adaptive importance sampler's pilot
-    draws (independent of the final draws: a cross-check of their estimate).
-    """
-    assert fit.pilot is not None
-    th, log_w = fit.pilot
-    return sampling.weighted_probability(log_w, ~tilt.inside(th, beyond_angles))
-
-
-def chain_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]) -> tuple[float, float]:
-    """P(beyond spec) from the chain, re-weighted from the sampling prior to the actual one
-    (a cross-check of the importance estimate), and the efficiency of that re-weighting
-    ((Σw)²/(n Σw²): multiply the chain's ESS by it).
-    """
-    th = fit.chain.samples
-    lr = tilt.log_ratio(th)
-    w = np.exp(lr - lr.max())
-    p = float((w * ~tilt.inside(th, beyond_angles)).sum() / w.sum())
-    return p, float(w.sum() ** 2 / (len(w) * (w**2).sum()))
-
-
 __all__ = [
-    "CommonNumbers",
-    "Numbers",
     "TiltFit",
     "UnitData",
     "fit_closed_form",
-    "fit_full",
+    "find_tilt_modes",
     "gauss_newton_start",
     "likelihood_of",
-    "chain_p_beyond",
-    "pilot_p_beyond",
-    "log_weights",
-    "numbers",
 ]

@@ -29,8 +29,8 @@ from __future__ import annotations
 import dataclasses
 import zlib
 
-from ..parallel import pimap
-from .attribution import UnitAttribution, _retried, _shared, attribute_task
+from ...parallel import pimap
+from .attribute import UnitAttribution, _retried, _shared, attribute_task
 from .likelihood import resolve_kernel
 from .posterior import UnitData
 from .problem import InferenceProblem

@@ -45,13 +45,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import runtime
-from ..engine.kernel import installed
-from ..errors import ConfigError, MissingExtra, require_extra
-from ..physics.coefficients import convert
-from ..physics.model import CONVENTIONS
-from ..physics.rotations import rotation_soa
-from ..physics.schemes import Scheme
+from ... import runtime
+from ...engine.kernel import installed
+from ...errors import ConfigError, MissingExtra, require_extra
+from ...physics.coefficients import convert
+from ...physics.model import CONVENTIONS
+from ...physics.rotations import rotation_soa
+from ...physics.schemes import Scheme
 from . import slab
 from .priors import PATTERNS, UnitPrior, from_blocks, to_blocks
 

@@ -23,13 +23,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..engine.simulate import add_output_noise
-from ..parallel import pmap
-from ..physics.coefficients import COEFFICIENTS, E_POSITIONS, INDEX, convert
-from ..physics.model import lsq_estimate, noise_free_estimate, outputs, specific_forces
-from ..physics.rotations import rotation_soa
-from ..seeds import VALIDATION, generator, stream
-from .attribution import attribute_task, coefficients_from_raw
+from ...engine.simulate import add_output_noise
+from ...parallel import pmap
+from ...physics.coefficients import COEFFICIENTS, E_POSITIONS, INDEX, convert
+from ...physics.model import lsq_estimate, noise_free_estimate, outputs, specific_forces
+from ...physics.rotations import rotation_soa
+from ...seeds import VALIDATION, generator, stream
+from .attribute import attribute_task, coefficients_from_raw
 from .decision import VERDICTS
 from .likelihood import ARCSEC
 from .pooling import attribute_pooled

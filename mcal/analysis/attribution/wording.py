@@ -6,7 +6,7 @@ same sentences into verdict.json that the acceptance report prints.
 
 from __future__ import annotations
 
-from ..physics.model import CONVENTIONS
+from ...physics.model import CONVENTIONS
 from .decision import QUALIFIERS, REASONS, RULES
 from .results import UnitVerdict
 
