@@ -34,7 +34,7 @@ from scipy.stats import multivariate_normal
 
 import mcal
 from mcal.analysis.attribution import sampling
-from mcal.analysis.attribution.attribute import WITHHELD, UnitData, attribute, coefficients_from_raw
+from mcal.analysis.attribution.attribute import UnitData, attribute, coefficients_from_raw
 from mcal.analysis.attribution.decision import RULES, DecisionInput, decide
 from mcal.analysis.attribution.likelihood import Observation, SpikeSlabLikelihood, TiltDesign
 from mcal.analysis.attribution.posterior import likelihood_of
@@ -54,6 +54,7 @@ from mcal.analysis.attribution.validation import (
     prior_predictive_study,
     simulate_measurement,
 )
+from mcal.analysis.attribution.verdict import WITHHELD
 from mcal.analysis.attribution.wording import decision_rule, with_words
 from mcal.cli import main
 from mcal.engine.kernel import installed as kernel_installed

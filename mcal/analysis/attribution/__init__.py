@@ -9,9 +9,11 @@ The package, by job:
   (a scale-free slab, its closed-form terms);
 - :mod:`.likelihood` — the Gaussian likelihood of the data given the tilt, with the changes
   integrated out, and its compiled terms (:mod:`._numba_terms`);
-- :mod:`.modes`, :mod:`.sampling`, :mod:`.posterior` — the tilt's modes, the sampler and
-  the importance draws, and the posterior numbers;
-- :mod:`.attribute` — one unit's or a batch's attribution (:func:`~.attribute.attribute`);
+- :mod:`.modes`, :mod:`.sampling`, :mod:`.posterior`, :mod:`.full`, :mod:`.numbers` — the
+  tilt's modes, the sampler and the importance draws, the tilt fit (closed form or full
+  dimensional), and the posterior numbers;
+- :mod:`.attribute` — one unit's or a batch's attribution (:func:`~.attribute.attribute`),
+  :mod:`.verdict` — a unit's verdict from its fit (:func:`~.verdict.summarise`);
   :mod:`.pooling` — units sharing a table and session, judged together;
 - :mod:`.decision` — the verdict rules; :mod:`.results` — the typed verdicts;
   :mod:`.wording` — their words;
