@@ -269,85 +269,75 @@ def _check_disk(campaign: Campaign, staging) -> None:
         )
 
 
-def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
+def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kernel, store):
+    """The engine run of sweep value ``value`` (index ``k``), adaptive where
+    ``monte_carlo.samples = auto``, and its summary entry: (run, entry). ``plan``: the
+    samples per run, whether adaptive, the total, and the samples done before (updated).
+    """
     spec = campaign.spec
     mc = spec.monte_carlo
-    values = campaign.sweep_values
-    auto = mc.samples == "auto"
-    n = mc.max_samples if auto else int(mc.samples)
-    total = n * len(values)
-    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
-    # blocks (none when the per-sample table is kept: those runs are numpy's)
-    blocks = 0 if spec.output.samples else -(-total // BLOCK)
-    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
-    t0 = time.perf_counter()
-    runs, previews, entries = [], [], []
-    store = None
-    if spec.output.samples:
-        store = SampleStore(Path(staging) if staging is not None else None)
     lower, upper = campaign.limits
-    rule = campaign.decision_rule
-    done_before = 0
-    workers = ex.workers
-    for k, value in enumerate(values):
-        acceptance = campaign.acceptance(value, k)
-        model = campaign.simulation_model(value, acceptance)
-        adaptive = None
-        n_run = n
-        if auto:
-            adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
-            n_run = adaptive.samples
-            if adaptive.decided_by == "max_samples":
-                warnings.warn(
-                    f"monte_carlo.samples = auto reached max_samples = {mc.max_samples} before "
-                    f"every coefficient was stable to {mc.n_dig} significant digits; the "
-                    "summary says which criteria were not met",
-                    stacklevel=2,
-                )
-        offset = done_before
-
-        def report(done, _n, offset=offset, n_run=n_run):
-            if progress is not None:
-                progress(offset + done, offset + n_run if auto else total)
-
-        res = simulate(
-            model,
-            n_run,
-            seed=spec.seed,
-            stream=k,
-            chunk=mc.chunk,
-            keep_samples=spec.output.samples,
-            progress=report,
-            workers=workers,
-            sink=None if store is None else _sink(store, value),
-            executor=ex,
-            kernel=kernel,
-        )
-        done_before += n_run
-        runs.append(res)
-        previews.append(_with_sweep(res.preview, value))
-        entry = summarise_run(
-            res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
-        )
-        if mc.budget:
-            _add_budget(
-                entry,
-                model,
-                res,
-                min(mc.budget_samples, n_run),
-                spec.seed,
-                k,
-                mc.n_dig,
-                ex,
-                kernel,
-                mc.chunk,
-                adaptive is not None,
+    acceptance = campaign.acceptance(value, k)
+    model = campaign.simulation_model(value, acceptance)
+    adaptive = None
+    n_run = plan["n"]
+    if plan["auto"]:
+        adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
+        n_run = adaptive.samples
+        if adaptive.decided_by == "max_samples":
+            warnings.warn(
+                f"monte_carlo.samples = auto reached max_samples = {mc.max_samples} before "
+                f"every coefficient was stable to {mc.n_dig} significant digits; the "
+                "summary says which criteria were not met",
+                stacklevel=3,
             )
-        if adaptive is not None:
-            entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
-        entries.append({"sweep_value": value, **entry})
-    n = sum(r.n for r in runs) // len(runs) if auto else n
-    summary = {
+    offset = plan["done"]
+
+    def report(done, _n):
+        if progress is not None:
+            progress(offset + done, offset + n_run if plan["auto"] else plan["total"])
+
+    res = simulate(
+        model,
+        n_run,
+        seed=spec.seed,
+        stream=k,
+        chunk=mc.chunk,
+        keep_samples=spec.output.samples,
+        progress=report,
+        workers=ex.workers,
+        sink=None if store is None else _sink(store, value),
+        executor=ex,
+        kernel=kernel,
+    )
+    plan["done"] += n_run
+    entry = summarise_run(
+        res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
+    )
+    if mc.budget:
+        _add_budget(
+            entry,
+            model,
+            res,
+            min(mc.budget_samples, n_run),
+            spec.seed,
+            k,
+            mc.n_dig,
+            ex,
+            kernel,
+            mc.chunk,
+            adaptive is not None,
+        )
+    if adaptive is not None:
+        entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
+    return res, {"sweep_value": value, **entry}
+
+
+def _summary(campaign: Campaign, n: int, entries: list, elapsed_s: float) -> dict:
+    """summary.json's content: the campaign's identity, its decision rule and the entries."""
+    spec = campaign.spec
+    rule = campaign.decision_rule
+    return {
         "mcal_version": __version__,
         "name": spec.name,
         "description": spec.description,
@@ -382,14 +372,40 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
         "results": entries,
         "run_info": {
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "elapsed_s": round(time.perf_counter() - t0, 3),
+            "elapsed_s": round(elapsed_s, 3),
         },
     }
 
+
+def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
+    spec = campaign.spec
+    mc = spec.monte_carlo
+    values = campaign.sweep_values
+    auto = mc.samples == "auto"
+    n = mc.max_samples if auto else int(mc.samples)
+    plan = {"n": n, "auto": auto, "total": n * len(values), "done": 0}
+    # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
+    # blocks (none when the per-sample table is kept: those runs are numpy's)
+    blocks = 0 if spec.output.samples else -(-plan["total"] // BLOCK)
+    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
+    t0 = time.perf_counter()
+    store = None
+    if spec.output.samples:
+        store = SampleStore(Path(staging) if staging is not None else None)
+    runs, entries = [], []
+    for k, value in enumerate(values):
+        res, entry = _sweep_run(campaign, k, value, plan, progress, ex, kernel, store)
+        runs.append(res)
+        entries.append(entry)
+    n = sum(r.n for r in runs) // len(runs) if auto else n
+    summary = _summary(campaign, n, entries, time.perf_counter() - t0)
     return CampaignResult(
         campaign=campaign,
         runs=runs,
         store=store,
-        preview=pd.concat(previews, ignore_index=True),
+        preview=pd.concat(
+            [_with_sweep(r.preview, v) for r, v in zip(runs, values, strict=True)],
+            ignore_index=True,
+        ),
         record=CampaignSummary.model_validate(summary),
     )

@@ -320,6 +320,140 @@ def _capability(coeffs: dict, min_tur: float) -> list[CheckResult]:
     ]
 
 
+def _coefficient_results(fit, u, campaign, w, st, U_rep, pc, cmc, unit_of) -> dict:
+    """Unit ``u``'s :class:`CoefficientResult` per coefficient: value, u, U (never below the
+    CMC), the plain least squares, the tolerance with its limits and the statement.
+    """
+    lower, upper = campaign.limits
+    tol = campaign.tolerances
+    y = fit.estimate[u, :12]
+    coeffs = {}
+    for i, n in enumerate(COEFFICIENTS):
+        checked = st[i] is not None
+        g = group_of(n)
+        coeffs[n] = CoefficientResult(
+            value=float(y[i]),
+            unit=unit_of[g],
+            u=float(fit.u[u, i]),
+            dof_eff=_num(fit.nu_eff[u, i]),
+            k=float(fit.k[u, i]),
+            U=float(U_rep[i]),
+            least_squares=float(fit.eq9[u, i]),
+            lower=_num(lower[i]),
+            upper=_num(upper[i]),
+            tolerance=tol[n].describe(unit_of[g], g) if n in tol else None,
+            w=float(w[i]),
+            statement=None if not checked else str(st[i]),
+            p_c=float(pc[i]) if checked else None,
+            tur=_tur(lower[i], upper[i], float(U_rep[i])) if checked else None,
+            nominal=float(campaign.nominal[i]),
+            cmc_floor=bool(cmc[i] > fit.U[u, i]),
+        )
+    return coeffs
+
+
+def _tilt_result(fit, u, levelling_spec: float, k_tilt: float) -> TiltResult:
+    """Unit ``u``'s tilt: the joint estimate with its u and the angles beyond the levelling
+    spec by more than their U, or the budget's statement where it was not estimated.
+    """
+    ident = fit.identifiability
+    if fit.tilt is None or fit.tilt_cov is None:
+        return TiltResult(
+            mode="budget",
+            identified=ident.identified,
+            reason=ident.reason,
+            fraction_outside=ident.fraction,
+            levelling_spec_arcsec=levelling_spec,
+        )
+    ua, ub = np.sqrt(np.diag(fit.tilt_cov[u]))
+    a, b = fit.tilt[u]
+    beyond = [
+        name
+        for name, v, uv in (("alpha", a, ua), ("beta", b, ub))
+        if abs(v) - k_tilt * uv > levelling_spec
+    ]
+    return TiltResult(
+        mode="joint",
+        identified=True,
+        reason=ident.reason,
+        fraction_outside=ident.fraction,
+        alpha=float(a),
+        beta=float(b),
+        u_alpha=float(ua),
+        u_beta=float(ub),
+        correlation=float(fit.tilt_cov[u, 0, 1] / (ua * ub)) if ua * ub > 0 else 0.0,
+        levelling_spec_arcsec=levelling_spec,
+        beyond_spec=beyond,
+    )
+
+
+def _tilt_checks(tilt: TiltResult, levelling_spec: float, k_tilt: float) -> list[CheckResult]:
+    """A joint tilt at the fit's bound (the data are not valid), or beyond the levelling spec
+    by more than its U (re-level the table).
+    """
+    if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
+        TILT_BOUND
+    ):
+        return [
+            CheckResult(
+                kind="tilt-bound",
+                severity="warning",
+                invalidates=True,
+                message=f"the joint tilt estimate reached the fit's bound ±{TILT_BOUND:g}″: "
+                "the outputs do not fit a tilted table (see the outliers), and the tilt and "
+                "the coefficients of this fit are not meaningful",
+            )
+        ]
+    if tilt.beyond_spec:
+        return [
+            CheckResult(
+                kind="tilt",
+                severity="warning",
+                message="the base tilt estimated from the outputs is beyond the levelling "
+                f"spec ±{levelling_spec:g}″ by more than its expanded uncertainty: "
+                + ", ".join(
+                    f"{n} = {getattr(tilt, n):+.2f}″ ± {k_tilt * getattr(tilt, 'u_' + n):.2f}″"
+                    for n in tilt.beyond_spec
+                )
+                + "; the coefficients are corrected for it, but the table should be "
+                "re-levelled",
+            )
+        ]
+    return []
+
+
+def _unit_checks(fit, u, station, campaign, coeffs, tilt, levelling_spec, k_tilt, p_invalid):
+    """Unit ``u``'s checks: the fit's findings, implausible values, capability under simple
+    acceptance, the tilt, the noise and the temperatures.
+    """
+    checks = [
+        CheckResult(
+            kind=f.kind,
+            severity=f.severity,
+            message=f.message,
+            position=f.position,
+            axis=f.axis,
+            p_value=f.p,
+            invalidates=_invalidates(f, p_invalid),
+        )
+        for f in fit.findings[u]
+    ]
+    checks += _implausible(fit.estimate[u, :12], campaign.nominal)
+    if campaign.decision_rule.rule == "simple":
+        checks += _capability(coeffs, float(campaign.spec.decision.min_tur))
+    checks += _tilt_checks(tilt, levelling_spec, k_tilt)
+    if station.noise:
+        checks.append(_noise_finding(station.noise))
+    if station.temperature is not None:
+        span = campaign.spec.checks.temperature_span
+        checks.append(_temperature_finding(station.temperature, campaign.scheme.codes, span))
+    return checks
+
+
+#: Warnings that hold the certificate back until the data are resolved.
+DATA_PROBLEMS = ("outlier", "orientation", "tilt-bound")
+
+
 def unit_records(
     fit: BatchFit,
     stations: list,
@@ -337,129 +471,33 @@ def unit_records(
     rule = campaign.decision_rule
     k_cfg = float(campaign.spec.decision.coverage_factor)
     lower, upper = campaign.limits
-    priors = campaign.priors
     unit_of = units_of(campaign.form, campaign.spec.unit.output_unit)
-    tol = campaign.tolerances
-    codes = campaign.scheme.codes
-    dof_acc = fit.dof_acc
     k_tilt = float(coverage_factor(np.array([fit.dof]), fit.coverage)[0])
     cmc = _cmc_vector(campaign.spec.lab.cmc)
     records = []
     c12 = slice(0, 12)  # the coefficients; the fitted IEEE 1293 terms follow (fit.names)
     pc_all = conformance_t(fit.estimate[:, c12], fit.u[:, c12], fit.nu_eff[:, c12], lower, upper)
     for u, serial in enumerate(fit.serials):
-        y = fit.estimate[u, c12]
         # ILAC-P14 §5.2: no U below the laboratory's CMC; the decision uses the U reported
         U_rep = np.maximum(fit.U[u, c12], cmc)
-        w, st = unit_decision(rule, y, U_rep, lower, upper, priors, k_cfg)
-        pc = pc_all[u]
-        coeffs = {}
-        for i, n in enumerate(COEFFICIENTS):
-            checked = st[i] is not None
-            g = group_of(n)
-            coeffs[n] = CoefficientResult(
-                value=float(y[i]),
-                unit=unit_of[g],
-                u=float(fit.u[u, i]),
-                dof_eff=_num(fit.nu_eff[u, i]),
-                k=float(fit.k[u, i]),
-                U=float(U_rep[i]),
-                least_squares=float(fit.eq9[u, i]),
-                lower=_num(lower[i]),
-                upper=_num(upper[i]),
-                tolerance=tol[n].describe(unit_of[g], g) if n in tol else None,
-                w=float(w[i]),
-                statement=None if not checked else str(st[i]),
-                p_c=float(pc[i]) if checked else None,
-                tur=_tur(lower[i], upper[i], float(U_rep[i])) if checked else None,
-                nominal=float(campaign.nominal[i]),
-                cmc_floor=bool(cmc[i] > fit.U[u, i]),
-            )
-        decision = decision_record(rule, st, serial, None)
-        t = fit.studentised[u]
-        residuals = ResidualsResult(
-            positions=list(codes),
-            values=fit.residuals[u].tolist(),
-            studentised=[[_num(x) for x in row] for row in t],
-            s={a: float(fit.s[u, i]) for i, a in enumerate(AXES)},
-            dof=dof_acc,
+        w, st = unit_decision(
+            rule, fit.estimate[u, c12], U_rep, lower, upper, campaign.priors, k_cfg
         )
-        ident = fit.identifiability
-        if fit.tilt is not None and fit.tilt_cov is not None:
-            ua, ub = np.sqrt(np.diag(fit.tilt_cov[u]))
-            a, b = fit.tilt[u]
-            beyond = [
-                name
-                for name, v, uv in (("alpha", a, ua), ("beta", b, ub))
-                if abs(v) - k_tilt * uv > levelling_spec
-            ]
-            tilt = TiltResult(
-                mode="joint",
-                identified=True,
-                reason=ident.reason,
-                fraction_outside=ident.fraction,
-                alpha=float(a),
-                beta=float(b),
-                u_alpha=float(ua),
-                u_beta=float(ub),
-                correlation=float(fit.tilt_cov[u, 0, 1] / (ua * ub)) if ua * ub > 0 else 0.0,
-                levelling_spec_arcsec=levelling_spec,
-                beyond_spec=beyond,
-            )
-        else:
-            tilt = TiltResult(
-                mode="budget",
-                identified=ident.identified,
-                reason=ident.reason,
-                fraction_outside=ident.fraction,
-                levelling_spec_arcsec=levelling_spec,
-            )
-        checks = [
-            CheckResult(
-                kind=f.kind,
-                severity=f.severity,
-                message=f.message,
-                position=f.position,
-                axis=f.axis,
-                p_value=f.p,
-                invalidates=_invalidates(f, p_invalid),
-            )
-            for f in fit.findings[u]
-        ]
-        checks += _implausible(y, campaign.nominal)
-        if rule.rule == "simple":
-            checks += _capability(coeffs, float(campaign.spec.decision.min_tur))
-
-        if tilt.mode == "joint" and max(abs(tilt.alpha or 0), abs(tilt.beta or 0)) > 0.999 * (
-            TILT_BOUND
-        ):
-            checks.append(
-                CheckResult(
-                    kind="tilt-bound",
-                    severity="warning",
-                    invalidates=True,
-                    message=f"the joint tilt estimate reached the fit's bound ±{TILT_BOUND:g}″: "
-                    "the outputs do not fit a tilted table (see the outliers), and the tilt and "
-                    "the coefficients of this fit are not meaningful",
-                )
-            )
-        elif tilt.beyond_spec:
-            checks.append(
-                CheckResult(
-                    kind="tilt",
-                    severity="warning",
-                    message="the base tilt estimated from the outputs is beyond the levelling "
-                    f"spec ±{levelling_spec:g}″ by more than its expanded uncertainty: "
-                    + ", ".join(
-                        f"{n} = {getattr(tilt, n):+.2f}″ ± {k_tilt * getattr(tilt, 'u_' + n):.2f}″"
-                        for n in tilt.beyond_spec
-                    )
-                    + "; the coefficients are corrected for it, but the table should be "
-                    "re-levelled",
-                )
-            )
-        problem = ("outlier", "orientation", "tilt-bound")
-        if any(c.severity == "warning" and c.kind in problem for c in checks):
+        coeffs = _coefficient_results(fit, u, campaign, w, st, U_rep, pc_all[u], cmc, unit_of)
+        decision = decision_record(rule, st, serial, None)
+        residuals = ResidualsResult(
+            positions=list(campaign.scheme.codes),
+            values=fit.residuals[u].tolist(),
+            studentised=[[_num(x) for x in row] for row in fit.studentised[u]],
+            s={a: float(fit.s[u, i]) for i, a in enumerate(AXES)},
+            dof=fit.dof_acc,
+        )
+        tilt = _tilt_result(fit, u, levelling_spec, k_tilt)
+        station = stations[u]
+        checks = _unit_checks(
+            fit, u, station, campaign, coeffs, tilt, levelling_spec, k_tilt, p_invalid
+        )
+        if any(c.severity == "warning" and c.kind in DATA_PROBLEMS for c in checks):
             decision = decision.model_copy(
                 update={
                     "text": decision.text
@@ -467,22 +505,16 @@ def unit_records(
                     "before the result is certified."
                 }
             )
-        noise = stations[u].noise
-        if noise:
-            checks.append(_noise_finding(noise))
-        temps = stations[u].temperature
-        if temps is not None:
-            checks.append(_temperature_finding(temps, codes, campaign.spec.checks.temperature_span))
-        lines = stations[u].lines
-        sha = hashlib.sha256("\n".join(lines).encode("utf-8")).hexdigest()
+        sha = hashlib.sha256("\n".join(station.lines).encode("utf-8")).hexdigest()
         invalid = any(c.invalidates for c in checks)
+        temps = station.temperature
         records.append(
             UnitCalibration(
                 serial=serial,
                 status="invalid" if invalid else "valid",
                 # no certificate number and no conformity statement on data that are not valid
                 certificate_id=None if invalid else certificate_id(prefix, date, serial, sha),
-                layout=stations[u].layout,
+                layout=station.layout,
                 positions=campaign.scheme.n_positions,
                 coefficients=coeffs,
                 terms=_term_results(fit, u),
@@ -493,9 +525,9 @@ def unit_records(
                 checks=checks,
                 decision=None if invalid else decision,
                 input_sha256=sha,
-                noise=noise,
+                noise=station.noise,
                 temperature_c=None if temps is None else float(np.mean(temps)),
-                item=stations[u].item,
+                item=station.item,
             )
         )
     return records
