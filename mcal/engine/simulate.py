@@ -23,454 +23,34 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from .._repr import compact
 from ..compute import LocalExecutor
-from ..model.sources import SOURCES, absent, force_draws
-from ..physics import turntable
-from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC, convert
-from ..physics.ieee1293 import term_outputs
-from ..physics.model import (
-    CONVENTIONS,
-    apply_response,
-    coefficients_from_M,
-    response_outputs,
-    specific_forces,
-)
-from ..physics.rotations import rotation_soa
-from ..physics.schemes import Scheme
+from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC
 from . import kernel as _kernel
 from .allocator import keep_freed_memory
-from .distributions import Distribution
-from .stats import ColumnStats, StreamingStats, block_slices
+from .draws import _chunk, _draw_block, _Draws, _source_rng, add_output_noise, block_rng
+from .inputs import (
+    BLOCK,
+    PREVIEW,
+    TILT_COLUMNS,
+    Conformity,
+    EstimateNoise,
+    Noise,
+    SimulationModel,
+    SimulationResult,
+    TableErrors,
+    Tilt,
+)
+from .stats import StreamingStats, block_slices
 
-BLOCK = 16384
-PREVIEW = 5000
 #: Worker tasks per worker and run (whole groups of blocks). Each task carries the model and
 #: an empty quantile histogram and returns its statistics; measured at 4e6 samples on two
 #: workers, 4 gave 1.74-1.75× (full path) and 1.90-1.93× (fast), 8 gave 1.59-1.66× and
 #: 1.75-1.84×, 16 1.57-1.65× and 1.68-1.74×.
 TASKS_PER_WORKER = 4
-TILT_COLUMNS = ("tilt_alpha_arcsec", "tilt_beta_arcsec", "tilt_gamma_arcsec")
-
-
-@dataclass(frozen=True)
-class Tilt:
-    """Tilt angle distributions [rad]; with ``equal`` the alpha draw is used for all three."""
-
-    convention: str
-    alpha: Distribution
-    beta: Distribution
-    gamma: Distribution
-    equal: bool = False
-
-
-@dataclass(frozen=True)
-class Noise:
-    """Output noise per position, in output units."""
-
-    white: float = 0.0
-    quantization: float = 0.0
-    bias_drift: float = 0.0
-
-    @property
-    def is_zero(self) -> bool:
-        """Whether the model has no noise at all."""
-        return self.white == 0 and self.quantization == 0 and self.bias_drift == 0
-
-
-@dataclass(frozen=True)
-class TableErrors:
-    """Turntable errors beyond the base tilt (:mod:`mcal.physics.turntable`), angles [rad].
-
-    ``setting`` and ``wobble`` are drawn per position (and axis) and calibration;
-    ``inner_middle`` and ``middle_outer`` per calibration; ``gravity_u`` is the relative
-    standard uncertainty u(g)/g of the stated local gravity. None (or 0) where absent.
-    """
-
-    setting: Distribution | None = None
-    wobble: Distribution | None = None
-    inner_middle: Distribution | None = None
-    middle_outer: Distribution | None = None
-    gravity_u: float = 0.0
-
-    @property
-    def empty(self) -> bool:
-        """Whether no turntable error is modelled."""
-        return (
-            all(
-                absent(d) for d in (self.setting, self.wobble, self.inner_middle, self.middle_outer)
-            )
-            and self.gravity_u == 0
-        )
-
-
-@dataclass(frozen=True)
-class SimulationModel:
-    """Everything one Monte Carlo run needs, resolved to numbers.
-
-    Attributes
-    ----------
-    scheme : Scheme
-    tilt : Tilt
-    form : {'output', 'normalised'}
-        Form of ``nominal``, ``spread``, the limits and every reported coefficient.
-    nominal : ndarray[12]
-    spread : tuple of 12 (Distribution or None)
-        Distribution of true − nominal per coefficient.
-    noise : Noise
-    lower, upper : ndarray[12]
-        Tolerance limits of the true coefficients (±inf where none): a sample is *conforming*
-        when its true coefficient lies within them.
-    path : {'auto', 'fast', 'full'}
-    accept_lower, accept_upper : ndarray[12] or None
-        Acceptance limits on the estimates (the decision rule's T ∓ w); default the tolerance
-        limits (simple acceptance).
-    outer_lower, outer_upper : ndarray[12] or None
-        T ± w, for the non-binary statements (conditional fail within them, fail beyond).
-    """
-
-    scheme: Scheme
-    tilt: Tilt
-    form: str
-    nominal: np.ndarray
-    spread: tuple
-    noise: Noise
-    lower: np.ndarray
-    upper: np.ndarray
-    path: str = "auto"
-    accept_lower: np.ndarray | None = None
-    accept_upper: np.ndarray | None = None
-    outer_lower: np.ndarray | None = None
-    outer_upper: np.ndarray | None = None
-    table: TableErrors = field(default_factory=TableErrors)
-    #: Common random numbers (the budget): every source draws from its own stream, and only
-    #: the sources named here act (the others are drawn and ignored). None: the standard run.
-    crn: frozenset | None = None
-    #: The IEEE 1293 terms of the unit (:mod:`mcal.physics.ieee1293`): (term, ((coefficient,
-    #: value), ...)) per selected term, values in IEEE 1293's units. The outputs carry them;
-    #: the estimator is the linear one, so they show as the bias of leaving them out.
-    terms: tuple = ()
-
-    def active(self, source: str) -> bool:
-        """Whether a budget source acts in this model."""
-        return self.crn is None or source in self.crn
-
-    def limits_for(self, which: str) -> tuple[np.ndarray, np.ndarray]:
-        """('tolerance' | 'accept' | 'outer') limits, [12] each."""
-        if which == "tolerance":
-            return self.lower, self.upper
-        lo, hi = (
-            (self.accept_lower, self.accept_upper)
-            if which == "accept"
-            else (self.outer_lower, self.outer_upper)
-        )
-        return (self.lower if lo is None else lo), (self.upper if hi is None else hi)
-
-    @property
-    def resolved_path(self) -> str:
-        """The engine path the model runs on ('fast' or 'full')."""
-        if self.path != "auto":
-            return self.path
-        return "full" if self.noise.quantization > 0 else "fast"
-
-    def estimate_noise(self) -> EstimateNoise | None:
-        """The fast path's Gaussian estimate noise (Scheme.estimate_covariance), or None."""
-        white = self.noise.white if self.active("white") else 0.0
-        drift = self.noise.bias_drift if self.active("bias_drift") else 0.0
-        if self.crn is not None:  # white and drift on their own streams: one draw each
-            cov = self.scheme.estimate_covariance(white, 0.0)
-        else:
-            cov = self.scheme.estimate_covariance(white, drift)
-        return EstimateNoise.from_covariance(cov) if np.any(cov) else None
-
-
-@dataclass(frozen=True)
-class EstimateNoise:
-    """Draws of M's noise: ``L z`` with ``L Lᵀ = Σ`` (ndarray[4, 4]), z standard normal."""
-
-    L: np.ndarray
-    diagonal: bool
-
-    @classmethod
-    def from_covariance(cls, cov: np.ndarray) -> EstimateNoise:
-        """The Cholesky factor of the estimate noise covariance ``cov`` [12, 12]."""
-        if np.count_nonzero(cov - np.diag(np.diag(cov))) == 0:
-            # Orthogonal designs (all the named schemes without drift) have a diagonal
-            # covariance: scaling each row is exact and cheaper than the general product.
-            return cls(np.diag(np.sqrt(np.diag(cov))), True)
-        w, V = np.linalg.eigh(cov)
-        return cls(V * np.sqrt(np.clip(w, 0.0, None)), False)
-
-    def add_to(self, M: np.ndarray, z: np.ndarray) -> None:
-        """``M += L z`` for M and z of shape [4, 3, n]."""
-        if self.diagonal:
-            z *= np.diag(self.L)[:, None, None]  # z is this chunk's own draw
-            M += z
-        else:
-            M += np.matmul(self.L, z.reshape(4, -1)).reshape(M.shape)
-
-
-@dataclass(frozen=True)
-class Conformity:
-    """Counts of conforming (true within tolerance: good) against accepted (estimate within
-    the acceptance limits: pass), per coefficient and for all (index 12), ndarray[13]; and the
-    estimates within the tolerance and within T ± w (for the non-binary statements).
-    """
-
-    good_pass: np.ndarray
-    good_fail: np.ndarray
-    bad_pass: np.ndarray
-    bad_fail: np.ndarray
-    within_tolerance: np.ndarray
-    within_outer: np.ndarray
-
-
-@dataclass(frozen=True)
-class SimulationResult:
-    """What one run produces (frozen; consumed by analysis and reports)."""
-
-    n: int
-    path: str
-    errors: ColumnStats  # of err_<c>, in COEFFICIENTS order
-    pass_count: np.ndarray  # [12]
-    pass_all_count: int
-    conformity: Conformity
-    preview: pd.DataFrame = field(repr=False)
-    samples: pd.DataFrame | None = field(repr=False, default=None)
-
-    def __repr__(self) -> str:
-        """One line: calibrations, path and the all-coefficient pass count."""
-        return compact("SimulationResult", n=self.n, path=self.path, passed_all=self.pass_all_count)
-
-
-def add_output_noise(
-    u: np.ndarray, noise: Noise, white=None, drift=None, in_quanta: bool = False
-) -> np.ndarray:
-    """The full path's output noise on per-position outputs ``u[P, 3, ...]`` (in place).
-
-    ``white`` and ``drift`` are standard normal draws of shape ``[P, 3, ...]`` and
-    ``[P − 1, 3, ...]`` (None where that noise is off; ``white`` is overwritten): white noise
-    σ per position, a bias random walk of step σ_d from the second position on, then
-    quantisation to the resolution q.
-
-    With ``in_quanta`` (quantisation on) u is given in quanta, u/q, and the result is the
-    integer pulse counts ``rint(u/q)`` — the caller multiplies by q (the engine folds it into
-    the estimator); otherwise the result is in output units, ``q·rint(u/q)``.
-    """
-    q = noise.quantization
-    unit = 1.0 / q if in_quanta else 1.0
-    if white is not None:
-        white *= noise.white * unit
-        u += white
-    if drift is not None:
-        u[1:] += (noise.bias_drift * unit) * np.cumsum(drift, axis=0)
-    if q > 0:
-        if not in_quanta:
-            u /= q
-        np.rint(u, out=u)
-        if not in_quanta:
-            u *= q
-    return u
-
-
-def block_rng(seed: int, stream: int, block: int) -> np.random.Generator:
-    """The generator of block ``block`` of stream ``stream`` (a sweep index)."""
-    return np.random.Generator(
-        np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, block)))
-    )
-
-
-@dataclass
-class _Draws:
-    """The random inputs of one block (or of a chunk of blocks joined), None where fixed."""
-
-    angles: list  # 1 (equal) or 3 arrays [n]
-    spread: list  # 12 arrays [n]
-    z: np.ndarray | None = None  # fast path: [4, 3, n]
-    white: np.ndarray | None = None  # full path: [P, 3, n]
-    drift: np.ndarray | None = None  # full path: [P - 1, 3, n]
-    #: each present force source's draws (mcal.model.sources), by name
-    table: dict = field(default_factory=dict)
-    zdrift: np.ndarray | None = None  # fast path with CRN: the drift's own estimate draw
-
-    @classmethod
-    def join(cls, blocks: list[_Draws]) -> _Draws:
-        if len(blocks) == 1:
-            return blocks[0]
-
-        def cat(parts):
-            return None if parts[0] is None else np.concatenate(parts, axis=-1)
-
-        return cls(
-            angles=[cat(p) for p in zip(*(b.angles for b in blocks), strict=True)],
-            spread=[cat(p) for p in zip(*(b.spread for b in blocks), strict=True)],
-            z=cat([b.z for b in blocks]),
-            white=cat([b.white for b in blocks]),
-            drift=cat([b.drift for b in blocks]),
-            table={
-                name: turntable.TableDraws.concatenate([b.table[name] for b in blocks])
-                for name in blocks[0].table
-            },
-            zdrift=cat([b.zdrift for b in blocks]),
-        )
-
-
-def _angle_distributions(tilt: Tilt) -> tuple:
-    return (tilt.alpha,) if tilt.equal else (tilt.alpha, tilt.beta, tilt.gamma)
-
-
-def _source_rng(seed: int, stream: int, block: int, source: str) -> np.random.Generator:
-    """The generator of one budget source in one block (its own stream: common random
-    numbers across the budget's runs).
-    """
-    ss = np.random.SeedSequence(seed, spawn_key=(stream, block, SOURCES[source].tag))
-    return np.random.Generator(np.random.PCG64(ss))
-
-
-def _draw_block(model: SimulationModel, rng, m: int, noise, sub=None) -> _Draws:
-    """Random inputs of one block, always in the same order: tilt, spread, noise; then the
-    turntable errors, each from its own stream (``sub(source)``), so that adding them leaves
-    the other numbers unchanged. With ``model.crn`` every source has its own stream.
-    """
-    crn = model.crn is not None
-
-    def gen(source):
-        return sub(source) if (crn and sub is not None) else rng
-
-    def draw(d, source):
-        return None if (d is None or d.is_fixed) else d.sample(gen(source), m)
-
-    dists = _angle_distributions(model.tilt)
-    names = ("alpha",) if model.tilt.equal else ("alpha", "beta", "gamma")
-    d = _Draws(
-        angles=[draw(a, n) for a, n in zip(dists, names, strict=True)],
-        spread=[draw(s, "spread") for s in model.spread],
-    )
-    P = model.scheme.n_positions
-    if model.resolved_path == "fast":
-        if crn:
-            if model.noise.white > 0:
-                d.z = gen("white").standard_normal((4, 3, m))
-            if model.noise.bias_drift > 0:
-                d.zdrift = gen("bias_drift").standard_normal((P - 1, 3, m))
-        else:
-            d.z = None if noise is None else rng.standard_normal((4, 3, m))
-    else:
-        if model.noise.white > 0:
-            d.white = gen("white").standard_normal((P, 3, m))
-        if model.noise.bias_drift > 0:
-            d.drift = gen("bias_drift").standard_normal((P - 1, 3, m))
-    if sub is not None:  # each force source from its own stream (mcal.model.sources)
-        d.table = force_draws(model.table, P, m, sub)
-    return d
-
-
-def _table_draws(model: SimulationModel, d: _Draws):
-    """The chunk's active turntable errors as :class:`~mcal.physics.turntable.TableDraws`,
-    or None when there are none.
-    """
-    t = turntable.TableDraws()
-    for name, draws in d.table.items():
-        if model.active(name):
-            t = t.combined(draws)
-    return None if t.empty else t
-
-
-def _chunk(model: SimulationModel, d: _Draws, n: int, noise: EstimateNoise | None):
-    """Tilt [3, n] rad, true [12, n|1] and estimate [12, n] (model's form) of one chunk."""
-    dists = _angle_distributions(model.tilt)
-    angles = np.empty((3, n))
-    names = ("alpha", "beta", "gamma")
-    for a in range(3):
-        k = 0 if model.tilt.equal else a
-        if not model.active(names[k]):
-            angles[a] = 0.0
-            continue
-        angles[a] = dists[k].value if d.angles[k] is None else d.angles[k]
-    # True coefficients in the model's form ([12, 1] when nothing is drawn).
-    offsets = [s.value if (s is not None and s.is_fixed) else 0.0 for s in model.spread]
-    if not model.active("spread"):
-        offsets = [0.0] * 12
-    if all(x is None for x in d.spread) or not model.active("spread"):
-        true = (model.nominal + np.array(offsets))[:, None]
-    else:
-        true = np.empty((12, n))
-        for c, x in enumerate(d.spread):
-            true[c] = model.nominal[c] + (offsets[c] if x is None else x)
-    c_out = convert(true, model.form, "output")
-
-    R = rotation_soa(angles[0], angles[1], angles[2], half_angle=True)
-    conv = CONVENTIONS[model.tilt.convention]
-    table = _table_draws(model, d)
-    if model.resolved_path == "fast":
-        f = None
-        if table is None:
-            M = conv.image(c_out, model.scheme, R)  # noise-free estimates [4, 3, n]
-        else:
-            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
-            M = apply_response(c_out, np.tensordot(model.scheme.H, f, axes=(1, 0)))
-            M[0] += c_out[0:3]
-        extra = _term_outputs(model, c_out, R, f) if model.terms else None
-        if extra is not None:
-            M = M + np.tensordot(model.scheme.H, extra, axes=(1, 0))
-        if d.z is not None and model.active("white"):
-            assert noise is not None  # drawn only when the model has estimate noise
-            noise.add_to(M, d.z)
-        if d.zdrift is not None and model.active("bias_drift"):
-            # the bias random walk's image through H: Σ_p H[q, p] Σ_{m<p} s_m
-            walk = np.cumsum(d.zdrift, axis=0) * model.noise.bias_drift
-            M += np.tensordot(model.scheme.H[:, 1:], walk, axes=(1, 0))
-    else:
-        noise_model = model.noise
-        if model.crn is not None and not model.active("quantization"):
-            noise_model = Noise(noise_model.white, 0.0, noise_model.bias_drift)
-        q = noise_model.quantization
-        # Quantised, the outputs are formed in quanta (of coefficients scaled by 1/q, a
-        # [12]-vector) and the estimator takes q: M = (q H) rint(u/q) — no pass to scale u.
-        c_u = c_out / q if q > 0 else c_out
-        f = None
-        if table is None:
-            u = conv.outputs(c_u, model.scheme, R)  # [P, 3, n]
-        else:
-            f = turntable.forces(model.scheme, R, model.tilt.convention, table)
-            u = response_outputs(c_u, f)
-        extra = _term_outputs(model, c_u, R, f) if model.terms else None
-        if extra is not None:
-            u = u + extra
-        u = add_output_noise(
-            u,
-            noise_model,
-            d.white if model.active("white") else None,
-            d.drift if model.active("bias_drift") else None,
-            in_quanta=q > 0,
-        )
-        M = np.tensordot(model.scheme.H * q if q > 0 else model.scheme.H, u, axes=(1, 0))
-    est = convert(coefficients_from_M(M), "output", model.form)
-    return angles, true, est
-
-
-def _term_outputs(model: SimulationModel, c_out: np.ndarray, R, f) -> np.ndarray | None:
-    """The outputs the active IEEE 1293 terms add [P, 3, n] (scale factors from ``c_out``),
-    or None when none acts; ``f`` the positions' forces where the chunk has formed them (the
-    turntable's errors), else they are formed from R.
-    """
-    values = {
-        name: v
-        for term, coefficients in model.terms
-        if model.active(term)
-        for name, v in coefficients
-        if v
-    }
-    if not values:
-        return None
-    if f is None:
-        f = specific_forces(model.scheme, R, model.tilt.convention)
-    return term_outputs(c_out[3:6], f, values)
 
 
 def simulate(
@@ -840,3 +420,25 @@ def _frame(angles, true, est, err, passed, p_all) -> pd.DataFrame:
         data[f"pass_{name}"] = passed[c]
     data["pass_all"] = p_all
     return pd.DataFrame(data)
+
+
+__all__ = [
+    "BLOCK",
+    "MIN_BLOCKS_PER_WORKER",
+    "MIN_TASK_BLOCKS",
+    "PREVIEW",
+    "TASKS_PER_WORKER",
+    "TILT_COLUMNS",
+    "Conformity",
+    "EstimateNoise",
+    "Noise",
+    "SimulationModel",
+    "SimulationResult",
+    "TableErrors",
+    "Tilt",
+    "add_output_noise",
+    "block_rng",
+    "simulate",
+    "simulate_arrays",
+    "task_chunks",
+]
