@@ -8,6 +8,7 @@ section, and the memory the run would need. Every problem is a one-line :class:`
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import os
@@ -22,35 +23,26 @@ from pydantic import ValidationError
 
 from .._repr import compact
 from ..analysis.acceptance import Tolerance, apply_rule, expand, limits
-from ..analysis.attribution.priors import AngleDensity, TiltPrior, UnitPrior
-from ..analysis.attribution.problem import InferenceProblem, SamplerSettings
+from ..analysis.attribution.problem import InferenceProblem
 from ..analysis.calibration import (
     CalibrationSetup,
-    coverage_probability,
-    levelling_moments,
-    table_sources,
 )
-from ..analysis.estimator import build_estimator
 from ..conformity import DecisionRule, prior_of
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
 from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
 from ..errors import ConfigError, SchemeError
-from ..model.sources import SOURCES
-from ..parallel import resolve_workers
-from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, convert, group_of
+from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..physics.ieee1293 import TERMS
-from ..physics.model import CONVENTIONS
 from ..physics.schemes import Scheme, build_scheme
-from ..seeds import CALIBRATION, UNCERTAINTY_STREAM, generator, stream
+from ..seeds import UNCERTAINTY_STREAM
+from .calibration import calibration_setup, force_sources
+from .inference import ANGLE_UNITS, inference_problem, per_coefficient
 from .loading import read_yaml, schema_error
 from .schema import (
-    DEFAULT_TILT_PRIOR_ARCSEC,
-    DEFAULT_TURNTABLE_SPEC_ARCSEC,
     CampaignSpec,
     GuardSpec,
 )
 
-ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
 #: Each writing command's folder and the config key that sets it (Campaign.folder).
 FOLDER_KEYS = {
     "run": "output.dir",
@@ -62,8 +54,6 @@ FOLDER_KEYS = {
 SAMPLE_BYTES = (3 + 36) * 8 + 13
 #: Working memory per sample of a chunk (per-position outputs and temporaries), generous.
 CHUNK_BYTES_PER_SAMPLE = 4096
-#: Default inference.reference_sigma: this fraction of full scale (1 g), in config units.
-REFERENCE_SIGMA = 1.0e-5
 
 
 def _given(x: float | None) -> float:
@@ -397,7 +387,7 @@ class Campaign:
             g = GuardSpec(r=1.0)  # the default guard band: w = 1·U
         w = None
         if g is not None and g.w is not None:
-            w = tuple(self._per_coefficient(g.w, np.full(12, np.nan)))
+            w = tuple(per_coefficient(g.w, np.full(12, np.nan)))
             w = tuple(None if np.isnan(x) else float(x) for x in w)
         return DecisionRule(
             rule=d.rule,
@@ -449,260 +439,30 @@ class Campaign:
 
     # --- inference -----------------------------------------------------------------------
 
-    def _per_coefficient(self, mapping: dict, default: np.ndarray) -> np.ndarray:
-        out = np.array(default, dtype=float)
-        for group, names in GROUPS.items():
-            if group in mapping:
-                for n in names:
-                    out[COEFFICIENTS.index(n)] = mapping[group]
-        for n, v in mapping.items():
-            if n in COEFFICIENTS:
-                out[COEFFICIENTS.index(n)] = v
-        return out
-
-    def _reference_sigma_default(self, ref: np.ndarray) -> np.ndarray:
-        """1e-5 of full scale (1 g) per coefficient, in the config's units: relative to |k1|
-        for every output-form coefficient (k0 in output units, k1 and E in output/g) and for
-        k1 in the normalised form; 1e-5 g and 1e-5 rad for K0 and e.
+    def inference_problem(self, with_acceptance: bool = True) -> InferenceProblem:
+        """The ``inference`` section resolved (:func:`.inference.inference_problem`), with the
+        decision rule applied: u from a pilot simulation of this campaign
+        (:meth:`acceptance`), skipped with ``with_acceptance=False``, as by ``check``.
         """
-        k1 = np.abs(ref[3:6])
-        per_acc = np.r_[k1, k1, k1[[0, 0, 1, 1, 2, 2]]]  # accelerometer of each coefficient
-        if self.form == "output":
-            return REFERENCE_SIGMA * per_acc
-        out = np.full(12, REFERENCE_SIGMA)
-        out[3:6] = REFERENCE_SIGMA * k1
-        return out
-
-    def _change_scales(self, inf, ref, half, ref_sigma, where: str):
-        """(change_low, change_range) [12] of the log-uniform change prior (config form):
-        defaults a tenth of the tolerance half-width and the whole 1 g response.
-        """
-        k1 = np.abs(ref[3:6])
-        per_acc = np.r_[k1, k1, k1[[0, 0, 1, 1, 2, 2]]]  # |k1| of each coefficient's accelerometer
-        if self.form == "output":
-            range_default = per_acc
-        else:
-            range_default = np.ones(12)
-            range_default[3:6] = k1
-        low = self._per_coefficient(
-            inf.change_low or {}, np.where(np.isfinite(half), half / 10, 10 * ref_sigma)
-        )
-        high = self._per_coefficient(inf.change_range or {}, range_default)
-        bad = [n for n, a, b in zip(COEFFICIENTS, low, high, strict=True) if not a < b]
-        if bad:
-            j = COEFFICIENTS.index(bad[0])
-            raise ConfigError(
-                f"{where}.change_low: {bad[0]} = {low[j]:g} is not below its change_range "
-                f"{high[j]:g}; the log-uniform change prior runs from change_low up to "
-                "change_range (defaults: a tenth of the tolerance half-width, the whole 1 g "
-                "response)"
-            )
-        return low, high
-
-    def inference_problem(self, with_acceptance: bool = True):
-        """The ``inference`` section resolved to a frozen
-        :class:`~mcal.analysis.attribution.problem.InferenceProblem` (config form; angles in
-        arcsec), with the decision rule applied (u from a pilot simulation of this campaign;
-        skipped with ``with_acceptance=False``, as by ``check``).
-        """
-        inf = self.spec.inference
-        where = f"config error in {self.source}: inference"
-        ref = self.nominal.copy()
-        r = inf.reference
-        if r.k0 is not None:
-            ref[0:3] = r.k0
-        if r.k1 is not None:
-            ref[3:6] = r.k1
-        if r.E is not None:
-            ref[6:12] = r.E.values()
-        ref_sigma = self._per_coefficient(
-            inf.reference_sigma or {}, self._reference_sigma_default(ref)
-        )
-        lower, upper = self.limits
-        half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
-        default_changed = np.where(np.isfinite(half), half, 100.0 * ref_sigma)
-        changed = self._per_coefficient(inf.changed_sigma or {}, default_changed)
-        bad = [n for n, a, b in zip(COEFFICIENTS, changed, ref_sigma, strict=True) if a <= b]
-        if bad:
-            j = COEFFICIENTS.index(bad[0])
-            raise ConfigError(
-                f"{where}.changed_sigma: {bad[0]} = {changed[j]:g} is not above its "
-                f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
-                "move further than an unchanged one (the default is the tolerance half-width)"
-            )
-        change_low, change_high = self._change_scales(inf, ref, half, ref_sigma, where)
-        # A value the config gives is in tilt.unit; the defaults are angles, not numbers:
-        # ±7200″ (2°) and 10″ whatever tilt.unit is (DEFAULT_TILT_PRIOR_ARCSEC).
-        to_arcsec = ANGLE_UNITS[self.spec.tilt.unit] / ANGLE_UNITS["arcsec"]
-        given = inf.model_fields_set
-        spec = (
-            float(inf.turntable_spec * to_arcsec)
-            if "turntable_spec" in given
-            else DEFAULT_TURNTABLE_SPEC_ARCSEC
-        )
-        tp = inf.tilt_prior
-        if "tilt_prior" not in given:
-            specs: list = [None, None, None]
-        elif hasattr(tp, "alpha"):
-            specs = [getattr(tp, a) for a in ("alpha", "beta", "gamma")]
-        else:
-            specs = [tp, tp, tp]
-        angles = []
-        for a, d in zip(("alpha", "beta", "gamma"), specs, strict=True):
-            low, high = (
-                (-DEFAULT_TILT_PRIOR_ARCSEC, DEFAULT_TILT_PRIOR_ARCSEC)
-                if d is None
-                else (d.low * to_arcsec, d.high * to_arcsec)
-            )
-            if not low < -spec < spec < high:
-                key = "tilt_prior" + (f".{a}" if hasattr(tp, "alpha") else "")
-                raise ConfigError(
-                    f"{where}.{key}: [{low:g}, {high:g}] arcsec is not wider than the levelling "
-                    f"spec ±{spec:g} arcsec (turntable_spec); the tilt prior must reach beyond "
-                    "the spec on both sides"
-                )
-            angles.append(AngleDensity(spec, low, high, inf.beyond_spec_prior))
-
-        free = CONVENTIONS[self.spec.tilt.convention].free_angles
-        tilt_angles = [a if k in free else None for k, a in enumerate(angles)]  # fixed at 0
-        method = inf.method
-        if method == "auto":
-            method = "full" if inf.spread_shape == "uniform" else "closed-form"
-        if inf.spread_shape == "uniform" and method == "closed-form":
-            raise ConfigError(
-                f"{where}.method = closed-form needs Gaussian coefficient priors; "
-                "spread_shape: uniform needs method full (or auto)"
-            )
-        if isinstance(inf.pool_by, list) and method == "full":
-            raise ConfigError(
-                f"{where}.pool_by: pooling units needs method closed-form (Gaussian coefficient "
-                "priors); the full-dimensional path fits one unit at a time"
-            )
-        if inf.shared_tilt and method == "full":
-            raise ConfigError(
-                f"{where}.shared_tilt: a shared tilt needs method closed-form (Gaussian "
-                "coefficient priors); the full-dimensional path fits one unit at a time"
-            )
-        descriptions = tuple(
-            self.tolerances[n].describe(UNITS[self.form][group_of(n)], group_of(n))
-            if n in self.tolerances
-            else None
-            for n in COEFFICIENTS
-        )
-        return InferenceProblem(
-            scheme=self.scheme,
-            convention=self.spec.tilt.convention,
-            noise=self.simulation_model().noise,
-            form=self.form,
-            lower=lower,
-            upper=upper,
-            tolerances=descriptions,
-            unit=UnitPrior(
-                self.form,
-                ref,
-                ref_sigma,
-                changed,
-                np.full(12, inf.p_change),
-                slab=inf.change_prior,
-                change_low=change_low,
-                change_range=change_high,
-            ),
-            tilt=TiltPrior(tuple(tilt_angles), float(inf.prior_beyond_spec)),
-            threshold=float(inf.threshold),
-            credible=float(inf.credible),
-            method=method,
-            shape=inf.spread_shape,
-            shared_tilt=bool(inf.shared_tilt),
-            pool_by=(
-                tuple(inf.pool_by)
-                if isinstance(inf.pool_by, list)
-                else ("auto" if inf.pool_by == "auto" and not inf.shared_tilt else ())
-            ),
-            seed=int(self.spec.seed),
-            sampler=SamplerSettings(
-                walkers=int(inf.walkers),
-                steps=int(inf.steps),
-                max_steps=int(inf.max_steps),
-                importance_samples=int(inf.importance_samples),
-                workers=resolve_workers(inf.workers),
-                kernel=self.spec.compute.kernel,
-                sampler=inf.sampler,
-            ),
-            name=self.name,
-            description=self.spec.description,
-            config_sha256=self.sha256,
-            acceptance=self.acceptance() if with_acceptance else None,
-            table=self.table_sources,
-        )
+        problem = inference_problem(self)
+        if not with_acceptance:
+            return problem
+        return dataclasses.replace(problem, acceptance=self.acceptance())
 
     # --- calibration from raw outputs -----------------------------------------------------
 
-    def calibration_setup(self):
+    def calibration_setup(self) -> CalibrationSetup:
         """What ``mcal calibrate`` needs from this campaign
-        (:class:`~mcal.analysis.calibration.CalibrationSetup`): the noise model, the tilt
-        section's moments for the levelling term (own random stream), the coverage probability
-        of the configured k, the estimator with the IEEE 1293 terms of ``model.terms``.
-
-        Raises
-        ------
-        ConfigError
-            A term of ``model.terms`` the scheme does not identify (one line naming it, what
-            it goes into and a scheme that separates them).
+        (:func:`.calibration.calibration_setup`).
         """
-        cal = self.spec.calibration
-        tilt = self.tilt(None)
-        rng = generator(stream(self.spec.seed, CALIBRATION, 0))
-        n = cal.levelling_samples
-        a = tilt.alpha.sample(rng, n)
-        if tilt.equal:
-            angles = np.stack([a, a, a])
-        else:
-            angles = np.stack([a, tilt.beta.sample(rng, n), tilt.gamma.sample(rng, n)])
-        mean, second = levelling_moments(self.scheme, tilt.convention, angles)
-        noise = self.spec.noise
-        return CalibrationSetup(
-            scheme=self.scheme,
-            convention=tilt.convention,
-            form=self.form,
-            noise_white=float(np.hypot(noise.white, noise.quantization / np.sqrt(12.0))),
-            bias_drift=float(noise.bias_drift),
-            noise_choice=cal.noise,
-            tilt_choice=cal.tilt,
-            tilt_mean=mean,
-            tilt_second=second,
-            tilt_draws=n,
-            nominal_out=convert(self.nominal, self.form, "output"),
-            coverage=coverage_probability(float(self.spec.decision.coverage_factor)),
-            outlier_limit=float(cal.outlier_limit),
-            p_invalid=float(self.spec.checks.p_invalid),
-            table=self.table_sources,
-            estimator=build_estimator(
-                self.scheme, self.spec.model.terms, drift=cal.drift == "correct"
-            ),
-            drift_estimator=build_estimator(self.scheme, self.spec.model.terms, drift=True)
-            if cal.drift == "estimate"
-            else None,
-        )
+        return calibration_setup(self)
 
     @cached_property
     def table_sources(self) -> tuple:
-        """The configured turntable and gravity sources as
-        :class:`~mcal.analysis.calibration.ForceSource` moments, each from
-        ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
-        terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
+        """The configured turntable and gravity sources' moments
+        (:func:`.calibration.force_sources`), computed once.
         """
-        seed = self.spec.seed
-        return tuple(
-            table_sources(
-                self.scheme,
-                self.spec.tilt.convention,
-                self.table_errors,
-                self.spec.calibration.levelling_samples,
-                lambda name: generator(
-                    stream(seed, CALIBRATION, 1, int(SOURCES[name].calibration_stream or 0))
-                ),
-            )
-        )
+        return force_sources(self)
 
     # --- meaning checks ------------------------------------------------------------------
 

@@ -1,0 +1,95 @@
+"""The calibration set-up of a campaign (``mcal calibrate``'s resolver): the noise model, the
+tilt section's moments for the levelling term, the coverage probability, the estimator, and
+the moments of the configured turntable and gravity sources.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..analysis.calibration import (
+    CalibrationSetup,
+    coverage_probability,
+    levelling_moments,
+    table_sources,
+)
+from ..analysis.estimator import build_estimator
+from ..model.sources import SOURCES
+from ..physics.coefficients import convert
+from ..seeds import CALIBRATION, generator, stream
+
+if TYPE_CHECKING:
+    from .campaign import Campaign
+
+
+def calibration_setup(campaign: Campaign) -> CalibrationSetup:
+    """What ``mcal calibrate`` needs from this campaign
+    (:class:`~mcal.analysis.calibration.CalibrationSetup`): the noise model, the tilt
+    section's moments for the levelling term (own random stream), the coverage probability
+    of the configured k, the estimator with the IEEE 1293 terms of ``model.terms``.
+
+    Raises
+    ------
+    ConfigError
+        A term of ``model.terms`` the scheme does not identify (one line naming it, what
+        it goes into and a scheme that separates them).
+    """
+    cal = campaign.spec.calibration
+    tilt = campaign.tilt(None)
+    rng = generator(stream(campaign.spec.seed, CALIBRATION, 0))
+    n = cal.levelling_samples
+    a = tilt.alpha.sample(rng, n)
+    if tilt.equal:
+        angles = np.stack([a, a, a])
+    else:
+        angles = np.stack([a, tilt.beta.sample(rng, n), tilt.gamma.sample(rng, n)])
+    mean, second = levelling_moments(campaign.scheme, tilt.convention, angles)
+    noise = campaign.spec.noise
+    return CalibrationSetup(
+        scheme=campaign.scheme,
+        convention=tilt.convention,
+        form=campaign.form,
+        noise_white=float(np.hypot(noise.white, noise.quantization / np.sqrt(12.0))),
+        bias_drift=float(noise.bias_drift),
+        noise_choice=cal.noise,
+        tilt_choice=cal.tilt,
+        tilt_mean=mean,
+        tilt_second=second,
+        tilt_draws=n,
+        nominal_out=convert(campaign.nominal, campaign.form, "output"),
+        coverage=coverage_probability(float(campaign.spec.decision.coverage_factor)),
+        outlier_limit=float(cal.outlier_limit),
+        p_invalid=float(campaign.spec.checks.p_invalid),
+        table=campaign.table_sources,
+        estimator=build_estimator(
+            campaign.scheme, campaign.spec.model.terms, drift=cal.drift == "correct"
+        ),
+        drift_estimator=build_estimator(campaign.scheme, campaign.spec.model.terms, drift=True)
+        if cal.drift == "estimate"
+        else None,
+    )
+
+
+def force_sources(campaign: Campaign) -> tuple:
+    """The configured turntable and gravity sources as
+    :class:`~mcal.analysis.calibration.ForceSource` moments, each from
+    ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
+    terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
+    """
+    seed = campaign.spec.seed
+    return tuple(
+        table_sources(
+            campaign.scheme,
+            campaign.spec.tilt.convention,
+            campaign.table_errors,
+            campaign.spec.calibration.levelling_samples,
+            lambda name: generator(
+                stream(seed, CALIBRATION, 1, int(SOURCES[name].calibration_stream or 0))
+            ),
+        )
+    )
+
+
+__all__ = ["calibration_setup", "force_sources"]
