@@ -19,7 +19,7 @@ from scipy import integrate, optimize, stats
 from scipy.spatial.transform import Rotation
 
 from mcal.analysis.adaptive import adaptive_monte_carlo, batch_size
-from mcal.analysis.budget import Inputs, budget, gum_validation, numerical_tolerance
+from mcal.analysis.budget import GumInputs, Inputs, budget, gum_validation, numerical_tolerance
 from mcal.cli import main
 from mcal.config import load_config
 from mcal.engine.simulate import simulate, simulate_arrays
@@ -124,9 +124,9 @@ def test_gravity_scales_the_response_exactly():
     # 1000 draws: relative s.e. of a standard deviation 1/√(2·999) = 2.2 %; 0.1 is 4.5 of them
     assert np.std(ratio - 1) == pytest.approx(1e-3 / 9.81, rel=0.1)
     b = budget(m, 20000, 1)
-    g = b["coefficients"]["k1_x"]["budget"]["gravity"]
-    assert g["sensitivity"] == pytest.approx(1.0, rel=1e-8)  # k1_x = 1.0 in base_config
-    assert g["u_first"] == pytest.approx(1e-3 / 9.81, rel=1e-8)
+    g = b.coefficients["k1_x"].budget["gravity"]
+    assert g.sensitivity == pytest.approx(1.0, rel=1e-8)  # k1_x = 1.0 in base_config
+    assert g.u_first == pytest.approx(1e-3 / 9.81, rel=1e-8)
 
 
 # --- the budget ----------------------------------------------------------------------------------
@@ -143,16 +143,16 @@ def test_budget_white_noise_term_is_the_closed_form_and_the_sum_checks():
     b = budget(m, n, 4)
     S = build_scheme("xu2019").AtA_inv
     for name, q in (("k0_y", 0), ("k1_z", 3), ("E_xy", 2)):
-        w = b["coefficients"][name]["budget"]["white"]
-        assert w["u_first"] == pytest.approx(1e-5 * math.sqrt(S[q, q]), rel=1e-12)
+        w = b.coefficients[name].budget["white"]
+        assert w.u_first == pytest.approx(1e-5 * math.sqrt(S[q, q]), rel=1e-12)
         # the Monte Carlo u of the noise alone: within 4 relative standard errors 1/√(2n)
-        assert w["u_mc"] == pytest.approx(w["u_first"], rel=4 / math.sqrt(2 * n))
-        assert w["u_second"] == 0.0
+        assert w.u_mc == pytest.approx(w.u_first, rel=4 / math.sqrt(2 * n))
+        assert w.u_second == 0.0
     for name in COEFFICIENTS:
-        uc = b["coefficients"][name]["u_combined"]
+        uc = b.coefficients[name].u_combined
         # linear, independent sources: the variances add up to the Monte Carlo s.e.
-        assert abs(uc["interaction"]) < 6 / math.sqrt(n), name
-        assert uc["mc"] == pytest.approx(uc["gum_second"], rel=6 / math.sqrt(2 * n)), name
+        assert abs(uc.interaction) < 6 / math.sqrt(n), name
+        assert uc.mc == pytest.approx(uc.gum_second, rel=6 / math.sqrt(2 * n)), name
 
 
 def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
@@ -166,23 +166,23 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     m = load_config(cfg).simulation_model()
     n = 200_000
     b = budget(m, n, 5)
-    k1 = b["coefficients"]["k1_x"]["budget"]
+    k1 = b.coefficients["k1_x"].budget
     # first order only through the misalignment: ∂k̂1_x/∂β = E_xz cos β (K̂ = K Rᵀ)
-    assert k1["beta"]["sensitivity"] == pytest.approx(-1e-5, rel=1e-6)
-    assert k1["beta"]["u_first"] < 0.05 * k1["beta"]["u_second"]
+    assert k1["beta"].sensitivity == pytest.approx(-1e-5, rel=1e-6)
+    assert k1["beta"].u_first < 0.05 * k1["beta"].u_second
     theta = 100 * ARCSEC
     # closed form (k1_x = 1): central differences of step u/10 on cos β err by ~h²/12 ≈ 2e-10
-    assert k1["beta"]["u_second"] == pytest.approx(math.sqrt(0.5) * theta**2, rel=1e-6)
-    assert k1["beta"]["u_mc"] == pytest.approx(k1["beta"]["u_second"], rel=4 / math.sqrt(2 * n))
+    assert k1["beta"].u_second == pytest.approx(math.sqrt(0.5) * theta**2, rel=1e-6)
+    assert k1["beta"].u_mc == pytest.approx(k1["beta"].u_second, rel=4 / math.sqrt(2 * n))
     res = simulate(m, n, 6)
-    g = gum_validation(b["_gum"], res.errors, 1, n)
+    g = gum_validation(b.gum, res.errors, 1, n)
     # the GUM framework's estimate is the model at the input estimates: 0 (no mean shift);
     # its first-order u misses most of the Monte Carlo u, and the mean shift is named
     k1x = g["k1_x"]
-    assert k1x["estimate"] == pytest.approx(0.0, abs=1e-12) and k1x["decided"]
-    assert not k1x["validated"] and "below Monte Carlo" in k1x["reason"]
-    assert "Monte Carlo's mean shifted by -" in k1x["reason"]
-    assert g["E_xy"]["validated"], g["E_xy"]
+    assert k1x.estimate == pytest.approx(0.0, abs=1e-12) and k1x.decided
+    assert not k1x.validated and "below Monte Carlo" in k1x.reason
+    assert "Monte Carlo's mean shifted by -" in k1x.reason
+    assert g["E_xy"].validated, g["E_xy"]
 
 
 def test_budget_is_reproducible_and_independent_of_the_chunk(tmp_path, monkeypatch):
@@ -465,10 +465,10 @@ def test_gum_validation_near_the_numerical_tolerance():
         std=np.full(12, u),
         quantiles={0.025: np.full(12, -U), 0.975: U + d},
     )
-    gum = {"estimate": np.zeros(12), "u_first": np.full(12, u), "u_second": np.full(12, u)}
+    gum = GumInputs(np.zeros(12), np.zeros(12), np.full(12, u), np.full(12, u))
     g = gum_validation(gum, errors, 2, n)
     k0x, k0y, k0z = (g[c] for c in ("k0_x", "k0_y", "k0_z"))
-    assert k0x["delta"] == pytest.approx(delta) and k0x["mc_endpoint_se"] == pytest.approx(se)
-    assert k0x["validated"] and k0x["reason"] == ""
-    assert not k0y["validated"] and k0y["reason"].startswith("not decided")
-    assert not k0z["validated"] and "asymmetry" in k0z["reason"]
+    assert k0x.delta == pytest.approx(delta) and k0x.mc_endpoint_se == pytest.approx(se)
+    assert k0x.validated and k0x.reason == ""
+    assert not k0y.validated and k0y.reason.startswith("not decided")
+    assert not k0z.validated and "asymmetry" in k0z.reason

@@ -31,7 +31,7 @@ with its own check.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -49,6 +49,7 @@ from ..engine.simulate import (
 from ..model import sources as model_sources
 from ..physics.coefficients import COEFFICIENTS, convert
 from .calibration import blocks_to_cov, output_to_form_jacobian
+from .campaign_results import BudgetTerm, CombinedU, GumValidation, HigherOrderGum
 
 #: Engine streams of the budget's runs (+ sweep index).
 BUDGET_STREAM = 3 << 24
@@ -190,6 +191,40 @@ def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
     return blocks_to_cov(np.broadcast_to(V, (1, 3, 4, 4)))[0]
 
 
+@dataclass(frozen=True)
+class GumInputs:
+    """The GUM framework's result of one run, per coefficient [12] (what
+    :func:`gum_validation` checks against the Monte Carlo).
+    """
+
+    #: The model at the input estimates (the noise-free error at the expectations).
+    estimate: np.ndarray = field(repr=False)
+    #: ½ Σ ∂²y/∂x² u²: the second-order mean shift (the Monte Carlo's to show).
+    mean_shift: np.ndarray = field(repr=False)
+    u_first: np.ndarray = field(repr=False)  # first-order law of propagation
+    u_second: np.ndarray = field(repr=False)  # with the second-order terms (GUM 5.1.2)
+
+
+@dataclass(frozen=True)
+class CoefficientBudget:
+    """One coefficient's budget: each source's term and the combined u's."""
+
+    budget: dict[str, BudgetTerm]
+    u_combined: CombinedU
+
+
+@dataclass(frozen=True)
+class RunBudget:
+    """The budget of one run (:func:`budget`): the sources, each coefficient's terms, the
+    samples of each one-source run, and the GUM framework's result for the validation.
+    """
+
+    samples: int
+    sources: list[dict[str, str]]  # {"name", "label"} in the registry's order
+    coefficients: dict[str, CoefficientBudget]
+    gum: GumInputs
+
+
 def budget(
     model: SimulationModel,
     n: int,
@@ -199,8 +234,8 @@ def budget(
     executor=None,
     kernel: str | None = None,
     chunk: int = BLOCK,
-) -> dict:
-    """The budget of one run (see the module docstring) as JSON-ready dicts.
+) -> RunBudget:
+    """The budget of one run (see the module docstring).
 
     Parameters
     ----------
@@ -217,9 +252,9 @@ def budget(
 
     Returns
     -------
-    dict
-        ``{"sources": [...], "coefficients": {name: {"budget": {...}, "u_combined": {...}}},
-        "samples": n}``; the GUM parts needed by :func:`gum_validation` under ``"_gum"``.
+    RunBudget
+        The sources, each coefficient's :class:`BudgetTerm` per source and
+        :class:`CombinedU`, and the GUM framework's result (:class:`GumInputs`).
     """
     sources = present_sources(model)
     stream = BUDGET_STREAM + index
@@ -276,40 +311,40 @@ def budget(
     coefficients = {}
     for i, name in enumerate(COEFFICIENTS):
         b = {
-            s: {
-                "u_mc": float(runs[s].std[i]),
-                "mean_mc": float(runs[s].mean[i]),
-                "sensitivity": float(per[s]["sensitivity"][i]),
-                "u_first": float(per[s]["u_first"][i]),
-                "u_second": float(per[s]["u_second"][i]),
-            }
+            s: BudgetTerm(
+                u_mc=float(runs[s].std[i]),
+                mean_mc=float(runs[s].mean[i]),
+                sensitivity=float(per[s]["sensitivity"][i]),
+                u_first=float(per[s]["u_first"][i]),
+                u_second=float(per[s]["u_second"][i]),
+            )
             for s in sources
         }
         rss = math.sqrt(sum(runs[s].std[i] ** 2 for s in sources))
         u_all = float(allrun.std[i])
-        coefficients[name] = {
-            "budget": b,
-            "u_combined": {
-                "mc": u_all,
-                "one_at_a_time_rss": rss,
-                "interaction": (u_all**2 - rss**2) / u_all**2 if u_all > 0 else 0.0,
-                "gum_first": math.sqrt(first2[i]),
-                "gum_second": math.sqrt(first2[i] + second2[i]),
-            },
-        }
-    return {
-        "samples": int(n),
-        "sources": [{"name": s, "label": model_sources.SOURCES[s].label} for s in sources],
-        "coefficients": coefficients,
-        "_gum": {
-            # the GUM framework's estimate: the model at the input estimates (the mean shift
-            # ½ Σ ∂²y/∂x² u² is the Monte Carlo's to show, not the estimate's)
-            "estimate": y0,
-            "mean_shift": shift,
-            "u_first": np.sqrt(first2),
-            "u_second": np.sqrt(first2 + second2),
-        },
-    }
+        coefficients[name] = CoefficientBudget(
+            budget=b,
+            u_combined=CombinedU(
+                mc=u_all,
+                one_at_a_time_rss=rss,
+                interaction=(u_all**2 - rss**2) / u_all**2 if u_all > 0 else 0.0,
+                gum_first=math.sqrt(first2[i]),
+                gum_second=math.sqrt(first2[i] + second2[i]),
+            ),
+        )
+    return RunBudget(
+        samples=int(n),
+        sources=[{"name": s, "label": model_sources.SOURCES[s].label} for s in sources],
+        coefficients=coefficients,
+        # the GUM framework's estimate: the model at the input estimates (the mean shift
+        # ½ Σ ∂²y/∂x² u² is the Monte Carlo's to show, not the estimate's)
+        gum=GumInputs(
+            estimate=y0,
+            mean_shift=shift,
+            u_first=np.sqrt(first2),
+            u_second=np.sqrt(first2 + second2),
+        ),
+    )
 
 
 def numerical_tolerance(u: float, n_dig: int) -> float:
@@ -358,13 +393,13 @@ def _shortfall(y, u1, u_mc, mean, y_low, y_high, delta, kp) -> str:
 
 
 def gum_validation(
-    gum: dict, errors, n_dig: int, n: int, p: float = 0.95, adaptive: bool = False
-) -> dict:
+    gum: GumInputs, errors, n_dig: int, n: int, p: float = 0.95, adaptive: bool = False
+) -> dict[str, GumValidation]:
     """JCGM 101 §8 per coefficient: the GUM uncertainty framework's interval against the
     Monte Carlo one of the run's n errors (``ColumnStats``: mean, std, quantiles at
     (1 ± p)/2).
 
-    The GUM framework's result is the model at the input estimates (``gum["estimate"]``: the
+    The GUM framework's result is the model at the input estimates (``gum.estimate``: the
     noise-free error at the inputs' expectations, no mean shift) with the first-order u of
     the law of propagation; that interval y ± k_p·u is the one validated (d_low, d_high
     against δ from the Monte Carlo u rounded to ``n_dig`` digits). The higher-order u (GUM
@@ -381,8 +416,8 @@ def gum_validation(
     lo_q, hi_q = round(0.5 * (1 - p), 6), round(0.5 * (1 + p), 6)
     out = {}
     for i, name in enumerate(COEFFICIENTS):
-        y = float(gum["estimate"][i])
-        u1, u2 = float(gum["u_first"][i]), float(gum["u_second"][i])
+        y = float(gum.estimate[i])
+        u1, u2 = float(gum.u_first[i]), float(gum.u_second[i])
         y_low, y_high = float(errors.quantiles[lo_q][i]), float(errors.quantiles[hi_q][i])
         u_mc = float(errors.std[i])
         mean = float(errors.mean[i])
@@ -412,36 +447,39 @@ def gum_validation(
             reason = ""
         else:
             reason = _shortfall(y, u1, u_mc, mean, y_low, y_high, delta, kp)
-        out[name] = {
-            "estimate": y,
-            "u_first": u1,
-            "u_second": u2,
-            "interval": [y - kp * u1, y + kp * u1],
-            "mc_interval": [y_low, y_high],
-            "mc_mean": mean,
-            "d_low": d_low,
-            "d_high": d_high,
-            "delta": delta,
-            "mc_endpoint_se": se_end,
-            "decided": bool(decided),
-            "validated": bool(ok and decided),
-            "reason": reason,
-            "higher_order": {
-                "u": u2,
-                "mean": y + float(gum["mean_shift"][i]) if "mean_shift" in gum else y,
-                "interval": [y - kp * u2, y + kp * u2],
-                "d_low": h_low,
-                "d_high": h_high,
-                "decided": bool(h_decided),
-                "validated": bool(ok2 and precise),
-            },
-        }
+        out[name] = GumValidation(
+            estimate=y,
+            u_first=u1,
+            u_second=u2,
+            interval=[y - kp * u1, y + kp * u1],
+            mc_interval=[y_low, y_high],
+            mc_mean=mean,
+            d_low=d_low,
+            d_high=d_high,
+            delta=delta,
+            mc_endpoint_se=se_end,
+            decided=bool(decided),
+            validated=bool(ok and decided),
+            reason=reason,
+            higher_order=HigherOrderGum(
+                u=u2,
+                mean=y + float(gum.mean_shift[i]),
+                interval=[y - kp * u2, y + kp * u2],
+                d_low=h_low,
+                d_high=h_high,
+                decided=bool(h_decided),
+                validated=bool(ok2 and precise),
+            ),
+        )
     return out
 
 
 __all__ = [
     "BUDGET_STREAM",
+    "CoefficientBudget",
+    "GumInputs",
     "Inputs",
+    "RunBudget",
     "budget",
     "derivatives",
     "gum_validation",

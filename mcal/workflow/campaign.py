@@ -176,12 +176,12 @@ def _add_budget(
     the run's samples came from JCGM 101 §7.9's adaptive procedure).
     """
     b = budget(model, n, seed, index, executor=ex, kernel=kernel, chunk=chunk)
-    g = gum_validation(b["_gum"], res.errors, n_dig, res.n, adaptive=adaptive)
-    entry["budget_sources"] = b["sources"]
-    entry["budget_samples"] = b["samples"]
+    g = gum_validation(b.gum, res.errors, n_dig, res.n, adaptive=adaptive)
+    entry["budget_sources"] = b.sources
+    entry["budget_samples"] = b.samples
     for name, c in entry["coefficients"].items():
-        c["budget"] = b["coefficients"][name]["budget"]
-        c["u_combined"] = b["coefficients"][name]["u_combined"]
+        c["budget"] = b.coefficients[name].budget
+        c["u_combined"] = b.coefficients[name].u_combined
         c["gum"] = g[name]
 
 
