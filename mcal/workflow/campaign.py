@@ -384,11 +384,12 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
     auto = mc.samples == "auto"
     n = mc.max_samples if auto else int(mc.samples)
     plan = {"n": n, "auto": auto, "total": n * len(values), "done": 0}
+    # run_info.elapsed_s counts from here: the kernel's load is part of what the run costs
+    t0 = time.perf_counter()
     # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
     # blocks (none when the per-sample table is kept: those runs are numpy's)
     blocks = 0 if spec.output.samples else -(-plan["total"] // BLOCK)
     kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
-    t0 = time.perf_counter()
     store = None
     if spec.output.samples:
         store = SampleStore(Path(staging) if staging is not None else None)
