@@ -365,3 +365,40 @@ def test_a_computed_probability_is_never_printed_as_a_certainty_it_is_not(p, tex
     from mcal.report import format as fmt
 
     assert fmt.bounded_percent(p) == text
+
+
+def test_the_campaign_report_reads_typed_records_the_same_from_a_run_and_from_its_folder(
+    tmp_path,
+):
+    """The campaign report is built from the typed summary and the typed config: a run's own
+    records (its Campaign's spec, no YAML parsed) and the same run read back from its folder
+    (summary.json and config.yaml validated) give the same HTML, budget and GUM table
+    included. A sweep with a budget and a turntable source exercises every section.
+    """
+    from mcal.report.campaign import from_folder
+
+    cfg = base_config(
+        tilt={"convention": "body", "equal": 0},
+        noise={"white": 1e-4},
+        sweep={"tilt": [10, 1000]},
+        turntable={"position_error": {"dist": "normal", "sigma": 5}},
+    )
+    cfg["monte_carlo"] = {"samples": 4000, "budget": True, "budget_samples": 4000}
+    cfg["output"]["dir"] = str(tmp_path / "run")
+    result = mcal.run(mcal.load_config(cfg))
+    result.save(tmp_path / "run", report=False)
+    issued = "2026-12-24 00:00 UTC"
+    own = CampaignReport(
+        result.record,
+        result.preview,
+        result.campaign.resolved_yaml(),
+        issued,
+        config_spec=result.campaign.spec,
+    )
+    html = render_campaign(own)
+    assert "GUM validated" in html and "Figure S" in html
+    import dataclasses
+
+    back = dataclasses.replace(from_folder(tmp_path / "run"), issued=issued)
+    assert back.config_spec is None  # the folder's config.yaml is the source here
+    assert render_campaign(back) == html

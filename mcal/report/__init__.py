@@ -26,6 +26,7 @@ def campaign_report_writer(result):
         summary=result.record,
         preview=result.preview,
         config_yaml=result.campaign.resolved_yaml(),
+        config_spec=result.campaign.spec,
     )
     data = pdf_bytes(render_campaign(rep))
 

@@ -24,9 +24,9 @@ def context(d: DesignFile, name: str, sha: str) -> dict:
         table = [
             {
                 "spec": fmt.sig(r.spec_arcsec, 4),
-                "rp": fmt.rate(r.producer_risk.as_dict()),
-                "rc": fmt.rate(r.consumer_risk.as_dict()),
-                "pass": fmt.rate(r.pass_.as_dict()),
+                "rp": fmt.rate(r.producer_risk),
+                "rc": fmt.rate(r.consumer_risk),
+                "pass": fmt.rate(r.pass_),
             }
             for r in v.risks
         ]

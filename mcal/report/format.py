@@ -146,20 +146,21 @@ def quantile_se(std: float, n: int, p: float = 0.025) -> float:
     return float(np.sqrt(p * (1 - p) / n) / norm.pdf(norm.ppf(p)) * std)
 
 
-def rate(r: dict | None) -> str:
-    """A Monte Carlo rate (``{rate, se, count, n}``) as a percentage with its supported digits;
-    a count of 0 or n as the rule-of-three 95 % bound, never as a certainty.
+def rate(r) -> str:
+    """A Monte Carlo rate (:class:`~mcal.analysis.campaign_results.Rate`: rate, se, count,
+    n) as a percentage with its supported digits; a count of 0 or n as the rule-of-three 95 %
+    bound, never as a certainty.
     """
     if r is None:
         return "n/a"
-    n, k = r["n"], r["count"]
+    n, k = r.n, r.count
     if n == 0:
         return "n/a"
     if k == 0:
         return f"0 (< {_sig(300.0 / n, 2)} %)"
     if k == n:
         return f"100 % (> {_sig(100.0 - 300.0 / n, 6)} %)"
-    return percent(r["rate"], r["se"])
+    return percent(r.rate, r.se)
 
 
 def noise_floor(value: float | None, se: float | None) -> str:

@@ -64,23 +64,24 @@ def to_svg(fig) -> str:
 def error_histograms(coefficients: dict, unit_of: dict) -> str:
     """4×3 grid: the error distribution of each coefficient with its tolerance limits.
 
-    ``coefficients`` is summary.json's per-coefficient dict (histogram, lower, upper,
-    nominal); limits are drawn on the error axis (limit − nominal, or limit for E).
+    ``coefficients``: a run's :class:`~mcal.analysis.campaign_results.CoefficientSummary`
+    per coefficient (histogram, lower, upper, nominal); limits are drawn on the error axis
+    (limit − nominal, or limit for E).
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(4, 3, figsize=(7.0, 7.6))
         for ax, name in zip(axes.ravel(), COEFFICIENTS, strict=True):
             c = coefficients[name]
-            h = c["histogram"]
-            counts = np.asarray(h["counts"], dtype=float)
-            if len(counts) and h["hi"] > h["lo"]:
-                edges = np.linspace(h["lo"], h["hi"], len(counts) + 1)
+            h = c.histogram
+            counts = np.asarray(h.counts, dtype=float)
+            if len(counts) and h.hi > h.lo:
+                edges = np.linspace(h.lo, h.hi, len(counts) + 1)
                 ax.stairs(counts, edges, fill=True, color=BAR_COLOUR, alpha=0.8)
             else:
-                ax.axvline(c["mean_err"], color=BAR_COLOUR, lw=2)
+                ax.axvline(c.mean_err, color=BAR_COLOUR, lw=2)
             # Limits on the estimate, shown as error = limit − true (nominal here).
-            centre = c["nominal"]
-            for limit in (c["lower"], c["upper"]):
+            centre = c.nominal
+            for limit in (c.lower, c.upper):
                 if limit is not None:
                     ax.axvline(limit - centre, color=LIMIT_COLOUR, ls="--", lw=1)
             ax.set_title(f"{name} [{unit_of[name]}]")
