@@ -25,6 +25,7 @@ from ..analysis.acceptance import Tolerance
 from ..conformity import mc_rate
 from ..engine.simulate import SimulationResult
 from ..physics.coefficients import COEFFICIENTS, UNITS, group_of
+from .campaign_results import RunSummary
 
 
 def _num(x) -> float | None:
@@ -113,10 +114,12 @@ def summarise_run(
     tolerances: dict[str, Tolerance],
     form: str,
     acceptance=None,
-) -> dict:
-    """The summary of one run (one sweep value) as a JSON-ready dict; ``acceptance`` (the
-    decision rule applied, :class:`~mcal.analysis.acceptance.Acceptance`) adds each
-    coefficient's uncertainty, guard band and acceptance limits.
+    sweep_value: float | None = None,
+) -> RunSummary:
+    """The summary of one run (one sweep value, ``sweep_value``) as its typed record;
+    ``acceptance`` (the decision rule applied, :class:`~mcal.analysis.acceptance.Acceptance`)
+    adds each coefficient's uncertainty, guard band and acceptance limits. The budget and the
+    adaptive record are added by the workflow (:meth:`RunSummary.model_copy`).
     """
     s = res.errors
     n = res.n
@@ -152,11 +155,14 @@ def summarise_run(
     failing = [c for c in checked if coefficients[c]["pass"]["count"] < n]
     # The coefficient that limits the pass rate: the one rejected most often (none at 100 %).
     limiting = min(failing, key=lambda c: coefficients[c]["pass"]["rate"]) if failing else None
-    return {
-        "samples": n,
-        "path": res.path,
-        "quantile_method": s.quantile_method,
-        "coefficients": coefficients,
-        "pass_all": {**_rate(res.pass_all_count, n), "limiting": limiting},
-        "conformity_all": _conformity(res, 12, non_binary),
-    }
+    return RunSummary.model_validate(
+        {
+            "sweep_value": sweep_value,
+            "samples": n,
+            "path": res.path,
+            "quantile_method": s.quantile_method,
+            "coefficients": coefficients,
+            "pass_all": {**_rate(res.pass_all_count, n), "limiting": limiting},
+            "conformity_all": _conformity(res, 12, non_binary),
+        }
+    )

@@ -22,7 +22,12 @@ from .._repr import compact
 from .._version import __version__
 from ..analysis.adaptive import campaign_samples
 from ..analysis.budget import budget, gum_validation
-from ..analysis.campaign_results import CampaignSummary
+from ..analysis.campaign_results import (
+    AdaptiveCriterion,
+    AdaptiveRecord,
+    CampaignSummary,
+    RunSummary,
+)
 from ..analysis.summary import summarise_run
 from ..compute import from_spec
 from ..config import load_config
@@ -160,7 +165,7 @@ def _with_sweep(frame: pd.DataFrame | None, value) -> pd.DataFrame | None:
 
 
 def _add_budget(
-    entry: dict,
+    entry: RunSummary,
     model,
     res,
     n: int,
@@ -171,40 +176,51 @@ def _add_budget(
     kernel=None,
     chunk: int = 16384,
     adaptive: bool = False,
-) -> None:
-    """The budget and the GUM validation of one run, into its summary entry (``adaptive``:
-    the run's samples came from JCGM 101 §7.9's adaptive procedure).
+) -> RunSummary:
+    """The run's summary with its budget and its GUM validation (``adaptive``: the run's
+    samples came from JCGM 101 §7.9's adaptive procedure).
     """
     b = budget(model, n, seed, index, executor=ex, kernel=kernel, chunk=chunk)
     g = gum_validation(b.gum, res.errors, n_dig, res.n, adaptive=adaptive)
-    entry["budget_sources"] = b.sources
-    entry["budget_samples"] = b.samples
-    for name, c in entry["coefficients"].items():
-        c["budget"] = b.coefficients[name].budget
-        c["u_combined"] = b.coefficients[name].u_combined
-        c["gum"] = g[name]
+    coefficients = {
+        name: c.model_copy(
+            update={
+                "budget": b.coefficients[name].budget,
+                "u_combined": b.coefficients[name].u_combined,
+                "gum": g[name],
+            }
+        )
+        for name, c in entry.coefficients.items()
+    }
+    return entry.model_copy(
+        update={
+            "budget_sources": b.sources,
+            "budget_samples": b.samples,
+            "coefficients": coefficients,
+        }
+    )
 
 
-def _adaptive_record(a, n_dig: int) -> dict:
-
+def _adaptive_record(a, n_dig: int) -> AdaptiveRecord:
+    """The record of JCGM 101 §7.9's adaptive procedure (its batches and each criterion)."""
     crit = {}
     for i, name in enumerate(COEFFICIENTS):
         if a.criteria:
-            crit[name] = {
-                "y": float(a.criteria["s_y"][i]),
-                "u": float(a.criteria["s_u"][i]),
-                "low": float(a.criteria["s_low"][i]),
-                "high": float(a.criteria["s_high"][i]),
-                "delta": float(a.criteria["delta"][i]),
-            }
-    return {
-        "batches": a.batches,
-        "batch_size": a.batch_size,
-        "samples": a.samples,
-        "decided_by": a.decided_by,
-        "n_dig": n_dig,
-        "criteria": crit,
-    }
+            crit[name] = AdaptiveCriterion(
+                y=float(a.criteria["s_y"][i]),
+                u=float(a.criteria["s_u"][i]),
+                low=float(a.criteria["s_low"][i]),
+                high=float(a.criteria["s_high"][i]),
+                delta=float(a.criteria["delta"][i]),
+            )
+    return AdaptiveRecord(
+        batches=a.batches,
+        batch_size=a.batch_size,
+        samples=a.samples,
+        decided_by=a.decided_by,
+        n_dig=n_dig,
+        criteria=crit,
+    )
 
 
 def run(
@@ -312,10 +328,10 @@ def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kern
     )
     plan["done"] += n_run
     entry = summarise_run(
-        res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance
+        res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance, value
     )
     if mc.budget:
-        _add_budget(
+        entry = _add_budget(
             entry,
             model,
             res,
@@ -329,8 +345,8 @@ def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kern
             adaptive is not None,
         )
     if adaptive is not None:
-        entry["adaptive"] = _adaptive_record(adaptive, mc.n_dig)
-    return res, {"sweep_value": value, **entry}
+        entry = entry.model_copy(update={"adaptive": _adaptive_record(adaptive, mc.n_dig)})
+    return res, entry
 
 
 def _summary(campaign: Campaign, n: int, entries: list, elapsed_s: float) -> dict:
