@@ -31,19 +31,18 @@ def main(args) -> int:
 
 
 def _print_run(result, paths) -> None:
-    s = result.summary
+    s = result.record  # the typed summary
     print(
-        f"{s['name']}: {s['samples']:,} calibrations"
-        + (f" × {len(s['results'])} sweep values" if s["sweep"] else "")
-        + f", seed {s['seed']}, {s['run_info']['elapsed_s']:.2f} s"
+        f"{s.name}: {s.samples:,} calibrations"
+        + (f" × {len(s.results)} sweep values" if s.sweep else "")
+        + f", seed {s.seed}, {float(s.run_info['elapsed_s']):.2f} s"
     )
-    for entry in s["results"]:
-        pa = entry["pass_all"]
-        head = f"  tilt {entry['sweep_value']:g}: " if entry["sweep_value"] is not None else "  "
-        checked = any(c["checked"] for c in entry["coefficients"].values())
-        if not checked:
+    for entry in s.results:
+        pa = entry.pass_all
+        head = f"  tilt {entry.sweep_value:g}: " if entry.sweep_value is not None else "  "
+        if not any(c.checked for c in entry.coefficients.values()):
             lim = " (no tolerances set)"
         else:
-            lim = f" (limited by {pa['limiting']})" if pa["limiting"] else ""
-        print(f"{head}pass rate {pa['rate']:.4f} ± {pa['se']:.4f}{lim}")
+            lim = f" (limited by {pa.limiting})" if pa.limiting else ""
+        print(f"{head}pass rate {pa.rate:.4f} ± {pa.se:.4f}{lim}")
     print_outputs(paths)
