@@ -13,7 +13,8 @@ The package, by job:
   tilt's modes, the sampler and the importance draws, the tilt fit (closed form or full
   dimensional), and the posterior numbers;
 - :mod:`.attribute` — one unit's or a batch's attribution (:func:`~.attribute.attribute`),
-  :mod:`.verdict` — a unit's verdict from its fit (:func:`~.verdict.summarise`);
+  :mod:`.verdict` — a unit's verdict from its fit (:func:`~.verdict.summarise`), with the
+  model checks of :mod:`.checks` (the fit check, the data-alone comparison);
   :mod:`.pooling` — units sharing a table and session, judged together;
 - :mod:`.decision` — the verdict rules; :mod:`.results` — the typed verdicts;
   :mod:`.wording` — their words;
