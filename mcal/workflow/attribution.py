@@ -239,6 +239,10 @@ def attribute(config, measured=None, raw=None, progress=None) -> list:
     -------
     list[UnitVerdict]
         With their recommendation and warnings.
+
+    References
+    ----------
+    .. [1] DESIGN §2.8: the model and the verdict rules (as :func:`infer`).
     """
     return infer(config, measured, raw, progress).verdicts
 
@@ -260,6 +264,18 @@ def infer(
     staging : str or Path, optional
         Where a Dask LocalCluster keeps its scratch folders (``mcal infer``: its output
         folder's staging area).
+
+    Returns
+    -------
+    InferenceResult
+        The units' verdicts (verdict.json's content), their posterior samples and the
+        pools.
+
+    References
+    ----------
+    .. [1] DESIGN §2.8: the model (the tilt's mixture prior, the spike-and-slab prior of the
+       unit's changes) and the verdict rules.
+    .. [2] Foreman-Mackey et al. (2013), emcee: the MCMC hammer, PASP 125, 306.
     """
     if isinstance(config, InferenceProblem):
         problem = config

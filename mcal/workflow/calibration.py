@@ -250,6 +250,20 @@ def calibrate(
         Called as the units' fits finish.
     staging : str or Path, optional
         Where a Dask LocalCluster keeps its scratch folders.
+
+    Returns
+    -------
+    CalibrationResult
+        calibration.json's content (typed), the station data read and the attributions.
+
+    References
+    ----------
+    .. [1] Xu Q., Liu J., Wang P., Yu P. (2019), J. Nanjing Univ. Aeronaut. Astronaut.
+       51(S):63-67, eq. 9: the coefficients by least squares from the positions' outputs.
+    .. [2] JCGM 100:2008 (GUM), §4-5 and G.4: Type A and B evaluation, the law of
+       propagation, Welch-Satterthwaite; EA-4/02 §5 for the coverage factor.
+    .. [3] ILAC-P14:09/2020 §5 (the expanded uncertainty's rounding, the CMC floor) and
+       ILAC-G8:09/2019 §4 (decision rules); ISO/IEC 17025:2017 §7.8 (the certificate).
     """
     campaign = config if isinstance(config, Campaign) else as_campaign(config)
     honoured("calibrate", campaign)

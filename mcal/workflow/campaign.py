@@ -247,6 +247,17 @@ def run(
     Returns
     -------
     CampaignResult
+
+    References
+    ----------
+    .. [1] Xu Q., Liu J., Wang P., Yu P. (2019), "Effect of Turntable's Unbalanced Error on
+       Accelerometer Calibration Accuracy", J. Nanjing Univ. Aeronaut. Astronaut. 51(S):63-67:
+       the 12-position scheme and its least-squares estimator (eq. 8-9), DESIGN §2.1.
+    .. [2] JCGM 101:2008, Evaluation of measurement data — Supplement 1 to the GUM:
+       propagation of distributions using a Monte Carlo method (§7.9 adaptive procedure, §8
+       validation of the GUM uncertainty framework).
+    .. [3] JCGM 106:2012, The role of measurement uncertainty in conformity assessment
+       (global consumer's and producer's risks, §9).
     """
     if not isinstance(campaign, Campaign):
         campaign = load_config(campaign)
