@@ -4,8 +4,9 @@ alternating, and the ratio of their ``run_info.elapsed_s``.
 
     .venv/bin/python scripts/cores.py [--samples 4e6] [--pairs 5] [--kernel auto]
 
-Prints one JSON object: each worker count's elapsed times [s] and the median of the pairs'
-ratios (one worker / two workers).
+Prints one JSON object: each worker count's ``elapsed_s`` and wall-clock times of the whole
+command [s], the median of the pairs' ratios (one worker / two workers), and the time of the
+pilot that gives the decision rule's u (``Campaign.acceptance``, in this process).
 """
 
 from __future__ import annotations
@@ -16,9 +17,12 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import yaml
+
+from mcal.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,6 +37,7 @@ def main() -> None:
     base = yaml.safe_load((ROOT / "configs/demo.yaml").read_text())
     base["noise"] = {"white": 0.01}  # the fast path: no quantisation
     elapsed: dict[int, list[float]] = {1: [], 2: []}
+    wall: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.pairs):
             for w in (1, 2):
@@ -47,9 +52,15 @@ def main() -> None:
                 path.write_text(yaml.safe_dump(cfg))
                 cmd = [sys.executable, "-m", "mcal", "run", str(path), "--no-report"]
                 cmd += ["-o", str(out)]
+                t0 = time.perf_counter()
                 subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
+                wall[w].append(round(time.perf_counter() - t0, 2))
                 summary = json.loads((out / "summary.json").read_text())
                 elapsed[w].append(summary["run_info"]["elapsed_s"])
+        campaign = load_config(cfg)
+        t0 = time.perf_counter()
+        campaign.acceptance()
+        pilot_s = time.perf_counter() - t0
     ratios = [a / b for a, b in zip(elapsed[1], elapsed[2], strict=True)]
     print(
         json.dumps(
@@ -57,6 +68,8 @@ def main() -> None:
                 "samples": int(args.samples),
                 "kernel": args.kernel,
                 "elapsed_s": {str(k): v for k, v in elapsed.items()},
+                "wall_s": {str(k): v for k, v in wall.items()},
+                "pilot_s": round(pilot_s, 3),
                 "median_ratio": round(statistics.median(ratios), 3),
                 "ratios": [round(x, 3) for x in ratios],
             },

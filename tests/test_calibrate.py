@@ -1324,3 +1324,22 @@ def test_the_batched_joint_fit_finds_the_per_unit_fits_minimum():
     # and the tilts are the true ones within the noise (an independent check of both fits)
     sd_theta = np.sqrt(np.diagonal(cov, axis1=1, axis2=2)[:, 12:] * 0.01**2)
     assert np.mean(np.abs(th - theta) / sd_theta < 3) > 0.98
+
+
+def test_the_certificates_attribution_line_never_prints_a_probability_as_a_certainty():
+    """The cause line of a failed unit's certificate states P(table beyond its spec | data)
+    and P(unit out of tolerance | data) as the verdict's words do: a Monte Carlo estimate near
+    0 or 1 is written as its bound ('< 0.1 %'), never as '= 0.00 %' or '= 100.00 %' (it read
+    so for the demo's ST-03, whose recommendation beside it said '< 0.1 %')."""
+    from mcal.report.certificate import render_certificate
+
+    r = calibrate("configs/demo.yaml", "configs/demo-station.csv")
+    failed = [u for u in r.units if u.verdict is not None and u.verdict.withheld is None]
+    assert failed  # ST-03: E_xy out of tolerance, attributed to the unit
+    for u in failed:
+        html = render_certificate(u, r.file)
+        line = html[html.index("Cause of the failure") :].split("</p>")[0]
+        p = u.verdict.p_tilt_beyond_spec
+        assert "= 0.00 %" not in line and "= 100.00 %" not in line, line
+        if p is not None and p < 1e-3:
+            assert "P(table beyond its levelling spec | data) &lt; 0.1 %" in line, line

@@ -45,9 +45,9 @@ def main(args) -> int:
             from ..report.certificate import report_task, report_tasks
             from ..report.dcc import dcc_xml  # the report package loads WeasyPrint
 
-            jobs = report_tasks(
-                result, campaign.resolved_yaml(), float(campaign.spec.checks.p_invalid)
-            )
+            dccs = {u.serial: dcc_xml(u, result.file) for u in result.units if u.valid}
+            p_invalid = float(campaign.spec.checks.p_invalid)
+            jobs = report_tasks(result, campaign.resolved_yaml(), p_invalid, dccs)
             data = pmap(
                 report_task,
                 jobs,
@@ -61,7 +61,6 @@ def main(args) -> int:
                 else:
                     made[kind][serial] = pdf
             certificates, invalid = made["certificate"], made["invalid"]
-            dccs = {u.serial: dcc_xml(u, result.file) for u in result.units if u.valid}
         outputs = write_calibration(result, folder, certificates, summary, invalid, dccs)
     units = result.units
     counts = result.file.counts

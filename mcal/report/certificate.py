@@ -10,6 +10,7 @@ import json
 import numpy as np
 
 from .._version import __version__
+from ..analysis.attribution.wording import stated
 from ..analysis.calibration.results import LAB_ITEMS, NOT_STATED, unit_outcome
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..specbase import file_stem
@@ -247,7 +248,7 @@ def context(unit, file) -> dict:
         "warnings": [c for c in unit.checks if c.severity == "warning"],
         "infos": [c for c in unit.checks if c.severity != "warning"],
         "sig": fmt.sig,
-        "pct": fmt.percent,
+        "stated": stated,  # a Monte Carlo probability, never printed as a certainty
     }
 
 
@@ -296,8 +297,10 @@ def invalid_pdf_task(task) -> bytes:
     return pdf_bytes(render("invalid.html", **invalid_context(unit, file, p_invalid)))
 
 
-def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
-    """The certificate's associated files: the unit's results, the config, the raw rows."""
+def attachments(unit, file, config_yaml: str, lines: tuple, dcc: bytes | None = None) -> list:
+    """The certificate's associated files: the unit's results, the config, the raw rows and
+    the DCC (``dcc``: its XML where the caller has made it already, else made here).
+    """
     header = file.model_dump(mode="json", exclude={"units"})
     data = {**header, "units": {unit.serial: unit.model_dump(mode="json")}}
     return [
@@ -321,7 +324,7 @@ def attachments(unit, file, config_yaml: str, lines: tuple) -> list[tuple]:
         ),
         (
             f"certificate_{file_stem(unit.serial)}.xml",
-            dcc_xml(unit, file),
+            dcc if dcc is not None else dcc_xml(unit, file),
             f"the Digital Calibration Certificate of unit {unit.serial} (PTB DCC 3.3.0, D-SI "
             "2.2.1): this certificate's results in machine-readable form",
             "Data",
@@ -335,18 +338,19 @@ def unit_file(unit, file):
     fleet's (a 1000-unit run pickled the whole file for every certificate).
     """
     model = file.temperature.get(unit.item) if unit.item else None
-    keep = {unit.serial, *(model.runs if model is not None else ())}
-    return file.model_copy(update={"units": {s: u for s, u in file.units.items() if s in keep}})
+    keep = (unit.serial, *(model.runs if model is not None else ()))
+    return file.model_copy(update={"units": {s: file.units[s] for s in keep if s in file.units}})
 
 
 def certificate_pdf_task(task) -> bytes:
-    """(unit, file, config_yaml, lines) -> PDF/A-3b bytes (picklable, for worker processes)."""
+    """(unit, file, config_yaml, lines[, dcc]) -> PDF/A-3b bytes (picklable, for worker
+    processes); the DCC is made here where the task does not carry it.
+    """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
-    unit, file, config_yaml, lines = task
-    return pdf_bytes(
-        render_certificate(unit, file), VARIANT, attachments(unit, file, config_yaml, lines)
-    )
+    unit, file, config_yaml, lines, *dcc = task
+    files = attachments(unit, file, config_yaml, lines, dcc[0] if dcc else None)
+    return pdf_bytes(render_certificate(unit, file), VARIANT, files)
 
 
 # --- the fleet summary -------------------------------------------------------------------------
@@ -402,11 +406,6 @@ def summary_context(file, units, limits) -> dict:
     }
 
 
-def summary_pdf(result) -> bytes:
-    """summary.pdf of a calibration run (a :class:`~mcal.workflow.CalibrationResult`)."""
-    return summary_pdf_task((result.file, result.units, result.campaign.limits))
-
-
 def summary_pdf_task(task) -> bytes:
     """(file, units, limits) -> summary.pdf's bytes (picklable, for worker processes)."""
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
@@ -422,11 +421,14 @@ REPORT_TASKS = {
 }
 
 
-def report_tasks(result, config_yaml: str, p_invalid: float) -> list[tuple[str, str, tuple]]:
+def report_tasks(
+    result, config_yaml: str, p_invalid: float, dccs: dict[str, bytes]
+) -> list[tuple[str, str, tuple]]:
     """Every PDF of a calibration run as (kind, serial, task) for :func:`report_task`, the
     fleet summary first: on a pool, its figures are drawn while the other workers make
     certificates, instead of after them. Each certificate's task carries its own unit's
-    results only (:func:`unit_file`).
+    results only (:func:`unit_file`) and its DCC (``dccs``, made once: the same XML is
+    written beside the PDF and attached to it).
     """
     file = result.file
     jobs: list[tuple[str, str, tuple]] = [
@@ -436,7 +438,7 @@ def report_tasks(result, config_yaml: str, p_invalid: float) -> list[tuple[str, 
         slim = unit_file(u, file)
         if u.valid:
             lines = result.stations[u.serial].lines
-            jobs.append(("certificate", u.serial, (u, slim, config_yaml, lines)))
+            jobs.append(("certificate", u.serial, (u, slim, config_yaml, lines, dccs[u.serial])))
         else:
             jobs.append(("invalid", u.serial, (u, slim, p_invalid)))
     return jobs
@@ -458,7 +460,6 @@ __all__ = [
     "context",
     "render_certificate",
     "summary_context",
-    "summary_pdf",
     "summary_pdf_task",
     "report_task",
     "report_tasks",

@@ -296,19 +296,22 @@ def _check_disk(campaign: Campaign, staging) -> None:
         )
 
 
-def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kernel, store):
+def _sweep_run(campaign: Campaign, k: int, value, done: int, progress, ex, kernel, store):
     """The engine run of sweep value ``value`` (index ``k``), adaptive where
-    ``monte_carlo.samples = auto``, and its summary entry: (run, entry). ``plan``: the
-    samples per run, whether adaptive, the total, and the samples done before (updated).
+    ``monte_carlo.samples = auto``, and its summary entry: (run, entry). ``done``: the
+    samples of the runs before it, for the progress over the whole campaign.
     """
     spec = campaign.spec
     mc = spec.monte_carlo
     lower, upper = campaign.limits
     acceptance = campaign.acceptance(value, k)
     model = campaign.simulation_model(value, acceptance)
+    auto = mc.samples == "auto"
     adaptive = None
-    n_run = plan["n"]
-    if plan["auto"]:
+    n_run = mc.max_samples if auto else int(mc.samples)
+    # the total the progress runs to: known only run by run when the samples are adaptive
+    total = n_run * len(campaign.sweep_values)
+    if auto:
         adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
         n_run = adaptive.samples
         if adaptive.decided_by == "max_samples":
@@ -318,11 +321,10 @@ def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kern
                 "summary says which criteria were not met",
                 stacklevel=3,
             )
-    offset = plan["done"]
 
-    def report(done, _n):
+    def report(n_done, _n):
         if progress is not None:
-            progress(offset + done, offset + n_run if plan["auto"] else plan["total"])
+            progress(done + n_done, done + n_run if auto else total)
 
     res = simulate(
         model,
@@ -337,7 +339,6 @@ def _sweep_run(campaign: Campaign, k: int, value, plan: dict, progress, ex, kern
         executor=ex,
         kernel=kernel,
     )
-    plan["done"] += n_run
     entry = summarise_run(
         res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance, value
     )
@@ -410,19 +411,20 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
     values = campaign.sweep_values
     auto = mc.samples == "auto"
     n = mc.max_samples if auto else int(mc.samples)
-    plan = {"n": n, "auto": auto, "total": n * len(values), "done": 0}
     # run_info.elapsed_s counts from here: the kernel's load is part of what the run costs
     t0 = time.perf_counter()
     # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
     # blocks (none when the per-sample table is kept: those runs are numpy's)
-    blocks = 0 if spec.output.samples else -(-plan["total"] // BLOCK)
+    blocks = 0 if spec.output.samples else -(-n * len(values) // BLOCK)
     kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
     store = None
     if spec.output.samples:
         store = SampleStore(Path(staging) if staging is not None else None)
-    runs, entries = [], []
+    runs: list[SimulationResult] = []
+    entries: list[RunSummary] = []
     for k, value in enumerate(values):
-        res, entry = _sweep_run(campaign, k, value, plan, progress, ex, kernel, store)
+        done = sum(r.n for r in runs)
+        res, entry = _sweep_run(campaign, k, value, done, progress, ex, kernel, store)
         runs.append(res)
         entries.append(entry)
     n = sum(r.n for r in runs) // len(runs) if auto else n

@@ -36,6 +36,13 @@ def pct(p: float | None, digits: int = 1) -> str:
     return f"{x:.{digits}f} %"
 
 
+def stated(p: float | None, digits: int = 1) -> str:
+    """'= 12.3 %', or the bound ('< 0.1 %', '> 99.9 %') that :func:`pct` writes: a probability
+    after its name, as in 'P(beyond) < 0.1 %'.
+    """
+    return _is(pct(p, digits))
+
+
 def decision_rule(threshold: float, spec_arcsec: float) -> str:
     """The decision rule in words, generated from :data:`RULES` (what the code applies)."""
     t, nt = pct(threshold, 0), pct(1 - threshold, 0)
@@ -273,4 +280,12 @@ def with_words(v: UnitVerdict) -> UnitVerdict:
     return v.model_copy(update={"recommendation": recommendation(v), "warnings": warnings(v)})
 
 
-__all__ = ["decision_rule", "misfit_advice", "pct", "recommendation", "warnings", "with_words"]
+__all__ = [
+    "decision_rule",
+    "misfit_advice",
+    "pct",
+    "recommendation",
+    "stated",
+    "warnings",
+    "with_words",
+]
