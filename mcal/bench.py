@@ -75,6 +75,7 @@ from .physics.coefficients import to_matrices
 from .physics.schemes import build_scheme
 from .workflow import verdict_file
 from .workflow.campaign import _run
+from .workflow.pilot import inference_problem
 
 ARCSEC = np.pi / 648000.0
 
@@ -197,7 +198,7 @@ def bench_inference(serial_only: bool = False) -> dict:
     quick pass — one unit is one fit, so the workers cannot speed it up).
     """
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
-    problem = load_config(cfg).inference_problem()
+    problem = inference_problem(load_config(cfg))
     measured, _ = simulate_measurement(
         problem, problem.unit.reference, [4500.0] * 3, np.random.default_rng(7)
     )
@@ -234,7 +235,7 @@ def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
     units of it, alternately on a level table (3″) and one tilted by 4500″.
     """
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
-    problem = load_config(cfg).inference_problem()
+    problem = inference_problem(load_config(cfg))
     rng = np.random.default_rng(seed)
     data = []
     for k in range(units):

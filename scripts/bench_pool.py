@@ -27,6 +27,7 @@ from mcal.analysis.attribution.posterior import UnitData
 from mcal.analysis.attribution.validation import simulate_measurement
 from mcal.config import load_config
 from mcal.paper.xu2019 import data_path
+from mcal.workflow.pilot import inference_problem
 
 TILT = (15.0, -8.0, 5.0)
 
@@ -38,7 +39,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
-    problem = load_config(cfg).inference_problem()
+    problem = inference_problem(load_config(cfg))
     rng = np.random.default_rng(args.seed)
     units = []
     for k in range(args.units):

@@ -6,7 +6,8 @@ alternating, and the ratio of their ``run_info.elapsed_s``.
 
 Prints one JSON object: each worker count's ``elapsed_s`` and wall-clock times of the whole
 command [s], the median of the pairs' ratios (one worker / two workers), and the time of the
-pilot that gives the decision rule's u (``Campaign.acceptance``, in this process).
+pilot that gives the decision rule's u (``mcal.workflow.pilot.acceptance``, in this
+process).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from mcal.config import load_config
+from mcal.workflow.pilot import acceptance
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,7 +61,7 @@ def main() -> None:
                 elapsed[w].append(summary["run_info"]["elapsed_s"])
         campaign = load_config(cfg)
         t0 = time.perf_counter()
-        campaign.acceptance()
+        acceptance(campaign)
         pilot_s = time.perf_counter() - t0
     ratios = [a / b for a, b in zip(elapsed[1], elapsed[2], strict=True)]
     print(

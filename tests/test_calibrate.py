@@ -21,6 +21,7 @@ import yaml
 from mcal.analysis.calibration import identifiability, normal_equivalent
 from mcal.cli import main
 from mcal.config import load_config
+from mcal.config.calibration import calibration_setup
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.schemes import build_scheme
@@ -164,7 +165,7 @@ def test_normalised_form_propagation_agrees_with_uncertainties_package():
     u = calibrate(cfg, frame, attribution=False).units[0]
     line = next(b for b in u.budget if b.short == "noise: model")
     c = load_config(cfg)
-    setup = c.calibration_setup()
+    setup = calibration_setup(c)
     V4 = setup.scheme.estimate_covariance(setup.noise_white)
     est_out = convert(
         np.array([u.coefficients[n].least_squares for n in COEFFICIENTS]), "normalised", "output"

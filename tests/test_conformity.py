@@ -25,6 +25,7 @@ from scipy import stats
 
 import mcal
 from mcal.cli import main
+from mcal.config.inference import inference_problem as resolve_inference
 from mcal.conformity import (
     DecisionRule,
     acceptance_limits,
@@ -32,6 +33,7 @@ from mcal.conformity import (
     global_risks,
 )
 from mcal.physics.coefficients import COEFFICIENTS
+from mcal.workflow.pilot import inference_problem
 
 from .conftest import base_config
 
@@ -339,7 +341,7 @@ def test_measured_units_get_uncertainty_conformance_probability_and_decision(tmp
     cfg = yaml.safe_load(open("configs/validation-body.yaml"))
     cfg["decision"] = {"rule": "guarded", "guard": {"w": {"E": 1e-5}}}
     c = mcal.load_config(cfg)
-    p = c.inference_problem()
+    p = inference_problem(c)
     assert p.acceptance is not None and p.acceptance.w[COEFFICIENTS.index("E_xy")] == 1e-5
     true = p.unit.reference.copy()
     j = COEFFICIENTS.index("E_xy")
@@ -351,6 +353,42 @@ def test_measured_units_get_uncertainty_conformance_probability_and_decision(tmp
     assert e.u > 0 and e.U == pytest.approx(2 * e.u) and 0 < e.conformance_probability < 1
     assert abs(e.measured) <= 8e-5  # within the tolerance all the same
     assert v.coefficients["k0_x"].decision == "accept"
+
+
+def test_the_config_layer_resolves_without_a_pilot_and_the_pilot_u_is_the_error_spread(
+    monkeypatch,
+):
+    """Issue 23 item 3: resolving the inference problem and the calibration set-up runs no
+    simulation (the engine's simulate is replaced by one that fails); the workflow's pilot
+    gives u as the standard deviation of the estimation errors, checked against a direct
+    Monte Carlo of the same draws (same seed and stream: equal to rounding), and its
+    acceptance is the one the inference problem carries."""
+    import mcal.engine.simulate as engine_simulate
+    from mcal.config.calibration import calibration_setup
+    from mcal.seeds import UNCERTAINTY_STREAM
+    from mcal.workflow import pilot
+
+    c = mcal.load_config("configs/demo.yaml")
+    real = engine_simulate.simulate
+
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("the config layer ran a simulation")
+
+    monkeypatch.setattr(engine_simulate, "simulate", no_simulation)
+    monkeypatch.setattr(pilot, "simulate", no_simulation)
+    assert resolve_inference(c).acceptance is None
+    calibration_setup(c)
+    assert not hasattr(c, "acceptance") and not hasattr(c, "inference_problem")
+    monkeypatch.setattr(pilot, "simulate", real)
+    u, u_se, n = pilot.measurement_uncertainty(c)
+    n_cfg = c.spec.decision.uncertainty_samples
+    errors = real(c.simulation_model(), n_cfg, c.spec.seed, UNCERTAINTY_STREAM).errors
+    assert n == n_cfg
+    np.testing.assert_allclose(u, errors.std, rtol=1e-12)
+    np.testing.assert_allclose(u_se, u / np.sqrt(2 * (n - 1)), rtol=1e-12)
+    a = inference_problem(c).acceptance
+    assert a is not None
+    np.testing.assert_allclose(a.u, u, rtol=1e-12)
 
 
 # --- design ------------------------------------------------------------------------------------
@@ -368,7 +406,7 @@ def test_sensitivity_equals_finite_differences_and_the_body_symmetry():
     from mcal.physics.schemes import build_scheme
 
     c = mcal.load_config("configs/demo.yaml")
-    base = c.inference_problem(with_acceptance=False)
+    base = resolve_inference(c)
     for convention in ("body", "level"):
         for name in ("xu2019", "twelve-90", "twelve-180", "twentyfour"):
             s = build_scheme(name)

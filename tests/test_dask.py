@@ -16,6 +16,7 @@ import yaml
 
 import mcal
 from mcal.cli import main
+from mcal.workflow.pilot import inference_problem
 
 from .conftest import base_config, dask_processes
 
@@ -162,7 +163,7 @@ def test_validation_studies_on_dask_equal_the_local_run(cluster):
     from mcal.analysis.attribution.validation import fleet, prior_predictive_study
     from mcal.compute import executor
 
-    problem = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    problem = inference_problem(mcal.load_config(VALIDATION_LEVEL))
     # 10 000 importance samples keep the ESS above its floor (200): no unit is refitted
     problem = problem.with_sampler(importance_samples=10000, coefficient_draws=2000)
     local = (prior_predictive_study(problem, 3, 21), fleet(problem, 1, 22))
@@ -301,7 +302,7 @@ def test_a_worker_killed_mid_fleet_changes_no_number():
 
     with open("configs/xu2019-attribution.yaml") as fh:
         cfg = yaml.safe_load(fh)
-    problem = load_config(cfg).inference_problem()
+    problem = inference_problem(load_config(cfg))
     measured = pd.read_csv("configs/xu2019-measured.csv", comment="#")
     units = read_units(problem, measured)
     local = [u.verdict for u in attribute(problem, units)]

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from mcal.config import load_config
+from mcal.config.calibration import calibration_setup
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.schemes import build_scheme
@@ -138,4 +139,4 @@ def test_a_scheme_that_cannot_separate_a_drift_is_refused_in_one_line():
     codes = [up[(1, 0, 0)], up[(0, 1, 0)], up[(0, 0, 1)], up[(0, 0, -1)]]
     with pytest.raises(ConfigError, match=r"calibration.drift: scheme custom's 4 positions "
                        r"cannot separate a linear drift .* repeat the first position"):  # fmt: skip
-        load_config(_config("correct", noise="model") | {"scheme": codes}).calibration_setup()
+        calibration_setup(load_config(_config("correct", noise="model") | {"scheme": codes}))

@@ -66,6 +66,7 @@ from mcal.physics.rotations import rotation_soa
 from mcal.physics.schemes import build_scheme
 from mcal.report.acceptance import render_acceptance
 from mcal.workflow import infer
+from mcal.workflow.pilot import inference_problem
 
 from . import forward
 
@@ -85,7 +86,7 @@ def config(**inference):
 
 @pytest.fixture(scope="module")
 def problem():
-    return mcal.load_config(CONFIG).inference_problem()
+    return inference_problem(mcal.load_config(CONFIG))
 
 
 def one(problem, measured, raw=None, serial="x"):
@@ -146,7 +147,7 @@ def test_level_convention_leaves_gamma_out(problem):
     cfg = config()
     cfg["tilt"]["convention"] = "level"
     cfg["scheme"] = "twelve-90"
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     assert p.tilt.free == [0, 1] and p.tilt.angles[2] is None
 
 
@@ -377,7 +378,7 @@ def test_beyond_spec_probability_at_1_5_spec_matches_quadrature(shape):
     ±7200″ charges it the Occam factor of the whole range and is far less sure — the reason
     the default is scale-free (issue: 'a clear 15″ tilt on a 10″ spec').
     """
-    p = mcal.load_config(config(beyond_spec_prior=shape)).inference_problem()
+    p = inference_problem(mcal.load_config(config(beyond_spec_prior=shape)))
     m, _ = simulate_measurement(p, p.unit.reference, [15.0] * 3, np.random.default_rng(3))
     v = one(p, m)
     lik = likelihood_of(p, UnitData("q", m))
@@ -408,7 +409,7 @@ def test_multimodal_tilt_and_change_finds_every_explanation():
     second change under the scale-free change prior: P(beyond) 0.86 here, 0.75-0.92 under
     the halved and doubled prior odds — undecided at the 0.95 threshold, as it should be
     when only the priors separate the explanations."""
-    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_BODY))
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_yx")] += 1.6e-4
     m, _ = simulate_measurement(p, c, [-1.6, -1.0, -28.3], np.random.default_rng(11))
@@ -524,7 +525,7 @@ def test_a_rotation_of_the_unit_is_decided_by_no_prior():
     the report never calls it robust; the advice is the one that decides it. At 4000″ the
     tilt also moves k1_x and k1_y by θ²/2 (4e-4 relative), which no two changes explain: then
     the data decide, and it is the turntable."""
-    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_BODY))
     units = [
         UnitData(f"gamma-{g:g}", simulate_measurement(p, p.unit.reference, [0, 0, g], rng)[0])
         for g, rng in ((25.0, np.random.default_rng(4)), (4000.0, np.random.default_rng(5)))
@@ -549,7 +550,7 @@ def test_issue_case_small_drift_on_a_level_table_is_not_blamed_on_the_table():
     spec and the unit is undecided; with a repeatability of 2e-6 the change is clear."""
     cfg = config()
     cfg["unit"]["E"]["yz"] = 0.01995
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     true = p.unit.reference.copy()
     true[COEFFICIENTS.index("E_yz")] = 0.02001
     m, _ = simulate_measurement(p, true, [0, 0, 0], np.random.default_rng(3))
@@ -557,7 +558,7 @@ def test_issue_case_small_drift_on_a_level_table_is_not_blamed_on_the_table():
     assert v.verdict != "suspect-turntable" and v.p_tilt_beyond_spec < 0.05
     assert v.verdict == "inconclusive"
     cfg["inference"]["reference_sigma"] = {"k0": 1e-5, "k1": 1e-5, "E": 2e-6}
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     v = one(p, m)
     # The unit is rejected; that the table is level only the prior says (a tilt α with E_zy
     # changed fits as well: the body convention's rotation symmetry), and the verdict says so.
@@ -573,7 +574,7 @@ def test_a_gross_change_is_a_change_not_a_misfit():
     of 25 tolerances. Under the scale-free change prior that is the clearest reject there is
     (under a normal slab of σ = tolerance it was a 25-σ event, and the fit check called it a
     misfit): reject-unit, P(E_xy changed) ≥ 0.99, the fit check passes."""
-    p = mcal.load_config(CONFIG).inference_problem()
+    p = inference_problem(mcal.load_config(CONFIG))
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_xy")] = 0.5
     m, _ = simulate_measurement(p, c, [0, 0, 0], np.random.default_rng(5))
@@ -588,7 +589,7 @@ def test_gross_changes_are_changes_at_every_size(config):
     factor, misalignment in turn), on a level table and on one tilted by 2.5× spec in α:
     reject-unit on the level table, turntable-and-unit on the tilted one, P(changed) ≥ 0.99
     for that coefficient, and the fit check passes (a change is never a misfit)."""
-    p = mcal.load_config(config).inference_problem()
+    p = inference_problem(mcal.load_config(config))
     rng = np.random.default_rng(21)
     half = (p.upper - p.lower) / 2
     cases, units = [], []
@@ -612,7 +613,7 @@ def test_measurement_far_from_every_explanation_is_a_misfit_not_a_verdict():
     """Raw outputs with one position's y output off by 1000 noise σ (a mis-read or exchanged
     channel): no tilt and no change of the twelve coefficients explains one position alone,
     so the fit check says so instead of a verdict, naming that position first."""
-    p = mcal.load_config(CONFIG).inference_problem()
+    p = inference_problem(mcal.load_config(CONFIG))
     c = p.unit.reference.copy()
     _, raw = simulate_measurement(p, c, [0, 0, 0], np.random.default_rng(5), raw=True)
     raw = raw.copy()
@@ -641,7 +642,7 @@ def test_accept_needs_the_confidence_a_reject_needs():
     tests), so E_xz truly 0.2 half-widths above its upper limit is measured 0.56 inside it:
     every measured coefficient passes, and accept would be a hidden failure. The verdict is
     inconclusive, with the words "a tilt may hide a change: P(out) = …"."""
-    p = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_LEVEL))
     c = p.unit.reference.copy()
     j = COEFFICIENTS.index("E_xz")
     c[j] = p.upper[j] + 0.2 * (p.upper[j] - p.lower[j]) / 2
@@ -659,7 +660,7 @@ def test_reference_sigma_scales_with_k1():
     cfg = config()
     cfg["unit"]["k1"] = [1000.0] * 3
     cfg["inference"].pop("reference_sigma")
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     np.testing.assert_allclose(p.unit.reference_sigma[3:6], 1e-2)
     true = p.unit.reference.copy()
     true[3:6] *= 1 + 1e-5
@@ -681,7 +682,7 @@ def test_level_convention_180_pairs_carry_no_tilt_information():
     cfg["tilt"]["convention"] = "level"
     cfg["scheme"] = "twelve-180"
     cfg["noise"]["white"] = 1e-5
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_xy")] = 0.0253
     m, raw = simulate_measurement(p, c, [300.0, -200.0, 0.0], np.random.default_rng(8), raw=True)
@@ -707,7 +708,7 @@ def test_no_statement_about_an_angle_the_data_do_not_identify():
     effect cancels). β truly at 3× spec and E_xz changed by 3 half-widths: reject-unit,
     P(beyond) about α alone, and the words say so — "within … spec in alpha", β named as not
     told by these data, with the schemes that would tell it."""
-    p = mcal.load_config(VALIDATION_LEVEL).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_LEVEL))
     c = p.unit.reference.copy()
     j = COEFFICIENTS.index("E_xz")
     c[j] += 3 * (p.upper[j] - p.lower[j]) / 2
@@ -747,7 +748,7 @@ def test_closed_form_and_full_dimensional_paths_agree():
     within 5 posterior s.e. (sd/√ESS of the draws, ESS ≥ 1000 each), P(beyond) and
     P(changed) within 0.05 (importance s.e. ≤ 0.01 on the 15-dimensional path, whose se
     understates its error), the same verdict."""
-    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_BODY))
     c = p.unit.reference.copy()
     c[COEFFICIENTS.index("E_xz")] += 1.4e-4
     m, _ = simulate_measurement(p, c, [14.0, 0.0, -3.0], np.random.default_rng(4))
@@ -764,10 +765,10 @@ def test_closed_form_and_full_dimensional_paths_agree():
 
 
 def test_uniform_coefficient_priors_use_the_full_path():
-    p = mcal.load_config(config(spread_shape="uniform")).inference_problem()
+    p = inference_problem(mcal.load_config(config(spread_shape="uniform")))
     assert p.method == "full" and p.shape == "uniform"
     with pytest.raises(mcal.ConfigError, match="needs Gaussian coefficient priors"):
-        mcal.load_config(config(spread_shape="uniform", method="closed-form")).inference_problem()
+        inference_problem(mcal.load_config(config(spread_shape="uniform", method="closed-form")))
 
 
 def test_sampler_never_crashes_on_an_autocorrelation_error(monkeypatch, problem):
@@ -820,8 +821,8 @@ def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(mo
 
 def test_inference_sampler_is_configurable_and_checked():
     """inference.sampler: 'importance' (default) or 'emcee'; anything else one line."""
-    assert mcal.load_config(config()).inference_problem().sampler.sampler == "importance"
-    p = mcal.load_config(config(sampler="emcee")).inference_problem()
+    assert inference_problem(mcal.load_config(config())).sampler.sampler == "importance"
+    p = inference_problem(mcal.load_config(config(sampler="emcee")))
     assert p.sampler.sampler == "emcee"
     with pytest.raises(mcal.ConfigError, match="inference.sampler"):
         mcal.load_config(config(sampler="gibbs"))
@@ -838,7 +839,7 @@ def test_prior_sensitivity_is_exact_in_odds_and_flags_a_flip():
     changes moves it across 0.95: the verdict flips, and the record and the warnings say so."""
     cfg = yaml.safe_load(VALIDATION_LEVEL.read_text())
     cfg["unit"]["E"]["yz"] = 6.5e-5
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     rng = np.random.default_rng(1)
     m, raw = simulate_measurement(p, p.unit.reference, [10.5, 0, 0], rng, raw=True)
     v = one(p, m, raw)
@@ -1077,7 +1078,7 @@ def test_bad_measured_file_names_file_line_and_column(tmp_path, problem, case, t
 def test_measured_file_in_the_other_form_is_detected(tmp_path):
     cfg = config()
     cfg["unit"]["k1"] = [1000.0] * 3
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     out_form = convert(p.unit.reference, "normalised", "output")
     f = tmp_path / "m.csv"
     f.write_text(HEADER + "\n" + _row("A", out_form))
@@ -1240,7 +1241,7 @@ def _children(pid: int) -> list[int]:
 
 
 def _many_units(tmp_path) -> Path:
-    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_BODY))
     rng = np.random.default_rng(3)
     lines = [HEADER]
     for k in range(4):
@@ -1261,7 +1262,7 @@ def _many_units(tmp_path) -> Path:
 
 def test_attribution_fleet_small():
     """One unit per family of marginal cases (validation-body): no confident wrong verdict."""
-    p = mcal.load_config(VALIDATION_BODY).inference_problem()
+    p = inference_problem(mcal.load_config(VALIDATION_BODY))
     r = fleet(p, per_family=1, seed=31)
     assert r["confident_wrong"] == 0, [x for x in r["records"] if x["wrong"]]
     fam = r["families"]
@@ -1281,7 +1282,7 @@ def test_the_misfit_and_short_chain_families_are_what_they_say():
     )
 
     assert set(RAW_ONLY) <= set(FAMILIES)
-    p = mcal.load_config(VALIDATION_LEVEL).inference_problem().with_sampler(workers=1)
+    p = inference_problem(mcal.load_config(VALIDATION_LEVEL)).with_sampler(workers=1)
     rng = np.random.default_rng(4)
     t, prob = _fleet_unit(p, "gross raw error (misfit data)", rng)
     assert t.raw_error is not None and t.raw_error[2] == 1000.0 and not t.unit_out
@@ -1304,7 +1305,7 @@ def test_the_misfit_and_short_chain_families_are_what_they_say():
 def test_prior_predictive_calibration_full(convention):
     """Full size: 200 units per convention, written to reports/validation/."""
     path = VALIDATION_BODY if convention == "body" else VALIDATION_LEVEL
-    p = mcal.load_config(path).inference_problem()
+    p = inference_problem(mcal.load_config(path))
     s = calibration_summary(prior_predictive_study(p, 200, seed=1001, raw=convention == "level"))
     _save(f"calibration-{convention}.json", s)
     assert s["converged"] >= 0.99 * s["units"]
@@ -1325,7 +1326,7 @@ def test_prior_predictive_calibration_full(convention):
 def test_attribution_fleet_full(convention):
     """Full size: 40 units per family of marginal cases, written to reports/validation/."""
     path = VALIDATION_BODY if convention == "body" else VALIDATION_LEVEL
-    p = mcal.load_config(path).inference_problem()
+    p = inference_problem(mcal.load_config(path))
     r = fleet(p, per_family=40, seed=2001, raw=convention == "level")
     keys = ("families", "n", "confident_wrong", "wrong_records")
     _save(f"fleet-{convention}.json", {k: r[k] for k in keys})
@@ -1427,7 +1428,7 @@ def test_the_tilt_prior_and_spec_defaults_are_angles_whatever_tilt_unit(unit):
     cfg = config()
     cfg["tilt"]["unit"] = unit
     del cfg["inference"]["tilt_prior"], cfg["inference"]["turntable_spec"]
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     assert p.spec_arcsec == pytest.approx(10.0, rel=1e-12)
     for a in p.tilt.angles:
         if a is not None:
@@ -1435,7 +1436,7 @@ def test_the_tilt_prior_and_spec_defaults_are_angles_whatever_tilt_unit(unit):
     prior = {"dist": "uniform", "low": -3600 * per_arcsec, "high": 3600 * per_arcsec}
     cfg = config(turntable_spec=18 * per_arcsec, tilt_prior=prior)
     cfg["tilt"]["unit"] = unit
-    p = mcal.load_config(cfg).inference_problem()
+    p = inference_problem(mcal.load_config(cfg))
     assert p.spec_arcsec == pytest.approx(18.0, rel=1e-12)
     for a in p.tilt.angles:
         if a is not None:
@@ -1474,9 +1475,9 @@ def test_a_unit_on_a_wobbly_table_is_not_called_changed_for_the_wobble(kind):
 
     cfg = yaml.safe_load(VALIDATION_BODY.read_text())
     assert "E_xy" in NAMES
-    plain = mcal.load_config(cfg).inference_problem()
+    plain = inference_problem(mcal.load_config(cfg))
     cfg["turntable"] = {"wobble": {"dist": "normal", "sigma": 40}}
-    wobbly = mcal.load_config(cfg).inference_problem()
+    wobbly = inference_problem(mcal.load_config(cfg))
     assert len(wobbly.table) == 1 and not plain.table
     rng = np.random.default_rng(23)
     units = []

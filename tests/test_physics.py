@@ -37,6 +37,7 @@ from mcal.physics.rotations import (
     tilt_magnitude,
 )
 from mcal.physics.schemes import SCHEMES, build_scheme
+from mcal.workflow.pilot import inference_problem
 
 ARCSEC = np.pi / 648000
 
@@ -314,7 +315,7 @@ def test_the_tests_independent_forward_model_is_mcals(convention, scheme):
         got = outputs(c, specific_forces(s, R, convention))
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     cfg = base_config(scheme=scheme, tilt={"convention": convention, "alpha": 0})
-    problem = load_config(cfg).inference_problem()
+    problem = inference_problem(load_config(cfg))
     problem = replace(problem, noise=Noise())
     arcsec = rng.uniform(-3000, 3000, 3)
     _, raw = simulate_measurement(problem, c, arcsec, rng, raw=True)

@@ -23,6 +23,7 @@ import mcal
 from mcal.config import load_config
 from mcal.errors import McalError
 from mcal.physics.coefficients import COEFFICIENTS, convert
+from mcal.workflow.pilot import inference_problem
 
 from . import forward
 
@@ -42,7 +43,7 @@ def _config(tmp_path=None) -> dict:
 
 def _raw(campaign, sessions: dict, seed: int, table: str = "T-01") -> pd.DataFrame:
     """Raw outputs of healthy units: ``sessions`` {name: (units, (α, β) [arcsec])}."""
-    problem = campaign.inference_problem()
+    problem = inference_problem(campaign)
     c_out = convert(problem.unit.reference, problem.form, "output")
     codes = problem.scheme.codes
     white = campaign.spec.noise.white
@@ -84,7 +85,7 @@ def test_pooled_table_state_is_decided_where_each_unit_alone_is_not(sessions):
     over the session the tilted table is beyond spec and the level one within it, and the
     pooled tilt interval holds the true tilt."""
     campaign, _, pooled, alone = sessions
-    t = campaign.inference_problem().threshold
+    t = inference_problem(campaign).threshold
     pools = {p.columns["session"]: p for p in pooled.file.pools}
     # measured (seed 21): all 8 tilted-table units undetermined alone (P 0.06-0.53), and 3 of
     # the 8 level-table units (P 0.02-0.26); pooled 0.9987 and 0.023
@@ -222,7 +223,7 @@ def test_pooling_with_the_full_path_is_refused(files):
     cfg = yaml.safe_load(config.read_text())
     cfg["inference"].update(spread_shape="uniform", pool_by=["table", "session"])
     with pytest.raises(McalError, match="pool_by: pooling units needs method closed-form"):
-        load_config(cfg).inference_problem()
+        inference_problem(load_config(cfg))
     cfg["inference"]["pool_by"] = "auto"  # auto, and the file has the columns
     with pytest.raises(McalError, match="needs inference.method closed-form"):
         mcal.infer(load_config(cfg), raw=raw)
@@ -275,7 +276,7 @@ def test_pooled_p_beyond_is_calibrated_on_the_prior():
         pooled_prior_predictive_study,
     )
 
-    p = load_config(ROOT / "configs" / "validation-level.yaml").inference_problem()
+    p = inference_problem(load_config(ROOT / "configs" / "validation-level.yaml"))
     p = p.with_sampler(importance_samples=8000)
     _check_calibration(pooled_calibration_summary(pooled_prior_predictive_study(p, 16, 3, 3)))
 
@@ -293,7 +294,7 @@ def test_pooled_p_beyond_is_calibrated_on_the_prior_full(white):
 
     cfg = yaml.safe_load((ROOT / "configs" / "validation-level.yaml").read_text())
     cfg["noise"]["white"] = white
-    p = load_config(cfg).inference_problem()
+    p = inference_problem(load_config(cfg))
     summary = pooled_calibration_summary(pooled_prior_predictive_study(p, 200, 4, 7))
     print(json.dumps(summary))
     _check_calibration(summary)
@@ -306,7 +307,7 @@ def test_a_gross_change_in_one_pooled_unit_is_that_units_change(times):
     reject-unit with P(E_xy changed) ≥ 0.99 and stays in the pool (a change is never a
     misfit); the table stays within spec and the other units are accepted."""
     campaign = load_config(_config())
-    problem = campaign.inference_problem()
+    problem = inference_problem(campaign)
     raw = _raw(campaign, {"S": (4, LEVEL)}, seed=8)
     j = COEFFICIENTS.index("E_xy")
     c = problem.unit.reference.copy()

@@ -22,6 +22,7 @@ from mcal.errors import RegistryError
 from mcal.model import sources as model_sources
 from mcal.model.registry import Registry
 from mcal.physics.turntable import TableDraws
+from mcal.workflow.pilot import inference_problem
 
 #: The toy source's relative standard uncertainty of the specific force (a "lift" that scales
 #: every position's gravity by 1 + U_TOY·z per calibration, on its own stream).
@@ -112,7 +113,7 @@ def test_a_toy_source_registered_once_reaches_all_five_commands(toy):
         k1 = unit.coefficients[f"k1_{axis}"].value
         assert line.u[f"k1_{axis}"] == pytest.approx(abs(k1) * U_TOY, rel=0.03)
     # infer: its second moment in the covariance attribution marginalises
-    problem = load_config(_demo()).inference_problem()
+    problem = inference_problem(load_config(_demo()))
     assert "toy" in [t.short for t in problem.table]
 
 

@@ -62,7 +62,7 @@ def calibration_setup(campaign: Campaign) -> CalibrationSetup:
         coverage=coverage_probability(float(campaign.spec.decision.coverage_factor)),
         outlier_limit=float(cal.outlier_limit),
         p_invalid=float(campaign.spec.checks.p_invalid),
-        table=campaign.table_sources,
+        table=force_sources(campaign),
         estimator=build_estimator(
             campaign.scheme, campaign.spec.model.terms, drift=cal.drift == "correct"
         ),

@@ -8,7 +8,6 @@ section, and the memory the run would need. Every problem is a one-line :class:`
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import json
 import os
@@ -22,20 +21,14 @@ import yaml
 from pydantic import ValidationError
 
 from .._repr import compact
-from ..analysis.acceptance import Tolerance, apply_rule, expand, limits
-from ..analysis.attribution.problem import InferenceProblem
-from ..analysis.calibration import (
-    CalibrationSetup,
-)
+from ..analysis.acceptance import Tolerance, expand, limits
 from ..conformity import DecisionRule, prior_of
 from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
-from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt, simulate
+from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt
 from ..errors import ConfigError, SchemeError
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..physics.ieee1293 import TERMS
 from ..physics.schemes import Scheme, build_scheme
-from ..seeds import UNCERTAINTY_STREAM
-from .calibration import calibration_setup, force_sources
 from .inference import ANGLE_UNITS, inference_problem, per_coefficient
 from .loading import read_yaml, schema_error
 from .schema import (
@@ -407,62 +400,11 @@ class Campaign:
             return [None] * 12
         return [prior_of(self.nominal[i], self.spread[i]) for i in range(12)]
 
-    def measurement_uncertainty(self, sweep_value: float | None = None, index: int = 0):
-        """U [12] of each coefficient and its Monte Carlo s.e.: the standard deviation of the
-        estimation error in this campaign's own simulation (noise, tilt, scheme), from
-        ``decision.uncertainty_samples`` pilot calibrations on their own random stream.
-        """
-        n = self.spec.decision.uncertainty_samples
-        res = simulate(
-            self.simulation_model(sweep_value), n, self.spec.seed, UNCERTAINTY_STREAM + index
-        )
-        u = res.errors.std
-        return u, u / np.sqrt(2.0 * max(n - 1, 1)), n
-
-    def acceptance(self, sweep_value: float | None = None, index: int = 0):
-        """The decision rule applied to this run's coefficients
-        (:class:`~mcal.analysis.acceptance.Acceptance`).
-        """
-        u, u_se, n = self.measurement_uncertainty(sweep_value, index)
-        lower, upper = self.limits
-        priors = self.priors
-        return apply_rule(
-            self.decision_rule,
-            u,
-            u_se,
-            n,
-            lower,
-            upper,
-            priors,
-            where=f"config error in {self.source}: decision",
-        )
-
-    # --- inference -----------------------------------------------------------------------
-
-    def inference_problem(self, with_acceptance: bool = True) -> InferenceProblem:
-        """The ``inference`` section resolved (:func:`.inference.inference_problem`), with the
-        decision rule applied: u from a pilot simulation of this campaign
-        (:meth:`acceptance`), skipped with ``with_acceptance=False``, as by ``check``.
-        """
-        problem = inference_problem(self)
-        if not with_acceptance:
-            return problem
-        return dataclasses.replace(problem, acceptance=self.acceptance())
-
-    # --- calibration from raw outputs -----------------------------------------------------
-
-    def calibration_setup(self) -> CalibrationSetup:
-        """What ``mcal calibrate`` needs from this campaign
-        (:func:`.calibration.calibration_setup`).
-        """
-        return calibration_setup(self)
-
-    @cached_property
-    def table_sources(self) -> tuple:
-        """The configured turntable and gravity sources' moments
-        (:func:`.calibration.force_sources`), computed once.
-        """
-        return force_sources(self)
+    # --- what the other layers resolve from it ------------------------------------------
+    # The inference problem (:func:`.inference.inference_problem`), the calibration set-up
+    # (:func:`.calibration.calibration_setup`) and the pilot simulations that apply the
+    # decision rule (:mod:`mcal.workflow.pilot`) are functions of a Campaign, not its methods:
+    # a Campaign simulates nothing and draws no random numbers.
 
     # --- meaning checks ------------------------------------------------------------------
 
@@ -505,7 +447,7 @@ class Campaign:
                         f"leaves no acceptance interval (tolerance half-width {half:g}); the "
                         "guard band must be below it"
                     )
-        self.inference_problem(with_acceptance=False)  # the inference section's meaning
+        inference_problem(self)  # the inference section's meaning
 
     def _check_folders(self) -> None:
         """Each command's folder is its own (two commands in one folder: one line)."""

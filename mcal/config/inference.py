@@ -14,6 +14,7 @@ from ..errors import ConfigError
 from ..parallel import resolve_workers
 from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
 from ..physics.model import CONVENTIONS
+from .calibration import force_sources
 from .schema import DEFAULT_TILT_PRIOR_ARCSEC, DEFAULT_TURNTABLE_SPEC_ARCSEC
 
 if TYPE_CHECKING:
@@ -147,7 +148,9 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
     """The ``inference`` section of ``campaign`` resolved to a frozen
     :class:`~mcal.analysis.attribution.problem.InferenceProblem` (config form; angles in
     arcsec), without the decision rule's acceptance (it needs a pilot simulation:
-    :meth:`.campaign.Campaign.inference_problem` adds it). Pure: no random numbers are drawn.
+    :func:`mcal.workflow.pilot.inference_problem` adds it). Deterministic: no pilot runs; the
+    configured turntable and gravity sources' moments (:func:`.calibration.force_sources`)
+    come from their own seeded streams.
 
     Raises
     ------
@@ -235,7 +238,7 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
         description=campaign.spec.description,
         config_sha256=campaign.sha256,
         acceptance=None,
-        table=campaign.table_sources,
+        table=force_sources(campaign),
     )
 
 

@@ -30,6 +30,7 @@ from ..io.measured import POOL_COLUMNS, as_source, pool_columns, pool_labels, re
 from ..io.station import output_limit, raw_outputs
 from ..physics.coefficients import COEFFICIENTS, convert
 from .common import honoured
+from .pilot import inference_problem
 
 
 @dataclass(frozen=True)
@@ -282,7 +283,7 @@ def infer(
     else:
         campaign = config if isinstance(config, Campaign) else load_config(config)
         honoured("infer", campaign)
-        problem = campaign.inference_problem()
+        problem = inference_problem(campaign)
     units = read_units(problem, measured, raw, problem.unit.reference, problem.unit.changed_sigma)
     problem = replace(problem, pool_by=tuple(units[0].pool) if units[0].pool else ())
     t0 = time.perf_counter()

@@ -23,7 +23,9 @@ from ..analysis.calibration import calibrate_batch
 from ..analysis.calibration.certify import budget_references, traceability_words, unit_records
 from ..analysis.calibration.results import CalibrationFile, CheckResult, unit_outcome
 from ..analysis.calibration.temperature import temperature_models
+from ..config.calibration import calibration_setup
 from ..config.campaign import Campaign
+from ..config.inference import inference_problem as resolve_inference
 from ..config.loading import describe_error
 from ..config.schema import LabSpec
 from ..conformity import t_coverage_words
@@ -34,6 +36,7 @@ from ..model.sources import References
 from ..physics.coefficients import COEFFICIENTS, STANDARD_GRAVITY
 from .attribution import attribute_on
 from .common import as_campaign, honoured
+from .pilot import inference_problem
 
 
 @dataclass(frozen=True)
@@ -191,9 +194,7 @@ def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
             raise InputError(f"--lab {describe_error(e.errors()[0])}") from None
         data[key] = value
     if data.get("levelling_spec") is None:
-        data["levelling_spec"] = float(
-            campaign.inference_problem(with_acceptance=False).spec_arcsec
-        )
+        data["levelling_spec"] = float(resolve_inference(campaign).spec_arcsec)
     return data
 
 
@@ -270,7 +271,7 @@ def calibrate(
     t0 = time.perf_counter()
     details = lab_details(campaign, lab)
     src = as_source(raw, "<raw DataFrame>")
-    setup = campaign.calibration_setup()
+    setup = calibration_setup(campaign)
     stations = read_station(src, campaign.scheme.codes, limit=output_limit(setup.nominal_out))
     where = _table_and_session(src, stations, details.get("turntable"))
     raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
@@ -339,7 +340,7 @@ def calibrate(
         ]
         failing = []
     if do_attr and failing:
-        problem = campaign.inference_problem()
+        problem = inference_problem(campaign)
         index = {s: k for k, s in enumerate(serials)}
         units = [
             UnitData(r.serial, fit.eq9[index[r.serial], :12], stations[r.serial].outputs)

@@ -39,6 +39,7 @@ from ..io.folder import claim
 from ..io.results import write_results
 from ..io.samples import SampleStore
 from ..physics.coefficients import COEFFICIENTS
+from . import pilot
 from .common import honoured
 
 
@@ -304,7 +305,7 @@ def _sweep_run(campaign: Campaign, k: int, value, done: int, progress, ex, kerne
     spec = campaign.spec
     mc = spec.monte_carlo
     lower, upper = campaign.limits
-    acceptance = campaign.acceptance(value, k)
+    acceptance = pilot.acceptance(campaign, value, k)
     model = campaign.simulation_model(value, acceptance)
     auto = mc.samples == "auto"
     adaptive = None

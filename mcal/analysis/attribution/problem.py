@@ -1,5 +1,6 @@
 """The frozen, typed input of attribution: what the analysis layer needs, and nothing of the
-config's shape (the config layer builds it: :meth:`mcal.config.Campaign.inference_problem`).
+config's shape. The config layer builds it (:func:`mcal.config.inference.inference_problem`),
+the workflow adds the decision rule's pilot (:func:`mcal.workflow.pilot.inference_problem`).
 """
 
 from __future__ import annotations
