@@ -209,11 +209,39 @@ def acceptance_limits(
       simple acceptance already meets a consumer's-risk target. A producer's-risk target may
       need a negative w (acceptance beyond the tolerance).
 
+    None of them gives simple acceptance (w = 0).
+
+    Parameters
+    ----------
+    lower, upper : float
+        Tolerance limits T_L, T_U in the coefficient's unit (±inf for one-sided).
+    w : float, optional
+        The guard band, in the coefficient's unit.
+    r : float, optional
+        The guard band as a multiple of U (with ``U``).
+    U : float, optional
+        The expanded uncertainty, in the coefficient's unit.
+    prior : frozen scipy.stats distribution or float, optional
+        The true values' distribution (:func:`prior_of`), for a risk target.
+    u : float, optional
+        The standard uncertainty, for a risk target.
+    consumer_risk, producer_risk : float, optional
+        The global risk target, a probability in (0, 1); one of the two.
+
+    Returns
+    -------
+    AcceptanceLimits
+        The acceptance limits and w (an infinite tolerance limit stays infinite).
+
     Raises
     ------
     ValueError
-        If no acceptance interval is left (w ≥ half the tolerance) or the target is out of
-        reach.
+        If no acceptance interval is left (w ≥ half the tolerance), ``r`` comes without
+        ``U``, a risk target without ``prior`` and ``u``, or the target is out of reach.
+
+    References
+    ----------
+    ILAC-G8:09/2019 §4.2.2; JCGM 106:2012 §8, §9.5.3.
     """
     if w is None and r is not None:
         if U is None:
@@ -369,9 +397,27 @@ class DecisionRule:
 
 
 def t_coverage_words(k, nu, p: float) -> str:
-    """How U = k·u is formed with a t coverage factor per coefficient, from the factors ``k``
-    and effective degrees of freedom ``nu`` in use: "k·u, k = t_ν(95.45 %) = 2.12 (ν_eff =
-    22)", or the range of k when they differ.
+    """How U = k·u is formed with a t coverage factor per coefficient,
+    in words for the reports.
+
+    Parameters
+    ----------
+    k : array_like
+        The coverage factors in use (non-finite: no coefficient).
+    nu : array_like
+        Their effective degrees of freedom (Welch-Satterthwaite; inf for a normal).
+    p : float
+        The coverage probability, in (0, 1).
+
+    Returns
+    -------
+    str
+        "k·u, k = t_ν(95.45 %) = 2.12 (ν_eff = 22)" when the factors agree to two decimals,
+        else the range of k.
+
+    References
+    ----------
+    JCGM 100:2008 (GUM) G.3-G.4.
     """
     k = np.asarray(k, dtype=float)
     nu = np.asarray(nu, dtype=float)
@@ -388,15 +434,42 @@ def t_coverage_words(k, nu, p: float) -> str:
 
 
 def prior_of(nominal: float, spread) -> object:
-    """The true-value distribution of a coefficient as a frozen scipy.stats distribution (or
-    the nominal as a float) from an engine spread distribution (None: no spread): the
-    distribution's own ``true_value``.
+    """The true-value distribution of a coefficient, for the global risks.
+
+    Parameters
+    ----------
+    nominal : float
+        The coefficient's nominal value, in its unit.
+    spread : Distribution or None
+        The engine's spread distribution of the lot about the nominal (``unit.spread``); None:
+        no spread.
+
+    Returns
+    -------
+    frozen scipy.stats distribution or float
+        The distribution's own ``true_value(nominal)``, or the nominal as a float (every item
+        has that value) without a spread.
     """
     return float(nominal) if spread is None else spread.true_value(nominal)
 
 
 def mc_rate(k: int, n: int) -> dict:
-    """A Monte Carlo rate with its binomial standard error (rule-of-three bound at 0 or n)."""
+    """A Monte Carlo rate with its binomial standard error.
+
+    Parameters
+    ----------
+    k : int
+        The count of events (failures, say).
+    n : int
+        The number of trials.
+
+    Returns
+    -------
+    dict
+        ``rate`` k/n (NaN for n = 0), ``se`` sqrt(p(1 − p)/n), ``count``, ``n``, and at k = 0
+        or k = n ``rule_of_three_95`` = 3/n, the 95 % bound the zero standard error does not
+        give.
+    """
     p = k / n if n else float("nan")
     out = {"rate": p, "se": math.sqrt(p * (1 - p) / n) if n else None, "count": int(k), "n": int(n)}
     if n and k in (0, n):

@@ -59,8 +59,21 @@ UNITS = {
 
 
 def units_of(form: str, output_unit: str = "output") -> dict[str, str]:
-    """The units of each coefficient group in ``form`` with the output named ``output_unit``
-    (``unit.output_unit``; "output" leaves :data:`UNITS` as it is): k1 in output_unit/g.
+    """The units of each coefficient group in a form, with the output named.
+
+    Parameters
+    ----------
+    form : {'output', 'normalised'}
+        The coefficients' form (:data:`FORMS`).
+    output_unit : str
+        The output's unit (``unit.output_unit``, e.g. ``'pulse/s'``); the default
+        ``'output'`` leaves :data:`UNITS` as it is.
+
+    Returns
+    -------
+    dict of str to str
+        ``{'k0': ..., 'k1': ..., 'E': ...}``; k1 (and E in the output form) in output_unit/g,
+        where g is the stated gravity of the calibration.
     """
     if output_unit == "output":
         return dict(UNITS[form])
@@ -71,7 +84,18 @@ def units_of(form: str, output_unit: str = "output") -> dict[str, str]:
 
 
 def group_of(name: str) -> str:
-    """The group ('k0', 'k1' or 'E') a coefficient name belongs to."""
+    """The group a coefficient belongs to.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`COEFFICIENTS` (``'k0_x'``, ``'E_yz'``, …).
+
+    Returns
+    -------
+    str
+        ``'k0'``, ``'k1'`` or ``'E'``: the name's part before its underscore.
+    """
     return name.split("_")[0]
 
 
@@ -100,7 +124,21 @@ def to_matrices(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def from_matrices(k0: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`to_matrices`: ``k0[3, ...]``, ``K[3, 3, ...]`` -> ``c[12, ...]``."""
+    """The coefficient vector of a bias vector and a response matrix, the
+    inverse of :func:`to_matrices`.
+
+    Parameters
+    ----------
+    k0 : ndarray[3, ...]
+        Bias [output units].
+    K : ndarray[3, 3, ...]
+        ``diag(k1) + E`` [output/g]; ``K[i, j]`` is accelerometer i's response to f_j.
+
+    Returns
+    -------
+    ndarray[12, ...]
+        Output-form coefficients in :data:`COEFFICIENTS` order; trailing axes broadcast.
+    """
     k0 = np.asarray(k0, dtype=float)
     K = np.asarray(K, dtype=float)
     shape = np.broadcast_shapes(k0.shape[1:], K.shape[2:])
@@ -121,7 +159,19 @@ def _k1_per_entry(c: np.ndarray) -> np.ndarray:
 
 
 def to_normalised(c: np.ndarray) -> np.ndarray:
-    """Output form -> normalised form: K0 = k0/k1 [g], e_ij = E_ij/k1_i [rad]; k1 unchanged."""
+    """Output form to normalised form (module docstring): K0 = k0/k1,
+    e_ij = E_ij/k1_i; k1 unchanged.
+
+    Parameters
+    ----------
+    c : ndarray[12, ...]
+        Output-form coefficients: k0 [output units], k1 and E [output/g].
+
+    Returns
+    -------
+    ndarray[12, ...]
+        Normalised coefficients: K0 [g], k1 [output/g], e [rad].
+    """
     c = np.asarray(c, dtype=float)
     out = c / _k1_per_entry(c)
     out[3:6] = c[3:6]
@@ -129,7 +179,19 @@ def to_normalised(c: np.ndarray) -> np.ndarray:
 
 
 def to_output(c: np.ndarray) -> np.ndarray:
-    """Normalised form -> output form: k0 = K0 k1, E_ij = e_ij k1_i; k1 unchanged."""
+    """Normalised form to output form (module docstring): k0 = K0 k1,
+    E_ij = e_ij k1_i; k1 unchanged.
+
+    Parameters
+    ----------
+    c : ndarray[12, ...]
+        Normalised coefficients: K0 [g], k1 [output/g], e [rad].
+
+    Returns
+    -------
+    ndarray[12, ...]
+        Output-form coefficients: k0 [output units], k1 and E [output/g].
+    """
     c = np.asarray(c, dtype=float)
     out = c * _k1_per_entry(c)
     out[3:6] = c[3:6]
@@ -137,7 +199,21 @@ def to_output(c: np.ndarray) -> np.ndarray:
 
 
 def convert(c: np.ndarray, source: str, target: str) -> np.ndarray:
-    """Convert a coefficient vector between the forms ``'output'`` and ``'normalised'``."""
+    """Convert a coefficient vector between the two forms.
+
+    Parameters
+    ----------
+    c : ndarray[12, ...]
+        Coefficients in the form ``source``.
+    source, target : {'output', 'normalised'}
+        The forms (:data:`FORMS`, validated by the config); equal forms return ``c`` as a
+        float array.
+
+    Returns
+    -------
+    ndarray[12, ...]
+        The coefficients in the form ``target``.
+    """
     if source == target:
         return np.asarray(c, dtype=float)
     return to_normalised(c) if target == "normalised" else to_output(c)

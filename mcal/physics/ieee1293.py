@@ -90,12 +90,40 @@ TERMS: dict[str, Term] = {
 
 
 def term_names(terms) -> list[str]:
-    """The coefficient names of the selected terms, in :data:`TERMS` order per term."""
+    """The coefficient names of the selected IEEE 1293 terms.
+
+    Parameters
+    ----------
+    terms : iterable of str
+        Keys of :data:`TERMS` (``'K2'``, ``'Kc'``, …), as in ``model.terms``.
+
+    Returns
+    -------
+    list of str
+        Their coefficient names, in :data:`TERMS` order within each term (``'K2_x'``,
+        ``'K2_y'``, ``'K2_z'``).
+    """
     return [n for t in terms for n in TERMS[t].names()]
 
 
 def term_of(name: str) -> str:
-    """The term (a key of :data:`TERMS`) a coefficient name (``K2_x``, ``Kc_xy``) belongs to."""
+    """The IEEE 1293 term a coefficient name belongs to.
+
+    Parameters
+    ----------
+    name : str
+        A term coefficient's name (``'K2_x'``, ``'Kc_xy'``).
+
+    Returns
+    -------
+    str
+        Its key of :data:`TERMS` (``'K2'``, ``'Kc'``).
+
+    Raises
+    ------
+    KeyError
+        For a name of no term.
+    """
     for key, term in TERMS.items():
         if name in term.names():
             return key
@@ -103,9 +131,27 @@ def term_of(name: str) -> str:
 
 
 def term_outputs(k1: np.ndarray, f: np.ndarray, values: dict[str, float]) -> np.ndarray:
-    """The outputs the terms add, ``k1_i Σ value × regressor`` [P, 3, ...] of forces
-    ``f[P, 3, ...]`` (body, g) and scale factors ``k1[3, ...]`` (output/g); ``values`` maps
-    coefficient names (``K2_x``, ``Kc_xy``, …) to their values in IEEE 1293's units.
+    """The outputs the IEEE 1293 terms add to the linear model,
+    ``k1_i Σ value × regressor``.
+
+    Parameters
+    ----------
+    k1 : ndarray[3, ...]
+        Scale factors [output/g].
+    f : ndarray[P, 3, ...]
+        Specific force in body axes in each position [g].
+    values : dict of str to float
+        Coefficient names (``'K2_x'``, ``'Kc_xy'``, …) to their values in IEEE 1293's units
+        (g/g² for K2, g/g³ for K3, …); names not given are zero.
+
+    Returns
+    -------
+    ndarray[P, 3, ...]
+        The added outputs [output units].
+
+    References
+    ----------
+    IEEE Std 1293-2018, the accelerometer model equation.
     """
     fm = np.moveaxis(f, 1, -1)  # [P, ..., 3]: the axes last, as the regressors take them
     out = np.zeros(np.broadcast_shapes(fm.shape, np.moveaxis(k1, 0, -1)[None].shape))
@@ -175,11 +221,28 @@ def _confounding(x: np.ndarray, A: np.ndarray, others: list) -> str:
 
 
 def observability(scheme, terms) -> Observability:
-    """The exact observability of the terms ``terms`` (names of :data:`TERMS`) by ``scheme``
-    (level table, nominal orientations): per accelerometer, the design matrix D = [1, f, X]
-    of the linear model and the terms' regressors X. A term is identified when no null
-    vector of D touches it; an unmodelled term x aliases into the linear coefficients by
-    H x (H = (AᵀA)⁻¹Aᵀ of the linear design A = [1, f]).
+    """The exact observability of IEEE 1293 terms by a scheme (level
+    table, nominal orientations): per accelerometer, the design matrix D = [1, f, X] of the
+    linear model and the terms' regressors X. A term is identified when no null vector of D
+    touches it; an unmodelled term x aliases into the linear coefficients by H x
+    (H = (AᵀA)⁻¹Aᵀ of the linear design A = [1, f]).
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme (:func:`~.schemes.build_scheme`).
+    terms : iterable of str
+        Keys of :data:`TERMS`.
+
+    Returns
+    -------
+    Observability
+        Per term coefficient whether it is identified, where each left-out term aliases
+        (factors below 1e-12 dropped), and what an unidentified one is confounded with.
+
+    References
+    ----------
+    IEEE Std 1293-2018.
     """
     f = scheme.U  # [P, 3] body specific force of each position on a level table
     A = np.column_stack([np.ones(len(f)), f])

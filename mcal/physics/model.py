@@ -40,7 +40,23 @@ for _name, (_i, _j) in E_POSITIONS.items():
 
 
 def response_matrix(c: np.ndarray) -> np.ndarray:
-    """K = diag(k1) + E of output-form coefficients ``c[12, ...]`` -> ``ndarray[3, 3, ...]``."""
+    """The response matrix K = diag(k1) + E (paper eq. 6).
+
+    Parameters
+    ----------
+    c : ndarray[12, ...]
+        Output-form coefficients in :data:`~.coefficients.COEFFICIENTS` order.
+
+    Returns
+    -------
+    ndarray[3, 3, ...]
+        K [output/g]; ``K[i, j]`` is accelerometer i's response to the specific force along
+        body axis j.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 5-6.
+    """
     K = np.empty((3, 3) + c.shape[1:])
     for i in range(3):
         K[i, i] = c[3 + i]
@@ -126,9 +142,21 @@ def _body_outputs(c: np.ndarray, scheme: Scheme, R: np.ndarray) -> np.ndarray:
 
 
 def response_outputs(c: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Noise-free outputs ``u_p = k0 + K f_p`` [P, 3, n] of forces ``f[P, 3, n]``, K applied
-    by :func:`apply_response` (a BLAS product for one K) — the engine's form of
-    :func:`outputs`, which attribution's simulations keep (their numbers stay bit-identical).
+    """Noise-free outputs ``u_p = k0 + K f_p``, K applied by
+    :func:`apply_response` (a BLAS product for one K): the engine's form of :func:`outputs`,
+    which attribution's simulations keep (their numbers stay bit-identical).
+
+    Parameters
+    ----------
+    c : ndarray[12] or ndarray[12, n]
+        Output-form coefficients (one unit, or one per sample).
+    f : ndarray[P, 3, n]
+        Specific force in body axes in each position [g].
+
+    Returns
+    -------
+    ndarray[P, 3, n]
+        Outputs [output units]; ``[p, i]`` is accelerometer i in position p.
     """
     u = apply_response(c, f)
     u += _bias(c, f)
@@ -241,7 +269,20 @@ def outputs(c: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 def coefficients_from_M(M: np.ndarray) -> np.ndarray:
-    """``M[4, 3, ...]`` -> coefficient vector ``c[12, ...]`` (see the module docstring)."""
+    """The coefficient vector of a least-squares estimate held as M
+    (module docstring).
+
+    Parameters
+    ----------
+    M : ndarray[4, 3, ...]
+        ``M[0, i] = k̂0_i`` [output units], ``M[1 + l, i] = K̂[i, l]`` [output/g] (paper eq. 9
+        for the three accelerometers at once).
+
+    Returns
+    -------
+    ndarray[12, ...]
+        Output-form coefficients in :data:`~.coefficients.COEFFICIENTS` order.
+    """
     return M.reshape((12,) + M.shape[2:])[M_ROW]
 
 

@@ -38,7 +38,19 @@ def _matrix(code: str) -> np.ndarray:
 
 
 def is_right_handed(code: str) -> bool:
-    """True if ``code`` is a valid right-handed position code."""
+    """Whether a code names a right-handed position.
+
+    Parameters
+    ----------
+    code : str
+        Three letters of U D N S E W: the level directions of body x, y and z (``'UNW'``).
+
+    Returns
+    -------
+    bool
+        True for a well-formed code whose axes form a right-handed frame (det C_p = +1);
+        False for a left-handed or malformed one.
+    """
     try:
         return bool(np.linalg.det(_checked_matrix(code)) > 0)
     except SchemeError:
@@ -62,7 +74,19 @@ def _checked_matrix(code: str) -> np.ndarray:
 
 
 def right_handed_alternatives(code: str) -> list[str]:
-    """The right-handed codes one letter away from a left-handed ``code``."""
+    """The right-handed codes one letter away from a
+    left-handed code: each axis reversed in turn.
+
+    Parameters
+    ----------
+    code : str
+        A well-formed left-handed position code (``'UNE'``).
+
+    Returns
+    -------
+    list of str
+        Three codes, x, y and z reversed in turn (``['DNE', 'USE', 'UNW']``).
+    """
     return [code[:k] + OPPOSITE[code[k]] + code[k + 1 :] for k in range(3)]
 
 
@@ -71,9 +95,25 @@ TUMBLE = re.compile(r"^T([XYZ])(\d{1,3}(?:\.\d+)?)$")
 
 
 def tumble_matrix(axis: int, degrees: float) -> np.ndarray:
-    """C_p of a tumble position: body axis ``axis`` horizontal (North) and the unit turned
-    about it by φ = ``degrees``, so that with (a, b, c) the body axes in cyclic order from
-    the tumble axis a the specific force is f_a = 0, f_b = sin φ, f_c = cos φ (φ = 0: c up).
+    """C_p of a tumble position: body axis ``axis`` horizontal (North) and
+    the unit turned about it by φ, so that with (a, b, c) the body axes in cyclic order from the
+    tumble axis a the specific force is f_a = 0, f_b = sin φ, f_c = cos φ (φ = 0: c up).
+
+    Parameters
+    ----------
+    axis : {0, 1, 2}
+        The body axis tumbled about (x, y, z).
+    degrees : float
+        The tumble angle φ [deg].
+
+    Returns
+    -------
+    ndarray[3, 3]
+        C_p: columns are body x, y, z in level (E, N, U) coordinates.
+
+    References
+    ----------
+    IEEE Std 1293-2018, the multipoint tumble test.
     """
     phi = np.deg2rad(degrees)
     north, west, up = np.array([0.0, 1.0, 0.0]), np.array([-1.0, 0.0, 0.0]), E_UP
@@ -86,14 +126,38 @@ def tumble_matrix(axis: int, degrees: float) -> np.ndarray:
 
 
 def tumble_code(axis: int, degrees: float) -> str:
-    """The code of a tumble position (``TX0``, ``TY22.5``)."""
+    """The code of a tumble position.
+
+    Parameters
+    ----------
+    axis : {0, 1, 2}
+        The body axis tumbled about (x, y, z).
+    degrees : float
+        The tumble angle [deg], printed with ``%g``.
+
+    Returns
+    -------
+    str
+        ``'T'``, the axis letter, the angle: ``'TX0'``, ``'TY22.5'``.
+    """
     return f"T{'XYZ'[axis]}{degrees:g}"
 
 
 def position_matrix(code: str) -> np.ndarray:
-    """C_p of a right-handed position code: columns = body x, y, z in (E, N, U) coordinates.
-    A tumble code (:data:`TUMBLE`, an intermediate angle of a multipoint tumble) gives
-    :func:`tumble_matrix`.
+    """C_p of a position code: columns are body x, y, z in level
+    (E, N, U) coordinates. A tumble code (:data:`TUMBLE`, an intermediate angle of a multipoint
+    tumble) gives :func:`tumble_matrix`.
+
+    Parameters
+    ----------
+    code : str
+        Three letters of U D N S E W (``'UNW'``: x up, y north, z west), case-insensitive, or
+        a tumble code (``'TX22.5'``, angle below 360°).
+
+    Returns
+    -------
+    ndarray[3, 3]
+        The orthonormal C_p, det +1.
 
     Raises
     ------
@@ -117,7 +181,19 @@ def position_matrix(code: str) -> np.ndarray:
 
 
 def specific_force(code: str) -> np.ndarray:
-    """Ideal body specific force u_p = C_pᵀ e_U of a position [g], ndarray[3]."""
+    """The ideal body specific force of a position on a level table,
+    u_p = C_pᵀ e_U.
+
+    Parameters
+    ----------
+    code : str
+        A position code (:func:`position_matrix`).
+
+    Returns
+    -------
+    ndarray[3]
+        Specific force along body x, y, z [g] (+1 along the axis that points up).
+    """
     return position_matrix(code).T @ E_UP
 
 

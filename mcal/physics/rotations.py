@@ -23,17 +23,60 @@ import numpy as np
 
 
 def rx(a):
-    """Rotation about x by ``a`` [rad] -> ndarray[..., 3, 3]."""
+    """Rotation about x (right-handed, active): Rx(a) of the module docstring.
+
+    Parameters
+    ----------
+    a : float or array_like
+        Angle [rad]; any shape.
+
+    Returns
+    -------
+    ndarray[..., 3, 3]
+        The rotation matrices, the angle's shape first.
+    """
     return rotation_matrix(a, 0.0, 0.0)
 
 
 def ry(b):
-    """Rotation about y by ``b`` [rad] -> ndarray[..., 3, 3]."""
+    """Rotation about y (right-handed, active): Ry(b) of the module docstring (the
+    paper's eq. 13 printed it in the form of Rx; this is the correct matrix).
+
+    Parameters
+    ----------
+    b : float or array_like
+        Angle [rad]; any shape.
+
+    Returns
+    -------
+    ndarray[..., 3, 3]
+        The rotation matrices, the angle's shape first.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 13 (with its erratum, DESIGN §2.3).
+    """
     return rotation_matrix(0.0, b, 0.0)
 
 
 def rz(c):
-    """Rotation about z by ``c`` [rad] -> ndarray[..., 3, 3]."""
+    """Rotation about z (right-handed, active): Rz(c) of the module docstring (the
+    paper's eq. 15 printed it in the form of Rx; this is the correct matrix).
+
+    Parameters
+    ----------
+    c : float or array_like
+        Angle [rad]; any shape.
+
+    Returns
+    -------
+    ndarray[..., 3, 3]
+        The rotation matrices, the angle's shape first.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 15 (with its erratum, DESIGN §2.3).
+    """
     return rotation_matrix(0.0, 0.0, c)
 
 
@@ -106,17 +149,44 @@ def rotation_soa(alpha, beta, gamma, half_angle: bool = False) -> np.ndarray:
 
 
 def rotation_matrix(alpha, beta, gamma) -> np.ndarray:
-    """R = Rx(α) Ry(β) Rz(γ) -> ndarray[..., 3, 3] (angles in rad, broadcast)."""
+    """The tilt rotation R = Rx(α) Ry(β) Rz(γ), in that order (DESIGN §2.3).
+
+    Parameters
+    ----------
+    alpha, beta, gamma : float or array_like
+        The tilt angles about x, y and z [rad]; broadcast against each other.
+
+    Returns
+    -------
+    ndarray[..., 3, 3]
+        R for each broadcast angle triple, the matrix axes last (``rotation_soa`` puts them
+        first).
+
+    References
+    ----------
+    Xu et al. 2019, eq. 16 (element (3, 1) corrected to -sinβ cosα cosγ + sinα sinγ).
+    """
     R = rotation_soa(alpha, beta, gamma)
     return np.moveaxis(np.moveaxis(R, 0, -1), 0, -1)
 
 
 def tilt_magnitude(alpha, beta):
-    """Angle between the tilted z axis and the vertical, arccos(cos α cos β) [rad].
+    """Angle between the tilted z axis and the vertical,
+    arccos(cos α cos β).
 
     This is the out-of-level angle of the table; the azimuth γ does not tilt it. It equals
     ``arccos(R[2, 2])`` for R of :func:`rotation_soa`, computed without the loss of precision
     of arccos near 1.
+
+    Parameters
+    ----------
+    alpha, beta : float or array_like
+        Tilt about x and about y [rad]; broadcast.
+
+    Returns
+    -------
+    ndarray
+        The out-of-level angle [rad], ≥ 0, in the broadcast shape.
     """
     sa, ca = np.sin(alpha), np.cos(alpha)
     sb, cb = np.sin(beta), np.cos(beta)

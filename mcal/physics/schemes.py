@@ -73,7 +73,21 @@ TUMBLE_SIZES = (8, 12, 16, 24, 36)
 
 
 def tumble_codes(n: int, axes: tuple[int, ...] = (0, 1, 2)) -> tuple[str, ...]:
-    """The codes of an n-point tumble about each of ``axes`` (angles 0, 360/n, …)."""
+    """The position codes of an n-point tumble about each of the given
+    axes.
+
+    Parameters
+    ----------
+    n : int
+        Points per axis, at 0, 360/n, … degrees.
+    axes : tuple of int
+        The body axes tumbled about (0, 1, 2 for x, y, z), in order.
+
+    Returns
+    -------
+    tuple of str
+        The codes (:func:`~.positions.tumble_code`), axis by axis.
+    """
     return tuple(tumble_code(a, 360.0 * k / n) for a in axes for k in range(n))
 
 
@@ -165,11 +179,28 @@ class Scheme:
 def build_scheme(spec: str | list[str] | tuple[str, ...]) -> Scheme:
     """A :class:`Scheme` from a registry name or a list of position codes.
 
+    Parameters
+    ----------
+    spec : str or sequence of str
+        A name of :data:`SCHEMES` (``'xu2019'``, ``'six'``, ``'twelve-180'``,
+        ``'twelve-90'``, ``'twentyfour'``) or of a multipoint tumble (``'tumble-12'``), or the
+        position codes in measurement order.
+
+    Returns
+    -------
+    Scheme
+        The positions, their matrices C_p, the design matrix A = [1, U] and its
+        least-squares operator H = (AᵀA)⁻¹Aᵀ (paper eq. 8-9).
+
     Raises
     ------
     SchemeError
         Unknown name, empty list, malformed or left-handed code, or a design matrix that is
         not of full column rank (the message names the coefficients it cannot identify).
+
+    References
+    ----------
+    Xu et al. 2019, eq. 7-9 and Table 1's twelve positions.
     """
     if isinstance(spec, str):
         if spec not in SCHEMES:

@@ -60,7 +60,19 @@ def _gimbal(codes: tuple[str, ...]) -> np.ndarray:
 
 
 def gimbal_angles(scheme: Scheme) -> np.ndarray:
-    """Gimbal angles (outer, middle, inner) [rad] of each position, ndarray[P, 3]."""
+    """The three-axis turntable's gimbal angles that put the unit in each
+    position of a scheme.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+
+    Returns
+    -------
+    ndarray[P, 3]
+        Outer, middle and inner gimbal angle of each position [rad].
+    """
     return _gimbal(tuple(scheme.codes))
 
 
