@@ -44,7 +44,19 @@ class Tolerance:
 
 
 def expand(per_name: dict[str, Tolerance]) -> dict[str, Tolerance]:
-    """Group entries (k0, k1, E) applied to their coefficients; coefficient entries win."""
+    """The tolerances per coefficient: group entries (k0, k1, E) applied to their
+    coefficients, coefficient entries winning over their group's.
+
+    Parameters
+    ----------
+    per_name : dict of str to Tolerance
+        The ``tolerances`` section: keys are groups or coefficient names.
+
+    Returns
+    -------
+    dict of str to Tolerance
+        One entry per checked coefficient name; coefficients with no entry are unchecked.
+    """
     out: dict[str, Tolerance] = {}
     for group, names in GROUPS.items():
         if group in per_name:
@@ -54,7 +66,24 @@ def expand(per_name: dict[str, Tolerance]) -> dict[str, Tolerance]:
 
 
 def limits(nominal: np.ndarray, tolerances: dict[str, Tolerance], where: str = "tolerances"):
-    """Lower and upper acceptance limits, ndarray[12] each (±inf where unchecked).
+    """The tolerance limits of each coefficient.
+
+    An absolute tolerance on a misalignment bounds |E| (centred on 0); any other absolute
+    tolerance is nominal ± value, a relative one nominal ± value·|nominal|.
+
+    Parameters
+    ----------
+    nominal : ndarray[12]
+        Nominal coefficients, in the config's form.
+    tolerances : dict of str to Tolerance
+        Per coefficient (:func:`expand`).
+    where : str
+        The prefix of an error's message (the config key).
+
+    Returns
+    -------
+    lower, upper : ndarray[12]
+        The tolerance limits T_L, T_U in each coefficient's unit, ±inf where unchecked.
 
     Raises
     ------
@@ -129,15 +158,42 @@ class Acceptance:
 
 
 def apply_rule(rule, u, u_se, n_u, lower, upper, priors, where: str = "decision") -> Acceptance:
-    """The guard bands and limits of ``rule`` for measurement uncertainties u [12].
+    """The guard bands and acceptance limits of a decision rule, for the
+    measurement uncertainty of each coefficient.
 
-    ``priors``: the true-value distribution of each coefficient (frozen scipy.stats or a
-    float), for a risk-based guard band.
+    Parameters
+    ----------
+    rule : DecisionRule
+        The config's rule (simple, guarded, relaxed; :class:`mcal.conformity.DecisionRule`).
+    u : ndarray[12]
+        Measurement uncertainty of each coefficient, in its unit (the pilot's error spread,
+        :func:`mcal.workflow.pilot.measurement_uncertainty`).
+    u_se : ndarray[12]
+        Its Monte Carlo standard error.
+    n_u : int
+        The pilot's sample count.
+    lower, upper : ndarray[12]
+        Tolerance limits (:func:`limits`), ±inf where unchecked.
+    priors : list of (frozen scipy.stats distribution, float or None)
+        The true-value distribution of each coefficient (:func:`mcal.conformity.prior_of`),
+        for a risk-based guard band; None each otherwise.
+    where : str
+        The prefix of an error's message.
+
+    Returns
+    -------
+    Acceptance
+        U = k·u, w, the acceptance limits T ∓ w and the outer limits T ± w, per coefficient.
 
     Raises
     ------
     ConfigError
-        A guard band that leaves no acceptance interval (w ≥ half the tolerance).
+        A guard band that leaves no acceptance interval (w ≥ half the tolerance), or a risk
+        target out of reach.
+
+    References
+    ----------
+    ILAC-G8:09/2019 §4.2; JCGM 106:2012 §8.
     """
     w = np.zeros(12)
     for i, name in enumerate(COEFFICIENTS):

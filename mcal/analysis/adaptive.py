@@ -25,7 +25,22 @@ from .budget import numerical_tolerance
 
 
 def batch_size(p: float) -> int:
-    """JCGM 101 §7.9.4: M = max(⌈100/(1 − p)⌉, 10⁴)."""
+    """The batch size M of JCGM 101's adaptive procedure.
+
+    Parameters
+    ----------
+    p : float
+        The coverage probability, in (0, 1).
+
+    Returns
+    -------
+    int
+        M = max(⌈100/(1 − p)⌉, 10⁴).
+
+    References
+    ----------
+    JCGM 101:2008 §7.9.4.
+    """
     return max(math.ceil(100.0 / (1.0 - p)), 10_000)
 
 
@@ -55,8 +70,33 @@ def adaptive_monte_carlo(
     max_samples: int = 10_000_000,
     m: int | None = None,
 ) -> AdaptiveResult:
-    """JCGM 101 §7.9 with ``batch(h)`` returning the h-th batch of model values, ndarray[q, M]
-    (q quantities; h = 0, 1, …, each from its own random stream).
+    """JCGM 101 §7.9's adaptive Monte Carlo: batches until twice
+    the standard deviation of the batch means of y, u and both interval endpoints is at most
+    the numerical tolerance δ of u at ``n_dig`` significant digits.
+
+    Parameters
+    ----------
+    batch : callable
+        ``batch(h)`` returns the h-th batch of model values, ndarray[q, M] (q quantities;
+        h = 0, 1, …, each from its own random stream).
+    p : float
+        Coverage probability of the probabilistically symmetric interval.
+    n_dig : int
+        Significant digits of u to be stable (JCGM 101 §7.9.2).
+    max_samples : int
+        Stop (``decided_by = 'max_samples'``) when h·M reaches it.
+    m : int, optional
+        Batch size; default :func:`batch_size`.
+
+    Returns
+    -------
+    AdaptiveResult
+        Per quantity: the estimate y, u, the interval endpoints, the stopping criteria and
+        what decided the stop.
+
+    References
+    ----------
+    JCGM 101:2008 §7.9.
     """
     m = batch_size(p) if m is None else int(m)
     lo_q, hi_q = 0.5 * (1.0 - p), 0.5 * (1.0 + p)
@@ -121,9 +161,30 @@ def adaptive_monte_carlo(
 
 
 def campaign_samples(model, seed: int, stream: int, p: float, n_dig: int, max_samples: int):
-    """samples: auto for one engine run: batches of one engine block (16384 ≥ M = 10⁴ samples)
-    of the run's own stream, so that the h batches are exactly the first h·16384 samples of
-    the run that follows. Quantities: each coefficient's estimation error.
+    """``monte_carlo.samples: auto`` for one engine run: batches of one
+    engine block (16384 ≥ M = 10⁴ samples) of the run's own stream, so that the h batches are
+    exactly the first h·16384 samples of the run that follows. The quantities are each
+    coefficient's estimation error.
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The run's engine model.
+    seed : int
+        The campaign's seed.
+    stream : int
+        The run's stream (its index in the sweep).
+    p : float
+        Coverage probability.
+    n_dig : int
+        Significant digits (``monte_carlo.n_dig``).
+    max_samples : int
+        The largest sample count (``monte_carlo.max_samples``).
+
+    Returns
+    -------
+    AdaptiveResult
+        As :func:`adaptive_monte_carlo`; ``samples`` is the run's sample count.
     """
 
     def batch(h: int) -> np.ndarray:

@@ -56,12 +56,35 @@ BUDGET_STREAM = 3 << 24
 
 
 def moments(d) -> tuple[float, float]:
-    """Expectation and standard deviation of an engine distribution (None: 0, 0)."""
+    """Expectation and standard deviation of an engine distribution.
+
+    Parameters
+    ----------
+    d : Distribution or None
+        An engine distribution (:mod:`mcal.engine.distributions`); None: the input is absent.
+
+    Returns
+    -------
+    mean, sd : float
+        In the distribution's own unit (0, 0 for None).
+    """
     return (0.0, 0.0) if d is None else d.moments()
 
 
 def present_sources(model: SimulationModel) -> list[str]:
-    """The budget sources a model holds, in the registry's order (:mod:`mcal.model.sources`)."""
+    """The budget sources a model holds, in the registry's order
+    (:mod:`mcal.model.sources`).
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The engine model of a run.
+
+    Returns
+    -------
+    list of str
+        The names of the configured sources (those whose distributions are not all zero).
+    """
     return [s.name for s in model_sources.present(model)]
 
 
@@ -70,7 +93,22 @@ def present_sources(model: SimulationModel) -> list[str]:
 
 class Inputs:
     """The scalar inputs of the noise-free estimator, grouped by source, with their
-    expectations and standard uncertainties.
+    expectations and standard uncertainties: the GUM's input quantities of the budget.
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The engine model of a run; the tilt angles (or the one angle of an equal tilt), the
+        lot's spread and each configured table source's inputs (:mod:`mcal.model.sources`)
+        become inputs.
+
+    Attributes
+    ----------
+    groups : dict of str to slice
+        Each source's inputs in ``mean`` and ``sd``.
+    mean, sd : ndarray[n_inputs]
+        Expectation and standard uncertainty of each input, in its unit (tilt angles in the
+        tilt section's unit).
     """
 
     def __init__(self, model: SimulationModel):
@@ -140,8 +178,28 @@ class _Var:
 
 
 def derivatives(inp: Inputs, source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(y0 [12], gradient [12, k], Hessian [12, k, k]) of the error in a source's k inputs at
-    the expectations, by central differences of step u/10 (zero where u = 0).
+    """The error's value, gradient and Hessian in one source's inputs, by
+    central differences of step u/10 (zero where u = 0), at the expectations.
+
+    Parameters
+    ----------
+    inp : Inputs
+        The estimator's inputs.
+    source : str
+        A key of ``inp.groups``.
+
+    Returns
+    -------
+    y0 : ndarray[12]
+        The noise-free estimation error at the expectations, in the engine model's form.
+    gradient : ndarray[12, k]
+        The sensitivity coefficients c_i of the source's k inputs.
+    hessian : ndarray[12, k, k]
+        The second derivatives, for the higher-order terms (GUM 5.1.2).
+
+    References
+    ----------
+    JCGM 100:2008 (GUM) 5.1.3, 5.1.2 note.
     """
     sl = inp.groups[source]
     idx = np.arange(inp.mean.size)[sl]
@@ -348,9 +406,28 @@ def budget(
 
 
 def numerical_tolerance(u: float, n_dig: int) -> float:
-    """δ = ½·10^l with u = c·10^l and c an integer of n_dig digits (JCGM 101 §7.9.2): l from
-    u *rounded* to n_dig significant digits (9.96e-6 at two digits is 1.0e-5 = 10·10⁻⁶, so
-    δ = 5e-7, not the 5e-8 of u's own exponent).
+    """The numerical tolerance δ of a standard uncertainty at n_dig
+    significant digits.
+
+    δ = ½·10^l with u = c·10^l and c an integer of n_dig digits, l taken from u *rounded* to
+    n_dig significant digits (9.96e-6 at two digits is 1.0e-5 = 10·10⁻⁶, so δ = 5e-7, not the
+    5e-8 of u's own exponent).
+
+    Parameters
+    ----------
+    u : float
+        The standard uncertainty, in its unit.
+    n_dig : int
+        Significant digits (1 or 2 usually).
+
+    Returns
+    -------
+    float
+        δ, in u's unit; 0 for u ≤ 0.
+
+    References
+    ----------
+    JCGM 101:2008 §7.9.2.
     """
     if not u > 0:
         return 0.0
