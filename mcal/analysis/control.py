@@ -45,7 +45,22 @@ class Chart:
 
 
 def moving_range_sigma(x: np.ndarray) -> float:
-    """σ = MR̄ / d₂ of a series (at least two values)."""
+    """The individuals chart's σ from the mean moving range.
+
+    Parameters
+    ----------
+    x : ndarray
+        The series (at least two values), in its unit.
+
+    Returns
+    -------
+    float
+        σ = MR̄ / d₂, d₂ = 1.128, in x's unit.
+
+    References
+    ----------
+    ISO 7870-2, Table 2.
+    """
     return float(np.mean(np.abs(np.diff(x))) / D2)
 
 
@@ -57,8 +72,38 @@ def chart(
     lam: float = LAMBDA,
     L: float = L_EWMA,
 ) -> Chart:
-    """The individuals and EWMA charts of the session values ``x`` (module docstring);
-    ``baseline``: the sessions that set CL and σ (default all, at least two).
+    """The individuals and EWMA charts of one value per session (module
+    docstring).
+
+    Parameters
+    ----------
+    x : array_like
+        The sessions' values in time order (a tilt angle [arcsec], say).
+    baseline : int, optional
+        The first sessions that set CL and σ (phase I); default all, at least two.
+    spec : float, optional
+        The levelling spec, in x's unit: the EWMA beyond ``warn_fraction``·spec is an alarm.
+    warn_fraction : float
+        The fraction of the spec that raises the approaching-the-spec alarm.
+    lam : float
+        The EWMA's weight λ, in (0, 1].
+    L : float
+        The EWMA's limit width in σ.
+
+    Returns
+    -------
+    Chart
+        CL, σ, the individuals limits CL ± 3σ, the EWMA and its exact limits, and the alarms
+        per session.
+
+    Raises
+    ------
+    ValueError
+        Fewer than two sessions.
+
+    References
+    ----------
+    ISO 7870-2 (Shewhart charts); ISO 7870-6 (EWMA charts).
     """
     x = np.asarray(x, dtype=float)
     if len(x) < 2:

@@ -53,8 +53,30 @@ def _loglik(lam: float, t: np.ndarray, y: np.ndarray) -> float:
 
 
 def exponential_interval(t_days, in_tolerance, target: float = 0.9) -> IntervalResult:
-    """The method-S2 interval of a recalibration record (module docstring): intervals
-    ``t_days`` and whether each unit was within tolerance when received.
+    """The method-S2 calibration interval of a recalibration record
+    (module docstring): the exponential reliability model R(t) = exp(−λt) fitted by maximum
+    likelihood.
+
+    Parameters
+    ----------
+    t_days : array_like
+        The intervals between consecutive calibrations of the units [days], > 0.
+    in_tolerance : array_like of bool
+        Whether each unit was within tolerance when received (the later calibration
+        conformed).
+    target : float
+        The reliability target R* in (0, 1): the fraction of units to be in tolerance at
+        recalibration.
+
+    Returns
+    -------
+    IntervalResult
+        λ̂ [1/day] with its 95 % likelihood-ratio bounds, and the recommended interval
+        T* = −ln R* / λ̂ [days] with its bounds (inf when no unit was out of tolerance).
+
+    References
+    ----------
+    NCSLI RP-1, method S2.
     """
     from scipy import optimize
 
@@ -120,8 +142,21 @@ class Drift:
 
 
 def drifts(frame) -> list[Drift]:
-    """Every consecutive pair of a unit's calibrations, per coefficient with its u_c in both
-    (``frame``: :meth:`mcal.io.history.History.frame` rows of calibrate runs), in time order.
+    """Every consecutive pair of a unit's valid calibrations, per coefficient:
+    Δ = c₂ − c₁ with u(Δ) = √(u₁² + u₂²), its z and two-sided normal p-value (large-ν
+    approximation), in time order.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Rows of :meth:`mcal.io.history.History.frame`; only ``calibrate`` runs with status
+        ``valid`` and a value, u_c and time are used.
+
+    Returns
+    -------
+    list of Drift
+        One per unit, coefficient and consecutive pair; ``days`` between them, ``delta`` and
+        ``u`` in the coefficient's unit.
     """
     import pandas as pd
     from scipy import stats
@@ -145,8 +180,20 @@ def drifts(frame) -> list[Drift]:
 
 
 def recalibrations(frame) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per family (the campaign's name): every unit's intervals between consecutive valid
-    calibrations [days] and whether the later one conformed (the unit as received).
+    """The recalibration record of each family (the campaign's name) for
+    :func:`exponential_interval`.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Rows of :meth:`mcal.io.history.History.frame`; only valid ``calibrate`` runs with a
+        conformity and a time are used, one row per run and unit.
+
+    Returns
+    -------
+    dict of str to (ndarray, ndarray)
+        Per family: every unit's intervals between consecutive valid calibrations [days] and
+        whether the later one conformed (the unit as received), bool.
     """
     import pandas as pd
 
