@@ -65,11 +65,28 @@ _GENERATORS = np.array(
 
 
 def sensitivity(scheme, convention: str, nominal: np.ndarray, form: str) -> np.ndarray:
-    """d(estimated coefficient)/d(angle) at zero tilt, [12, 3], config form per arcsec.
+    """The first-order sensitivity of each estimated coefficient to the tilt
+    angles at zero tilt.
 
     The noise-free estimate M(R) is affine in R in both conventions (body: M = [k0; K R];
     level: M = [k0; K T Rᵀe_U] with T the scheme's projection), so its derivative along a
     rotation generator G is exactly M(G) − M(0).
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    convention : {'body', 'level'}
+        The tilt convention (DESIGN §2.4).
+    nominal : ndarray[12]
+        Nominal coefficients, in the form ``form``.
+    form : {'output', 'normalised'}
+        The coefficients' form.
+
+    Returns
+    -------
+    ndarray[12, 3]
+        d(estimated coefficient)/d(α, β, γ), in the coefficient's unit per arcsec.
     """
     c_out = convert(np.asarray(nominal, dtype=float), form, "output")
     image = CONVENTIONS[convention].image
@@ -108,7 +125,28 @@ def _tilt_within(campaign, spec: float):
 
 
 def scheme_curves(task: DesignTask) -> dict:
-    """Risks of the unit against the levelling spec for one scheme."""
+    """One scheme's joint risks against the levelling spec: at each spec of
+    the task, ``task.samples`` calibrations with α, β (and γ in the body convention) uniform
+    on ±spec, the rule applied with u from their own error spread; then the largest spec that
+    meets both targets, refined between grid points by bisection on the same random stream.
+
+    Parameters
+    ----------
+    task : DesignTask
+        The campaign, the scheme, the specs [arcsec], the samples and the risk targets.
+
+    Returns
+    -------
+    dict
+        ``scheme``, ``codes``, ``curve`` (per spec: the joint consumer's and producer's risks,
+        the pass and conforming rates as :func:`mcal.conformity.mc_rate` records, the smallest
+        TUR and its coefficient), ``max_spec_grid`` and ``max_spec`` [arcsec] (None when even
+        the smallest spec misses a target).
+
+    References
+    ----------
+    JCGM 106:2012 §9 (global risks, here joint over the checked coefficients).
+    """
     campaign = task.campaign
     scheme = build_scheme(task.scheme if task.scheme != "config" else campaign.spec.scheme)
     lower, upper = campaign.limits
@@ -174,17 +212,41 @@ def _calibrations(campaign, scheme_name: str, spec: float, samples: int):
 
 
 def guard_lever(campaign, scheme_name: str, spec: float, samples: int, consumer: float) -> dict:
-    """The smallest guard band w = r·U (U = k·u per coefficient, u the coefficient's error
-    spread at this spec) of a guarded binary rule (ILAC-G8 §4.2.2) that brings the joint
-    consumer's risk to its target, and the producer's risk it costs, on the design's own
-    calibrations of one scheme at one spec.
+    """The smallest guard band w = r·U (U = k·u per coefficient, u the
+    coefficient's error spread at this spec) of a guarded binary rule (ILAC-G8 §4.2.2) that
+    brings the joint consumer's risk to its target, and the producer's risk it costs, on the
+    design's own calibrations of one scheme at one spec.
 
-    A unit is accepted under r when every checked coefficient is at least r·U inside its
-    limits: when its smallest margin m = min_i (distance to the nearer limit)/U_i is ≥ r. So
-    R_C(r) = P(non-conforming, m ≥ r) falls stepwise in r, and the smallest r with at most
+    A unit is accepted under r when every checked coefficient is at least r·U inside its limits:
+    when its smallest margin m = min_i (distance to the nearer limit)/U_i is ≥ r. So R_C(r) =
+    P(non-conforming, m ≥ r) falls stepwise in r, and the smallest r with at most
     ⌊target·n⌋ accepted non-conforming units is just above the (⌊target·n⌋ + 1)-th largest
-    margin among them (exact on these samples; r = 0 where simple acceptance already meets
-    the target).
+    margin among them (exact on these samples; r = 0 where simple acceptance already meets the
+    target).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config (its lot, noise, tolerances and coverage factor).
+    scheme_name : str
+        A scheme name, or ``'config'`` for the config's own scheme.
+    spec : float
+        The levelling spec [arcsec].
+    samples : int
+        Calibrations simulated.
+    consumer : float
+        The joint consumer's risk target, a probability.
+
+    Returns
+    -------
+    dict
+        ``r``, whether it leaves an acceptance interval (``feasible``), the consumer's and
+        producer's risks under it and the producer's risk under simple acceptance
+        (:func:`mcal.conformity.mc_rate` records).
+
+    References
+    ----------
+    ILAC-G8:09/2019 §4.2.2; JCGM 106:2012 §8.
     """
     lower, upper = campaign.limits
     true, est = _calibrations(campaign, scheme_name, spec, samples)
@@ -294,10 +356,26 @@ def _row_at(scheme: dict, spec: float) -> dict:
 
 
 def rank_schemes(schemes: dict, spec: float, producer: float, consumer: float) -> list[dict]:
-    """The schemes at the table's levelling spec, best first: by how many times the worse of
-    the two joint risks exceeds its target (max(R_C/target, R_P/target); below 1 both are
-    met), then by R_C, then by R_P. A plain R_C-then-R_P order would put a scheme first whose
-    R_P is 47 % (the seed paper's six positions on the demo lot) for a 0.1 % lower R_C.
+    """The schemes at the table's levelling spec, best first: by how many
+    times the worse of the two joint risks exceeds its target (max(R_C/target, R_P/target);
+    below 1 both are met), then by R_C, then by R_P. A plain R_C-then-R_P order would put a
+    scheme first whose R_P is 47 % (the seed paper's six positions on the demo lot) for a 0.1 %
+    lower R_C.
+
+    Parameters
+    ----------
+    schemes : dict of str to dict
+        :func:`scheme_curves` per scheme name.
+    spec : float
+        The table's levelling spec [arcsec] (a spec of the curves' grid).
+    producer, consumer : float
+        The joint risk targets, probabilities.
+
+    Returns
+    -------
+    list of dict
+        Per scheme, best first: ``scheme``, ``spec_arcsec``, ``consumer_risk``,
+        ``producer_risk``, ``worst_over_target`` and ``tur_min``.
     """
     rows = []
     for name, v in schemes.items():
@@ -383,8 +461,20 @@ def guard_words(g: dict, consumer: float, producer: float) -> str:
 
 
 def largest_spec(curve: list[dict], producer: float, consumer: float) -> float | None:
-    """The largest spec of the grid such that at it and at every smaller spec both risks
-    are within their targets; None when even the smallest (the noise alone) is not.
+    """The largest levelling spec of a risk curve's grid that meets both
+    targets at it and at every smaller spec.
+
+    Parameters
+    ----------
+    curve : list of dict
+        :func:`scheme_curves`' ``curve`` rows, in increasing spec.
+    producer, consumer : float
+        The joint risk targets.
+
+    Returns
+    -------
+    float or None
+        The spec [arcsec]; None when even the smallest (the noise alone) misses a target.
     """
     best = None
     for row in curve:
@@ -406,10 +496,38 @@ def design(
     executor=None,
     progress=None,
 ) -> DesignFile:
-    """The design study (module docstring) as the typed design.json
-    (:class:`~.design_results.DesignFile`); the schemes' curves run on ``workers`` processes
-    or a :mod:`mcal.compute` executor (a Dask cluster), with the same numbers;
-    ``progress(done, total)`` is called as schemes finish.
+    """The design study (module docstring): per scheme, the joint risks against
+    the levelling spec, the largest spec that meets the targets, the ranking at the table's
+    spec, the binding constraint and the levers (guard band, levelling spec, TUR, IEEE 1293
+    terms).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+    schemes : sequence of str
+        Scheme names (``'config'`` for the config's own).
+    specs : sequence of float
+        The levelling specs of the curves [arcsec].
+    samples : int
+        Calibrations per scheme and spec.
+    producer, consumer : float
+        The joint producer's and consumer's risk targets, probabilities.
+    workers : int
+        Processes for the schemes' curves (the numbers do not depend on it).
+    executor : optional
+        A :mod:`mcal.compute` executor (a Dask cluster), used in place of ``workers``.
+    progress : callable, optional
+        ``progress(done, total)``, called as schemes finish.
+
+    Returns
+    -------
+    DesignFile
+        The typed design.json (:class:`~.design_results.DesignFile`).
+
+    References
+    ----------
+    JCGM 106:2012 §9; ILAC-G8:09/2019 §4.
     """
     require_honoured("design", campaign.simulation_model())
     reference = campaign.spec.lab.levelling_spec  # the table's own spec, where stated
