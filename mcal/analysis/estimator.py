@@ -140,19 +140,50 @@ class Estimator:
 
 
 def drift_regressor(P: int) -> np.ndarray:
-    """The drift's regressor: each position's index less the middle one, [P] (positions)."""
+    """The bias drift's regressor of a scheme's positions.
+
+    Parameters
+    ----------
+    P : int
+        The number of positions.
+
+    Returns
+    -------
+    ndarray[P]
+        Each position's index less the middle one, in positions (the drift is per position).
+    """
     return np.arange(P) - (P - 1) / 2.0
 
 
 def build_estimator(scheme: Scheme, terms=(), drift: bool = False) -> Estimator:
-    """The :class:`Estimator` of ``scheme`` with the IEEE 1293 ``terms`` fitted, and a linear
-    bias drift per accelerometer where ``drift``.
+    """The least-squares :class:`Estimator` of a scheme: per
+    accelerometer the design matrix D = [1, f, X] with the IEEE 1293 terms' regressors X and,
+    where ``drift``, a linear bias drift over the positions, and H = (DᵀD)⁻¹Dᵀ.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    terms : iterable of str
+        Keys of :data:`mcal.physics.ieee1293.TERMS` to fit beside the coefficients
+        (``model.terms``).
+    drift : bool
+        Fit a linear bias drift per accelerometer (``calibration.drift: correct``).
+
+    Returns
+    -------
+    Estimator
+        The coefficient names (the twelve, the terms', the drifts'), D, H and (DᵀD)⁻¹.
 
     Raises
     ------
     ConfigError
         A term the scheme does not identify (:func:`require_identified`), or a drift it cannot
         separate from the coefficients.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 9; IEEE Std 1293-2018.
     """
     terms = tuple(terms)
     if terms:
@@ -185,8 +216,18 @@ def build_estimator(scheme: Scheme, terms=(), drift: bool = False) -> Estimator:
 
 
 def separating_scheme(terms) -> str | None:
-    """The named scheme with the fewest positions that identifies every coefficient of
-    ``terms``, or None.
+    """The named scheme with the fewest positions that identifies every
+    coefficient of the terms.
+
+    Parameters
+    ----------
+    terms : iterable of str
+        Keys of :data:`mcal.physics.ieee1293.TERMS`.
+
+    Returns
+    -------
+    str or None
+        A name of :data:`mcal.physics.schemes.SCHEMES`, or None when none identifies them all.
     """
     best = None
     for name in SCHEMES:
@@ -199,9 +240,20 @@ def separating_scheme(terms) -> str | None:
 
 
 def require_identified(scheme: Scheme, terms) -> None:
-    """Raise :class:`ConfigError` (one line) when ``scheme`` does not identify a coefficient
-    of ``terms``: the line names it, what it cannot be told from, where its value goes in the
-    linear fit, and a scheme that separates them.
+    """Check that a scheme identifies every coefficient of the terms.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    terms : iterable of str
+        Keys of :data:`mcal.physics.ieee1293.TERMS`.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the first coefficient the scheme does not identify, what it cannot be
+        told from, where its value goes in the linear fit, and a scheme that separates them.
     """
     obs = observability(scheme, terms)
     missing = [n for n, ok in obs.identified.items() if not ok]

@@ -39,14 +39,42 @@ def _rate(k: int, n: int) -> dict:
 
 
 def mean_estimate(entry: dict, name: str) -> float:
-    """A coefficient's mean estimate from a summary.json run entry: nominal + mean error."""
+    """A coefficient's mean estimate from a summary.json run entry.
+
+    Parameters
+    ----------
+    entry : dict
+        One run of summary.json's ``runs``.
+    name : str
+        A coefficient name of :data:`~mcal.physics.coefficients.COEFFICIENTS`.
+
+    Returns
+    -------
+    float
+        nominal + mean estimation error, in the coefficient's unit (the config's form).
+    """
     c = entry["coefficients"][name]
     return c["nominal"] + c["mean_err"]
 
 
 def display_histogram(stats, i: int, target_bins: int = 60) -> dict:
-    """A coarse histogram of column i for plots: the occupied part of the fine histogram,
-    merged into about ``target_bins`` bins. Keys: lo, hi, counts, underflow, overflow.
+    """A coarse histogram of one column for plots: the occupied part
+    of the engine's fine histogram, merged into about ``target_bins`` bins.
+
+    Parameters
+    ----------
+    stats : ColumnStats
+        The run's streamed statistics (:class:`mcal.engine.stats.ColumnStats`).
+    i : int
+        The column (a coefficient's index).
+    target_bins : int
+        About how many bins to keep.
+
+    Returns
+    -------
+    dict
+        ``lo``, ``hi`` (the bins' range, in the column's unit), ``counts``, ``underflow`` and
+        ``overflow`` (samples outside the fine histogram's range).
     """
     h = stats.hist_counts[i]
     inner = h[1:-1]
