@@ -44,8 +44,18 @@ def available_cpus() -> int:
 
 
 def resolve_workers(workers: int | str) -> int:
-    """``'auto'`` -> the available CPUs; an integer as given; ``mcal.options(workers=n)``
-    (``MCAL_WORKERS`` for the command line) in place of either.
+    """The number of worker processes.
+
+    Parameters
+    ----------
+    workers : int or 'auto'
+        A config's or the command line's value; ``'auto'`` is the available CPUs.
+
+    Returns
+    -------
+    int
+        ``mcal.options(workers=n)`` (``MCAL_WORKERS`` for the command line) where set, else
+        ``workers`` resolved.
     """
     if runtime.get("workers"):
         return int(runtime.get("workers"))
@@ -218,9 +228,25 @@ def pmap(
 ) -> list:
     """``[fn(x) for x in items]``, in order, on up to ``workers`` processes.
 
-    ``fn`` must be a module-level function; items and results are pickled. ``progress(done,
-    total)`` is called as results arrive. On Ctrl-C, SIGTERM or any error the workers are
-    stopped at once — they ignore SIGINT themselves, so only this process reports it.
+    ``fn`` must be a module-level function; items and results are pickled. On Ctrl-C, SIGTERM
+    or any error the workers are stopped at once; they ignore SIGINT themselves, so only this
+    process reports it.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function of one item.
+    items : sequence
+        The items.
+    workers : int
+        The most worker processes to use.
+    progress : callable, optional
+        ``progress(done, total)``, called as results arrive.
+
+    Returns
+    -------
+    list
+        The results in the items' order.
     """
     return list(pimap(fn, items, workers, progress))
 

@@ -27,19 +27,55 @@ DESIGN_STREAM = 2 << 24
 
 
 def stream(seed: int, *key: int) -> np.random.SeedSequence:
-    """The SeedSequence of the piece of work ``key`` under the config's ``seed``."""
+    """The SeedSequence of one piece of work under the config's seed.
+
+    Parameters
+    ----------
+    seed : int
+        The config's ``seed``.
+    *key : int
+        The spawn key: a purpose tag of this module first (``ATTRIBUTION``, ``CALIBRATION``,
+        …), then the piece's indices.
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        ``SeedSequence(seed, spawn_key=key)``: the same stream for the same key, whatever ran
+        before.
+    """
     return np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key))
 
 
 def child(ss: np.random.SeedSequence, *key: int) -> np.random.SeedSequence:
-    """A child stream of ``ss`` by explicit key (unlike ``ss.spawn``, it does not depend on
-    how many children were spawned before).
+    """A child stream by explicit key; unlike ``ss.spawn`` it does not depend on
+    how many children were spawned before.
+
+    Parameters
+    ----------
+    ss : numpy.random.SeedSequence
+        The parent stream.
+    *key : int
+        Appended to the parent's spawn key.
+
+    Returns
+    -------
+    numpy.random.SeedSequence
     """
     return np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + tuple(key))
 
 
 def generator(ss: np.random.SeedSequence) -> np.random.Generator:
-    """A PCG64 generator of the seed sequence ``ss``."""
+    """A PCG64 generator of a seed sequence.
+
+    Parameters
+    ----------
+    ss : numpy.random.SeedSequence
+        The stream (:func:`stream`, :func:`child`).
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
     return np.random.Generator(np.random.PCG64(ss))
 
 

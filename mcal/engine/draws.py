@@ -28,16 +28,31 @@ from .inputs import EstimateNoise, Noise, SimulationModel, Tilt
 def add_output_noise(
     u: np.ndarray, noise: Noise, white=None, drift=None, in_quanta: bool = False
 ) -> np.ndarray:
-    """The full path's output noise on per-position outputs ``u[P, 3, ...]`` (in place).
-
-    ``white`` and ``drift`` are standard normal draws of shape ``[P, 3, ...]`` and
-    ``[P − 1, 3, ...]`` (None where that noise is off; ``white`` is overwritten): white noise
-    σ per position, a bias random walk of step σ_d from the second position on, then
-    quantisation to the resolution q.
+    """The full path's output noise on per-position outputs, in place:
+    white noise σ per position, a bias random walk of step σ_d from the second position on,
+    then quantisation to the resolution q.
 
     With ``in_quanta`` (quantisation on) u is given in quanta, u/q, and the result is the
-    integer pulse counts ``rint(u/q)`` — the caller multiplies by q (the engine folds it into
-    the estimator); otherwise the result is in output units, ``q·rint(u/q)``.
+    integer pulse counts ``rint(u/q)``: the caller multiplies by q (the engine folds it into the
+    estimator); otherwise the result is in output units, ``q·rint(u/q)``.
+
+    Parameters
+    ----------
+    u : ndarray[P, 3, ...]
+        Noise-free outputs [output units, or quanta with ``in_quanta``]; overwritten.
+    noise : Noise
+        The ``noise`` section (white σ, drift σ_d, quantisation q, in output units).
+    white : ndarray[P, 3, ...], optional
+        Standard normal draws for the white noise (overwritten); None where it is off.
+    drift : ndarray[P - 1, 3, ...], optional
+        Standard normal draws for the random walk's steps; None where it is off.
+    in_quanta : bool
+        Whether ``u`` is in quanta.
+
+    Returns
+    -------
+    ndarray[P, 3, ...]
+        ``u``, noisy.
     """
     q = noise.quantization
     unit = 1.0 / q if in_quanta else 1.0
@@ -56,7 +71,24 @@ def add_output_noise(
 
 
 def block_rng(seed: int, stream: int, block: int) -> np.random.Generator:
-    """The generator of block ``block`` of stream ``stream`` (a sweep index)."""
+    """The generator of one engine block: the campaign engine's streams are
+    keyed (stream, block), so a block's numbers do not depend on the chunk size or the workers.
+
+    Parameters
+    ----------
+    seed : int
+        The config's ``seed``.
+    stream : int
+        The run's stream: its sweep index (or ``UNCERTAINTY_STREAM``/``DESIGN_STREAM`` plus
+        one for the pilots and the design).
+    block : int
+        The block's index in the run (:data:`BLOCK` samples each).
+
+    Returns
+    -------
+    numpy.random.Generator
+        PCG64 of ``SeedSequence(seed, spawn_key=(stream, block))``.
+    """
     return np.random.Generator(
         np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(stream, block)))
     )

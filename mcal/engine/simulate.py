@@ -309,10 +309,27 @@ def _simulate(
 def simulate_arrays(
     model: SimulationModel, n: int, seed: int, stream: int = 0, first_block: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """True and estimated coefficients [12, n] (model form) of ``n`` calibrations, drawn
-    block by block exactly as :func:`simulate` draws them (the same numbers for the same
-    seed and stream), starting at block ``first_block``. For studies that decide on the
-    samples afterwards (mcal design, samples: auto).
+    """True and estimated coefficients of n calibrations, drawn block
+    by block exactly as :func:`simulate` draws them (the same numbers for the same seed and
+    stream), for studies that decide on the samples afterwards (mcal design, samples: auto).
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The engine model.
+    n : int
+        Calibrations.
+    seed : int
+        The config's ``seed``.
+    stream : int
+        The run's stream (:func:`block_rng`).
+    first_block : int
+        The first block's index: the samples continue a run's stream from there.
+
+    Returns
+    -------
+    true, est : ndarray[12, n]
+        True and estimated coefficients, in the model's form.
     """
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     true_parts, est_parts = [], []
