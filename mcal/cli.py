@@ -49,7 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
         "-q", "--quiet", action="store_true", help="no progress bars (they show only on a terminal)"
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_run, _checks, _bench, _infer, _calibrate, _design, _history):
+        add(sub)
+    return p
 
+
+def _run(sub) -> None:
+    """The parser of ``mcal run``: a campaign."""
     r = sub.add_parser("run", help="run a campaign: summary.json, samples.parquet, report.pdf")
     r.add_argument("config", help="campaign YAML file")
     r.add_argument(
@@ -67,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(command="run")
 
+
+def _checks(sub) -> None:
+    """The parser of ``mcal validate``, ``mcal schemes`` and ``mcal reproduce``."""
     v = sub.add_parser("validate", help="check a config and print it resolved")
     v.add_argument("config")
     v.set_defaults(command="validate")
@@ -86,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--replace", action="store_true", help=REPLACE_HELP)
     rp.set_defaults(command="reproduce")
 
+
+def _bench(sub) -> None:
+    """The parser of ``mcal bench``: the engine against a naive loop and the RNG bound."""
     b = sub.add_parser("bench", help="engine speed against a naive loop and the RNG bound")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument(
@@ -109,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.set_defaults(command="bench")
 
+
+def _infer(sub) -> None:
+    """The parser of ``mcal infer``: attribution of tolerance failures."""
     inf = sub.add_parser("infer", help="attribute tolerance failures: turntable or unit")
     inf.add_argument("config", help="campaign YAML file (its inference section)")
     inf.add_argument(
@@ -141,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     inf.set_defaults(command="infer")
 
+
+def _calibrate(sub) -> None:
+    """The parser of ``mcal calibrate``: units from the station's raw outputs."""
     cal = sub.add_parser(
         "calibrate",
         help="calibrate units from the station's raw outputs: coefficients with uncertainty, "
@@ -176,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     cal.set_defaults(command="calibrate")
 
+
+def _design(sub) -> None:
+    """The parser of ``mcal design``: the levelling spec and the scheme for target risks."""
     dz = sub.add_parser(
         "design", help="how level must the table be, and which scheme, for target risks"
     )
@@ -202,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     dz.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     dz.set_defaults(command="design")
 
+
+def _history(sub) -> None:
+    """The parser of ``mcal report`` and ``mcal history``."""
     rep = sub.add_parser("report", help="rebuild DIR/report.pdf from saved results")
     rep.add_argument("dir")
     rep.set_defaults(command="report")
@@ -261,7 +285,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     hi.add_argument("--session", metavar="S", help="list, export: only this session's records")
     hi.set_defaults(command="history")
-    return p
 
 
 def _sentence(text: str) -> str:
