@@ -46,6 +46,7 @@ import importlib.util
 import platform
 import resource
 import time
+from collections.abc import Callable
 
 import numpy as np
 import yaml
@@ -54,7 +55,7 @@ from . import runtime
 from .analysis.attribution.attribute import UnitData, attribute, attribute_task
 from .analysis.attribution.validation import simulate_measurement
 from .analysis.attribution.wording import with_words
-from .compute import LocalExecutor, executor
+from .compute import LocalExecutor
 from .config import load_config
 from .engine import allocator
 from .engine import kernel as engine_kernel
@@ -66,7 +67,6 @@ from .engine.simulate import (
     Tilt,
     block_rng,
     simulate,
-    task_chunks,
 )
 from .errors import EXTRAS
 from .paper.xu2019 import data_path
@@ -74,7 +74,6 @@ from .parallel import available_cpus, pmap
 from .physics.coefficients import to_matrices
 from .physics.schemes import build_scheme
 from .workflow import verdict_file
-from .workflow.campaign import _run
 from .workflow.pilot import inference_problem
 
 ARCSEC = np.pi / 648000.0
@@ -98,8 +97,6 @@ FULL = {
     "serial_inference_only": False,
 }
 #: ``mcal bench --scale``: quick, and ``--full`` (the figures of docs/scale.md).
-SCALE_QUICK = {"samples": 500_000, "values": 4, "units": 4, "repeats": 1}
-SCALE_FULL = {"samples": 1_000_000, "values": 25, "units": 40, "repeats": 2}
 
 
 def bench_model() -> SimulationModel:
@@ -345,118 +342,24 @@ def bench_startup(repeats: int = 3) -> dict:
     }
 
 
-def bench_scale(
-    samples: int = SCALE_FULL["samples"],
-    values: int = SCALE_FULL["values"],
-    units: int = SCALE_FULL["units"],
-    repeats: int = SCALE_FULL["repeats"],
-) -> dict:
-    """``mcal bench --scale``: a ``values``-value tilt sweep at ``samples`` each and a fleet
-    of ``units`` attributed, on the local backend (the available CPUs) and on a Dask
-    LocalCluster of 1 and 2 workers, in one run. The local and 2-worker runs alternate,
-    ``repeats`` times, best of each kept (this machine's speed drifts by ~10 % over minutes).
-    Cluster start-up and the workers' first import of mcal are measured apart
-    (``dask{w}_startup_s``, ``dask{w}_worker_import_s``; the ``*_cold_over_local`` ratios add
-    the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
+def _engine_times(
+    model: SimulationModel,
+    full: SimulationModel,
+    samples: int,
+    repeats: int,
+    workers: int,
+    k: str,
+    stage: Callable[[], None],
+) -> tuple[dict, float]:
+    """The best time [s] of each engine measurement over the interleaved repeats (keys of
+    :func:`_rates`), and the pool's start-up time [s]; ``stage()`` after each repeat.
     """
-    workers = available_cpus()
-    cfg = {
-        "name": "scale",
-        "noise": {"white": 1e-5},
-        "tilt": {"convention": "body", "alpha": 0, "beta": {"dist": "normal", "sigma": 5}},
-        "sweep": {"tilt": {"angle": "alpha", "values": [10.0 * k for k in range(values)]}},
-        "monte_carlo": {"samples": samples, "budget": False},
-        "output": {"samples": False},
-        "decision": {"uncertainty_samples": 1000},
-    }
-    campaign = load_config(cfg)
-    problem, data = worked_example_fleet(units, 5, "S")
-    out: dict = {"sweep_values": values, "sweep_samples": samples, "fleet_units": units}
-    out["local_workers"] = workers
-    out["repeats"] = repeats
-
-    def timed(fn) -> float:
-        t0 = time.perf_counter()
-        fn()
-        return time.perf_counter() - t0
-
-    def local_sweep() -> None:
-        with executor("local", workers) as local:  # as mcal run: one pool for the run
-            _run(campaign, None, local)
-
-    def best(key: str, fn) -> None:
-        out[key] = min(out.get(key, np.inf), timed(fn))
-
-    for w in (1, 2):
-        t0 = time.perf_counter()
-        with executor("dask", w) as ex:
-            out[f"dask{w}_startup_s"] = time.perf_counter() - t0
-            # Spawned Dask workers import mcal on their first task (local workers are forked
-            # from a process that has): timed apart, as a cold cluster's one-off cost.
-            out[f"dask{w}_worker_import_s"] = timed(lambda ex=ex: ex.client.run(_import_mcal))
-            for _ in range(repeats if w == 2 else 1):
-                if w == 2:
-                    best("sweep_local_s", local_sweep)
-                best(f"sweep_dask{w}_s", lambda ex=ex: _run(campaign, None, ex))
-                if w == 2:
-                    best("fleet_local_s", lambda: attribute(problem, data))
-                best(f"fleet_dask{w}_s", lambda ex=ex: attribute(problem, data, executor=ex))
-    blocks = -(-samples // BLOCK) - 1  # the first chunk (one block) runs in the parent
-    out["sweep_tasks"] = values * -(-blocks // task_chunks(blocks, 2, 1, False))
-    out["overhead_per_task_s"] = (out["sweep_dask2_s"] - out["sweep_local_s"]) / out["sweep_tasks"]
-    out["sweep_dask2_over_local"] = out["sweep_dask2_s"] / out["sweep_local_s"]
-    out["fleet_dask2_over_local"] = out["fleet_dask2_s"] / out["fleet_local_s"]
-    for job in ("sweep", "fleet"):  # the first job of a fresh cluster pays the imports
-        cold = out[f"{job}_dask2_s"] + out["dask2_worker_import_s"]
-        out[f"{job}_dask2_cold_over_local"] = cold / out[f"{job}_local_s"]
-    return out
-
-
-def _import_mcal() -> None:
-    """What a Dask worker imports for mcal's tasks (engine and attribution), by name: the
-    worker's import time is what this measures.
-    """
-    for name in ("mcal.analysis.attribution.attribute", "mcal.engine.simulate"):
-        importlib.import_module(name)
-
-
-def run_bench(
-    samples: int = FULL["samples"],
-    naive_samples: int = FULL["naive_samples"],
-    repeats: int = FULL["repeats"],
-    inference: bool = True,
-    fleet_units: int = FULL["fleet_units"],
-    progress=None,
-    startup_repeats: int = FULL["startup_repeats"],
-    serial_inference_only: bool = False,
-) -> dict:
-    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object.
-    ``progress(done, total)`` is called after each stage (the interleaved repeats, the naive
-    loops, the inference, the start-up).
-    """
-    stages = repeats + 2 + (2 if inference else 0) + 1
-    done = 0
-
-    def stage() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, stages)
-
-    from dataclasses import replace
-
-    model = bench_model()
-    full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")
-    P = model.scheme.n_positions
-    workers = available_cpus()
-    k = "numba" if engine_kernel.installed() else "numpy"
-    for m in (model, full):  # warm up (and load the kernel before the pool forks)
-        simulate(m, 2 * BLOCK, seed=0, kernel=k)
     keys = (
         "engine", "rng", "full", "full_rng", "parallel", "full_parallel", "parallel_cold",
         "numpy", "full_numpy",
     )  # fmt: skip
     t = dict.fromkeys(keys, np.inf)
+    P = model.scheme.n_positions
 
     # The pool of worker processes is started once, as `mcal run` keeps one for a run (its
     # sweep values, budget runs): its start-up (fork, the workers' first pages) is measured
@@ -491,10 +394,19 @@ def run_bench(
         t["parallel"], t["full_parallel"], t["parallel_cold"] = t["engine"], t["full"], t["engine"]
     if k == "numpy":
         t["numpy"], t["full_numpy"] = t["engine"], t["full"]
-    t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
-    stage()
-    t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
-    stage()
+    return t, pool_start
+
+
+def _rates(
+    t: dict,
+    samples: int,
+    naive_samples: int,
+    t_naive: float,
+    t_full_naive: float,
+    pool_start: float,
+    workers: int,
+) -> dict:
+    """The bench's rates [calibrations/s] and their ratios from the best times [s]."""
     r = {
         "engine_per_s": samples / t["engine"],
         "naive_per_s": naive_samples / t_naive,
@@ -523,6 +435,46 @@ def run_bench(
         numpy_ratio_rng_bound=r["numpy_engine_per_s"] / r["rng_bound_per_s"],
         full_numpy_ratio_rng_bound=r["full_numpy_engine_per_s"] / r["full_rng_bound_per_s"],
     )
+    return r
+
+
+def run_bench(
+    samples: int = FULL["samples"],
+    naive_samples: int = FULL["naive_samples"],
+    repeats: int = FULL["repeats"],
+    inference: bool = True,
+    fleet_units: int = FULL["fleet_units"],
+    progress=None,
+    startup_repeats: int = FULL["startup_repeats"],
+    serial_inference_only: bool = False,
+) -> dict:
+    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object.
+    ``progress(done, total)`` is called after each stage (the interleaved repeats, the naive
+    loops, the inference, the start-up).
+    """
+    stages = repeats + 2 + (2 if inference else 0) + 1
+    done = 0
+
+    def stage() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, stages)
+
+    from dataclasses import replace
+
+    model = bench_model()
+    full = replace(model, noise=Noise(white=1e-5, quantization=1e-7), path="full")
+    workers = available_cpus()
+    k = "numba" if engine_kernel.installed() else "numpy"
+    for m in (model, full):  # warm up (and load the kernel before the pool forks)
+        simulate(m, 2 * BLOCK, seed=0, kernel=k)
+    t, pool_start = _engine_times(model, full, samples, repeats, workers, k, stage)
+    t_naive = _best(lambda: naive_loop(model, naive_samples), repeats)
+    stage()
+    t_full_naive = _best(lambda: naive_loop(full, naive_samples, quantum=1e-7), repeats)
+    stage()
+    r = _rates(t, samples, naive_samples, t_naive, t_full_naive, pool_start, workers)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     extra: dict = {}
     if inference:

@@ -180,7 +180,7 @@ def test_validation_studies_on_dask_equal_the_local_run(cluster):
 def test_bench_scale_reports_every_ratio_from_its_timings():
     """``mcal bench --scale`` at toy sizes: every timing measured (positive), and the
     ratios are the quotients of the reported timings."""
-    from mcal.bench import bench_scale
+    from mcal.bench_scale import bench_scale
 
     r = bench_scale(samples=40000, values=2, units=2, repeats=1)
     for key in (

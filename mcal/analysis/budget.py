@@ -283,6 +283,53 @@ class RunBudget:
     gum: GumInputs
 
 
+def _gum_terms(model: SimulationModel, sources: list[str]) -> tuple:
+    """The GUM framework's terms of each source (law of propagation): per source the
+    first- and second-order u and the sensitivity [12] each, their sums of squares, the
+    second-order mean shift and the model at the input estimates (y0).
+    """
+    inp = Inputs(model)
+    nominal_out = convert(model.nominal, model.form, "output")
+    J = output_to_form_jacobian(nominal_out[None], model.form)[0]
+    y0 = None
+    first2 = np.zeros(12)
+    second2 = np.zeros(12)
+    shift = np.zeros(12)
+    per: dict[str, dict] = {}
+    for s in sources:
+        if s in ("white", "quantization", "bias_drift"):
+            cov = J @ _noise_cov(model, s) @ J.T
+            u1 = np.sqrt(np.diag(cov))
+            scale = {
+                "white": model.noise.white,
+                "quantization": model.noise.quantization / math.sqrt(12.0),
+                "bias_drift": model.noise.bias_drift,
+            }[s]
+            sens = u1 / scale
+            u2 = np.zeros(12)
+        elif model_sources.SOURCES[s].kind == "term":
+            # an IEEE 1293 term is a fixed property of the unit, not an uncertain input: it
+            # has no GUM u; what it costs is the bias of leaving it out (its run's mean_mc,
+            # in every error the GUM model gives as well)
+            u1 = u2 = sens = np.zeros(12)
+        else:
+            y, g, H = derivatives(inp, s)
+            y0 = y if y0 is None else y0
+            u = inp.sd[inp.groups[s]]
+            u1 = np.sqrt(np.sum((g * u) ** 2, axis=1))
+            sens = g[:, 0] if g.shape[1] == 1 else np.sqrt(np.sum(g**2, axis=1))
+            w = u[:, None] * u[None, :]
+            # ½ Σ_k H_kk² u_k⁴ + Σ_{k<l} H_kl² u_k² u_l² = ½ Σ_kl H_kl² u_k² u_l²
+            u2 = np.sqrt(0.5 * np.sum((H * w) ** 2, axis=(1, 2)))
+            shift += 0.5 * np.einsum("ckk,k->c", H, u**2)
+        first2 += u1**2
+        second2 += u2**2
+        per[s] = {"u_first": u1, "u_second": u2, "sensitivity": sens}
+    if y0 is None:
+        y0 = inp.error(inp.mean[:, None])[:, 0]
+    return per, first2, second2, shift, y0
+
+
 def budget(
     model: SimulationModel,
     n: int,
@@ -327,45 +374,7 @@ def budget(
         runs[s] = run(one)
     every = replace(model, crn=frozenset(sources))
     allrun = run(every)
-    inp = Inputs(model)
-    nominal_out = convert(model.nominal, model.form, "output")
-    J = output_to_form_jacobian(nominal_out[None], model.form)[0]
-    y0 = None
-    first2 = np.zeros(12)
-    second2 = np.zeros(12)
-    shift = np.zeros(12)
-    per: dict[str, dict] = {}
-    for s in sources:
-        if s in ("white", "quantization", "bias_drift"):
-            cov = J @ _noise_cov(model, s) @ J.T
-            u1 = np.sqrt(np.diag(cov))
-            scale = {
-                "white": model.noise.white,
-                "quantization": model.noise.quantization / math.sqrt(12.0),
-                "bias_drift": model.noise.bias_drift,
-            }[s]
-            sens = u1 / scale
-            u2 = np.zeros(12)
-        elif model_sources.SOURCES[s].kind == "term":
-            # an IEEE 1293 term is a fixed property of the unit, not an uncertain input: it
-            # has no GUM u; what it costs is the bias of leaving it out (its run's mean_mc,
-            # in every error the GUM model gives as well)
-            u1 = u2 = sens = np.zeros(12)
-        else:
-            y, g, H = derivatives(inp, s)
-            y0 = y if y0 is None else y0
-            u = inp.sd[inp.groups[s]]
-            u1 = np.sqrt(np.sum((g * u) ** 2, axis=1))
-            sens = g[:, 0] if g.shape[1] == 1 else np.sqrt(np.sum(g**2, axis=1))
-            w = u[:, None] * u[None, :]
-            # ½ Σ_k H_kk² u_k⁴ + Σ_{k<l} H_kl² u_k² u_l² = ½ Σ_kl H_kl² u_k² u_l²
-            u2 = np.sqrt(0.5 * np.sum((H * w) ** 2, axis=(1, 2)))
-            shift += 0.5 * np.einsum("ckk,k->c", H, u**2)
-        first2 += u1**2
-        second2 += u2**2
-        per[s] = {"u_first": u1, "u_second": u2, "sensitivity": sens}
-    if y0 is None:
-        y0 = inp.error(inp.mean[:, None])[:, 0]
+    per, first2, second2, shift, y0 = _gum_terms(model, sources)
     coefficients = {}
     for i, name in enumerate(COEFFICIENTS):
         b = {

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ..bench import FULL, QUICK, SCALE_FULL, SCALE_QUICK, bench_scale, format_bench, run_bench
+from ..bench import FULL, QUICK, format_bench, run_bench
+from ..bench_scale import SCALE_FULL, SCALE_QUICK, bench_scale
 from .common import Progress
 
 

@@ -154,6 +154,110 @@ def _time_stamp(path, line, text: str) -> str | None:
     return text
 
 
+def _layout(path, header: list[str]) -> str:
+    """The raw file's layout from its header, ``'per-position'`` or ``'time-series'``; its
+    columns checked (one-line :class:`InputError` naming the missing or unknown ones).
+    """
+    cols = set(header)
+    required: tuple[str, ...]
+    allowed: tuple[str, ...]
+    if "t" in cols:
+        layout, required, allowed = "time-series", SERIES, (*SERIES, "temperature", *POOL_COLUMNS)
+    else:
+        layout, required = "per-position", PER_POSITION
+        allowed = PER_POSITION + OPTIONAL + POOL_COLUMNS
+    missing = [c for c in required if c not in cols]
+    extra = [c for c in header if c not in allowed]
+    if missing or extra:
+        raise InputError(
+            f"{path}, line 1: columns must be {', '.join(PER_POSITION)} (optionally "
+            f"{', '.join(OPTIONAL + POOL_COLUMNS)}) or, for a time series, {', '.join(SERIES)} "
+            "(optionally temperature, table, session)"
+            + (f"; missing {', '.join(missing)}" if missing else "")
+            + (f"; unknown {', '.join(extra)}" if extra else "")
+        )
+    if layout == "per-position":
+        have_std = [c for c in STD if c in cols]
+        if have_std and len(have_std) != 3:
+            raise InputError(
+                f"{path}, line 1: std columns must be all of std_x, std_y, std_z or none (found "
+                f"{', '.join(have_std)})"
+            )
+        if have_std and "n" not in cols:
+            raise InputError(
+                f"{path}, line 1: std_x, std_y, std_z need the column n (samples averaged per "
+                "position) for the standard error of each position's mean"
+            )
+    return layout
+
+
+def _position_entry(path, line: int, row: dict, cols: set, output) -> dict:
+    """One per-position row's entry: its line, outputs (``output`` checks each), and where
+    the file has them the samples averaged ``n``, the standard deviations and the time.
+    """
+    entry = {"line": line, "out": [output(line, c, row[c]) for c in OUT]}
+    if "n" in cols:
+        n = _number(path, line, "n", row["n"])
+        if not n.is_integer() or n < 1:
+            raise InputError(
+                f"{path}, line {line}, column n: {row['n']!r}; allowed a whole number >= 1"
+            )
+        entry["n"] = int(n)
+        if "std_x" in cols:
+            std = [_number(path, line, c, row[c]) for c in STD]
+            bad = next((c for c, s in zip(STD, std, strict=True) if s < 0), None)
+            if bad:
+                raise InputError(f"{path}, line {line}, column {bad}: a standard deviation < 0")
+            zero = next((c for c, s in zip(STD, std, strict=True) if s == 0), None)
+            if zero:
+                raise InputError(f"{path}, line {line}, column {zero}: {ZERO_SPREAD}")
+            if int(n) < 2:
+                raise InputError(
+                    f"{path}, line {line}, column n: n = 1 with std columns; a standard "
+                    "deviation needs n >= 2 samples"
+                )
+            entry["std"] = std
+    entry["time"] = _time_stamp(path, line, row.get("time", ""))
+    return entry
+
+
+def _assemble(path, units: dict, codes, layout: str, cols: set, stems: dict) -> dict:
+    """The units' :class:`StationData` from their parsed rows: each run complete (every
+    position), a run per temperature named ``serial@T`` where a unit has several.
+    """
+    out: dict[str, StationData] = {}
+    P = len(codes)
+    for serial, u in units.items():
+        several = len(u["runs"]) > 1
+        names: dict[str, int] = {}
+        for k, run in enumerate(u["runs"]):
+            gaps = [f"{q + 1} ({codes[q]})" for q in range(P) if q not in run["rows"]]
+            if gaps:
+                which = f"unit {serial!r}" + (f", run {k + 1} (at the temperatures of its rows)"
+                                              if several else "")  # fmt: skip
+                raise InputError(
+                    f"{path}: {which} has no outputs for position(s) {', '.join(gaps)}; the "
+                    f"scheme has {P} positions"
+                )
+            d = _station_data(path, serial, run, P, layout, cols)
+            if not several:
+                out[serial] = d
+                continue
+            assert d.temperature is not None
+            mean = float(np.mean(d.temperature))
+            name = f"{serial}{RUN_MARK}{mean:.1f}C"
+            if name in names:
+                raise InputError(
+                    f"{path}: unit {serial!r}: runs {names[name] + 1} and {k + 1} are both at "
+                    f"{mean:.1f} °C; a calibration at several temperatures repeats the scheme "
+                    "at different temperatures"
+                )
+            names[name] = k
+            check_serial(f"{path}: unit {serial!r}, run {k + 1}", name, stems)
+            out[name] = replace(d, item=serial)
+    return out
+
+
 def read_station(
     path,
     codes: tuple[str, ...],
@@ -186,35 +290,7 @@ def read_station(
 
     header, rows = _iter_rows(path, "raw outputs")
     cols = set(header)
-    required: tuple[str, ...]
-    allowed: tuple[str, ...]
-    if "t" in cols:
-        layout, required, allowed = "time-series", SERIES, (*SERIES, "temperature", *POOL_COLUMNS)
-    else:
-        layout, required = "per-position", PER_POSITION
-        allowed = PER_POSITION + OPTIONAL + POOL_COLUMNS
-    missing = [c for c in required if c not in cols]
-    extra = [c for c in header if c not in allowed]
-    if missing or extra:
-        raise InputError(
-            f"{path}, line 1: columns must be {', '.join(PER_POSITION)} (optionally "
-            f"{', '.join(OPTIONAL + POOL_COLUMNS)}) or, for a time series, {', '.join(SERIES)} "
-            "(optionally temperature, table, session)"
-            + (f"; missing {', '.join(missing)}" if missing else "")
-            + (f"; unknown {', '.join(extra)}" if extra else "")
-        )
-    if layout == "per-position":
-        have_std = [c for c in STD if c in cols]
-        if have_std and len(have_std) != 3:
-            raise InputError(
-                f"{path}, line 1: std columns must be all of std_x, std_y, std_z or none (found "
-                f"{', '.join(have_std)})"
-            )
-        if have_std and "n" not in cols:
-            raise InputError(
-                f"{path}, line 1: std_x, std_y, std_z need the column n (samples averaged per "
-                "position) for the standard error of each position's mean"
-            )
+    layout = _layout(path, header)
     header_line = ",".join(header)
     have_temp = "temperature" in cols
     units: dict[str, dict] = {}
@@ -262,62 +338,10 @@ def read_station(
                 f"{serial!r} is listed twice (first on line {run['rows'][p]['line']}); a "
                 "calibration at several temperatures needs the temperature column"
             )
-        entry = {"line": line, "out": [output(line, c, row[c]) for c in OUT]}
-        if "n" in cols:
-            n = _number(path, line, "n", row["n"])
-            if not n.is_integer() or n < 1:
-                raise InputError(
-                    f"{path}, line {line}, column n: {row['n']!r}; allowed a whole number >= 1"
-                )
-            entry["n"] = int(n)
-            if "std_x" in cols:
-                std = [_number(path, line, c, row[c]) for c in STD]
-                bad = next((c for c, s in zip(STD, std, strict=True) if s < 0), None)
-                if bad:
-                    raise InputError(f"{path}, line {line}, column {bad}: a standard deviation < 0")
-                zero = next((c for c, s in zip(STD, std, strict=True) if s == 0), None)
-                if zero:
-                    raise InputError(f"{path}, line {line}, column {zero}: {ZERO_SPREAD}")
-                if int(n) < 2:
-                    raise InputError(
-                        f"{path}, line {line}, column n: n = 1 with std columns; a standard "
-                        "deviation needs n >= 2 samples"
-                    )
-                entry["std"] = std
-        entry["time"] = _time_stamp(path, line, row.get("time", ""))
+        entry = _position_entry(path, line, row, cols, output)
         entry["temperature"] = temp
         run["rows"][p] = entry
-    out: dict[str, StationData] = {}
-    P = len(codes)
-    for serial, u in units.items():
-        several = len(u["runs"]) > 1
-        names: dict[str, int] = {}
-        for k, run in enumerate(u["runs"]):
-            gaps = [f"{q + 1} ({codes[q]})" for q in range(P) if q not in run["rows"]]
-            if gaps:
-                which = f"unit {serial!r}" + (f", run {k + 1} (at the temperatures of its rows)"
-                                              if several else "")  # fmt: skip
-                raise InputError(
-                    f"{path}: {which} has no outputs for position(s) {', '.join(gaps)}; the "
-                    f"scheme has {P} positions"
-                )
-            d = _station_data(path, serial, run, P, layout, cols)
-            if not several:
-                out[serial] = d
-                continue
-            assert d.temperature is not None
-            mean = float(np.mean(d.temperature))
-            name = f"{serial}{RUN_MARK}{mean:.1f}C"
-            if name in names:
-                raise InputError(
-                    f"{path}: unit {serial!r}: runs {names[name] + 1} and {k + 1} are both at "
-                    f"{mean:.1f} °C; a calibration at several temperatures repeats the scheme "
-                    "at different temperatures"
-                )
-            names[name] = k
-            check_serial(f"{path}: unit {serial!r}, run {k + 1}", name, stems)
-            out[name] = replace(d, item=serial)
-    return out
+    return _assemble(path, units, codes, layout, cols, stems)
 
 
 def _station_data(path, serial: str, run: dict, P: int, layout: str, cols) -> StationData:

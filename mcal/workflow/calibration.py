@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -222,6 +223,139 @@ def _table_and_session(src, stations: dict, turntable: str | None) -> dict[str, 
     return out
 
 
+def _attribute_failing(
+    campaign: Campaign,
+    records: list,
+    fit: Any,
+    stations: dict,
+    do_attr: bool,
+    progress: Callable[[int, int], None] | None,
+    scheduler: str | None,
+    staging: str | Path | None,
+) -> tuple[list, dict]:
+    """The failing units attributed (``do_attr``), each record with its verdict or the reason
+    it was not attributed (a data problem; terms or drift attribution's model lacks):
+    (records, attributions by serial).
+    """
+    attributions: dict = {}
+
+    # Units whose checks found a data problem (outlier, mis-set position, a tilt at the fit's
+    # bound) are not attributed: no explanation of a unit or a table fits wrong data.
+    data_problem = {"outlier", "orientation", "tilt-bound"}
+    failing = [
+        r
+        for r in records
+        if r.decision is not None
+        and r.decision.failed
+        and not any(c.kind in data_problem for c in r.checks)
+    ]
+    if do_attr:
+        skipped = CheckResult(
+            kind="info",
+            severity="info",
+            message="not attributed: the residual checks found a data problem, and neither a "
+            "tilted table nor a changed unit explains wrong data; resolve it and calibrate again",
+        )
+        records = [
+            r.model_copy(update={"checks": [*r.checks, skipped]})
+            if r.decision is not None
+            and r.decision.failed
+            and any(c.kind in data_problem for c in r.checks)
+            else r
+            for r in records
+        ]
+    extended = [f"the IEEE 1293 terms {', '.join(campaign.spec.model.terms)} (model.terms)"]
+    extended = extended if campaign.spec.model.terms else []
+    if campaign.spec.calibration.drift == "correct":
+        extended.append("the drift (calibration.drift: correct)")
+    if do_attr and failing and extended:
+        # attribution's model (mcal infer) has the twelve coefficients only: it would ignore
+        # the fitted terms silently, so it is not run, and each failing unit says why
+        untried = CheckResult(
+            kind="info",
+            severity="info",
+            message="not attributed: attribution's model has the linear coefficients only, not "
+            f"{' and '.join(extended)} this calibration fits",
+        )
+        names = {r.serial for r in failing}
+        records = [
+            r.model_copy(update={"checks": [*r.checks, untried]}) if r.serial in names else r
+            for r in records
+        ]
+        failing = []
+    if do_attr and failing:
+        problem = inference_problem(campaign)
+        index = {s: k for k, s in enumerate(stations)}
+        units = [
+            UnitData(r.serial, fit.eq9[index[r.serial], :12], stations[r.serial].outputs)
+            for r in failing
+        ]
+        for res in attribute_on(problem, units, progress, campaign, scheduler, staging):
+            res = replace(res, verdict=with_words(res.verdict))
+            attributions[res.verdict.serial] = res
+        records = [
+            r.model_copy(update={"verdict": attributions[r.serial].verdict})
+            if r.serial in attributions
+            else r
+            for r in records
+        ]
+    return records, attributions
+
+
+def _calibration_file(
+    campaign: Campaign,
+    raw: Any,
+    raw_bytes: bytes,
+    setup: Any,
+    details: dict,
+    records: list,
+    terms: Any,
+    references: Any,
+    date: str,
+    t0: float,
+) -> CalibrationFile:
+    """calibration.json's content (typed) from the units' records: the temperature models,
+    the counts, the decision rule, the lab, traceability and software records; ``t0`` the
+    command's start (:func:`time.perf_counter`).
+    """
+    temperature = temperature_models(
+        records, setup.coverage, campaign.spec.calibration.reference_temperature
+    )
+    source_name = str(raw) if isinstance(raw, str | Path) else "<raw DataFrame>"
+    file = CalibrationFile(
+        mcal_version=__version__,
+        name=campaign.name,
+        description=campaign.spec.description,
+        config_sha256=campaign.sha256,
+        raw=source_name,
+        raw_sha256=hashlib.sha256(raw_bytes).hexdigest(),
+        form=campaign.form,
+        scheme={"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        convention=campaign.spec.tilt.convention,
+        noise=campaign.spec.calibration.noise,
+        coverage_probability=setup.coverage,
+        coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
+        decision_rule=campaign.decision_rule.describe(_coverage_words(records, setup.coverage)),
+        lab={k: v for k, v in details.items() if k != "cmc"},
+        cmc=dict(campaign.spec.lab.cmc),
+        units={r.serial: r for r in records},
+        temperature=temperature,
+        counts=_counts(records),
+        gravity=_gravity(campaign),
+        specification=campaign.tolerance_source,
+        traceability=traceability_words(
+            details.get("traceability"), terms, references, _gravity_reference(campaign)
+        ),
+        software={"mcal": __version__, "sha256": code_sha256()},
+        run_info={
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "date": date,
+            "elapsed_s": round(time.perf_counter() - t0, 3),
+        },
+    )
+    return file
+
+
 def calibrate(
     config,
     raw,
@@ -292,102 +426,11 @@ def calibrate(
         references,
     )
     records = [r.model_copy(update=where[r.serial]) if r.serial in where else r for r in records]
-    attributions: dict = {}
     do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
-
-    # Units whose checks found a data problem (outlier, mis-set position, a tilt at the fit's
-    # bound) are not attributed: no explanation of a unit or a table fits wrong data.
-    data_problem = {"outlier", "orientation", "tilt-bound"}
-    failing = [
-        r
-        for r in records
-        if r.decision is not None
-        and r.decision.failed
-        and not any(c.kind in data_problem for c in r.checks)
-    ]
-    if do_attr:
-        skipped = CheckResult(
-            kind="info",
-            severity="info",
-            message="not attributed: the residual checks found a data problem, and neither a "
-            "tilted table nor a changed unit explains wrong data; resolve it and calibrate again",
-        )
-        records = [
-            r.model_copy(update={"checks": [*r.checks, skipped]})
-            if r.decision is not None
-            and r.decision.failed
-            and any(c.kind in data_problem for c in r.checks)
-            else r
-            for r in records
-        ]
-    extended = [f"the IEEE 1293 terms {', '.join(campaign.spec.model.terms)} (model.terms)"]
-    extended = extended if campaign.spec.model.terms else []
-    if campaign.spec.calibration.drift == "correct":
-        extended.append("the drift (calibration.drift: correct)")
-    if do_attr and failing and extended:
-        # attribution's model (mcal infer) has the twelve coefficients only: it would ignore
-        # the fitted terms silently, so it is not run, and each failing unit says why
-        untried = CheckResult(
-            kind="info",
-            severity="info",
-            message="not attributed: attribution's model has the linear coefficients only, not "
-            f"{' and '.join(extended)} this calibration fits",
-        )
-        names = {r.serial for r in failing}
-        records = [
-            r.model_copy(update={"checks": [*r.checks, untried]}) if r.serial in names else r
-            for r in records
-        ]
-        failing = []
-    if do_attr and failing:
-        problem = inference_problem(campaign)
-        index = {s: k for k, s in enumerate(serials)}
-        units = [
-            UnitData(r.serial, fit.eq9[index[r.serial], :12], stations[r.serial].outputs)
-            for r in failing
-        ]
-        for res in attribute_on(problem, units, progress, campaign, scheduler, staging):
-            res = replace(res, verdict=with_words(res.verdict))
-            attributions[res.verdict.serial] = res
-        records = [
-            r.model_copy(update={"verdict": attributions[r.serial].verdict})
-            if r.serial in attributions
-            else r
-            for r in records
-        ]
-    temperature = temperature_models(
-        records, setup.coverage, campaign.spec.calibration.reference_temperature
+    records, attributions = _attribute_failing(
+        campaign, records, fit, stations, do_attr, progress, scheduler, staging
     )
-    source_name = str(raw) if isinstance(raw, str | Path) else "<raw DataFrame>"
-    file = CalibrationFile(
-        mcal_version=__version__,
-        name=campaign.name,
-        description=campaign.spec.description,
-        config_sha256=campaign.sha256,
-        raw=source_name,
-        raw_sha256=hashlib.sha256(raw_bytes).hexdigest(),
-        form=campaign.form,
-        scheme={"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
-        convention=campaign.spec.tilt.convention,
-        noise=campaign.spec.calibration.noise,
-        coverage_probability=setup.coverage,
-        coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
-        decision_rule=campaign.decision_rule.describe(_coverage_words(records, setup.coverage)),
-        lab={k: v for k, v in details.items() if k != "cmc"},
-        cmc=dict(campaign.spec.lab.cmc),
-        units={r.serial: r for r in records},
-        temperature=temperature,
-        counts=_counts(records),
-        gravity=_gravity(campaign),
-        specification=campaign.tolerance_source,
-        traceability=traceability_words(
-            details.get("traceability"), fit.terms, references, _gravity_reference(campaign)
-        ),
-        software={"mcal": __version__, "sha256": code_sha256()},
-        run_info={
-            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "date": date,
-            "elapsed_s": round(time.perf_counter() - t0, 3),
-        },
+    file = _calibration_file(
+        campaign, raw, raw_bytes, setup, details, records, fit.terms, references, date, t0
     )
     return CalibrationResult(campaign, file, stations, attributions, raw_bytes)

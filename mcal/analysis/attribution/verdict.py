@@ -282,6 +282,40 @@ def _diagnostics(fit: TiltFit, main: Numbers, tilt, converged, p_chain, beyond_i
     )
 
 
+def _probabilities(main: Numbers, within, checked, beyond_idx, t: float) -> dict:
+    """The verdict's probabilities (each conditional on the data, under the priors):
+    P(beyond spec) over the identified angles, P(changed) per coefficient, P(within and out
+    of tolerance) per checked coefficient and jointly, and the coefficients changed at the
+    threshold ``t``.
+    """
+    return {
+        "p_tilt_beyond_spec": main.p_beyond if beyond_idx else None,
+        "p_tilt_beyond_spec_se": main.p_beyond_se if beyond_idx else None,
+        "beyond_spec_angles": [ANGLES[j] for j in beyond_idx],
+        "p_changed": {n: float(v) for n, v in zip(COEFFICIENTS, main.p_changed, strict=True)},
+        "p_within_tolerance": {
+            **{n: float(within[j]) for j, n in enumerate(COEFFICIENTS) if checked[j]},
+            "all": float(within[12]),
+        },
+        "p_out_of_tolerance": {
+            **{n: float(1 - within[j]) for j, n in enumerate(COEFFICIENTS) if checked[j]},
+            "any": float(1 - within[12]),
+        },
+        "changed": [n for n, v in zip(COEFFICIENTS, main.p_changed, strict=True) if v >= t],
+    }
+
+
+def _cause(informative: bool, tie: bool, convention: str) -> str | None:
+    """Why the cause is not identifiable from the data alone (a key of
+    :data:`CAUSE_REASONS`), or None when it is.
+    """
+    if not informative:
+        return "no-tilt-information"
+    if tie:
+        return "rotation-symmetry" if convention == "body" else "pure-explanations-tie"
+    return None
+
+
 def summarise(
     problem: InferenceProblem,
     unit: UnitData,
@@ -320,15 +354,9 @@ def summarise(
     _, decision = decided(main)
     sensitivity = _sensitivity(problem, fit, k, liks, crn, beyond_idx, decided, decision.verdict)
 
-    if not informative:
-        cause = "no-tilt-information"
-    elif tie:
-        cause = "rotation-symmetry" if problem.convention == "body" else "pure-explanations-tie"
-    else:
-        cause = None
+    cause = _cause(informative, tie, problem.convention)
     changes = ", ".join(alone.change_pattern) or "no coefficient"
 
-    checked = problem.checked
     failed = problem.failed(unit.measured)
     coefficients = _coefficient_summaries(problem, unit, main, within, residuals, liks[k])
     tilt_summary = _tilt_summaries(problem, theta, sd, sd_modes, identified)
@@ -342,19 +370,7 @@ def summarise(
         qualifiers=list(decision.qualifiers),
         measured_fails=measured_fails,
         failed=failed,
-        p_tilt_beyond_spec=main.p_beyond if beyond_idx else None,
-        p_tilt_beyond_spec_se=main.p_beyond_se if beyond_idx else None,
-        beyond_spec_angles=[ANGLES[j] for j in beyond_idx],
-        p_changed={n: float(v) for n, v in zip(COEFFICIENTS, main.p_changed, strict=True)},
-        p_within_tolerance={
-            **{n: float(within[j]) for j, n in enumerate(COEFFICIENTS) if checked[j]},
-            "all": float(within[12]),
-        },
-        p_out_of_tolerance={
-            **{n: float(1 - within[j]) for j, n in enumerate(COEFFICIENTS) if checked[j]},
-            "any": float(1 - within[12]),
-        },
-        changed=[n for n, v in zip(COEFFICIENTS, main.p_changed, strict=True) if v >= t],
+        **_probabilities(main, within, problem.checked, beyond_idx, t),
         coefficients=coefficients,
         tilt=tilt_summary,
         identifiable=identified,
