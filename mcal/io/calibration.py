@@ -110,9 +110,25 @@ def write_calibration(
 
 
 def read_calibration(folder: str | Path):
-    """A calibrate folder's results as one
-    :class:`~mcal.analysis.calibration.results.CalibrationFile`: calibration.json with each
-    unit's covariance and residuals from calibration.parquet.
+    """Read a ``mcal calibrate`` results folder back.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder ``mcal calibrate`` wrote.
+
+    Returns
+    -------
+    CalibrationFile
+        calibration.json (:class:`~mcal.analysis.calibration.results.CalibrationFile`), each
+        unit's covariance and residuals from calibration.parquet.
+
+    Raises
+    ------
+    FileNotFoundError
+        calibration.json or calibration.parquet is missing.
+    pydantic.ValidationError
+        calibration.json is not one this mcal reads.
     """
     folder = Path(folder)
     data = json.loads((folder / "calibration.json").read_text(encoding="utf-8"))

@@ -116,11 +116,34 @@ def read_measured(
     reference: np.ndarray | None = None,
     scale: np.ndarray | None = None,
 ) -> list[tuple[str, np.ndarray, int]]:
-    """(serial, coefficients[12] in ``form``, line) for every row.
+    """Read a measured-coefficients file (``mcal infer --measured``).
 
     ``reference`` and ``scale`` (per coefficient, e.g. changed_sigma) enable the check that the
-    file is not in the other form: a row that is absurd in ``form`` but plausible in the
-    other one is rejected.
+    file is not in the other form: a row that is absurd in ``form`` but plausible in the other
+    one is rejected.
+
+    Parameters
+    ----------
+    path : str, Path or Source
+        CSV with the columns ``unit``, k0_x … E_zy (and optionally form, table, session).
+    form : {'output', 'normalised'}
+        The form the coefficients are in (the config's ``unit.form``).
+    reference : ndarray[12], optional
+        The reference unit's coefficients in ``form``.
+    scale : ndarray[12], optional
+        A plausible change of each coefficient, in its unit.
+
+    Returns
+    -------
+    list of (str, ndarray[12], int)
+        Per row: the serial, the coefficients in ``form`` and the file's line number.
+
+    Raises
+    ------
+    InputError
+        One line naming the file, line and column: a missing or unknown column, a value that
+        is not a finite number, a bad or repeated serial, a ``form`` cell other than the
+        config's, a row plausible only in the other form.
     """
     path = path if isinstance(path, Source) else Path(path)
     header, rows = _rows(path, "measured")

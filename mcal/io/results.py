@@ -71,12 +71,27 @@ def write_results(result, folder: OutputFolder | str | Path, extra=None):
 
 
 def read_results(folder: str | Path):
-    """The typed summary, preview and resolved config YAML of a results folder.
+    """Read a ``mcal run`` results folder back.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder ``mcal run`` wrote.
+
+    Returns
+    -------
+    summary : CampaignSummary
+        summary.json, typed.
+    preview : pandas.DataFrame
+        The samples' preview (preview.parquet).
+    config_yaml : str
+        The resolved config (config.yaml).
 
     Raises
     ------
     InputError
-        If the folder or one of its files is missing.
+        If the folder or one of its files is missing, summary.json is not valid JSON, has
+        another schema version or is not a summary.
     """
     folder = Path(folder)
     if not folder.is_dir():

@@ -132,9 +132,19 @@ def _position_index(path, line, text: str, codes: tuple[str, ...], used: dict) -
 
 
 def output_limit(nominal_out) -> float:
-    """The largest output magnitude read as a measurement [output units]: a million times
-    the largest output the nominal unit gives at 1 g (|k0| + Σ|K row|). Beyond it a value is
-    a typo, an overflow or another instrument's file.
+    """The largest output magnitude read as a measurement: a million times
+    the largest output the nominal unit gives at 1 g (|k0| + Σ|K row|). Beyond it a value is a
+    typo, an overflow or another instrument's file.
+
+    Parameters
+    ----------
+    nominal_out : ndarray[12]
+        The nominal coefficients in the output form.
+
+    Returns
+    -------
+    float
+        The limit [output units].
     """
     k0, K = to_matrices(np.abs(np.asarray(nominal_out, dtype=float)))
     return 1e6 * float(np.max(k0 + K.sum(axis=1)))
@@ -378,9 +388,26 @@ def _octave(n: int) -> int:
 
 
 def allan_standard_error(x: np.ndarray, rate: float) -> float:
-    """Standard error of the mean of samples ``x`` (one accelerometer, one position) from
-    the overlapping Allan deviation at the largest octave τ ≤ T/8, scaled to the duration T as
-    white noise: ADEV(τ)·√(τ/T). For white noise this is std/√n.
+    """Standard error of the mean of one accelerometer's samples in
+    one position, from the overlapping Allan deviation at the largest octave τ ≤ T/8, scaled to
+    the duration T as white noise: ADEV(τ)·√(τ/T). For white noise this is std/√n; for
+    correlated noise it is larger, as it should be.
+
+    Parameters
+    ----------
+    x : ndarray
+        The samples [output units], evenly spaced.
+    rate : float
+        Their sampling rate [Hz].
+
+    Returns
+    -------
+    float
+        The standard error of their mean [output units].
+
+    References
+    ----------
+    IEEE Std 952 (Allan variance); allantools' oadev.
     """
     import allantools
 
@@ -399,10 +426,28 @@ FLICKER_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 
 
 def pooled_adev(series: list[np.ndarray], rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """The overlapping Allan deviation of one accelerometer pooled over a unit's positions
-    (each position's samples with their mean removed; the Allan variances averaged with the
-    number of overlapping estimates of each as weights), at octave averaging times from one
-    sample up to an eighth of the shortest position. (taus [s], adev) — allantools' oadev.
+    """The overlapping Allan deviation of one accelerometer pooled over a
+    unit's positions (each position's samples with their mean removed; the Allan variances
+    averaged with the number of overlapping estimates of each as weights), at octave averaging
+    times from one sample up to an eighth of the shortest position.
+
+    Parameters
+    ----------
+    series : list of ndarray
+        Each position's samples [output units].
+    rate : float
+        The sampling rate [Hz].
+
+    Returns
+    -------
+    taus : ndarray
+        Averaging times [s].
+    adev : ndarray
+        Allan deviation at each [output units].
+
+    References
+    ----------
+    IEEE Std 952; allantools' oadev.
     """
     import allantools
 
@@ -427,12 +472,30 @@ def pooled_adev(series: list[np.ndarray], rate: float) -> tuple[np.ndarray, np.n
 
 
 def noise_terms(taus: np.ndarray, adev: np.ndarray) -> dict:
-    """The noise read from an Allan deviation curve (IEEE Std 952 conventions for an
-    accelerometer's output): white noise N (σ = N/√τ, from the first averaging time), the
-    bias instability B = σ_min / 0.664 at the curve's minimum, whose averaging time is the
-    recommended dwell per position (averaging longer no longer lowers the noise), and the
-    rate random walk K (σ = K √(τ/3), from the last point) where the curve rises again
-    (None while it still falls: the record is too short to show it).
+    """The noise read from an Allan deviation curve (IEEE Std 952
+    conventions for an accelerometer's output): white noise N (σ = N/√τ, from the first
+    averaging time), the bias instability B = σ_min / 0.664 at the curve's minimum, whose
+    averaging time is the recommended dwell per position (averaging longer no longer lowers the
+    noise), and the rate random walk K (σ = K √(τ/3), from the last point) where the curve rises
+    again (None while it still falls: the record is too short to show it).
+
+    Parameters
+    ----------
+    taus : ndarray
+        Averaging times [s] (:func:`pooled_adev`).
+    adev : ndarray
+        Allan deviation [output units].
+
+    Returns
+    -------
+    dict
+        ``taus_s``, ``adev``, ``white`` [output units·√s], ``tau_min_s``, ``adev_min``,
+        ``bias_instability`` [output units], ``rate_random_walk`` [output units/√s] and
+        ``minimum_reached``.
+
+    References
+    ----------
+    IEEE Std 952 (Allan variance analysis).
     """
     k = int(np.argmin(adev))
     rising = k < len(adev) - 1
@@ -514,7 +577,19 @@ def raw_outputs(
     other_name: str = "",
     limit: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Only the averaged outputs [P, 3] per serial (what attribution uses)."""
+    """The averaged outputs per unit of a raw-outputs file (what attribution
+    uses): :func:`read_station` without the per-position detail.
+
+    Parameters
+    ----------
+    path, codes, serials, other_name, limit
+        As :func:`read_station`.
+
+    Returns
+    -------
+    dict of str to ndarray[P, 3]
+        Per serial, each position's mean output of x, y, z [output units].
+    """
     stations = read_station(path, codes, serials, other_name, limit)
     return {s: d.outputs for s, d in stations.items()}
 

@@ -52,8 +52,23 @@ def _is_number(text: str) -> bool:
 
 
 def neutralise(cell):
-    """A CSV cell as it is written: text that a spreadsheet would run as a formula gets a
-    leading ``'``; everything else (numbers, other text) is unchanged.
+    """A CSV cell as it is written: text that a spreadsheet would run as a
+    formula (it begins with = + - @, a tab or a carriage return, and is not a number) gets a
+    leading ``'``; everything else is unchanged.
+
+    Parameters
+    ----------
+    cell : object
+        The cell's value.
+
+    Returns
+    -------
+    object
+        The cell, neutralised where it is such text.
+
+    References
+    ----------
+    OWASP, CSV injection.
     """
     if isinstance(cell, str) and cell.startswith(FORMULA_START) and not _is_number(cell):
         return "'" + cell
