@@ -21,7 +21,20 @@ REPORT = "report.pdf"
 
 
 def campaign_report_writer(result):
-    """A callable for :func:`mcal.io.results.write_results`: builds report.pdf of a run."""
+    """The report step of a run's atomic write.
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The run (:func:`mcal.run`).
+
+    Returns
+    -------
+    callable
+        ``writer(temp)`` for :func:`mcal.io.results.write_results`: the PDF is rendered here,
+        and the writer puts report.pdf into the folder's staging area, so that the report and
+        the results land together or not at all.
+    """
     rep = CampaignReport(
         summary=result.record,
         preview=result.preview,
@@ -37,8 +50,23 @@ def campaign_report_writer(result):
 
 
 def rebuild_campaign_report(folder: OutputFolder | str | Path) -> Path:
-    """``mcal report DIR``: rebuild DIR/report.pdf from the saved results (added to the run's
-    manifest; ``folder`` claimed by :func:`mcal.io.folder.claim`, or a path claimed here).
+    """``mcal report DIR``: rebuild DIR/report.pdf from the saved
+    results, added to the run's manifest.
+
+    Parameters
+    ----------
+    folder : OutputFolder, str or Path
+        A ``mcal run`` folder, claimed by :func:`mcal.io.folder.claim` or a path claimed here.
+
+    Returns
+    -------
+    Path
+        The report's path.
+
+    Raises
+    ------
+    InputError
+        The folder holds no saved results of a run (:func:`mcal.io.results.read_results`).
     """
     path = folder.path if isinstance(folder, OutputFolder) else Path(folder)
     data = pdf_bytes(render_campaign(from_folder(path)))
@@ -48,8 +76,19 @@ def rebuild_campaign_report(folder: OutputFolder | str | Path) -> Path:
 
 
 def write_reproduction_report(reproduction, folder: OutputFolder | str | Path) -> Path:
-    """Write the seed-paper reproduction report to ``folder/report.pdf`` (the folder is
-    ``mcal reproduce``'s: claimed, or a path claimed here).
+    """Write the seed-paper reproduction report.
+
+    Parameters
+    ----------
+    reproduction : Reproduction
+        ``mcal reproduce xu2019``'s result (:mod:`mcal.paper.reproduce`).
+    folder : OutputFolder, str or Path
+        ``mcal reproduce``'s folder: claimed, or a path claimed here.
+
+    Returns
+    -------
+    Path
+        ``folder/report.pdf``.
     """
     data = pdf_bytes(render_reproduction(reproduction))
     with atomic_outputs(folder, {"command": "reproduce", "paper": "xu2019"}) as temp:

@@ -122,7 +122,23 @@ def context(unit, file=None, source: str = "") -> dict:
 
 
 def render_acceptance(unit, file=None, source: str = "") -> str:
-    """The acceptance report of one unit as HTML."""
+    """The acceptance report of one unit as HTML (user text escaped as
+    element content).
+
+    Parameters
+    ----------
+    unit : UnitAttribution
+        The unit's attribution (:class:`~mcal.analysis.attribution.attribute.UnitAttribution`).
+    file : VerdictFile, optional
+        The fleet's verdict file, for its settings and identity.
+    source : str
+        Where the unit's data came from, for the report's header.
+
+    Returns
+    -------
+    str
+        The HTML, for :func:`mcal.report.pdf.pdf_bytes`.
+    """
     return render("acceptance.html", **context(unit, file, source))
 
 

@@ -420,11 +420,38 @@ def _convention_words(name: str) -> str:
 
 
 def render_campaign(rep: CampaignReport) -> str:
-    """The campaign report as an HTML string."""
+    """The campaign report as HTML.
+
+    Parameters
+    ----------
+    rep : CampaignReport
+        The run's typed summary and validated config (:func:`from_folder`, or a run's).
+
+    Returns
+    -------
+    str
+        The HTML (user text escaped as element content).
+    """
     return render("campaign.html", **context(rep))
 
 
 def from_folder(folder: str | Path) -> CampaignReport:
-    """A report of a saved run folder (summary.json, preview.parquet, config.yaml)."""
+    """The report of a saved run folder.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A ``mcal run`` folder (summary.json, preview.parquet, config.yaml).
+
+    Returns
+    -------
+    CampaignReport
+        Its typed summary, preview and resolved config YAML.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file (:func:`mcal.io.results.read_results`).
+    """
     summary, preview, config_yaml = read_results(folder)
     return CampaignReport(summary=summary, preview=preview, config_yaml=config_yaml)

@@ -108,9 +108,23 @@ def _unique_associated_files(document, pdf) -> None:
 
 
 def write_pdf(html: str, path: str | Path, identity: dict | None = None) -> Path:
-    """Write ``html`` as a PDF to ``path``, replacing any old file atomically (added to the
-    folder's manifest; the folder's other files are kept). ``identity`` names the writing
-    command (default ``report``, which may add a report to a ``mcal run`` folder).
+    """Write HTML as a PDF, replacing any old file atomically, added to the
+    folder's manifest (the folder's other files are kept).
+
+    Parameters
+    ----------
+    html : str
+        From :mod:`.render`.
+    path : str or Path
+        The PDF's path.
+    identity : dict, optional
+        The writing command for the manifest (default ``{'command': 'report'}``, which may add a
+        report to a ``mcal run`` folder).
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     data = pdf_bytes(html)
