@@ -267,6 +267,9 @@ def _gravity_reference(r: References) -> str:
 
 
 def _builtin() -> list[Source]:
+    """The built-in sources in registry order: the tilt, the unit, the noise, the turntable
+    and gravity; each with its random-stream tag.
+    """
     names = ("alpha", "beta", "gamma", "spread", "white", "quantization", "bias_drift") + (
         "position_error",
         "wobble",
@@ -274,6 +277,11 @@ def _builtin() -> list[Source]:
         "gravity",
     )
     tag = {name: TAG_BASE + k for k, name in enumerate(names)}
+    return _tilt_unit_noise(tag) + _forces(tag)
+
+
+def _tilt_unit_noise(tag: dict[str, int]) -> list[Source]:
+    """The tilt angles, the lot's spread and the output noise."""
     return [
         Source("alpha", "tilt α", "tilt.alpha", tag["alpha"], "tilt", _angle(0), _TILT),
         Source("beta", "tilt β", "tilt.beta", tag["beta"], "tilt", _angle(1), _TILT),
@@ -320,6 +328,12 @@ def _builtin() -> list[Source]:
             lambda m: m.noise.bias_drift > 0,
             _NOISE,
         ),
+    ]
+
+
+def _forces(tag: dict[str, int]) -> list[Source]:
+    """The turntable's and gravity's sources: they act on the specific forces."""
+    return [
         force_source(
             "position_error",
             "position setting error",
