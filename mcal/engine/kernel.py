@@ -39,11 +39,14 @@ from .. import runtime
 from ..errors import ConfigError, MissingExtra, require_extra
 
 KERNELS = ("auto", "numpy", "numba")
-#: Blocks of 16 384 samples a worker from which ``auto`` loads the kernel (8.4·10⁶ samples on
+#: Blocks of 16 384 samples a worker from which ``auto`` loads the kernel (7.3·10⁶ samples on
 #: one process): loading costs 0.4-0.5 s, the kernel saves about 1 ms a block, and on W
-#: workers each saves it on 1/W of the blocks (break-even about 400 blocks a worker; measured
-#: with ``scripts/scaling.py``: 10⁷ samples on 2 workers 3.9 s with the kernel, 3.3 s without).
-MIN_BLOCKS = 512
+#: workers each saves it on 1/W of the blocks. The break-even, measured as ``mcal run``'s
+#: run_info.elapsed_s of the demo's fast path with each kernel pinned (median of 4-5
+#: alternating pairs, docs/performance.md), is about 450 blocks a worker: numba/numpy 1.17 at
+#: 305 blocks a worker and 1.14 at 396 (2 workers), 0.92 at 442, 1.03 at 457, 0.88 at 488
+#: (2 workers), 0.995 at 457 (1 worker).
+MIN_BLOCKS = 448
 _post = None
 _broken = False  # auto found numba installed but its kernel did not load (warned once)
 
