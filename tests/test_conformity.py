@@ -553,7 +553,7 @@ def test_design_ranks_every_scheme_and_names_what_binds(tmp_path, capsys):
     R_C, then R_P, at the lab's levelling spec — and names the binding constraint with its
     numbers: a level table that already misses a target means the unit (its spread under the
     rule, the measurement's U) binds, not the tilt, with the guard band as a lever."""
-    from mcal.analysis.design import rank_schemes
+    from mcal.analysis.design_levers import rank_schemes
 
     # the ranking rule on a hand-made table (no simulation): worse-over-target first
     def scheme(rc, rp):
@@ -599,7 +599,7 @@ def test_the_binding_constraint_at_its_limits(rc0, max_spec, binds):
     largest spec equal to the table's own meets it."""
     from types import SimpleNamespace
 
-    from mcal.analysis.design import binding_constraint, rank_schemes
+    from mcal.analysis.design_levers import binding_constraint, rank_schemes
 
     def rate(r):
         return {"rate": r, "se": 0.0, "count": 0, "n": 1}

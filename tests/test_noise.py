@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from mcal.config import load_config
-from mcal.io.station import noise_terms, pooled_adev
+from mcal.io.allan import noise_terms, pooled_adev
 from mcal.physics.coefficients import convert
 from mcal.workflow import calibrate
 
