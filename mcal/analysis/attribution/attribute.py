@@ -33,7 +33,25 @@ from .verdict import UnitAttribution, summarise
 
 
 def coefficients_from_raw(problem: InferenceProblem, raw: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients (eq. 9) of per-position outputs [P, 3], config form."""
+    """Least-squares coefficients of one unit's per-position
+    outputs (paper eq. 9), in the config's form.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The attribution's problem (its scheme and form).
+    raw : ndarray[P, 3]
+        Each position's mean output of x, y, z [output units].
+
+    Returns
+    -------
+    ndarray[12]
+        The coefficients in the config's form.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 9.
+    """
     return convert(
         lsq_estimate(problem.scheme, np.asarray(raw, dtype=float)), "output", problem.form
     )
@@ -124,8 +142,21 @@ def _shared(problem: InferenceProblem, units: list[UnitData], *key: int) -> list
 
 
 def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[UnitAttribution]:
-    """Several units measured on one table: one tilt posterior from all of them, each unit
-    with its own change patterns (refitted once with more steps if it did not converge).
+    """Several units measured on one table at one levelling: one tilt
+    posterior from all of them, each unit with its own change patterns (refitted once with more
+    steps if it did not converge).
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The attribution's problem.
+    units : list of UnitData
+        The units sharing the tilt.
+
+    Returns
+    -------
+    list of UnitAttribution
+        One per unit, in order; each verdict records the units it shared the tilt with.
     """
     return _retried(lambda p: _shared(p, units), problem)
 
@@ -133,10 +164,35 @@ def attribute_shared(problem: InferenceProblem, units: list[UnitData]) -> list[U
 def attribute(
     problem: InferenceProblem, units: list[UnitData], progress=None, executor=None
 ) -> list[UnitAttribution]:
-    """Attribution for every unit, in order. Unit k's numbers depend only on the seed, its
-    index and its data — not on the number of workers, the backend or the other units.
-    ``executor``: a :mod:`mcal.compute` executor (default this machine's
-    ``inference.workers`` processes).
+    """Attribute every unit's tolerance failure: the tilt's posterior and each
+    coefficient's P(changed), the verdict and the reasons.
+
+    Unit k's numbers depend only on the seed, its index and its data, not on the number of
+    workers, the backend or the other units.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The attribution's problem (:func:`mcal.workflow.pilot.inference_problem`).
+    units : list of UnitData
+        The units' measured coefficients (config form) and, where given, raw outputs.
+    progress : callable, optional
+        ``progress(done, total)``, called as units finish.
+    executor : optional
+        A :mod:`mcal.compute` executor; default this machine's ``inference.workers``
+        processes.
+
+    Returns
+    -------
+    list of UnitAttribution
+        One per unit, in order: the verdict (probabilities conditional on the data, under the
+        stated priors, with the other priors' answers), the posterior draws of the tilt [arcsec]
+        and the corner plot's data.
+
+    References
+    ----------
+    Foreman-Mackey et al. 2013, emcee (PASP 125, 306); JCGM 106:2012 §7 (conformance
+    probability).
     """
     if problem.shared_tilt and len(units) > 1:
         if problem.method == "full":

@@ -99,7 +99,20 @@ REASONS = {
 
 
 def answer(p: float, threshold: float) -> str:
-    """'yes' (p ≥ t), 'no' (p ≤ 1 − t) or 'undecided'."""
+    """A probability's answer at a decision threshold.
+
+    Parameters
+    ----------
+    p : float
+        The probability.
+    threshold : float
+        The threshold t, in (0.5, 1).
+
+    Returns
+    -------
+    str
+        ``'yes'`` (p ≥ t), ``'no'`` (p ≤ 1 − t) or ``'undecided'``.
+    """
     if p >= threshold:
         return "yes"
     if p <= 1.0 - threshold:
@@ -135,7 +148,22 @@ class Decision:
 
 
 def decide(x: DecisionInput, threshold: float = 0.95) -> Decision:
-    """The verdict and the reasons behind an inconclusive one (codes of :data:`REASONS`)."""
+    """The verdict of a unit from its decision input.
+
+    Parameters
+    ----------
+    x : DecisionInput
+        What the verdict depends on: the probabilities, the checks (fit, convergence,
+        identifiability, the data-alone comparison) and whether the measured values fail.
+    threshold : float
+        The decision threshold t.
+
+    Returns
+    -------
+    Decision
+        The verdict, its qualifiers and the reasons behind an inconclusive one (codes of
+        :data:`REASONS`).
+    """
     if not 0.5 < threshold < 1.0:
         raise ValueError(f"threshold {threshold} must be in (0.5, 1)")
     if x.misfit:

@@ -116,10 +116,26 @@ def pools_of(units: list[UnitData]) -> dict[str, list[int]]:
 def attribute_pooled(
     problem: InferenceProblem, units: list[UnitData], progress=None, executor=None
 ) -> list[UnitAttribution]:
-    """Attribution with the units pooled by their :attr:`~.posterior.UnitData.pool` (module
-    docstring), in input order. The pools are the tasks, on ``executor`` (a
-    :mod:`mcal.compute` executor, a Dask cluster) or on ``sampler.workers`` processes;
-    ``progress(done, total)`` counts units.
+    """Attribution with the units pooled by their
+    :attr:`~.posterior.UnitData.pool` (module docstring): one tilt per pool, each unit with its
+    own changes, in input order.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The attribution's problem.
+    units : list of UnitData
+        The units, each with its pool (the values of its pooling columns).
+    progress : callable, optional
+        ``progress(done, total)``, counting units.
+    executor : optional
+        A :mod:`mcal.compute` executor (a Dask cluster); default ``sampler.workers``
+        processes. The pools are the tasks.
+
+    Returns
+    -------
+    list of UnitAttribution
+        One per unit, in input order.
     """
     if problem.method == "full":
         raise ValueError("pooled units need the closed-form method")
@@ -142,8 +158,23 @@ def attribute_pooled(
 
 
 def pool_records(results: list[UnitAttribution], threshold: float) -> list[PoolRecord]:
-    """verdict.json's ``pools``: one record per pool of ``results`` (their verdicts carry
-    the pool), with the table's state given every pooled unit.
+    """verdict.json's ``pools``: one record per pool, with the table's state
+    given every pooled unit.
+
+    Parameters
+    ----------
+    results : list of UnitAttribution
+        The pooled attributions (their verdicts carry the pool).
+    threshold : float
+        The decision threshold.
+
+    Returns
+    -------
+    list of PoolRecord
+        Per pool: its label and columns, the units pooled and those excluded (refitted alone
+        when the fit check rejected them), P(some identified angle beyond spec | every pooled
+        unit's data) with its standard error, the table's state, and that probability under the
+        other reasonable priors.
     """
     groups: dict[str, list[UnitAttribution]] = {}
     for r in results:

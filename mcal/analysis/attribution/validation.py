@@ -41,10 +41,29 @@ from .problem import InferenceProblem
 def simulate_measurement(
     problem: InferenceProblem, true_c: np.ndarray, tilt_arcsec, rng, raw: bool = False
 ):
-    """(measured coefficients [12] in the config's form, raw outputs [P, 3] or None).
+    """One simulated calibration of a unit, per position: outputs
+    with the engine's full-path noise (:func:`~mcal.engine.draws.add_output_noise`), then least
+    squares (paper eq. 9).
 
-    The calibration is simulated per position (outputs with the engine's full-path noise,
-    :func:`~mcal.engine.simulate.add_output_noise`, then least squares, paper eq. 9).
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem (scheme, convention, noise, form).
+    true_c : ndarray[12]
+        The unit's true coefficients, in the config's form.
+    tilt_arcsec : array_like [3]
+        The table's tilt (α, β, γ) [arcsec].
+    rng : numpy.random.Generator
+        The noise's generator.
+    raw : bool
+        Also return the raw outputs.
+
+    Returns
+    -------
+    measured : ndarray[12]
+        The measured coefficients, in the config's form.
+    outputs : ndarray[P, 3] or None
+        The raw per-position outputs [output units] where ``raw``.
     """
     c_out = convert(np.asarray(true_c, dtype=float), problem.form, "output")
     R = rotation_soa(*(np.asarray(tilt_arcsec, dtype=float) * ARCSEC))
@@ -59,7 +78,22 @@ def simulate_measurement(
 
 
 def noise_free(problem: InferenceProblem, true_c, tilt_arcsec) -> np.ndarray:
-    """Noise-free measured coefficients (config form)."""
+    """The noise-free measured coefficients of a unit under a tilt.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem (scheme, convention, form).
+    true_c : ndarray[12]
+        The true coefficients, in the config's form.
+    tilt_arcsec : array_like [3]
+        The tilt (α, β, γ) [arcsec].
+
+    Returns
+    -------
+    ndarray[12]
+        The coefficients least squares gives, in the config's form.
+    """
     c_out = convert(np.asarray(true_c, dtype=float), problem.form, "output")
     R = rotation_soa(*(np.asarray(tilt_arcsec, dtype=float) * ARCSEC))
     est = noise_free_estimate(c_out, problem.scheme, R, problem.convention)
