@@ -44,7 +44,29 @@ STATEMENT_ORDER = ("accept", "pass", "conditional pass", "conditional fail", "re
 
 
 def conformance_t(y, u, nu, lower, upper) -> np.ndarray:
-    """p_c = P(lower ≤ Y ≤ upper | y) for a scaled t (ν; normal where ν is infinite)."""
+    """The conformance probability of measured values, the true value's
+    distribution a scaled t about the measured value.
+
+    Parameters
+    ----------
+    y : array_like
+        Measured values, in the coefficient's unit.
+    u : array_like
+        Their combined standard uncertainties (0: the value is taken as exact).
+    nu : array_like
+        Effective degrees of freedom (inf: normal).
+    lower, upper : array_like
+        Tolerance limits (±inf for one-sided).
+
+    Returns
+    -------
+    ndarray
+        p_c = P(lower ≤ Y ≤ upper | y), in [0, 1].
+
+    References
+    ----------
+    JCGM 106:2012 §7.
+    """
     y, u, nu = (np.asarray(a, dtype=float) for a in (y, u, nu))
     with np.errstate(divide="ignore", invalid="ignore"):
         zu, zl = (upper - y) / u, (lower - y) / u
@@ -232,7 +254,24 @@ def _noise_finding(noise: dict) -> CheckResult:
 
 
 def certificate_id(prefix: str, date: str, serial: str, sha: str) -> str:
-    """A unique certificate id: prefix-date-serial-first 6 hex digits of the input's SHA-256."""
+    """A unique certificate number.
+
+    Parameters
+    ----------
+    prefix : str
+        ``lab.certificate_prefix``.
+    date : str
+        The date of issue, YYYY-MM-DD.
+    serial : str
+        The unit's serial.
+    sha : str
+        The SHA-256 (hex) of the unit's input rows.
+
+    Returns
+    -------
+    str
+        prefix-date-serial-the first 6 hex digits of ``sha``.
+    """
     return f"{prefix}-{date.replace('-', '')}-{file_stem(serial)}-{sha[:6]}"
 
 

@@ -44,11 +44,30 @@ class Finding:
 
 
 def studentised(res: np.ndarray, s: np.ndarray, h: np.ndarray, dof: float) -> np.ndarray:
-    """Externally studentised residuals t = e / (s₍ₚ₎ √(1 − h)), ndarray like ``res`` [U, P, 3].
+    """Externally studentised residuals t = e / (s₍ₚ₎ √(1 − h)).
 
-    ``s₍ₚ₎² = (ν s² − e²/(1 − h)) / (ν − 1)`` is the residual variance without position p (ν
-    = ``dof``, P − 4 for the linear model); undefined (nan) with fewer than 2 degrees of
-    freedom. ``h``: the leverages [P], or [P, 3] where each accelerometer has its own design.
+    ``s₍ₚ₎² = (ν s² − e²/(1 − h)) / (ν − 1)`` is the residual variance without position p (ν =
+    ``dof``, P − 4 for the linear model); undefined (NaN) with fewer than 2 degrees of freedom.
+
+    Parameters
+    ----------
+    res : ndarray[U, P, 3]
+        Residuals [output units].
+    s : ndarray[U, 3]
+        Residual standard deviations [output units].
+    h : ndarray[P] or ndarray[P, 3]
+        Leverages, per position (or per position and accelerometer with its own design).
+    dof : float
+        The fit's residual degrees of freedom.
+
+    Returns
+    -------
+    ndarray[U, P, 3]
+        The studentised residuals (t on ν − 1 degrees of freedom under the model).
+
+    References
+    ----------
+    Cook and Weisberg, Residuals and Influence in Regression (Chapman & Hall, 1982).
     """
     if dof < 2:
         return np.full(res.shape, np.nan)
@@ -63,9 +82,21 @@ def studentised(res: np.ndarray, s: np.ndarray, h: np.ndarray, dof: float) -> np
 
 
 def normal_equivalent(t: np.ndarray, nu: float) -> np.ndarray:
-    """The normal deviate with the same two-sided tail probability as t on ν degrees of
-    freedom: the outlier limit is read on this scale, so that it means the same false-alarm
-    rate (6e-5 per residual at 4σ) whatever the number of positions. Capped at ±37.
+    """The normal deviate with the same two-sided tail probability as
+    t on ν degrees of freedom: the outlier limit is read on this scale, so that it means the same
+    false-alarm rate (6e-5 per residual at 4σ) whatever the number of positions.
+
+    Parameters
+    ----------
+    t : ndarray
+        Studentised residuals.
+    nu : float
+        Their degrees of freedom.
+
+    Returns
+    -------
+    ndarray
+        The normal deviates, like ``t``, capped at ±37.
     """
     from scipy import stats
 

@@ -59,8 +59,26 @@ def _wls(x: np.ndarray, y: np.ndarray, u: np.ndarray, order: int):
 def fit_temperature(
     T: np.ndarray, y: np.ndarray, u: np.ndarray, reference: float
 ) -> TemperatureFit:
-    """The temperature model of one coefficient from its runs: temperatures T [°C], values y
-    and standard uncertainties u (module docstring). Needs at least two distinct temperatures.
+    """The temperature model of one coefficient from its runs (module
+    docstring): weighted least squares, linear or quadratic as the F-test decides.
+
+    Parameters
+    ----------
+    T : ndarray
+        The runs' mean temperatures [°C]; at least two distinct.
+    y : ndarray
+        The coefficient's value in each run, in its unit.
+    u : ndarray
+        Their standard uncertainties (the weights are 1/u²).
+    reference : float
+        The reference temperature [°C] the model is centred on.
+
+    Returns
+    -------
+    TemperatureFit
+        The order, the parameters (value at the reference, per °C, per °C²) with their
+        covariance (scaled by χ²/ν where the scatter exceeds the u's), χ², ν and the F-test's
+        p-value.
     """
     from scipy import stats
 
@@ -94,9 +112,24 @@ def fit_temperature(
 
 
 def temperature_models(records, coverage: float, reference: float | None) -> dict:
-    """The :class:`~mcal.analysis.calibration.results.TemperatureModel` of every unit with
-    runs at several temperatures (records with an ``item``), from its valid runs; a unit with
-    fewer than two valid runs has none. ``coverage``: the coverage probability of U.
+    """The temperature models of every unit calibrated at several
+    temperatures (records with an ``item``), from its valid runs; a unit with fewer than two
+    valid runs has none.
+
+    Parameters
+    ----------
+    records : list of UnitCalibration
+        The runs' records.
+    coverage : float
+        The coverage probability of U.
+    reference : float or None
+        The reference temperature [°C] (``calibration.reference_temperature``); None: each
+        unit's mean temperature.
+
+    Returns
+    -------
+    dict of str to TemperatureModel
+        Per item, bias and scale factor against temperature with U.
     """
     items: dict[str, list] = {}
     for r in records:

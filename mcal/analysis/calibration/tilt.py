@@ -61,7 +61,24 @@ def _tilt_effect(scheme: Scheme, K: np.ndarray, theta=(0.0, 0.0), h: float = 1.0
 
 
 def identifiability(scheme: Scheme, convention: str, K: np.ndarray) -> Identifiability:
-    """Whether the raw outputs of ``scheme`` identify the free tilt angles (first order)."""
+    """Whether a scheme's raw outputs identify the free tilt angles, at
+    first order.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    convention : {'body', 'level'}
+        The tilt convention.
+    K : ndarray[3, 3]
+        The unit's response matrix [output/g] (its nominal one).
+
+    Returns
+    -------
+    Identifiability
+        Per free angle the part of its effect on the outputs outside the design matrix's span,
+        and whether every free angle is identified.
+    """
     if convention != "level":
         return Identifiability(
             False,
