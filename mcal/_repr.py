@@ -32,7 +32,21 @@ def compact(kind: str, /, *positional: Any, **items: Any) -> str:
 
 
 def scalar_fields(obj, limit: int = 4) -> dict:
-    """The first ``limit`` fields of a pydantic record whose values are short scalars."""
+    """The first fields of a pydantic record whose values are
+    short scalars, for a one-line repr.
+
+    Parameters
+    ----------
+    obj : pydantic.BaseModel
+        The record.
+    limit : int
+        How many fields at most.
+
+    Returns
+    -------
+    dict
+        Field name to value.
+    """
     out = {}
     for key in type(obj).model_fields:
         v = getattr(obj, key)

@@ -347,8 +347,18 @@ def _interrupted(e: BaseException, status: int, what: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status: 0, 1 on a :class:`McalError` (one line,
-    the traceback only with ``--debug``), 130 on Ctrl-C (SIGINT), 143 on SIGTERM.
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0; 1 on a :class:`~mcal.errors.McalError` (one line, the traceback
+        only with ``--debug``); 130 on Ctrl-C (SIGINT); 143 on SIGTERM.
     """
     parser = build_parser()
     args = parser.parse_args(argv)

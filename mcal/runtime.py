@@ -90,7 +90,18 @@ class options:  # noqa: N801 - used like a function, as xarray.set_options
 
 
 def get(name: str) -> Any:
-    """The value of option ``name`` (None: the config's, or the default rule)."""
+    """The value of a runtime option.
+
+    Parameters
+    ----------
+    name : str
+        ``'kernel'``, ``'malloc_tuning'`` or ``'workers'``.
+
+    Returns
+    -------
+    object
+        The value set by :class:`options`, or None (the config's, or the default rule).
+    """
     return _state[name]
 
 
@@ -100,8 +111,13 @@ def snapshot() -> dict:
 
 
 def adopt(state: Mapping) -> None:
-    """Take on a :func:`snapshot` (a worker, at its start), and own the process: a worker is
-    a process mcal started.
+    """Take on a :func:`snapshot` (a worker, at its start), and own
+    the process: a worker is a process mcal started.
+
+    Parameters
+    ----------
+    state : mapping
+        :func:`snapshot` of the parent.
     """
     global _owned
     _state.update(state["options"])
@@ -134,8 +150,23 @@ def tune_allocator() -> bool:
 
 
 def from_environment(environ: Mapping[str, str]) -> options:
-    """The options the environment sets (the command line's entry; see ENVIRONMENT): a bad
-    value is a one-line :class:`~mcal.errors.ConfigError` naming the variable.
+    """The options the environment sets (the command
+    line's entry; see ENVIRONMENT).
+
+    Parameters
+    ----------
+    environ : mapping of str to str
+        ``os.environ`` or a stand-in.
+
+    Returns
+    -------
+    options
+        The options of ``MCAL_KERNEL``, ``MCAL_MALLOC_TUNING`` and ``MCAL_WORKERS``.
+
+    Raises
+    ------
+    ConfigError
+        A bad value, one line naming the variable.
     """
     values: dict[str, Any] = {}
     for var, name in ENVIRONMENT.items():

@@ -50,9 +50,24 @@ _CONTROL_NAMES = {
 
 
 def text_problem(value: str, multiline: bool = False, max_length: int | None = None) -> str:
-    """What is wrong with a user-supplied text that reaches the reports and files ('' when
-    nothing): a control character (a newline too, unless ``multiline``; the Unicode format
-    characters such as the right-to-left override), or more than ``max_length`` characters.
+    """What is wrong with a user-supplied text that reaches
+    the reports and files.
+
+    Parameters
+    ----------
+    value : str
+        The text.
+    multiline : bool
+        Whether newlines are allowed.
+    max_length : int, optional
+        The most characters allowed.
+
+    Returns
+    -------
+    str
+        '' when nothing; else what: a control character (a newline too, unless
+        ``multiline``; the Unicode format characters such as the right-to-left override), or
+        more than ``max_length`` characters.
     """
     import unicodedata
 
@@ -89,7 +104,20 @@ Text = Annotated[str, _text_check(True, 20 * LINE_MAX)]
 
 
 def integral(v: Any) -> Any:
-    """Accept 1e6 (a float with an integral value) where an integer is expected."""
+    """Accept 1e6 (a float with an integral value) where an
+    integer is expected (a pydantic before-validator).
+
+    Parameters
+    ----------
+    v : object
+        The config's value.
+
+    Returns
+    -------
+    object
+        ``int(v)`` for a float with an integral value, else ``v`` unchanged (pydantic then
+        checks it).
+    """
     if isinstance(v, float) and v.is_integer():
         return int(v)
     return v

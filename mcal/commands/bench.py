@@ -11,7 +11,19 @@ from .common import Progress
 
 
 def main(args) -> int:
-    """``mcal bench`` with the parsed arguments ``args``; the exit status."""
+    """``mcal bench`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     if args.scale:
         result = bench_scale(**(SCALE_FULL if args.full else SCALE_QUICK))
         print(json.dumps(result, indent=None if args.json else 2))

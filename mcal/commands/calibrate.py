@@ -24,7 +24,19 @@ def _lab_options(items: list[str] | None) -> dict:
 
 
 def main(args) -> int:
-    """``mcal calibrate`` with the parsed arguments ``args``; the exit status."""
+    """``mcal calibrate`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     campaign = load_config(args.config)
     lab = _lab_options(args.lab)
     history = open_history(campaign.spec.history.url) if campaign.spec.history.url else None

@@ -61,16 +61,43 @@ class Progress:
 
 
 def say(text: str) -> None:
-    """A one-line note on stderr (leftovers of an interrupted run removed, …)."""
+    """A one-line note on stderr (leftovers of an interrupted
+    run removed, …).
+
+    Parameters
+    ----------
+    text : str
+        The note.
+    """
     print(f"mcal: {text}", file=sys.stderr)
 
 
 @contextlib.contextmanager
 def claim(path, command: str, args):
-    """Claim an output folder for ``command`` (:mod:`mcal.io.folder`) before any work, with
-    the process's temporary files (``TMPDIR``, inherited by its workers) in the folder's
-    staging area for the block: what a library leaves there when a signal stops it mid-file
-    (ctypes' library search runs the compiler on temporary files) goes with the staging.
+    """Claim an output folder for a command
+    (:mod:`mcal.io.folder`) before any work, with the process's temporary files (``TMPDIR``,
+    inherited by its workers) in the folder's staging area for the block: what a library leaves
+    there when a signal stops it mid-file goes with the staging.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output folder.
+    command : str
+        The command's name, for the folder's owner check.
+    args : argparse.Namespace
+        The parsed command line (its ``--replace``).
+
+    Returns
+    -------
+    context manager
+        Yields the claimed :class:`~mcal.io.folder.OutputFolder`.
+
+    Raises
+    ------
+    InputError
+        The folder cannot be created or written, holds another command's results and
+        ``--replace`` was not given, or another process holds its lock.
     """
     with claim_folder(path, command, replace=getattr(args, "replace", False), say=say) as f:
         where = f.staging / "tmp"
@@ -88,7 +115,14 @@ def claim(path, command: str, args):
 
 
 def print_outputs(outputs) -> None:
-    """What a run wrote, removed (its previous run's files) and left alone (not mcal's)."""
+    """Print what a run wrote, removed (its
+    previous run's files) and left alone (not mcal's).
+
+    Parameters
+    ----------
+    outputs : Outputs
+        :class:`~mcal.io.atomic.Outputs` of the atomic write.
+    """
     print("wrote:")
     for p in outputs.written:
         print(f"  {p}")

@@ -15,7 +15,19 @@ from .common import Progress, claim, print_outputs
 
 
 def main(args) -> int:
-    """``mcal design`` with the parsed arguments ``args``; the exit status."""
+    """``mcal design`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     campaign = load_config(args.config)
     names = [s.strip() for s in args.schemes.split(",")] if args.schemes else list(SCHEMES)
     if not args.schemes and not isinstance(campaign.spec.scheme, str):

@@ -21,7 +21,19 @@ DEFAULT_URL = "sqlite:///reports/history.db"
 
 
 def main(args) -> int:
-    """``mcal history ACTION`` with the parsed arguments ``args``; the exit status."""
+    """``mcal history ACTION`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     url = args.db or DEFAULT_URL
     if args.action == "import":
         folders = result_folders(args.path)  # checked before the history is opened

@@ -10,7 +10,19 @@ from .common import claim
 
 
 def main(args) -> int:
-    """``mcal reproduce`` with the parsed arguments ``args``; the exit status."""
+    """``mcal reproduce`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     with contextlib.ExitStack() as stack:
         folder = stack.enter_context(claim(args.output, "reproduce", args)) if args.output else None
         rep = reproduce_table1()

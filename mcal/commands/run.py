@@ -9,7 +9,19 @@ from .common import Progress, claim, print_outputs
 
 
 def main(args) -> int:
-    """``mcal run`` with the parsed arguments ``args``; the exit status."""
+    """``mcal run`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     campaign = load_config(args.config).with_overrides(
         samples=args.samples,
         seed=args.seed,

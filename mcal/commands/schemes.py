@@ -15,7 +15,23 @@ def _force(v: float) -> str:
 
 
 def terms_of(text: str | None) -> list[str]:
-    """``--terms K2,K3`` as term names, checked (one line naming an unknown term)."""
+    """``--terms K2,K3`` as term names.
+
+    Parameters
+    ----------
+    text : str or None
+        The option's value.
+
+    Returns
+    -------
+    list of str
+        Keys of :data:`mcal.physics.ieee1293.TERMS` (empty for None).
+
+    Raises
+    ------
+    ConfigError
+        One line naming an unknown term and the known ones.
+    """
     if not text:
         return []
     names = [t.strip() for t in text.split(",") if t.strip()]
@@ -26,7 +42,21 @@ def terms_of(text: str | None) -> list[str]:
 
 
 def observability_lines(scheme, terms: list[str]) -> list[str]:
-    """The observability of ``terms`` by ``scheme`` in words, one line per finding."""
+    """The observability of terms by a
+    scheme in words, one line per finding.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The scheme.
+    terms : list of str
+        Keys of :data:`mcal.physics.ieee1293.TERMS`.
+
+    Returns
+    -------
+    list of str
+        What is identified, and where each left-out term goes in the linear fit.
+    """
     o = observability(scheme, terms)
     ok = [n for n, v in o.identified.items() if v]
     lines = [f"  identified together: {', '.join(ok) or 'none'}"]
@@ -44,7 +74,19 @@ def observability_lines(scheme, terms: list[str]) -> list[str]:
 
 
 def main(args) -> int:
-    """``mcal schemes`` with the parsed arguments ``args``; the exit status."""
+    """``mcal schemes`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     terms = terms_of(getattr(args, "terms", None))
     for name, info in SCHEMES.items():
         s = build_scheme(name)

@@ -8,7 +8,19 @@ from ..config import load_config
 
 
 def main(args) -> int:
-    """``mcal validate`` with the parsed arguments ``args``; the exit status."""
+    """``mcal validate`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
     campaign = load_config(args.config)
     sys.stdout.write(campaign.resolved_yaml())
     print(

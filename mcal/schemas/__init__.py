@@ -23,7 +23,18 @@ FILES = {
 
 
 def generate(name: str) -> dict:
-    """The JSON Schema of result file ``name`` from its model."""
+    """The JSON Schema of a result file from its model.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`FILES` (``'summary.schema.json'``, …).
+
+    Returns
+    -------
+    dict
+        The schema (draft 2020-12).
+    """
     import importlib
 
     module, cls = FILES[name]
@@ -35,7 +46,17 @@ def generate(name: str) -> dict:
 
 
 def load(name: str) -> dict:
-    """The shipped schema."""
+    """The shipped JSON Schema of a result file.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`FILES`.
+
+    Returns
+    -------
+    dict
+    """
     return json.loads(resources.files(__package__).joinpath(name).read_text(encoding="utf-8"))
 
 
