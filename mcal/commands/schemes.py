@@ -29,7 +29,7 @@ def terms_of(text: str | None) -> list[str]:
 
     Raises
     ------
-    ConfigError
+    McalError
         One line naming an unknown term and the known ones.
     """
     if not text:
