@@ -87,8 +87,22 @@ def _dates(text: str | None) -> list[str]:
 
 
 def dsi_unit(unit: str) -> str:
-    r"""A coefficient's unit in D-SI notation: an SI unit ("\radian"), or mcal's words with
-    D-SI's non-SI marker ("|pulse/s/g", as PTB's dsiUnits reads it).
+    """A coefficient's unit in D-SI notation: an SI unit ("\radian"), or mcal's
+    words with D-SI's non-SI marker ("|pulse/s/g", as PTB's dsiUnits reads it).
+
+    Parameters
+    ----------
+    unit : str
+        The unit in mcal's words (:func:`mcal.physics.coefficients.units_of`).
+
+    Returns
+    -------
+    str
+        The D-SI unit string.
+
+    References
+    ----------
+    PTB, D-SI 2.2.1 (the Digital System of Units), https://ptb.de/si/.
     """
     return DSI_UNITS.get(unit, "|" + unit)
 
@@ -242,7 +256,27 @@ def _results(root, unit, file) -> None:
 
 
 def dcc_xml(unit, file) -> bytes:
-    """``certificate_<unit>.xml``: the unit's Digital Calibration Certificate (DCC 3.3.0)."""
+    """The unit's Digital Calibration Certificate, ``certificate_<unit>.xml``, to
+    the PTB DCC schema 3.3.0: administrative data, the results as D-SI 2.2.1 ``si:real`` with
+    ``si:measurementUncertaintyUnivariate/si:expandedMU`` (U, k, p), and statements with the
+    decision rule and conformity.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        The unit's record (a valid one).
+    file : CalibrationFile
+        calibration.json's content (lab, scheme, decision rule, software).
+
+    Returns
+    -------
+    bytes
+        The XML document, UTF-8.
+
+    References
+    ----------
+    PTB, Digital Calibration Certificate (DCC) schema 3.3.0; ISO/IEC 17025:2017 §7.8.
+    """
     root = ET.Element(
         f"{{{DCC}}}digitalCalibrationCertificate",
         {"schemaVersion": SCHEMA_VERSION, f"{{{XSI}}}schemaLocation": SCHEMA_LOCATION},

@@ -59,5 +59,19 @@ def context(d: DesignFile, name: str, sha: str) -> dict:
 
 
 def render_design(d: DesignFile, name: str = "", sha: str = "") -> str:
-    """The design report as HTML."""
+    """The design report as HTML.
+
+    Parameters
+    ----------
+    d : DesignFile
+        design.json's content.
+    name : str
+        The campaign's name, for the header.
+    sha : str
+        The config's SHA-256, for the footer.
+
+    Returns
+    -------
+    str
+    """
     return render("design.html", **context(d, name, sha))

@@ -25,7 +25,22 @@ def _sig(x: float, digits: int) -> str:
 
 
 def mc(value: float | None, se: float | None) -> str:
-    """``value`` rounded to the digits its Monte Carlo standard error ``se`` supports."""
+    """A Monte Carlo estimate rounded to the digits its standard error supports: to the
+    decimal of the standard error's second significant digit.
+
+    Parameters
+    ----------
+    value : float or None
+        The estimate.
+    se : float or None
+        Its Monte Carlo standard error (None or 0: six significant digits).
+
+    Returns
+    -------
+    str
+        The rounded value; ``'0 (±se)'`` where it rounds to zero; '—' for None or a
+        non-finite value.
+    """
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "—"
     if not se or not math.isfinite(se) or se <= 0:
@@ -52,11 +67,29 @@ def _at(x: Decimal, exponent: int, plain: bool) -> str:
 
 
 def result(value: float, U: float, digits: int = 2) -> tuple[str, str]:
-    """A measured value and its expanded uncertainty as printed on a certificate (GUM 7.2.6,
-    ILAC-P14:09/2020 §5.4): U to ``digits`` significant digits, rounded *up*, and the value to
-    the same decimal place (half away from zero). Both plain where that place is 10⁻⁷ or above
-    and the magnitude below 10⁷, else both scientific. ``(value, U)`` as text; where U is not a
-    positive finite number, the value to 8 significant digits and U as it is.
+    """A measured value and its expanded uncertainty as printed on a certificate
+    (GUM 7.2.6, ILAC-P14:09/2020 §5.4): U to ``digits`` significant digits, rounded *up*, and the
+    value to the same decimal place (half away from zero). Both plain where that place is 10⁻⁷
+    or above and the magnitude below 10⁷, else both scientific.
+
+    Parameters
+    ----------
+    value : float
+        The measured value.
+    U : float
+        Its expanded uncertainty, in the value's unit.
+    digits : int
+        Significant digits of U.
+
+    Returns
+    -------
+    value, U : str
+        The two as text; where U is not a positive finite number, the value to 8 significant
+        digits and U to 3.
+
+    References
+    ----------
+    JCGM 100:2008 (GUM) 7.2.6; ILAC-P14:09/2020 §5.4.
     """
     if not (math.isfinite(U) and U > 0 and math.isfinite(value)):
         return sig(value, 8), sig(U, 3)
@@ -76,8 +109,19 @@ def result(value: float, U: float, digits: int = 2) -> tuple[str, str]:
 
 
 def interval(centre: float, lo: float, hi: float, digits: int = 2) -> str:
-    """A value with its interval, "c [lo, hi]", every number to the decimal place of the
-    interval's half-width at ``digits`` significant digits (as :func:`result`).
+    """A value with its interval, "c [lo, hi]", every number to the decimal place
+    of the interval's half-width at ``digits`` significant digits (as :func:`result`).
+
+    Parameters
+    ----------
+    centre, lo, hi : float
+        The value and the interval's ends, in one unit.
+    digits : int
+        Significant digits of the half-width.
+
+    Returns
+    -------
+    str
     """
     half = 0.5 * (hi - lo)
     c, _ = result(centre, half, digits)
@@ -87,7 +131,21 @@ def interval(centre: float, lo: float, hi: float, digits: int = 2) -> str:
 
 
 def sig(value: float | None, digits: int = 4) -> str:
-    """``digits`` significant digits, trailing zeros dropped (for inputs and exact values)."""
+    """A number to a few significant digits, trailing zeros dropped (for inputs and
+    exact values).
+
+    Parameters
+    ----------
+    value : float or None
+        The number.
+    digits : int
+        Significant digits.
+
+    Returns
+    -------
+    str
+        ``'%.{digits}g'``; '—' for None, '∞' or '−∞' for infinities.
+    """
     if value is None:
         return "—"
     value = float(value)
@@ -97,7 +155,20 @@ def sig(value: float | None, digits: int = 4) -> str:
 
 
 def percent(p: float | None, se: float | None = None) -> str:
-    """A probability as a percentage with the digits its standard error supports."""
+    """A probability as a percentage.
+
+    Parameters
+    ----------
+    p : float or None
+        The probability.
+    se : float, optional
+        Its standard error: the digits it supports (:func:`mc`); without it, two decimals.
+
+    Returns
+    -------
+    str
+        '12.3 %'; '—' for None.
+    """
     if p is None:
         return "—"
     if se:
@@ -106,8 +177,19 @@ def percent(p: float | None, se: float | None = None) -> str:
 
 
 def limits(lower: float | None, upper: float | None, U: float) -> str:
-    """A tolerance's limits to the decimal place of U (:func:`result`): "a to b", "≤ b",
-    "≥ a", or "—" where there are none.
+    """A tolerance's limits to the decimal place of U (:func:`result`).
+
+    Parameters
+    ----------
+    lower, upper : float or None
+        The limits, in the coefficient's unit (None: none on that side).
+    U : float
+        The expanded uncertainty that sets the decimal place.
+
+    Returns
+    -------
+    str
+        "a to b", "≤ b", "≥ a", or "—" where there are none.
     """
     lo = None if lower is None else result(lower, U)[0]
     hi = None if upper is None else result(upper, U)[0]
@@ -117,10 +199,20 @@ def limits(lower: float | None, upper: float | None, U: float) -> str:
 
 
 def bounded_percent(p: float | None) -> str:
-    """A computed (not sampled) probability as a percentage to 0.01 %, never printed as a
-    certainty it is not: above 99.99 % it reads "> 99.99 %", below 0.01 % "< 0.01 %" — an
-    exact 0 or 1 included, as a model's tail beyond a few hundred u underflows to 0 in
-    floating point without being impossible (and "> 99.99 %" is true of a certainty too).
+    """A computed (not sampled) probability as a percentage to 0.01 %,
+    never printed as a certainty it is not: above 99.99 % it reads "> 99.99 %", below 0.01 %
+    "< 0.01 %", an exact 0 or 1 included, as a model's tail beyond a few hundred u underflows to
+    0 in floating point without being impossible (and "> 99.99 %" is true of a certainty too).
+
+    Parameters
+    ----------
+    p : float or None
+        The probability.
+
+    Returns
+    -------
+    str
+        '12.34 %', '> 99.99 %', '< 0.01 %', or '—' for None.
     """
     if p is None:
         return "—"
@@ -132,13 +224,43 @@ def bounded_percent(p: float | None) -> str:
 
 
 def bounded_relation(p: float | None) -> str:
-    """:func:`bounded_percent` with its relation: "= 12.34 %", "> 99.99 %", "< 0.01 %"."""
+    """:func:`bounded_percent` with its relation, for a sentence.
+
+    Parameters
+    ----------
+    p : float or None
+        The probability.
+
+    Returns
+    -------
+    str
+        "= 12.34 %", "> 99.99 %", "< 0.01 %".
+    """
     text = bounded_percent(p)
     return text if text[0] in "<>" else f"= {text}"
 
 
 def quantile_se(std: float, n: int, p: float = 0.025) -> float:
-    """Approximate standard error of a p-quantile of a normal error: √(p(1−p)/n) / φ(z_p)."""
+    """Approximate standard error of a p-quantile of a normal error.
+
+    Parameters
+    ----------
+    std : float
+        The error's standard deviation.
+    n : int
+        The samples.
+    p : float
+        The quantile's probability.
+
+    Returns
+    -------
+    float
+        √(p(1−p)/n) / φ(z_p) · std, in std's unit (0 for n ≤ 0 or std ≤ 0).
+
+    References
+    ----------
+    JCGM 101:2008 §7.9 (the endpoints' standard errors).
+    """
     from scipy.stats import norm
 
     if n <= 0 or std <= 0:
@@ -147,9 +269,18 @@ def quantile_se(std: float, n: int, p: float = 0.025) -> float:
 
 
 def rate(r) -> str:
-    """A Monte Carlo rate (:class:`~mcal.analysis.campaign_results.Rate`: rate, se, count,
-    n) as a percentage with its supported digits; a count of 0 or n as the rule-of-three 95 %
-    bound, never as a certainty.
+    """A Monte Carlo rate as a percentage with its supported digits; a count of 0 or
+    n as the rule-of-three 95 % bound, never as a certainty.
+
+    Parameters
+    ----------
+    r : Rate or None
+        :class:`~mcal.analysis.campaign_results.Rate` (rate, se, count, n).
+
+    Returns
+    -------
+    str
+        '1.23 %', '0 (< 0.03 %)', '100 % (> 99.97 %)', or 'n/a'.
     """
     if r is None:
         return "n/a"
@@ -164,8 +295,20 @@ def rate(r) -> str:
 
 
 def noise_floor(value: float | None, se: float | None) -> str:
-    """``value`` with its supported digits, or the bound '< 2 s.e.' where it is within two
-    Monte Carlo standard errors of zero (noise, not a result).
+    """A Monte Carlo estimate with its supported digits, or a bound where it
+    is within two standard errors of zero (noise, not a result).
+
+    Parameters
+    ----------
+    value : float or None
+        The estimate.
+    se : float or None
+        Its Monte Carlo standard error.
+
+    Returns
+    -------
+    str
+        :func:`mc`'s text, '|·| < 2se', or '—' for None.
     """
     if value is None:
         return "—"

@@ -32,12 +32,34 @@ def environment() -> jinja2.Environment:
 
 
 def svg_data_url(svg: str) -> str:
-    """An SVG string as a data URL for <img src> (offline, no file to manage)."""
+    """An SVG string as a data URL for ``<img src>`` (offline, no file).
+
+    Parameters
+    ----------
+    svg : str
+        The SVG document.
+
+    Returns
+    -------
+    str
+        ``data:image/svg+xml;base64,…``.
+    """
     return "data:image/svg+xml;base64," + base64.b64encode(svg.encode("utf-8")).decode("ascii")
 
 
 def png_data_url(png: bytes) -> str:
-    """PNG bytes as a data: URL for the HTML."""
+    """PNG bytes as a data URL for ``<img src>``.
+
+    Parameters
+    ----------
+    png : bytes
+        The PNG image.
+
+    Returns
+    -------
+    str
+        ``data:image/png;base64,…``.
+    """
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
@@ -47,5 +69,19 @@ def issued_now() -> str:
 
 
 def render(template: str, **context) -> str:
-    """Render ``template`` (a file in the templates folder) with ``context``."""
+    """Render a report template (autoescaped: user text reaches the HTML only as
+    escaped element content).
+
+    Parameters
+    ----------
+    template : str
+        A file of the templates folder (``'certificate.html'``, …).
+    **context
+        The template's variables.
+
+    Returns
+    -------
+    str
+        The HTML.
+    """
     return environment().get_template(template).render(**context)

@@ -116,5 +116,15 @@ def context(rep) -> dict:
 
 
 def render_reproduction(rep) -> str:
-    """The reproduction report as HTML."""
+    """The seed paper's reproduction report as HTML.
+
+    Parameters
+    ----------
+    rep : Reproduction
+        ``mcal reproduce xu2019``'s result (:mod:`mcal.paper.reproduce`).
+
+    Returns
+    -------
+    str
+    """
     return render("reproduction.html", **context(rep))

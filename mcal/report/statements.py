@@ -34,10 +34,26 @@ _G8 = {
 
 
 def conformity_words(c, rule: str) -> str | None:
-    """One coefficient's statement of conformity in the ILAC-G8:09/2019 §4.2 wording, with its
-    limits, guard band and specific conformance probability p_c; None when unchecked. Under
-    simple acceptance the specific risk of a false accept, 1 − p_c, is stated for a pass
-    (it reaches 50 % at a limit, ILAC-G8 §4.2.1).
+    """One coefficient's statement of conformity in the ILAC-G8:09/2019
+    §4.2 wording, with its limits, guard band and specific conformance probability p_c. Under
+    simple acceptance the specific risk of a false accept, 1 − p_c, is stated for a pass (it
+    reaches 50 % at a limit, ILAC-G8 §4.2.1).
+
+    Parameters
+    ----------
+    c : CoefficientResult
+        The coefficient's record in calibration.json (value, limits, w, p_c, statement).
+    rule : str
+        The decision rule (``'simple'``, ``'guarded'``, …).
+
+    Returns
+    -------
+    str or None
+        The statement; None when the coefficient is unchecked.
+
+    References
+    ----------
+    ILAC-G8:09/2019 §4.2.
     """
     if c.statement is None:
         return None
@@ -55,7 +71,20 @@ def conformity_words(c, rule: str) -> str | None:
 
 
 def gravity_words(file) -> str:
-    """What g is on the certificate: the standard gravity, or the local value and its source."""
+    """What g is on the certificate: the standard gravity, or the local
+    value and its source.
+
+    Parameters
+    ----------
+    file : CalibrationFile
+        calibration.json's content (its ``gravity`` record).
+
+    Returns
+    -------
+    str
+        "g is the standard acceleration of gravity, 9.80665 m/s²", or the local value with
+        its standard uncertainty and source ("source not stated" where none is given).
+    """
     g = file.gravity or {"value": STANDARD_GRAVITY, "u": 0.0, "source": None, "standard": True}
     if g.get("standard"):
         text = f"g is the standard acceleration of gravity, {STANDARD_GRAVITY:g} m/s²"
