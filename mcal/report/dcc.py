@@ -87,7 +87,7 @@ def _dates(text: str | None) -> list[str]:
 
 
 def dsi_unit(unit: str) -> str:
-    """A coefficient's unit in D-SI notation: an SI unit ("\radian"), or mcal's
+    r"""A coefficient's unit in D-SI notation: an SI unit ("\radian"), or mcal's
     words with D-SI's non-SI marker ("|pulse/s/g", as PTB's dsiUnits reads it).
 
     Parameters
