@@ -74,8 +74,19 @@ CONTENTS = (
 
 
 def contents_rows(lab: dict) -> list[dict]:
-    """The certificate's §7.8.2.1 / §7.8.4.1 contents list: each item, where it is, and which
-    of its lab-section items are not stated (the assessor's checklist).
+    """The certificate's ISO/IEC 17025:2017 §7.8.2.1 / §7.8.4.1 contents
+    list (the assessor's checklist).
+
+    Parameters
+    ----------
+    lab : dict
+        The lab section's items, as stated (config and ``--lab``).
+
+    Returns
+    -------
+    list of dict
+        Per item: clause, item, where it is on the certificate and which of its lab items are
+        not stated.
     """
     rows = []
     for clause, item, keys, where in CONTENTS:
@@ -253,7 +264,20 @@ def context(unit, file) -> dict:
 
 
 def render_certificate(unit, file) -> str:
-    """The certificate of one unit as HTML."""
+    """The certificate of one unit as HTML.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        A valid unit's record.
+    file : CalibrationFile
+        calibration.json's content.
+
+    Returns
+    -------
+    str
+        The HTML (user text as escaped element content).
+    """
     return render("certificate.html", **context(unit, file))
 
 
@@ -290,7 +314,19 @@ def invalid_context(unit, file, p_invalid: float) -> dict:
 
 
 def invalid_pdf_task(task) -> bytes:
-    """(unit, file, p_invalid) -> the PDF of a unit's "measurement not valid" report."""
+    """A unit's "measurement not valid" report as PDF (a picklable
+    task for worker processes).
+
+    Parameters
+    ----------
+    task : tuple
+        ``(unit, file, p_invalid)``: the invalid unit's record, calibration.json's content and
+        ``checks.p_invalid``.
+
+    Returns
+    -------
+    bytes
+    """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     unit, file, p_invalid = task
@@ -298,8 +334,26 @@ def invalid_pdf_task(task) -> bytes:
 
 
 def attachments(unit, file, config_yaml: str, lines: tuple, dcc: bytes | None = None) -> list:
-    """The certificate's associated files: the unit's results, the config, the raw rows and
-    the DCC (``dcc``: its XML where the caller has made it already, else made here).
+    """The certificate's associated files (PDF/A-3b, AFRelationship Data
+    and Source).
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        The unit's record.
+    file : CalibrationFile
+        calibration.json's content.
+    config_yaml : str
+        The resolved config.
+    lines : tuple of str
+        The unit's raw input rows, the header first.
+    dcc : bytes, optional
+        The unit's DCC XML where the caller has made it; else made here.
+
+    Returns
+    -------
+    list of (name, bytes, description, relationship)
+        The unit's results (calibration.json), the config, the raw rows and the DCC.
     """
     header = file.model_dump(mode="json", exclude={"units"})
     data = {**header, "units": {unit.serial: unit.model_dump(mode="json")}}
@@ -333,9 +387,20 @@ def attachments(unit, file, config_yaml: str, lines: tuple, dcc: bytes | None = 
 
 
 def unit_file(unit, file):
-    """``file`` with only the units one certificate reads: ``unit`` and the other runs of its
-    item at other temperatures. A worker's task then carries one unit's results, not the
-    fleet's (a 1000-unit run pickled the whole file for every certificate).
+    """calibration.json's content with only the units one certificate reads:
+    the unit and the other runs of its item at other temperatures, so that a worker's task
+    carries one unit's results, not the fleet's.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        The unit.
+    file : CalibrationFile
+        The fleet's file.
+
+    Returns
+    -------
+    CalibrationFile
     """
     model = file.temperature.get(unit.item) if unit.item else None
     keep = (unit.serial, *(model.runs if model is not None else ()))
@@ -343,8 +408,18 @@ def unit_file(unit, file):
 
 
 def certificate_pdf_task(task) -> bytes:
-    """(unit, file, config_yaml, lines[, dcc]) -> PDF/A-3b bytes (picklable, for worker
-    processes); the DCC is made here where the task does not carry it.
+    """A unit's certificate as PDF/A-3b (a picklable task for worker
+    processes).
+
+    Parameters
+    ----------
+    task : tuple
+        ``(unit, file, config_yaml, lines[, dcc])`` (:func:`attachments`); the DCC is made here
+        where the task does not carry it.
+
+    Returns
+    -------
+    bytes
     """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
@@ -407,7 +482,17 @@ def summary_context(file, units, limits) -> dict:
 
 
 def summary_pdf_task(task) -> bytes:
-    """(file, units, limits) -> summary.pdf's bytes (picklable, for worker processes)."""
+    """summary.pdf (a picklable task for worker processes).
+
+    Parameters
+    ----------
+    task : tuple
+        ``(file, units, limits)`` (:func:`summary_context`).
+
+    Returns
+    -------
+    bytes
+    """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     return pdf_bytes(render("calibration_summary.html", **summary_context(*task)))
@@ -424,11 +509,26 @@ REPORT_TASKS = {
 def report_tasks(
     result, config_yaml: str, p_invalid: float, dccs: dict[str, bytes]
 ) -> list[tuple[str, str, tuple]]:
-    """Every PDF of a calibration run as (kind, serial, task) for :func:`report_task`, the
-    fleet summary first: on a pool, its figures are drawn while the other workers make
-    certificates, instead of after them. Each certificate's task carries its own unit's
-    results only (:func:`unit_file`) and its DCC (``dccs``, made once: the same XML is
-    written beside the PDF and attached to it).
+    """Every PDF of a calibration run, the fleet summary first: on a pool,
+    its figures are drawn while the other workers make certificates. Each certificate's task
+    carries its own unit's results only (:func:`unit_file`) and its DCC, made once (the same XML
+    is written beside the PDF and attached to it).
+
+    Parameters
+    ----------
+    result : CalibrationResult
+        The run (:func:`mcal.calibrate`).
+    config_yaml : str
+        The resolved config.
+    p_invalid : float
+        ``checks.p_invalid``, for the invalid units' reports.
+    dccs : dict of str to bytes
+        Each valid unit's DCC XML.
+
+    Returns
+    -------
+    list of (str, str, tuple)
+        ``(kind, serial, task)`` for :func:`report_task`.
     """
     file = result.file
     jobs: list[tuple[str, str, tuple]] = [
@@ -445,7 +545,18 @@ def report_tasks(
 
 
 def report_task(job: tuple[str, str, tuple]) -> bytes:
-    """One PDF of :func:`report_tasks` (a module-level function: it runs on worker processes)."""
+    """One PDF of :func:`report_tasks` (a module-level function: it runs on
+    worker processes).
+
+    Parameters
+    ----------
+    job : (str, str, tuple)
+        ``(kind, serial, task)``, kind a key of :data:`REPORT_TASKS`.
+
+    Returns
+    -------
+    bytes
+    """
     kind, _, task = job
     return REPORT_TASKS[kind](task)
 

@@ -44,8 +44,21 @@ AXIS_STYLES = {"x": ("#1f77b4", "o", "-"), "y": ("#2ca02c", "s", "--"), "z": ("#
 
 
 def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
-    """PNG bytes of a figure (for dense scatter plots); no timestamp in the metadata.
-    ``tight=False`` for a figure already laid out (tight_layout): one draw instead of two.
+    """PNG bytes of a figure (for dense scatter plots), with no time stamp in the
+    metadata; the figure is closed after.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    dpi : int
+        Resolution [dots per inch].
+    tight : bool
+        Crop to the drawn area; False for a figure already laid out (one draw instead of two).
+
+    Returns
+    -------
+    bytes
     """
     buf = io.BytesIO()
     bbox = "tight" if tight else None
@@ -54,7 +67,18 @@ def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
 
 
 def to_svg(fig) -> str:
-    """The figure as inline SVG text (closed after)."""
+    """The figure as inline SVG text; the figure is closed after.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
+    """
     buf = io.StringIO()
     fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "mcal"}, bbox_inches="tight")
     text = buf.getvalue()
@@ -62,11 +86,20 @@ def to_svg(fig) -> str:
 
 
 def error_histograms(coefficients: dict, unit_of: dict) -> str:
-    """4×3 grid: the error distribution of each coefficient with its tolerance limits.
+    """4×3 grid: the error distribution of each coefficient with its
+    tolerance limits, drawn on the error axis (limit − nominal, or the limit itself for E).
 
-    ``coefficients``: a run's :class:`~mcal.analysis.campaign_results.CoefficientSummary`
-    per coefficient (histogram, lower, upper, nominal); limits are drawn on the error axis
-    (limit − nominal, or limit for E).
+    Parameters
+    ----------
+    coefficients : dict of str to CoefficientSummary
+        A run's summary per coefficient (histogram, lower, upper, nominal).
+    unit_of : dict of str to str
+        Each coefficient's unit, for the axes.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(4, 3, figsize=(7.0, 7.6))
@@ -93,8 +126,20 @@ def error_histograms(coefficients: dict, unit_of: dict) -> str:
 
 
 def errors_vs_tilt(preview, unit_of: dict) -> bytes:
-    """4×3 grid: each coefficient's error against the tilt magnitude (preview samples), as a
-    200 dpi PNG (thousands of points would make a slow vector figure).
+    """4×3 grid: each coefficient's error against the tilt magnitude
+    (preview samples), as a 200 dpi PNG (thousands of points would make a slow vector figure).
+
+    Parameters
+    ----------
+    preview : pandas.DataFrame
+        The run's preview samples (true tilt [arcsec] and each coefficient's error).
+    unit_of : dict of str to str
+        Each coefficient's unit.
+
+    Returns
+    -------
+    bytes
+        The PNG.
     """
     a = preview["tilt_alpha_arcsec"].to_numpy() / RAD_TO_ARCSEC
     b = preview["tilt_beta_arcsec"].to_numpy() / RAD_TO_ARCSEC
@@ -129,10 +174,33 @@ def sweep_curves(
 ) -> str:
     """Curves on log axes against the swept tilt (the paper's Figs. 5-7).
 
-    ``series`` maps a label ('x', 'y', 'z' or a name) to values; their absolute values are
-    plotted (zeros are left out on the log axis). ``se`` (same keys) are Monte Carlo standard
-    errors: a value within 2 s.e. of zero is noise, not a result — it is not drawn as a point,
-    and the 2-s.e. level is drawn as a dotted line (the band below it is noise).
+    A value within 2 s.e. of zero is noise, not a result: it is not drawn as a point, and the
+    2-s.e. level is drawn as a dotted line (the band below it is noise).
+
+    Parameters
+    ----------
+    values : sequence of float
+        The sweep's values [arcsec].
+    series : dict of str to sequence of float
+        Label ('x', 'y', 'z' or a name) to values; their absolute values are plotted (zeros
+        left out on the log axis).
+    ylabel, title : str
+        The axis label and title.
+    limit : float, optional
+        A tolerance drawn as a horizontal line.
+    xlabel : str
+        The x axis label.
+    se : dict, optional
+        Monte Carlo standard errors, keyed as ``series``.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
+
+    References
+    ----------
+    Xu et al. 2019, Figs. 5-7.
     """
     x = np.asarray(values, dtype=float)
     with matplotlib.rc_context(_STYLE):
@@ -183,7 +251,25 @@ def sweep_curves(
 def paper_vs_mcal(
     x, paper: dict, mcal: dict, ylabel: str, title: str, limit: float | None = None
 ) -> str:
-    """Log-log curves: mcal's values as lines, the paper's printed values as markers."""
+    """Log-log curves: mcal's values as lines, the paper's printed values
+    as markers.
+
+    Parameters
+    ----------
+    x : sequence of float
+        The tilt values [arcsec].
+    paper, mcal : dict of str to sequence of float
+        Label to values, the paper's (Table 1) and mcal's.
+    ylabel, title : str
+        The axis label and title.
+    limit : float, optional
+        A tolerance drawn as a horizontal line.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
+    """
     x = np.asarray(x, dtype=float)
     with matplotlib.rc_context(_STYLE):
         fig = Figure(figsize=(6.6, 3.1))
@@ -220,7 +306,22 @@ def paper_vs_mcal(
 
 
 def axis_series(entries: list, key, names: Sequence[str]) -> dict:
-    """{name: [key(entry, name) for each sweep entry]} for a set of coefficient names."""
+    """One series per coefficient name across a sweep's entries.
+
+    Parameters
+    ----------
+    entries : list
+        The sweep's run entries.
+    key : callable
+        ``key(entry, name)``, the value plotted.
+    names : sequence of str
+        Coefficient names.
+
+    Returns
+    -------
+    dict of str to list
+        ``{name: [key(entry, name) for each entry]}``.
+    """
     return {n: [key(e, n) for e in entries] for n in names}
 
 
@@ -231,13 +332,30 @@ def corner(
     truths: Sequence[float] | None = None,
     spec: float | None = None,
 ) -> bytes:
-    """A corner plot of posterior samples (ndarray[n, d]) with explicit credible levels, as
-    PNG bytes.
+    """A corner plot of posterior samples with explicit credible levels, as PNG.
 
-    Drawn by the ``corner`` package on mcal's own figure: the 2-D panels show contours
-    enclosing ``levels`` of the posterior mass (from a 40-bin histogram, highest density
-    first, no smoothing), the diagonal the marginal histograms; the ±spec lines are drawn
-    where they do not squash the data.
+    Drawn by the ``corner`` package on mcal's own figure: the 2-D panels show contours enclosing
+    ``levels`` of the posterior mass (from a 40-bin histogram, highest density first, no
+    smoothing), the diagonal the marginal histograms; the ±spec lines are drawn where they do
+    not squash the data.
+
+    Parameters
+    ----------
+    samples : ndarray[n, d]
+        Posterior draws (tilt angles [arcsec]).
+    labels : sequence of str
+        The d axis labels.
+    levels : sequence of float
+        The credible levels of the contours.
+    truths : sequence of float, optional
+        True values, marked (validation plots).
+    spec : float, optional
+        The levelling spec [arcsec].
+
+    Returns
+    -------
+    bytes
+        The PNG.
     """
     import corner as corner_package
 
@@ -274,8 +392,20 @@ def corner(
 
 
 def risk_curves(curves: dict, targets: dict) -> str:
-    """Producer's and consumer's risk (joint) of the unit against the levelling spec, one
-    line per scheme with its ±2 s.e. band, the targets dashed; log-log (spec 0 left out).
+    """The joint producer's and consumer's risks against the levelling spec,
+    one line per scheme with its ±2 s.e. band, the targets dashed; log-log (spec 0 left out).
+
+    Parameters
+    ----------
+    curves : dict of str to list
+        Per scheme, its risk rows (spec [arcsec], the risks as Monte Carlo rates).
+    targets : dict
+        The joint risk targets by name (producer, consumer).
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(1, 2, figsize=(7.0, 3.0))
@@ -318,9 +448,25 @@ def risk_curves(curves: dict, targets: dict) -> str:
 
 
 def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
-    """Each coefficient of a group across a fleet, as (value − centre)/half-width of its
-    tolerance (±1 = the limits), one column per coefficient; error bars ±U. Coefficients
-    without a tolerance are drawn in their own units, centred on the fleet's median.
+    """Each coefficient of a group across a fleet, as (value − centre) /
+    half-width of its tolerance (±1 = the limits), one column per coefficient; error bars ±U.
+    Coefficients without a tolerance are drawn in their own units, centred on the fleet's median.
+
+    Parameters
+    ----------
+    units : list of UnitCalibration
+        The valid units.
+    names : sequence of str
+        The group's coefficient names.
+    lower, upper : ndarray[12]
+        The tolerance limits, ±inf where unchecked.
+    group : str
+        The group's name (k0, k1, E), for the title.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, ax = _subplots(figsize=(6.6, 2.4))
@@ -346,10 +492,22 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
 
 
 def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:
-    """The Allan deviation per accelerometer, log-log: each ``(label, noise)`` of ``curves``
-    (``noise`` maps x, y, z to an :class:`~mcal.analysis.calibration.results.AllanNoise`),
-    with the white-noise line N/√τ and the minimum (the recommended dwell) of the first one
-    marked. One unit's certificate draws one curve per axis; the fleet summary every unit's.
+    """The Allan deviation per accelerometer, log-log, with the
+    white-noise line N/√τ and the minimum (the recommended dwell) of the first curve marked. One
+    unit's certificate draws one curve per axis; the fleet summary every unit's.
+
+    Parameters
+    ----------
+    curves : sequence of (str, dict)
+        ``(label, noise)``; ``noise`` maps x, y, z to an
+        :class:`~mcal.analysis.calibration.results.AllanNoise`.
+    unit : str
+        The output's unit.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(1, 3, figsize=(6.6, 2.3), sharey=True)
@@ -372,9 +530,20 @@ def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:
 
 
 def temperature_fit(model, points: dict) -> str:
-    """A unit's bias and scale factor against temperature: each run's value ±U (``points``:
-    name -> (T, values, U) arrays) and the fitted model (``model``: a
-    :class:`~mcal.analysis.calibration.results.TemperatureModel`) with its reference marked.
+    """A unit's bias and scale factor against temperature: each run's
+    value ±U and the fitted model, its reference temperature marked.
+
+    Parameters
+    ----------
+    model : TemperatureModel
+        :class:`~mcal.analysis.calibration.results.TemperatureModel`.
+    points : dict
+        Coefficient name to (T [°C], values, U) arrays.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(2, 3, figsize=(6.6, 3.6))
@@ -397,9 +566,26 @@ def temperature_fit(model, points: dict) -> str:
 def control_chart(
     chart, sessions: Sequence[str], angle: str, spec: float | None, ylabel: str | None = None
 ) -> str:
-    """One angle's individuals and EWMA charts (:class:`~mcal.analysis.control.Chart`) over a
-    table's sessions, with half the levelling spec where given; ``ylabel`` for another
-    quantity (a reference unit's coefficient over its calibrations).
+    """One angle's individuals and EWMA charts over a table's sessions,
+    with half the levelling spec where given.
+
+    Parameters
+    ----------
+    chart : Chart
+        :class:`~mcal.analysis.control.Chart`.
+    sessions : sequence of str
+        The sessions' labels, in time order.
+    angle : str
+        The angle charted (α, β), or the quantity's name.
+    spec : float, optional
+        The levelling spec [arcsec].
+    ylabel : str, optional
+        The axis label for another quantity (a reference unit's coefficient).
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, ax = _subplots(figsize=(6.6, 2.4))
@@ -426,8 +612,20 @@ def control_chart(
 
 
 def budget_pareto(shares: dict, labels: Sequence[str]) -> str:
-    """Pareto-style chart: per group, each source's share of the error variance (bars, largest
-    first) and the cumulative share (line), as SVG.
+    """Pareto-style chart: per group, each source's share of the error
+    variance (bars, largest first) and the cumulative share (line).
+
+    Parameters
+    ----------
+    shares : dict of str to sequence of float
+        Per group, each source's share (fractions summing to about 1).
+    labels : sequence of str
+        The sources' labels.
+
+    Returns
+    -------
+    str
+        The figure as inline SVG.
     """
     with matplotlib.rc_context(_STYLE):
         fig, axes = _subplots(1, len(shares), figsize=(7.0, 2.6))
