@@ -130,8 +130,24 @@ def _best(fn, repeats: int) -> float:
 
 
 def naive_loop(model: SimulationModel, n: int, seed: int = 0, quantum: float = 0.0):
-    """The lean reference (module docstring): one ``numpy.linalg.lstsq`` per calibration, no
-    mcal object in the loop. Returns the estimates M [n, 4, 3] minus the noise-free ones.
+    """The lean reference (module docstring): one ``numpy.linalg.lstsq`` per
+    calibration, no mcal object in the loop.
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The bench's model (:func:`bench_model`).
+    n : int
+        Calibrations.
+    seed : int
+        The random seed.
+    quantum : float
+        The output resolution of the full path (0: the fast path's noise).
+
+    Returns
+    -------
+    ndarray[n, 4, 3]
+        The estimates M minus the noise-free ones.
     """
     rng = np.random.default_rng(seed)
     s = model.scheme
@@ -173,8 +189,17 @@ def naive_loop(model: SimulationModel, n: int, seed: int = 0, quantum: float = 0
 
 
 def rng_bound(n: int, seed: int = 0, positions: int = 0) -> None:
-    """Draw the engine's variates for ``n`` calibrations (see the module docstring): the fast
-    path's 12 estimate-noise values, or with ``positions`` P the full path's 3P output ones.
+    """Draw the engine's variates for n calibrations and nothing else (module
+    docstring): the bound no engine can beat.
+
+    Parameters
+    ----------
+    n : int
+        Calibrations.
+    seed : int
+        The random seed.
+    positions : int
+        P for the full path's 3P output variates; 0 for the fast path's 12 estimate-noise ones.
     """
     for b in range(-(-n // BLOCK)):
         m = min(BLOCK, n - b * BLOCK)
@@ -189,10 +214,19 @@ def rng_bound(n: int, seed: int = 0, positions: int = 0) -> None:
 
 
 def bench_inference(serial_only: bool = False) -> dict:
-    """One unit attributed end to end (tilt posterior, evidences, the four prior variants, the
-    verdict): unit SN-B of the worked example (configs/xu2019-attribution.yaml, tilted by
-    4500″), with the configured workers and serially (``serial_only``: serially alone, the
-    quick pass — one unit is one fit, so the workers cannot speed it up).
+    """One unit attributed end to end (tilt posterior, evidences, the
+    four prior variants, the verdict): unit SN-B of the worked example
+    (configs/xu2019-attribution.yaml, tilted by 4500″), with the configured workers and serially.
+
+    Parameters
+    ----------
+    serial_only : bool
+        Serially alone (the quick pass: one unit is one fit, so the workers cannot speed it up).
+
+    Returns
+    -------
+    dict
+        ``unit_s`` [s] and the inference entries of ``mcal bench --json``.
     """
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
     problem = inference_problem(load_config(cfg))
@@ -228,8 +262,23 @@ def bench_inference(serial_only: bool = False) -> dict:
 
 
 def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
-    """The worked example's problem (configs/xu2019-attribution.yaml) and ``units`` simulated
-    units of it, alternately on a level table (3″) and one tilted by 4500″.
+    """The worked example's problem and simulated units of it,
+    alternately on a level table (3″) and one tilted by 4500″.
+
+    Parameters
+    ----------
+    units : int
+        How many.
+    seed : int
+        Their random seed.
+    prefix : str
+        The serials' prefix.
+
+    Returns
+    -------
+    problem : InferenceProblem
+        configs/xu2019-attribution.yaml's problem.
+    units : list of UnitData
     """
     cfg = yaml.safe_load(data_path("xu2019-attribution.yaml").read_text())
     problem = inference_problem(load_config(cfg))
@@ -243,12 +292,25 @@ def worked_example_fleet(units: int, seed: int, prefix: str = "F"):
 
 
 def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[dict]:
-    """Attribution after an engine run, as on a Dask worker after a sweep: ``units`` of the
-    worked example's fleet, each with its minor page faults, CPU and system seconds and its
-    verdict (JSON). ``thresholds``: glibc's (mmap, trim) thresholds in bytes to set instead of
-    :data:`mcal.engine.allocator.THRESHOLDS` — for a fresh process (scripts/allocator.py,
+    """Attribution after an engine run, as on a Dask worker after a sweep:
+    each unit with its minor page faults, CPU and system seconds and its verdict.
+
+    ``thresholds`` sets glibc's (mmap, trim) thresholds instead of
+    :data:`mcal.engine.allocator.THRESHOLDS`, for a fresh process (scripts/allocator.py,
     tests/test_inference.py), which it treats as mcal's own, as a Dask worker is
     (:mod:`mcal.runtime`; ``mcal.options(malloc_tuning=False)`` before it: glibc's own rule).
+
+    Parameters
+    ----------
+    units : int
+        Units of the worked example's fleet.
+    thresholds : (int, int), optional
+        glibc's mmap and trim thresholds [bytes].
+
+    Returns
+    -------
+    list of dict
+        Per unit: page faults, CPU and system seconds, the verdict's JSON.
     """
     runtime.adopt(runtime.snapshot())
 
@@ -274,10 +336,23 @@ def heap_probe(units: int, thresholds: tuple[int, int] | None = None) -> list[di
 
 
 def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
-    """A fleet of the worked example's units attributed on the available CPUs, without
-    reports (``fleet_units_per_s``) and, with ``pdfs`` and the report extra installed, as
-    ``mcal infer`` does it with an acceptance PDF per unit (``fleet_pdf_units_per_s``: the
-    attribution, the words and the PDFs, each over the workers).
+    """A fleet of the worked example's units attributed on the available CPUs,
+    without reports and, with ``pdfs`` and the report extra installed, as ``mcal infer`` does it
+    with an acceptance PDF per unit (the attribution, the words and the PDFs, each over the
+    workers).
+
+    Parameters
+    ----------
+    units : int
+        The fleet's size.
+    pdfs : bool
+        Also measure with the PDFs.
+
+    Returns
+    -------
+    dict
+        ``fleet_units``, ``fleet_units_per_s`` and ``fleet_pdf_units_per_s`` (None without
+        the PDFs) [units/s].
     """
     problem, data = worked_example_fleet(units, 11)
     attribute(problem, data[:1])  # the kernel and the pool's imports, outside the timing
@@ -299,10 +374,19 @@ def bench_fleet(units: int = FULL["fleet_units"], pdfs: bool = True) -> dict:
 
 
 def bench_startup(repeats: int = 3) -> dict:
-    """Start-up: ``mcal run --no-report`` of a 1000-sample config against a bare
-    ``python -c "import numpy, pandas, pydantic, yaml"``, and ``mcal --help`` / ``mcal run
-    --help`` against ``python -c pass``, each a fresh interpreter, best of ``repeats``,
-    measured in the same run.
+    """Start-up: ``mcal run --no-report`` of a 1000-sample config against a
+    bare ``python -c "import numpy, pandas, pydantic, yaml"``, and ``mcal --help`` / ``mcal run
+    --help`` against ``python -c pass``, each a fresh interpreter, in the same run.
+
+    Parameters
+    ----------
+    repeats : int
+        Best of this many.
+
+    Returns
+    -------
+    dict
+        The start-up times [s] and their ratios to the bare interpreters.
     """
     import subprocess
     import sys
@@ -448,9 +532,34 @@ def run_bench(
     startup_repeats: int = FULL["startup_repeats"],
     serial_inference_only: bool = False,
 ) -> dict:
-    """Measure engines, lean naive loops and RNG bounds; returns the ``--json`` object.
-    ``progress(done, total)`` is called after each stage (the interleaved repeats, the naive
-    loops, the inference, the start-up).
+    """``mcal bench``: the engines, the lean naive loops and the random-number
+    bounds, interleaved, then the attribution, the fleet and the start-up.
+
+    Parameters
+    ----------
+    samples : int
+        Engine calibrations per measurement.
+    naive_samples : int
+        Naive-loop calibrations.
+    repeats : int
+        Interleaved repeats (best of each kept).
+    inference : bool
+        Also the attribution and the fleet.
+    fleet_units : int
+        The fleet's size.
+    progress : callable, optional
+        ``progress(done, total)`` after each stage (the interleaved repeats, the naive loops,
+        the inference, the start-up).
+    startup_repeats : int
+        Repeats of the start-up measurement.
+    serial_inference_only : bool
+        The unit attributed serially only (the quick pass).
+
+    Returns
+    -------
+    dict
+        The ``--json`` object: rates [calibrations/s], their ratios (against the naive loop,
+        the random-number bound, one worker, numpy), the fleet's and the start-up's figures.
     """
     stages = repeats + 2 + (2 if inference else 0) + 1
     done = 0
@@ -501,7 +610,18 @@ def run_bench(
 
 
 def fleet_line(r: dict) -> str:
-    """The bench's fleet line: units per second with and without PDFs, one unit's time."""
+    """The bench's fleet line.
+
+    Parameters
+    ----------
+    r : dict
+        :func:`run_bench`'s result.
+
+    Returns
+    -------
+    str
+        Units per second with and without PDFs against their targets, one unit's time.
+    """
     pdf = r.get("fleet_pdf_units_per_s")
     return (
         f"  fleet: {r['fleet_units']} units at {r['fleet_units_per_s']:.2f} units/s "
@@ -512,7 +632,17 @@ def fleet_line(r: dict) -> str:
 
 
 def format_bench(r: dict) -> str:
-    """The benchmark result as the text ``mcal bench`` prints."""
+    """The benchmark result as the text ``mcal bench`` prints.
+
+    Parameters
+    ----------
+    r : dict
+        :func:`run_bench`'s result.
+
+    Returns
+    -------
+    str
+    """
     lines = [
         f"mcal bench ({r['config']}; {r['samples']:,} samples, naive {r['naive_samples']:,})",
         "                      engine    lean naive     RNG bound   engine/naive  engine/bound",

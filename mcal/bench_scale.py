@@ -27,13 +27,28 @@ def bench_scale(
     units: int = SCALE_FULL["units"],
     repeats: int = SCALE_FULL["repeats"],
 ) -> dict:
-    """``mcal bench --scale``: a ``values``-value tilt sweep at ``samples`` each and a fleet
-    of ``units`` attributed, on the local backend (the available CPUs) and on a Dask
-    LocalCluster of 1 and 2 workers, in one run. The local and 2-worker runs alternate,
-    ``repeats`` times, best of each kept (this machine's speed drifts by ~10 % over minutes).
-    Cluster start-up and the workers' first import of mcal are measured apart
-    (``dask{w}_startup_s``, ``dask{w}_worker_import_s``; the ``*_cold_over_local`` ratios add
-    the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
+    """``mcal bench --scale``: a tilt sweep and a fleet attributed, on the
+    local backend (the available CPUs) and on a Dask LocalCluster of 1 and 2 workers, in one
+    run. The local and 2-worker runs alternate, best of each kept (this machine's speed drifts
+    by ~10 % over minutes). Cluster start-up and the workers' first import of mcal are measured
+    apart (``dask{w}_startup_s``, ``dask{w}_worker_import_s``; the ``*_cold_over_local`` ratios
+    add the import back); ``overhead_per_task_s`` is (Dask 2 workers − local) / tasks.
+
+    Parameters
+    ----------
+    samples : int
+        Calibrations per sweep value.
+    values : int
+        Sweep values.
+    units : int
+        The fleet's size.
+    repeats : int
+        Alternating repeats.
+
+    Returns
+    -------
+    dict
+        The times [s] and their ratios.
     """
     workers = available_cpus()
     cfg = {

@@ -42,7 +42,17 @@ CONFIG_NAME = "xu2019-table1.yaml"
 
 
 def data_path(name: str) -> Path:
-    """Path of a data file shipped with the reproduction (``mcal/paper/data``)."""
+    """The path of a data file shipped with the reproduction.
+
+    Parameters
+    ----------
+    name : str
+        The file's name in ``mcal/paper/data`` (``'table1.csv'``, …).
+
+    Returns
+    -------
+    Path
+    """
     return Path(str(resources.files("mcal.paper") / "data" / name))
 
 
@@ -68,14 +78,24 @@ class MisalignmentFit:
 
 
 def fit_misalignments(table: pd.DataFrame | None = None) -> dict[str, MisalignmentFit]:
-    """Fit ``e_ij = E_ij / k1_i`` [rad] to Table 1's scale-factor columns.
+    """Fit e_ij = E_ij / k1_i [rad] to Table 1's scale-factor columns.
 
     Model (body convention, α = β = γ = θ): ``Δk1_i/k1_i = R_ii − 1 + e_ij R_ij + e_ik R_ik``.
 
+    Parameters
+    ----------
+    table : pandas.DataFrame, optional
+        Table 1 as :func:`load_table1` reads it (default the shipped copy).
+
     Returns
     -------
-    dict
-        Accelerometer ('x', 'y', 'z') -> :class:`MisalignmentFit`.
+    dict of str to MisalignmentFit
+        Accelerometer ('x', 'y', 'z') to its fit: the two e [rad], the largest residual over
+        the 25 rows and the regressors' condition number.
+
+    References
+    ----------
+    Xu et al. 2019, Table 1.
     """
     t = load_table1() if table is None else table
     R = _rotations(t["tilt_arcsec"].to_numpy())
@@ -97,10 +117,21 @@ def fit_misalignments(table: pd.DataFrame | None = None) -> dict[str, Misalignme
 
 
 def x_profile(e_xy: float, table: pd.DataFrame | None = None) -> tuple[float, float]:
-    """Best e_xz and the largest residual of the x column when e_xy is held fixed.
-
-    The x column constrains e_xz − e_xy tightly and e_xy itself only weakly; this profile
+    """The best e_xz and the largest residual of the x column with e_xy held
+    fixed. The x column constrains e_xz − e_xy tightly and e_xy itself only weakly; this profile
     shows which e_xy the table allows (largest residual within the printed precision).
+
+    Parameters
+    ----------
+    e_xy : float
+        The value held [rad].
+    table : pandas.DataFrame, optional
+        Table 1 as :func:`load_table1` reads it (default the shipped copy).
+
+    Returns
+    -------
+    e_xz, max_residual : float
+        [rad], and the residual in Table 1's relative units.
     """
     t = load_table1() if table is None else table
     R = _rotations(t["tilt_arcsec"].to_numpy())
@@ -111,7 +142,21 @@ def x_profile(e_xy: float, table: pd.DataFrame | None = None) -> tuple[float, fl
 
 
 def allowed_e_xy(table: pd.DataFrame | None = None, tol: float = PRINTED_PRECISION):
-    """The interval of e_xy [rad] whose profile fit stays within ``tol`` of every x row."""
+    """The interval of e_xy whose profile fit stays within a tolerance of
+    every x row.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame, optional
+        Table 1 as :func:`load_table1` reads it (default the shipped copy).
+    tol : float
+        The tolerance (default Table 1's printed precision).
+
+    Returns
+    -------
+    lo, hi : float
+        The interval [rad].
+    """
     best = fit_misalignments(table)["x"].values[0]
 
     def excess(e):
@@ -132,10 +177,23 @@ class DisplayFit:
 
 
 def fit_display(printed: np.ndarray, exact: np.ndarray) -> DisplayFit:
-    """Step s and offset φ with ``printed = s · round(φ + exact / s)`` for all rows.
+    """The display resolution of a printed bias column: step s and offset φ
+    with ``printed = s · round(φ + exact / s)`` for all rows.
 
-    s is the least-squares step over the nonzero printed values (each an integer multiple
-    of s); φ is the middle of the interval that reproduces every row's integer.
+    s is the least-squares step over the nonzero printed values (each an integer multiple of s);
+    φ is the middle of the interval that reproduces every row's integer.
+
+    Parameters
+    ----------
+    printed : ndarray
+        The column as printed.
+    exact : ndarray
+        The exact relative errors.
+
+    Returns
+    -------
+    DisplayFit
+        s (relative to K0), φ (in steps) and the φ interval consistent with every row.
     """
     nz = printed[printed != 0]
     s0 = np.min(np.abs(nz))
@@ -151,7 +209,20 @@ def fit_display(printed: np.ndarray, exact: np.ndarray) -> DisplayFit:
 
 
 def displayed(exact: np.ndarray, fit: DisplayFit) -> np.ndarray:
-    """The value the paper would print for an exact relative error."""
+    """The value the paper would print for an exact relative error.
+
+    Parameters
+    ----------
+    exact : ndarray
+        Exact relative errors.
+    fit : DisplayFit
+        The column's display resolution (:func:`fit_display`).
+
+    Returns
+    -------
+    ndarray
+        s · round(φ + exact / s).
+    """
     return fit.step * np.round(fit.offset + np.asarray(exact) / fit.step)
 
 
@@ -185,8 +256,24 @@ def _causes(exact: np.ndarray, fit: DisplayFit, printed: np.ndarray) -> list[str
 
 
 def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
-    """Largest residual of the best z scale-factor fit with the correct element (3,1) of
-    R = Rx Ry Rz and with the element as printed in the paper's eq. 16 (DESIGN §2.3).
+    """The largest residual of the best z scale-factor fit with the
+    correct element (3, 1) of R = Rx Ry Rz and with the element as printed in the paper's eq. 16
+    (DESIGN §2.3).
+
+    Parameters
+    ----------
+    table : pandas.DataFrame, optional
+        Table 1 as :func:`load_table1` reads it (default the shipped copy).
+
+    Returns
+    -------
+    dict of str to float
+        ``'correct'`` and ``'printed'``: each fit's largest residual, in Table 1's relative
+        units.
+
+    References
+    ----------
+    Xu et al. 2019, eq. 16 and Table 1.
     """
     t = load_table1() if table is None else table
     th = t["tilt_arcsec"].to_numpy() * ARCSEC
