@@ -386,7 +386,7 @@ def bench_startup(repeats: int = 3) -> dict:
     Returns
     -------
     dict
-        The start-up times [s] and their ratios to the bare interpreters.
+        The start-up times [s] and their excess over the bare interpreters [s].
     """
     import subprocess
     import sys
