@@ -38,7 +38,18 @@ TAG_BASE = 0x62756400
 
 
 def absent(d) -> bool:
-    """Whether an engine distribution is absent: None, or fixed at 0."""
+    """Whether an engine distribution is absent.
+
+    Parameters
+    ----------
+    d : Distribution or None
+        An engine distribution.
+
+    Returns
+    -------
+    bool
+        True for None or a distribution fixed at 0.
+    """
     return d is None or (d.is_fixed and d.value == 0)
 
 
@@ -72,8 +83,17 @@ class References:
 
 
 def angle_words(d) -> str:
-    """An angle distribution [rad] in arcsec for a reference: "u = 30″" (with its mean when
-    it has one), or "5″ (fixed)".
+    """An angle distribution in arcsec, for a reference standard's words.
+
+    Parameters
+    ----------
+    d : Distribution
+        An angle distribution [rad].
+
+    Returns
+    -------
+    str
+        "u = 30″" (with its mean when it has one), or "5″ (fixed)".
     """
     mean, sd = (0.0, 0.0) if d is None else d.moments()
     if sd == 0:
@@ -238,9 +258,35 @@ def force_source(
     reference: Callable[[References], str],
     treatment: dict | None = None,
 ) -> Source:
-    """A source that moves the positions' specific forces (kind 'table'): present where
-    ``on_table(model.table)``, drawn by ``draw``, treated as the turntable's errors are
-    unless ``treatment`` says otherwise.
+    """A source that moves the positions' specific forces (kind
+    ``'table'``): present where ``on_table(model.table)``, drawn by ``draw``, treated as the
+    turntable's errors are unless ``treatment`` says otherwise. The arguments are the
+    :class:`Source` attributes of the same names.
+
+    Parameters
+    ----------
+    name, label, config : str
+        Its name, words and config key.
+    tag : int
+        Its random-stream tag.
+    on_table : callable
+        Its presence in the resolved turntable and gravity sections.
+    draw : callable
+        Its draws ``draw(errors, rng, P, n)``.
+    short, budget_words : str
+        Its labels in ``mcal calibrate``'s budget.
+    calibration_stream : int
+        Its stream index in ``mcal calibrate``'s draws.
+    gum_inputs, gum_draws : callable
+        Its scalar inputs for the budget's GUM, and those inputs as draws.
+    reference : callable
+        Its reference standard in words.
+    treatment : dict, optional
+        Per command, how it treats the source (default: as the turntable's errors).
+
+    Returns
+    -------
+    Source
     """
     return Source(
         name,
@@ -437,7 +483,23 @@ SOURCES: Registry[Source] = Registry(
 
 
 def register(source: Source) -> Source:
-    """Register a new source (one call; a name registered twice is a RegistryError)."""
+    """Register a new source (one call: every command then loops over it).
+
+    Parameters
+    ----------
+    source : Source
+        The source.
+
+    Returns
+    -------
+    Source
+        ``source``.
+
+    Raises
+    ------
+    RegistryError
+        A name registered twice (one line naming it).
+    """
     tags = {s.tag: s.name for s in SOURCES.values()}
     if source.tag in tags:
         raise RegistryError(
@@ -453,14 +515,39 @@ def force_sources() -> list[Source]:
 
 
 def present(model) -> list[Source]:
-    """The sources a resolved engine model holds, in registry order."""
+    """The sources a resolved engine model holds.
+
+    Parameters
+    ----------
+    model : SimulationModel
+        The engine model.
+
+    Returns
+    -------
+    list of Source
+        In registry order.
+    """
     return [s for s in SOURCES.values() if s.present(model)]
 
 
 def force_draws(errors, P: int, n: int, rng_of) -> dict[str, TableDraws]:
-    """Each force source present in ``errors`` (the resolved turntable and gravity sections,
-    :class:`~mcal.engine.simulate.TableErrors`) drawn for ``n`` calibrations of ``P``
-    positions; ``rng_of(name)`` is its generator. Keys in ``mcal calibrate``'s order.
+    """Each force source present drawn for n calibrations of P positions.
+
+    Parameters
+    ----------
+    errors : TableErrors
+        The resolved turntable and gravity sections.
+    P : int
+        Positions.
+    n : int
+        Calibrations.
+    rng_of : callable
+        ``rng_of(name)``: the source's generator.
+
+    Returns
+    -------
+    dict of str to TableDraws
+        Keys in ``mcal calibrate``'s order.
     """
     out = {}
     for s in force_sources():
@@ -471,8 +558,19 @@ def force_draws(errors, P: int, n: int, rng_of) -> dict[str, TableDraws]:
 
 
 def require_honoured(command: str, model) -> None:
-    """Raise :class:`RegistryError` (one line) when ``model`` holds a source that ``command``
-    cannot honour.
+    """Refuse a model holding a source a command cannot honour.
+
+    Parameters
+    ----------
+    command : str
+        ``'run'``, ``'budget'``, ``'design'``, ``'calibrate'`` or ``'infer'``.
+    model : SimulationModel
+        The resolved engine model.
+
+    Raises
+    ------
+    RegistryError
+        One line naming the source, its config key and that the command cannot honour it.
     """
     for s in present(model):
         if s.treatment.get(command) is None:

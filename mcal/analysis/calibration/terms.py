@@ -79,9 +79,21 @@ class Term:
 
 
 def output_to_form_jacobian(c_out: np.ndarray, form: str) -> np.ndarray:
-    """∂(config-form coefficients)/∂(output-form coefficients), ndarray[U, 12, 12].
+    """∂(config-form coefficients)/∂(output-form coefficients).
 
-    Normalised: K0_i = k0_i/k1_i, e_ij = E_ij/k1_i, k1 unchanged.
+    Normalised: K0_i = k0_i/k1_i, e_ij = E_ij/k1_i, k1 unchanged; the output form's Jacobian is
+    the identity.
+
+    Parameters
+    ----------
+    c_out : ndarray[U, 12]
+        Each unit's output-form coefficients.
+    form : {'output', 'normalised'}
+        The config's form.
+
+    Returns
+    -------
+    ndarray[U, 12, 12]
     """
     n = c_out.shape[0]
     J = np.broadcast_to(np.eye(12), (n, 12, 12)).copy()
@@ -95,9 +107,22 @@ def output_to_form_jacobian(c_out: np.ndarray, form: str) -> np.ndarray:
 
 
 def reported(est: Estimator, c_out: np.ndarray, form: str) -> np.ndarray:
-    """The reported parameters [U, N] of output-form parameters c_out[U, N]: the twelve
-    coefficients in the config's form, each term as b / k1 of its accelerometer (IEEE 1293's
-    units, whatever the form).
+    """The reported parameters of output-form parameters: the twelve coefficients
+    in the config's form, each IEEE 1293 term as b / k1 of its accelerometer (IEEE 1293's units,
+    whatever the form).
+
+    Parameters
+    ----------
+    est : Estimator
+        The calibration's estimator (its parameter names).
+    c_out : ndarray[U, N]
+        Output-form parameters.
+    form : {'output', 'normalised'}
+        The config's form.
+
+    Returns
+    -------
+    ndarray[U, N]
     """
     out = np.empty_like(c_out)
     out[:, :12] = convert(c_out[:, :12].T, "output", form).T
@@ -107,8 +132,21 @@ def reported(est: Estimator, c_out: np.ndarray, form: str) -> np.ndarray:
 
 
 def parameters_jacobian(est: Estimator, c_out: np.ndarray, form: str) -> np.ndarray:
-    """∂(reported)/∂(output-form parameters) [U, N, N] (:func:`reported`): the form's
-    Jacobian of the twelve, and for a term K = b/k1 its ∂K/∂b = 1/k1, ∂K/∂k1 = −b/k1².
+    """∂(reported)/∂(output-form parameters) (:func:`reported`): the
+    form's Jacobian of the twelve, and for a term K = b/k1 its ∂K/∂b = 1/k1, ∂K/∂k1 = −b/k1².
+
+    Parameters
+    ----------
+    est : Estimator
+        The calibration's estimator.
+    c_out : ndarray[U, N]
+        Output-form parameters.
+    form : {'output', 'normalised'}
+        The config's form.
+
+    Returns
+    -------
+    ndarray[U, N, N]
     """
     n, N = c_out.shape
     J = np.zeros((n, N, N))
@@ -121,8 +159,17 @@ def parameters_jacobian(est: Estimator, c_out: np.ndarray, form: str) -> np.ndar
 
 
 def blocks_to_cov(V: np.ndarray) -> np.ndarray:
-    """Per-accelerometer covariances of M's columns, V[U, 3, 4, 4] (accelerometers independent),
-    as the 12 × 12 covariance of the coefficients (output form), ndarray[U, 12, 12].
+    """The 12 × 12 covariance of the coefficients (output form) from each
+    accelerometer's covariance of M's columns (accelerometers independent).
+
+    Parameters
+    ----------
+    V : ndarray[U, 3, 4, 4]
+        Per unit and accelerometer, the covariance of (k0, K row) [output units, output/g].
+
+    Returns
+    -------
+    ndarray[U, 12, 12]
     """
     cov = V[:, ACC[:, None], COLUMN[:, None], COLUMN[None, :]]
     return np.where(ACC[:, None] == ACC[None, :], cov, 0.0)
@@ -145,14 +192,42 @@ def _ws_dof(u2_parts: list[np.ndarray], dofs: list[np.ndarray]) -> np.ndarray:
 
 
 def coverage_probability(k: float) -> float:
-    """The coverage probability of ±k on a normal distribution (k = 2: 95.45 %)."""
+    """The coverage probability of ±k on a normal distribution.
+
+    Parameters
+    ----------
+    k : float
+        The coverage factor (``decision.coverage_factor``).
+
+    Returns
+    -------
+    float
+        2Φ(k) − 1 (k = 2: 95.45 %).
+    """
     from scipy import stats
 
     return float(2.0 * stats.norm.cdf(k) - 1.0)
 
 
 def coverage_factor(nu: np.ndarray, p: float) -> np.ndarray:
-    """k_p = t_ν((1 + p)/2), the normal quantile where ν is infinite (GUM G.3)."""
+    """The coverage factor for each effective degrees of freedom.
+
+    Parameters
+    ----------
+    nu : ndarray
+        Effective degrees of freedom (Welch-Satterthwaite; inf: normal).
+    p : float
+        The coverage probability.
+
+    Returns
+    -------
+    ndarray
+        k_p = t_ν((1 + p)/2), the normal quantile where ν is infinite.
+
+    References
+    ----------
+    JCGM 100:2008 (GUM) G.3-G.4.
+    """
     from scipy import stats
 
     q = 0.5 * (1.0 + p)
@@ -221,10 +296,28 @@ class ForceSource:
 
 
 def table_sources(scheme: Scheme, convention: str, errors, n: int, rng_of) -> list[ForceSource]:
-    """The configured force sources (:func:`mcal.model.sources.force_sources`: the turntable's
-    errors and the local gravity, resolved in :class:`~mcal.engine.simulate.TableErrors`) as
-    :class:`ForceSource` terms, each from ``n`` draws of it alone on a level table, drawn by
-    the registry's own draw (the engine's); ``rng_of(name)`` is the source's generator.
+    """The configured force sources (the turntable's errors and the local
+    gravity, :func:`mcal.model.sources.force_draws`) as :class:`ForceSource` moments, each from
+    n draws of it alone on a level table, drawn by the registry's own draw (the engine's).
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    convention : {'body', 'level'}
+        The tilt convention.
+    errors : TableErrors
+        The resolved turntable and gravity sections.
+    n : int
+        Draws per source (``calibration.levelling_samples``).
+    rng_of : callable
+        ``rng_of(name)``: the source's generator.
+
+    Returns
+    -------
+    list of ForceSource
+        In ``mcal calibrate``'s order: E[δf] and E[δf δfᵀ] of the per-position specific forces
+        [g, g²].
     """
     P = scheme.n_positions
     draws = force_draws(errors, P, n, rng_of)
@@ -264,8 +357,26 @@ def levelling_term(
     second_f: np.ndarray,
     n: int,
 ) -> Term:
-    """The Type B term of an un-estimated tilt: its change of the forces δf through the
-    estimator and each unit's response (:func:`force_term`).
+    """The Type B term of an un-estimated tilt: its change of the forces δf
+    through the estimator and each unit's response (:func:`force_term`).
+
+    Parameters
+    ----------
+    est : Estimator
+        The calibration's estimator.
+    c_out : ndarray[U, N]
+        Each unit's output-form parameters.
+    J : ndarray[U, N, N]
+        ∂(reported)/∂(output-form parameters) (:func:`parameters_jacobian`).
+    mean_f, second_f : ndarray
+        E[δf] [P·3] and E[δf δfᵀ] [P·3, P·3] of the tilt section's distributions [g, g²].
+    n : int
+        The tilt draws the moments come from.
+
+    Returns
+    -------
+    Term
+        The Type B line of the budget for the levelling.
     """
     return force_term(
         est,
@@ -287,6 +398,26 @@ def force_term(est: Estimator, c_out: np.ndarray, J: np.ndarray, src: ForceSourc
     """The Type B term of a :class:`ForceSource`: parameter n moves by
     ``Σ_j K_{acc_n, j} g[n, j]`` per unit, g the estimator's image of δf
     (:meth:`~mcal.analysis.estimator.Estimator.force_image`), K the unit's response.
+
+    Parameters
+    ----------
+    est : Estimator
+        The calibration's estimator.
+    c_out : ndarray[U, N]
+        Each unit's output-form parameters.
+    J : ndarray[U, N, N]
+        ∂(reported)/∂(output-form parameters).
+    src : ForceSource
+        The source's moments.
+
+    Returns
+    -------
+    Term
+        Its covariance of the reported parameters per unit (mean included: E[δ δᵀ]).
+
+    References
+    ----------
+    JCGM 100:2008 (GUM) 4.3 (Type B evaluation), 5.1.
     """
     g_mean, g_second = est.force_image(src.force_mean, src.force_second)
     Kn = _response(c_out[:, :12])[:, est.acc, :]  # [U, N, 3]: the row of each parameter's acc.
