@@ -170,10 +170,23 @@ def _noise_white2(noise) -> float:
 
 
 def table_covariance(K: np.ndarray, second: np.ndarray, rows: int) -> np.ndarray:
-    """Per accelerometer, the covariance of its ``rows`` data a table source adds:
-    ``Σ_jj' K_ij K_ij' E[Δ[r, j] Δ[r', j']]`` with Δ the source's effect on the specific
-    forces (``rows`` = P positions) or on their least-squares image (``rows`` = 4), its
-    second moment ``second[rows·3, rows·3]`` (vec over (r, j); mean included), [3, rows, rows].
+    """Per accelerometer, the covariance a table source adds to its data:
+    ``Σ_jj' K_ij K_ij' E[Δ[r, j] Δ[r', j']]`` with Δ the source's effect on the specific forces
+    (``rows`` = P positions) or on their least-squares image (``rows`` = 4).
+
+    Parameters
+    ----------
+    K : ndarray[3, 3]
+        The reference unit's response [output/g].
+    second : ndarray[rows·3, rows·3]
+        The source's second moment of Δ, vec over (r, j), mean included [g²].
+    rows : int
+        P (raw outputs) or 4 (coefficients).
+
+    Returns
+    -------
+    ndarray[3, rows, rows]
+        [output units²] for raw outputs, the coefficients' units² for coefficients.
     """
     S2 = second.reshape(rows, 3, rows, 3)
     return np.einsum("ij,rjsk,ik->irs", K, S2, K)
@@ -191,9 +204,28 @@ def _image(src) -> np.ndarray:
 def coefficient_observation(
     measured: np.ndarray, form: str, scheme: Scheme, noise, table=(), K=None
 ) -> Observation:
-    """The 12 measured coefficients (config form) as an :class:`Observation`; ``table`` the
-    turntable's :class:`~.calibration.ForceSource` moments, marginalised through the response
-    ``K`` [3, 3] (the reference unit's), each accelerometer its own covariance then.
+    """The 12 measured coefficients as an :class:`Observation`:
+    each accelerometer's four (k0, K row) with the noise's covariance, plus the table sources'
+    covariance (:func:`table_covariance`) marginalised through the reference unit's response.
+
+    Parameters
+    ----------
+    measured : ndarray[12]
+        The measured coefficients, config form.
+    form : {'output', 'normalised'}
+        The config's form.
+    scheme : Scheme
+        The calibration scheme.
+    noise : Noise
+        The output noise (white, quantisation, drift) [output units].
+    table : sequence of ForceSource
+        The configured turntable and gravity sources' moments.
+    K : ndarray[3, 3], optional
+        The reference unit's response [output/g] (needed with ``table``).
+
+    Returns
+    -------
+    Observation
     """
     c_out = convert(np.asarray(measured, dtype=float), form, "output")
     S = scheme.estimate_covariance(np.sqrt(_noise_white2(noise)), noise.bias_drift)
@@ -203,8 +235,25 @@ def coefficient_observation(
 
 
 def raw_observation(outputs: np.ndarray, scheme: Scheme, noise, table=(), K=None) -> Observation:
-    """Per-position outputs ``[P, 3]`` (output units) as an :class:`Observation` (``table``,
-    ``K``: as :func:`coefficient_observation`, through each position's specific force).
+    """Per-position outputs as an :class:`Observation` (``table``, ``K``:
+    as :func:`coefficient_observation`, through each position's specific force).
+
+    Parameters
+    ----------
+    outputs : ndarray[P, 3]
+        Each position's mean outputs [output units].
+    scheme : Scheme
+        The calibration scheme.
+    noise : Noise
+        The output noise [output units].
+    table : sequence of ForceSource
+        The configured turntable and gravity sources' moments.
+    K : ndarray[3, 3], optional
+        The reference unit's response [output/g].
+
+    Returns
+    -------
+    Observation
     """
     S = scheme.output_covariance(np.sqrt(_noise_white2(noise)), noise.bias_drift)
     if table:
@@ -266,9 +315,23 @@ def _load():
 
 
 def resolve_kernel(kernel: str = "auto") -> str:
-    """'numpy' or 'numba' for the pattern sums: ``auto`` takes numba when it is installed and
-    loads (it saves more than its 0.4-0.5 s load on the first unit), ``numba`` insists on it
-    (a one-line error without it), ``numpy`` never loads it.
+    """The kernel of the pattern sums.
+
+    Parameters
+    ----------
+    kernel : {'auto', 'numpy', 'numba'}
+        ``auto`` takes numba when it is installed and loads (it saves more than its 0.4-0.5 s
+        load on the first unit), ``numba`` insists on it, ``numpy`` never loads it.
+
+    Returns
+    -------
+    str
+        ``'numpy'`` or ``'numba'``.
+
+    Raises
+    ------
+    MissingExtra
+        ``numba`` without numba installed (one line naming the extra).
     """
     global _broken
     source = "compute.kernel"
@@ -534,12 +597,38 @@ def _logsumexp_last(a: np.ndarray) -> np.ndarray:
 
 
 def combine(terms: np.ndarray, log_pattern_prior: np.ndarray) -> np.ndarray:
-    """Σ over accelerometers of log Σ_z π(z) N_z: terms [..., 3, 16] -> [...]."""
+    """The log-likelihood summed over the accelerometers, each a mixture over its
+    change patterns: Σ_i log Σ_z π(z) N_z.
+
+    Parameters
+    ----------
+    terms : ndarray[..., 3, 16]
+        log N_z(y_i | θ) per accelerometer and pattern.
+    log_pattern_prior : ndarray[3, 16]
+        log π(z) per accelerometer.
+
+    Returns
+    -------
+    ndarray[...]
+    """
     return _logsumexp_last(terms + log_pattern_prior).sum(axis=-1)
 
 
 def pattern_posterior(terms: np.ndarray, log_pattern_prior: np.ndarray) -> np.ndarray:
-    """P(z | θ, y) per accelerometer, [..., 3, 16]."""
+    """P(z | θ, y) of each change pattern, per accelerometer.
+
+    Parameters
+    ----------
+    terms : ndarray[..., 3, 16]
+        log N_z(y_i | θ).
+    log_pattern_prior : ndarray[3, 16]
+        log π(z).
+
+    Returns
+    -------
+    ndarray[..., 3, 16]
+        Each accelerometer's pattern probabilities (summing to 1 over the 16).
+    """
     a = terms + log_pattern_prior
     e = np.exp(a - a.max(axis=-1, keepdims=True))
     return e / e.sum(axis=-1, keepdims=True)

@@ -118,7 +118,19 @@ class _Interruptible:
 def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) -> np.ndarray:
     """The maximum a posteriori point: Nelder-Mead from the best starting point.
 
-    ``scale`` sets the size of the initial simplex per parameter.
+    Parameters
+    ----------
+    log_prob : callable
+        The unnormalised log posterior of points [n, d] (vectorised).
+    starts : list of ndarray
+        Starting points.
+    scale : ndarray
+        The initial simplex's size per parameter.
+
+    Returns
+    -------
+    ndarray
+        The MAP point.
     """
     starts = [np.asarray(s, dtype=float) for s in starts]
     values = log_prob(np.array(starts))
@@ -153,11 +165,28 @@ def find_map(log_prob: Callable, starts: list[np.ndarray], scale: np.ndarray) ->
 def newton_max(
     log_prob: Callable, x: np.ndarray, scale: np.ndarray, iterations: int = 25
 ) -> tuple[np.ndarray, bool]:
-    """A local maximum of a smooth ``log_prob`` by Newton's method, each step's gradient and
-    Hessian from one vectorised call of central differences (step a tenth of ``scale``) and
-    its line search from another: two calls a step where Nelder-Mead needs one per point.
-    Returns (x, converged): converged when the step is below 1e-3 of ``scale`` in every
-    coordinate at a negative definite Hessian.
+    """A local maximum of a smooth log density by Newton's method, each step's
+    gradient and Hessian from one vectorised call of central differences (step a tenth of
+    ``scale``) and its line search from another: two calls a step where Nelder-Mead needs one
+    per point.
+
+    Parameters
+    ----------
+    log_prob : callable
+        The log density of points [n, d] (vectorised).
+    x : ndarray[d]
+        The start.
+    scale : ndarray[d]
+        The parameters' scales.
+    iterations : int
+        The most Newton steps.
+
+    Returns
+    -------
+    x : ndarray[d]
+        The maximum found.
+    converged : bool
+        The step is below 1e-3 of ``scale`` in every coordinate at a negative definite Hessian.
     """
     x = np.asarray(x, dtype=float).copy()
     scale = np.asarray(scale, dtype=float)
@@ -204,8 +233,21 @@ _SEARCH = np.array([1.0, 0.5, 0.25, 0.125, 1.0 / 16, 1.0 / 64])
 
 
 def local_scale(log_prob: Callable, x: np.ndarray, cap: np.ndarray) -> np.ndarray:
-    """Posterior standard deviations near x from the curvature (finite differences), capped
-    by ``cap`` (the prior's) where the posterior is flat.
+    """Posterior standard deviations near a point from the curvature (finite
+    differences), capped by the prior's where the posterior is flat.
+
+    Parameters
+    ----------
+    log_prob : callable
+        The log posterior of points [n, d].
+    x : ndarray[d]
+        The point (a mode).
+    cap : ndarray[d]
+        The prior's standard deviations.
+
+    Returns
+    -------
+    ndarray[d]
     """
     sd = np.array(cap, dtype=float)
     f0 = log_prob(x[None])[0]
@@ -336,9 +378,20 @@ class Evidence:
 
 
 def regularised(cov: np.ndarray, rel: float = 1e-8) -> np.ndarray:
-    """A symmetric positive definite version of ``cov``: eigenvalues raised to at least
-    ``rel`` of the largest (a chain stuck in one direction, or a Laplace width at a kink;
-    scipy treats eigenvalues below ~2e-10 of the largest as zero).
+    """A symmetric positive definite version of a covariance: eigenvalues
+    raised to at least ``rel`` of the largest (a chain stuck in one direction, or a Laplace width
+    at a kink; scipy treats eigenvalues below ~2e-10 of the largest as zero).
+
+    Parameters
+    ----------
+    cov : ndarray[d, d]
+        The covariance.
+    rel : float
+        The smallest eigenvalue kept, relative to the largest.
+
+    Returns
+    -------
+    ndarray[d, d]
     """
     cov = 0.5 * (cov + cov.T)
     w, V = np.linalg.eigh(cov)
@@ -366,20 +419,51 @@ def cell_mixture_draws(
     df: float = 4.0,
     log_target: Callable | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Importance draws for a posterior whose first ``d`` coordinates meet a box ±spec where
-    the prior jumps (the levelling spec), and ``log q`` of the mixture proposal.
+    """Importance draws for a posterior whose first ``d`` coordinates
+    meet a box ±spec where the prior jumps (the levelling spec), and ``log q`` of the mixture
+    proposal.
 
-    ``components``: (weight, mean, covariance) of each posterior mode. Each becomes a
-    multivariate t (ν = ``df``), plus one copy per in/out-of-spec cell of the box coordinates:
-    coordinates whose mean is on the wrong side of the spec for that cell are moved to the
-    boundary and their scale shrunk to that of a Gaussian tail cut there (σ²/distance). A
-    posterior mass that the prior piles up just inside the spec — which a t centred on a mode
-    beyond it misses — is then covered in every cell. Given ``log_target`` (the unnormalised
-    log posterior at points [n, dim]), a copy whose estimated mass relative to its mode (the
-    target just across the spec over the target at the mode, times the copy's scale factors)
-    is below :data:`CELL_MASS_FLOOR` is left out. Half of a mode's weight goes to its own t,
-    half to its cell copies; ``defensive`` of all draws come from the prior (``prior =
-    (sample(rng, n), logpdf)``), so the estimate stays unbiased if everything else misses.
+    Each posterior mode becomes a multivariate t (ν = ``df``), plus one copy per in/out-of-spec
+    cell of the box coordinates: coordinates whose mean is on the wrong side of the spec for
+    that cell are moved to the boundary and their scale shrunk to that of a Gaussian tail cut
+    there (σ²/distance). A posterior mass that the prior piles up just inside the spec, which a
+    t centred on a mode beyond it misses, is then covered in every cell. Given ``log_target``, a
+    copy whose estimated mass relative to its mode is below :data:`CELL_MASS_FLOOR` is left out.
+    Half of a mode's weight goes to its own t, half to its cell copies; ``defensive`` of all
+    draws come from the prior, so that the estimate stays unbiased if everything else misses.
+
+    Parameters
+    ----------
+    components : list of (float, ndarray, ndarray)
+        (weight, mean, covariance) of each posterior mode.
+    spec : float
+        The box's half-width (the levelling spec [arcsec]).
+    d : int
+        The box coordinates (the free tilt angles).
+    n : int
+        Draws.
+    rng : numpy.random.Generator
+        The draws' generator.
+    prior : (callable, callable)
+        ``(sample(rng, n), logpdf)`` of the prior.
+    defensive : float
+        The prior's share of the draws.
+    df : float
+        The t components' degrees of freedom.
+    log_target : callable, optional
+        The unnormalised log posterior at points [n, dim].
+
+    Returns
+    -------
+    x : ndarray[n, dim]
+        The draws.
+    log_q : ndarray[n]
+        The proposal's log density at them.
+
+    References
+    ----------
+    Owen and Zhou, Safe and effective importance sampling, JASA 95 (2000) 135-143 (defensive
+    mixtures).
     """
     comps = []  # (weight, loc, shape)
     cells = list(itertools.product((False, True), repeat=d))
@@ -437,7 +521,18 @@ def cell_mixture_draws(
 
 
 def evidence(log_w: np.ndarray) -> Evidence:
-    """Log Z = log mean(w) from importance log-weights, with its standard error."""
+    """The evidence from importance log-weights.
+
+    Parameters
+    ----------
+    log_w : ndarray[n]
+        log(target / proposal) of the draws (−inf outside the target's support).
+
+    Returns
+    -------
+    Evidence
+        log Z = log mean(w), its standard error √((n/ESS − 1)/n), the ESS (Σw)²/Σw² and n.
+    """
     n = len(log_w)
     finite = np.isfinite(log_w)
     if not finite.any():
@@ -451,7 +546,21 @@ def evidence(log_w: np.ndarray) -> Evidence:
 
 
 def weighted_probability(log_w: np.ndarray, event: np.ndarray) -> tuple[float, float]:
-    """Self-normalised importance estimate of P(event) and its standard error."""
+    """The self-normalised importance estimate of a probability.
+
+    Parameters
+    ----------
+    log_w : ndarray[n]
+        The draws' log-weights.
+    event : ndarray[n] of bool
+        Whether each draw is in the event.
+
+    Returns
+    -------
+    p, se : float
+        P(event) = Σ w 1(event) / Σ w and its standard error √Σ w̄²(1(event) − p)² (NaN without
+        a finite weight).
+    """
     finite = np.isfinite(log_w)
     if not finite.any():
         return float("nan"), float("nan")

@@ -47,7 +47,20 @@ _TOP = 40.0  # ln u where the tail is closed form (1 + u² = u² to 1e-34)
 
 
 def log_density(delta, low, high) -> np.ndarray:
-    """Log p(δ) of the changed-coefficient prior (module docstring), elementwise."""
+    """The log density of the changed-coefficient prior (module docstring).
+
+    Parameters
+    ----------
+    delta : array_like
+        Changes, in the coefficient's unit.
+    low, high : array_like
+        The lower scale a and the physical range R (broadcast).
+
+    Returns
+    -------
+    ndarray
+        log p(δ), elementwise.
+    """
     d = np.abs(np.asarray(delta, dtype=float))
     low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     norm = np.log(np.log(high / low))
@@ -65,7 +78,22 @@ def log_density(delta, low, high) -> np.ndarray:
 
 
 def sample(rng: np.random.Generator, low, high, size) -> np.ndarray:
-    """Draws of δ: σ log-uniform on [low, high], then N(0, σ²)."""
+    """Draws of the changed-coefficient prior: σ log-uniform on [low, high], then
+    δ ~ N(0, σ²).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The generator.
+    low, high : array_like
+        The scales a and R.
+    size : int or tuple
+        The draws' shape.
+
+    Returns
+    -------
+    ndarray
+    """
     low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     sigma = low * (high / low) ** rng.random(size)
     return sigma * rng.standard_normal(size)
@@ -135,7 +163,20 @@ def _log_h_at(x: np.ndarray, s: np.ndarray, lr: np.ndarray) -> np.ndarray:
 
 
 def log_h(x, rho) -> np.ndarray:
-    """The log of H(x, ρ), x ≥ 0, ρ > 0 (module docstring), elementwise."""
+    """The log of H(x, ρ) = ∫_ρ^∞ N(x; 0, 1 + u²) du / u (module docstring).
+
+    Parameters
+    ----------
+    x : array_like
+        ≥ 0.
+    rho : array_like
+        > 0.
+
+    Returns
+    -------
+    ndarray
+        Elementwise.
+    """
     x, rho = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(rho, dtype=float))
     return _log_h_at(x, np.arcsinh(x), np.log(rho))
 
@@ -159,7 +200,23 @@ def _log_expected_direct(mu, var, low, high) -> np.ndarray:
 
 
 def log_expected_density(mu, var, low, high) -> np.ndarray:
-    """Log g(μ, P) = log E_N(μ, P)[p(δ)] (module docstring), elementwise."""
+    """The log of g(μ, P) = E_N(μ, P)[p(δ)] (module docstring): the slab's
+    expected density under a flat-prior posterior of the change.
+
+    Parameters
+    ----------
+    mu : array_like
+        The flat-prior posterior mean of δ.
+    var : array_like
+        Its variance P.
+    low, high : array_like
+        The prior's scales a and R.
+
+    Returns
+    -------
+    ndarray
+        Elementwise.
+    """
     mu, var, low, high = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (mu, var, low, high))
     )
