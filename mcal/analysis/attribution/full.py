@@ -50,8 +50,21 @@ def _zeta_terms(zeta: np.ndarray, prior: UnitPrior, shape: str) -> tuple[np.ndar
 
 
 def zeta_log_prior(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
-    """Log density of the standardised offsets ζ = (c − reference)/reference_sigma under the
-    spike and slab, summed over the 12 coefficients, [n].
+    """The log density of the standardised offsets under the spike and
+    slab, summed over the 12 coefficients.
+
+    Parameters
+    ----------
+    zeta : ndarray[n, 12]
+        ζ = (c − reference) / reference_sigma.
+    prior : UnitPrior
+        The unit's prior.
+    shape : {'normal', 'uniform'}
+        The spike's and slab's shape.
+
+    Returns
+    -------
+    ndarray[n]
     """
     spike, slab = _zeta_terms(zeta, prior, shape)
     lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
@@ -59,7 +72,21 @@ def zeta_log_prior(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray
 
 
 def zeta_changed(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
-    """P(changed | ζ) per coefficient, [n, 12]."""
+    """P(changed | ζ) per coefficient.
+
+    Parameters
+    ----------
+    zeta : ndarray[n, 12]
+        Standardised offsets.
+    prior : UnitPrior
+        The unit's prior.
+    shape : {'normal', 'uniform'}
+        The spike's and slab's shape.
+
+    Returns
+    -------
+    ndarray[n, 12]
+    """
     spike, slab = _zeta_terms(zeta, prior, shape)
     lp, lq = np.log(prior.p_change), np.log1p(-prior.p_change)
     a, b = lq + spike, lp + slab
@@ -67,8 +94,21 @@ def zeta_changed(zeta: np.ndarray, prior: UnitPrior, shape: str) -> np.ndarray:
 
 
 def full_log_like(lik: SpikeSlabLikelihood, theta: np.ndarray, zeta: np.ndarray) -> np.ndarray:
-    """Log p(y | θ, c) with c = reference + reference_sigma·ζ carried to the output form
-    exactly (no linearisation), [n].
+    """Log p(y | θ, c) with c = reference + reference_sigma·ζ carried to the
+    output form exactly (no linearisation).
+
+    Parameters
+    ----------
+    lik : SpikeSlabLikelihood
+        The unit's likelihood (its data and design).
+    theta : ndarray[n, 3]
+        Tilts [arcsec].
+    zeta : ndarray[n, 12]
+        Standardised offsets.
+
+    Returns
+    -------
+    ndarray[n]
     """
     prior = lik.prior
     c = prior.reference[None] + prior.reference_sigma[None] * zeta  # [n, 12]
@@ -85,10 +125,30 @@ def fit_full(
     problem: InferenceProblem,
     seed: np.random.SeedSequence,
 ) -> TiltFit:
-    """Sample tilt and the 12 standardised coefficient offsets together (DESIGN §2.7's
-    full-dimensional path), for non-Gaussian (uniform) spikes and slabs. The modes are those
-    of the closed-form model (its Gaussian counterpart); at each, the offsets start at their
-    conditional mean under the most probable change pattern.
+    """Sample the tilt and the 12 standardised coefficient offsets together
+    (DESIGN §2.7's full-dimensional path), for non-Gaussian (uniform) spikes and slabs. The
+    modes are those of the closed-form model (its Gaussian counterpart); at each, the offsets
+    start at their conditional mean under the most probable change pattern.
+
+    Parameters
+    ----------
+    lik : SpikeSlabLikelihood
+        The unit's likelihood.
+    tilt : TiltPrior
+        The tilt's prior.
+    problem : InferenceProblem
+        The problem (sampler settings).
+    seed : numpy.random.SeedSequence
+        The fit's stream.
+
+    Returns
+    -------
+    TiltFit
+        The draws of θ and ζ, the chain's diagnostics and the modes.
+
+    References
+    ----------
+    Foreman-Mackey et al. 2013, emcee: the MCMC hammer, PASP 125, 306.
     """
     d = tilt.d
     shape = problem.shape

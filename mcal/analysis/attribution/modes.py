@@ -66,8 +66,22 @@ def _marginal_precision(lik: SpikeSlabLikelihood) -> np.ndarray:
 def pattern_candidates(
     liks: list[SpikeSlabLikelihood], free: list[int], max_changes: int = 2
 ) -> np.ndarray:
-    """A candidate tilt [arcsec] for each change pattern of each unit with at most
-    ``max_changes`` changed coefficients (the other units unchanged), [K, 3].
+    """A candidate tilt for each change pattern of each unit with at
+    most ``max_changes`` changed coefficients (the other units unchanged).
+
+    Parameters
+    ----------
+    liks : list of SpikeSlabLikelihood
+        The units sharing the tilt.
+    free : list of int
+        The free angles (0, 1, 2 for α, β, γ).
+    max_changes : int
+        The most changed coefficients per pattern.
+
+    Returns
+    -------
+    ndarray[K, 3]
+        The candidates [arcsec].
     """
     patterns = np.array(_global_patterns(max_changes))  # [P, 3]
     precs = [_marginal_precision(lk) for lk in liks]
@@ -98,8 +112,23 @@ def pattern_candidates(
 
 
 def distinct(points: np.ndarray, scores: np.ndarray, scale: np.ndarray, keep: int) -> list[int]:
-    """Indices of up to ``keep`` points, best score first, each more than 5 ``scale`` away
-    (in every sense: max over coordinates) from the points kept before it.
+    """Indices of up to ``keep`` points, best score first, each more than
+    5 ``scale`` away (max over coordinates) from the points kept before it.
+
+    Parameters
+    ----------
+    points : ndarray[n, d]
+        The points.
+    scores : ndarray[n]
+        Their scores (higher is better).
+    scale : ndarray[d]
+        The coordinates' scales.
+    keep : int
+        The most points kept.
+
+    Returns
+    -------
+    list of int
     """
     order = np.argsort(-scores)
     chosen: list[int] = []
@@ -114,8 +143,22 @@ def distinct(points: np.ndarray, scores: np.ndarray, scale: np.ndarray, keep: in
 
 
 def laplace_covariance(log_prob, x: np.ndarray, step: np.ndarray) -> np.ndarray | None:
-    """Covariance −H⁻¹ from a central-difference Hessian of ``log_prob`` at x (one vectorised
-    call), or None if the Hessian is not negative definite there.
+    """The Laplace covariance −H⁻¹ from a central-difference Hessian
+    of a log density (one vectorised call).
+
+    Parameters
+    ----------
+    log_prob : callable
+        The log density of points [n, d].
+    x : ndarray[d]
+        The point (a mode).
+    step : ndarray[d]
+        The differences' steps.
+
+    Returns
+    -------
+    ndarray[d, d] or None
+        None where the Hessian is not negative definite.
     """
     d = len(x)
     E = np.diag(step)

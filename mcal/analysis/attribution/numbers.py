@@ -66,8 +66,25 @@ class Numbers:
 def log_weights(
     fit: TiltFit, tilt: TiltPrior, unit: UnitPrior, shape: str, log_like: np.ndarray | None = None
 ) -> np.ndarray:
-    """Importance log-weights of the draws, p(y | θ) π(θ) / q, for the given priors
-    (``log_like``: :func:`draw_log_like` if already computed).
+    """Importance log-weights of the draws, p(y | θ) π(θ) / q, for the given
+    priors.
+
+    Parameters
+    ----------
+    fit : TiltFit
+        The fit (its draws and proposal densities).
+    tilt : TiltPrior
+        The tilt's prior (the stated one, or a variant).
+    unit : UnitPrior
+        The unit's prior.
+    shape : {'normal', 'uniform'}
+        The spike's and slab's shape.
+    log_like : ndarray[N], optional
+        :func:`draw_log_like`, if already computed.
+
+    Returns
+    -------
+    ndarray[N]
     """
     if log_like is None:
         log_like = draw_log_like(fit, unit, shape)
@@ -111,8 +128,21 @@ def _pattern_sums(fit: TiltFit, unit: UnitPrior) -> tuple[np.ndarray, np.ndarray
 
 
 def draw_log_like(fit: TiltFit, unit: UnitPrior, shape: str) -> np.ndarray:
-    """Log p(y | θ) of every draw with the coefficients integrated out (closed form, every
-    unit of a shared fit), or log p(y, ζ | θ) (full path), [N].
+    """Log p(y | θ) of every draw with the coefficients integrated out
+    (closed form, every unit of a shared fit), or log p(y, ζ | θ) (full path).
+
+    Parameters
+    ----------
+    fit : TiltFit
+        The fit.
+    unit : UnitPrior
+        The unit's prior (its p_change enters the pattern mixture).
+    shape : {'normal', 'uniform'}
+        The spike's and slab's shape.
+
+    Returns
+    -------
+    ndarray[N]
     """
     if fit.terms is not None:
         return _pattern_sums(fit, unit)[2].sum(axis=(0, 2))
@@ -153,10 +183,34 @@ def numbers(
     shape: str = "normal",
     beyond_angles: list[int] | None = None,
 ) -> Numbers:
-    """Posterior numbers of unit ``k`` of ``fit`` with the priors ``tilt`` and ``unit``.
+    """The posterior numbers of one unit of a fit under given priors.
 
-    ``beyond_angles``: the angles P(beyond spec) is about; by default the free angles the
-    data identify (posterior sd within the spec), or all free angles if none is.
+    Parameters
+    ----------
+    fit : TiltFit
+        The fit (one unit, or several sharing the tilt).
+    k : int
+        The unit's index in the fit.
+    liks : list of SpikeSlabLikelihood
+        The fit's units' likelihoods.
+    tilt : TiltPrior
+        The tilt's prior.
+    unit : UnitPrior
+        The unit's prior.
+    crn : CommonNumbers
+        The common random numbers of the resampling (the same for every prior variant).
+    shape : {'normal', 'uniform'}
+        The spike's and slab's shape.
+    beyond_angles : list of int, optional
+        The angles P(beyond spec) is about; default the free angles the data identify
+        (posterior sd within the spec).
+
+    Returns
+    -------
+    Numbers
+        The evidences (within, beyond the spec), P(beyond spec | data) with its standard
+        error, P(changed | data) per coefficient, the resampled tilts [arcsec] and coefficient
+        draws.
     """
     log_like = draw_log_like(fit, unit, shape)
     log_w = log_weights(fit, tilt, unit, shape, log_like)
@@ -213,9 +267,23 @@ def numbers(
 
 
 def within_mode_sd(theta: np.ndarray, modes: np.ndarray, free: list[int]) -> np.ndarray:
-    """Posterior standard deviation of each angle within the modes (draws assigned to the
-    nearest mode, variances pooled), [3]. An angle the data resolve at each of several
-    discrete explanations is identified, although its overall spread is large.
+    """The posterior standard deviation of each angle within the modes
+    (draws assigned to the nearest mode, variances pooled). An angle the data resolve at each of
+    several discrete explanations is identified, although its overall spread is large.
+
+    Parameters
+    ----------
+    theta : ndarray[n, 3]
+        Posterior draws [arcsec].
+    modes : ndarray[m, 3]
+        The modes [arcsec].
+    free : list of int
+        The free angles.
+
+    Returns
+    -------
+    ndarray[3]
+        [arcsec].
     """
     labels = _nearest(theta[:, free], modes[:, free])
     var = np.zeros(3)
@@ -226,8 +294,21 @@ def within_mode_sd(theta: np.ndarray, modes: np.ndarray, free: list[int]) -> np.
 
 
 def pilot_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]):
-    """P(beyond spec) and its standard error from the adaptive importance sampler's pilot
-    draws (independent of the final draws: a cross-check of their estimate).
+    """P(beyond spec) from the adaptive importance sampler's pilot draws
+    (independent of the final draws: a cross-check of their estimate).
+
+    Parameters
+    ----------
+    fit : TiltFit
+        The fit (its pilot).
+    tilt : TiltPrior
+        The tilt's prior.
+    beyond_angles : list of int
+        The angles P(beyond spec) is about.
+
+    Returns
+    -------
+    p, se : float
     """
     assert fit.pilot is not None
     th, log_w = fit.pilot
@@ -235,9 +316,24 @@ def pilot_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]):
 
 
 def chain_p_beyond(fit: TiltFit, tilt: TiltPrior, beyond_angles: list[int]) -> tuple[float, float]:
-    """P(beyond spec) from the chain, re-weighted from the sampling prior to the actual one
-    (a cross-check of the importance estimate), and the efficiency of that re-weighting
-    ((Σw)²/(n Σw²): multiply the chain's ESS by it).
+    """P(beyond spec) from the chain, re-weighted from the sampling prior
+    to the actual one (a cross-check of the importance estimate).
+
+    Parameters
+    ----------
+    fit : TiltFit
+        The fit (its chain).
+    tilt : TiltPrior
+        The tilt's prior.
+    beyond_angles : list of int
+        The angles P(beyond spec) is about.
+
+    Returns
+    -------
+    p : float
+        The estimate.
+    efficiency : float
+        (Σw)²/(n Σw²) of the re-weighting: multiply the chain's ESS by it.
     """
     th = fit.chain.samples
     lr = tilt.log_ratio(th)

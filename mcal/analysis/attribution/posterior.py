@@ -59,7 +59,22 @@ class UnitData:
 
 
 def likelihood_of(problem: InferenceProblem, unit: UnitData, prior: UnitPrior | None = None):
-    """The spike-and-slab likelihood of one unit's data (raw outputs where given)."""
+    """The spike-and-slab likelihood of one unit's data (raw outputs where
+    given, else the coefficients).
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    unit : UnitData
+        The unit.
+    prior : UnitPrior, optional
+        The unit's prior (default the problem's).
+
+    Returns
+    -------
+    SpikeSlabLikelihood
+    """
     prior = problem.unit if prior is None else prior
     # the turntable's errors through the reference unit's response (a first-order term: the
     # unit's own response differs by its tolerances, 1e-4 of it at most)
@@ -78,9 +93,21 @@ def likelihood_of(problem: InferenceProblem, unit: UnitData, prior: UnitPrior | 
 
 
 def gauss_newton_start(lik: SpikeSlabLikelihood, iterations: int = 8) -> np.ndarray:
-    """A starting tilt [arcsec]: Gauss-Newton on the predicted mean D(θ) x_ref against y,
-    weighted by the unchanged unit's marginal covariance at zero tilt; for small tilts the
-    data are nearly linear in θ, so a few steps reach the mode's neighbourhood from θ = 0.
+    """A starting tilt: Gauss-Newton on the predicted mean D(θ) x_ref
+    against y, weighted by the unchanged unit's marginal covariance at zero tilt; for small tilts
+    the data are nearly linear in θ, so a few steps reach the mode's neighbourhood from θ = 0.
+
+    Parameters
+    ----------
+    lik : SpikeSlabLikelihood
+        The unit's likelihood.
+    iterations : int
+        Gauss-Newton steps.
+
+    Returns
+    -------
+    ndarray[3]
+        The tilt [arcsec].
     """
     theta = np.zeros(3)
     h = 1.0  # arcsec
@@ -175,8 +202,24 @@ class Modes:
 
 
 def find_tilt_modes(log_like, liks, tilt: TiltPrior, extra_starts=()) -> Modes:
-    """Candidate tilts (every change pattern with up to two changes, θ = 0, sign flips of α
-    and β of the best), scored under the sampling and the actual prior, de-duplicated.
+    """Candidate tilts (every change pattern with up to two changes,
+    θ = 0, sign flips of α and β of the best), scored under the sampling and the actual prior,
+    de-duplicated.
+
+    Parameters
+    ----------
+    log_like : callable
+        log p(y | θ) of points [n, 3] (every unit of the fit).
+    liks : list of SpikeSlabLikelihood
+        The fit's units.
+    tilt : TiltPrior
+        The tilt's prior.
+    extra_starts : sequence of ndarray
+        More candidates [arcsec].
+
+    Returns
+    -------
+    Modes
     """
     free = tilt.free
     cands = [np.zeros((1, 3)), modes_mod.pattern_candidates(liks, free)]
@@ -274,9 +317,26 @@ def fit_closed_form(
     problem: InferenceProblem,
     seed: np.random.SeedSequence,
 ) -> TiltFit:
-    """The tilt posterior of one or more units (a shared tilt) in closed form: by adaptive
-    importance sampling from its modes (``sampler.sampler == 'importance'``, the default),
-    with emcee where that fails its checks or when asked for (``'emcee'``).
+    """The tilt posterior of one or more units (a shared tilt) in closed
+    form: by adaptive importance sampling from its modes (``sampler.sampler == 'importance'``,
+    the default), with emcee where that fails its checks or when asked for (``'emcee'``).
+
+    Parameters
+    ----------
+    liks : list of SpikeSlabLikelihood
+        The units sharing the tilt.
+    tilt : TiltPrior
+        The tilt's prior.
+    problem : InferenceProblem
+        The problem (sampler settings).
+    seed : numpy.random.SeedSequence
+        The fit's stream.
+
+    Returns
+    -------
+    TiltFit
+        The draws with their proposal densities, the pattern terms, the modes and the
+        diagnostics.
     """
 
     def log_like(theta):

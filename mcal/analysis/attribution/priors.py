@@ -61,12 +61,33 @@ PATTERNS = np.array(list(itertools.product((False, True), repeat=4)))
 
 
 def to_blocks(c: np.ndarray) -> np.ndarray:
-    """Coefficients ``c[12, ...]`` -> per-accelerometer ``x[3, 4, ...]`` (see X_INDEX)."""
+    """Coefficients as per-accelerometer blocks (k0_i, K row i).
+
+    Parameters
+    ----------
+    c : ndarray[12, ...]
+        Coefficients.
+
+    Returns
+    -------
+    ndarray[3, 4, ...]
+        See :data:`X_INDEX`.
+    """
     return np.asarray(c)[X_INDEX]
 
 
 def from_blocks(x: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`to_blocks`: ``x[3, 4, ...]`` -> ``c[12, ...]``."""
+    """The inverse of :func:`to_blocks`.
+
+    Parameters
+    ----------
+    x : ndarray[3, 4, ...]
+        Per-accelerometer blocks.
+
+    Returns
+    -------
+    ndarray[12, ...]
+    """
     x = np.asarray(x)
     c = np.empty((12,) + x.shape[2:])
     c[X_INDEX.ravel()] = x.reshape((12,) + x.shape[2:])
@@ -74,7 +95,19 @@ def from_blocks(x: np.ndarray) -> np.ndarray:
 
 
 def output_jacobian(c: np.ndarray, form: str) -> np.ndarray:
-    """d(output-form coefficients)/d(form coefficients) at ``c`` (config form), [12, 12]."""
+    """d(output-form coefficients)/d(config-form coefficients).
+
+    Parameters
+    ----------
+    c : ndarray[12]
+        Coefficients in the config's form.
+    form : {'output', 'normalised'}
+        The config's form.
+
+    Returns
+    -------
+    ndarray[12, 12]
+    """
     if form == "output":
         return np.eye(12)
     J = np.zeros((12, 12))
@@ -457,7 +490,18 @@ class UnitPrior:
 
 
 def pattern_log_prior(p_blocks: np.ndarray) -> np.ndarray:
-    """Log ∏_j p_j^{z_j} (1 − p_j)^{1 − z_j} for each pattern, p_blocks [3, 4] -> [3, 16]."""
+    """The log prior of each change pattern,
+    log ∏_j p_j^{z_j} (1 − p_j)^{1 − z_j}.
+
+    Parameters
+    ----------
+    p_blocks : ndarray[3, 4]
+        P(changed) a priori of each accelerometer's four coefficients.
+
+    Returns
+    -------
+    ndarray[3, 16]
+    """
     lp, lq = np.log(p_blocks), np.log1p(-p_blocks)
     return np.where(PATTERNS[None], lp[:, None], lq[:, None]).sum(axis=-1)
 

@@ -21,9 +21,21 @@ def _is(text: str) -> str:
 
 
 def pct(p: float | None, digits: int = 1) -> str:
-    """A probability as a percentage; values within 10^-digits % of 0 or 1 (including an
-    estimate of exactly 0 or 1, which a Monte Carlo estimate never justifies) are written as
-    bounds, so that a 0.99996 is never printed as a certainty.
+    """A probability as a percentage; values within 10^-digits % of 0 or 1 (an
+    estimate of exactly 0 or 1 included, which a Monte Carlo estimate never justifies) are
+    written as bounds, so that a 0.99996 is never printed as a certainty.
+
+    Parameters
+    ----------
+    p : float or None
+        The probability.
+    digits : int
+        Decimals of the percentage.
+
+    Returns
+    -------
+    str
+        '12.3 %', '< 0.1 %', '> 99.9 %', or '—' for None.
     """
     if p is None:
         return "—"
@@ -37,14 +49,38 @@ def pct(p: float | None, digits: int = 1) -> str:
 
 
 def stated(p: float | None, digits: int = 1) -> str:
-    """'= 12.3 %', or the bound ('< 0.1 %', '> 99.9 %') that :func:`pct` writes: a probability
-    after its name, as in 'P(beyond) < 0.1 %'.
+    """A probability after its name, as in 'P(beyond) < 0.1 %'.
+
+    Parameters
+    ----------
+    p : float or None
+        The probability.
+    digits : int
+        Decimals of the percentage.
+
+    Returns
+    -------
+    str
+        '= 12.3 %', or the bound (:func:`pct`).
     """
     return _is(pct(p, digits))
 
 
 def decision_rule(threshold: float, spec_arcsec: float) -> str:
-    """The decision rule in words, generated from :data:`RULES` (what the code applies)."""
+    """The attribution's decision rule in words, generated from
+    :data:`RULES` (what the code applies).
+
+    Parameters
+    ----------
+    threshold : float
+        The decision threshold t.
+    spec_arcsec : float
+        The turntable's levelling spec [arcsec].
+
+    Returns
+    -------
+    str
+    """
     t, nt = pct(threshold, 0), pct(1 - threshold, 0)
     q_beyond = f"P(table beyond its ±{spec_arcsec:g}″ levelling spec | data)"
     q_out = "P(any true coefficient out of tolerance once the tilt is removed | data)"
@@ -106,7 +142,17 @@ NEXT_STEPS = {
 
 
 def recommendation(v: UnitVerdict) -> str:
-    """What to do, in words, with the numbers behind it."""
+    """What to do, in words, with the numbers behind it.
+
+    Parameters
+    ----------
+    v : UnitVerdict
+        The unit's verdict (:class:`~.results.UnitVerdict`).
+
+    Returns
+    -------
+    str
+    """
     spec = f"±{v.turntable_spec_arcsec:g}″"
     if v.withheld:
         return (
@@ -195,7 +241,18 @@ def recommendation(v: UnitVerdict) -> str:
 
 
 def misfit_advice(v: UnitVerdict) -> str:
-    """What to check when no explanation fits (the report's section 2 of a withheld unit)."""
+    """What to check when no explanation fits (the report's section 2 of a
+    withheld unit).
+
+    Parameters
+    ----------
+    v : UnitVerdict
+        The unit's verdict (:class:`~.results.UnitVerdict`).
+
+    Returns
+    -------
+    str
+    """
     worst = ", ".join(v.fit.worst[:4]) or "no single value stands out: the whole set"
     if v.data.startswith("raw"):
         where = (
@@ -217,7 +274,17 @@ def misfit_advice(v: UnitVerdict) -> str:
 
 
 def warnings(v: UnitVerdict) -> list[str]:
-    """Facts a reviewer must see next to the verdict."""
+    """Facts a reviewer must see next to the verdict.
+
+    Parameters
+    ----------
+    v : UnitVerdict
+        The unit's verdict (:class:`~.results.UnitVerdict`).
+
+    Returns
+    -------
+    list of str
+    """
     out = []
     for key, a in ({} if v.withheld else v.tilt).items():
         name = key.split("_")[0]
@@ -276,7 +343,18 @@ def warnings(v: UnitVerdict) -> list[str]:
 
 
 def with_words(v: UnitVerdict) -> UnitVerdict:
-    """The verdict with its recommendation and warnings filled in."""
+    """The verdict with its recommendation and warnings filled in.
+
+    Parameters
+    ----------
+    v : UnitVerdict
+        The unit's verdict (:class:`~.results.UnitVerdict`).
+
+    Returns
+    -------
+    UnitVerdict
+        A copy.
+    """
     return v.model_copy(update={"recommendation": recommendation(v), "warnings": warnings(v)})
 
 
