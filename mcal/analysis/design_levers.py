@@ -17,11 +17,23 @@ TERM_SHARE = 0.1
 
 
 def term_effects(campaign, scheme) -> dict | None:
-    """What the configured IEEE 1293 terms (``model.terms``, ``model.values``) do on a scheme,
-    exactly (:func:`mcal.physics.ieee1293.observability`): which it identifies when fitted
-    together, and, left out of the linear fit, the bias each nonzero one leaves per
-    coefficient in the config's form with its share of the tolerance half-width. None without
-    terms.
+    """What the configured IEEE 1293 terms do on a scheme, exactly
+    (:func:`mcal.physics.ieee1293.observability`): which it identifies when fitted together,
+    and, left out of the linear fit, the bias each nonzero one leaves per coefficient in the
+    config's form with its share of the tolerance half-width.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config (``model.terms``, ``model.values``, tolerances).
+    scheme : Scheme
+        The scheme.
+
+    Returns
+    -------
+    dict or None
+        ``identified`` (names), ``unidentified`` (name to what it is confounded with) and
+        ``biases``; None without terms.
     """
     terms = campaign.spec.model.terms
     if not terms:
@@ -54,9 +66,23 @@ def term_effects(campaign, scheme) -> dict | None:
 
 
 def terms_lever(schemes: dict, best: str, campaign) -> str | None:
-    """The IEEE 1293 terms as a lever: the left-out terms whose bias matters (≥ TERM_SHARE of
-    a tolerance) on the best scheme, and the schemes — of the study and of the named tumbles —
-    that identify every configured term with a nonzero value.
+    """The IEEE 1293 terms as a lever: the left-out terms whose bias matters
+    (≥ :data:`TERM_SHARE` of a tolerance) on the best scheme, and the schemes, of the study and
+    of the named tumbles, that identify every configured term with a nonzero value.
+
+    Parameters
+    ----------
+    schemes : dict of str to dict
+        The design's record of each scheme.
+    best : str
+        The best scheme's name.
+    campaign : Campaign
+        The validated config.
+
+    Returns
+    -------
+    str or None
+        The lever in words; None where no term matters.
     """
     effects = schemes[best].get("terms")
     if not effects:
@@ -84,7 +110,19 @@ def terms_lever(schemes: dict, best: str, campaign) -> str | None:
 
 
 def row_at(scheme: dict, spec: float) -> dict:
-    """The scheme's risk row at the spec of its grid nearest ``spec``."""
+    """The scheme's risk row at the spec of its grid nearest ``spec``.
+
+    Parameters
+    ----------
+    scheme : dict
+        The design's record of one scheme (its ``risks`` rows).
+    spec : float
+        The levelling spec [arcsec].
+
+    Returns
+    -------
+    dict
+    """
     return min(scheme["risks"], key=lambda r: abs(r["spec_arcsec"] - spec))
 
 
@@ -130,9 +168,31 @@ def rank_schemes(schemes: dict, spec: float, producer: float, consumer: float) -
 
 
 def binding_constraint(schemes, ranking, spec, producer, consumer, campaign, guard=None) -> tuple:
-    """What limits the best scheme — the unit (its spread under the rule, the measurement's U)
-    or the tilt — in words with its numbers, and the levers that would move it (``guard``:
-    :func:`guard_lever`'s band for the best scheme at ``spec``).
+    """What limits the best scheme, the unit (its spread under the
+    rule, the measurement's U) or the tilt, in words with its numbers, and the levers that would
+    move it.
+
+    Parameters
+    ----------
+    schemes : dict of str to dict
+        The design's record of each scheme.
+    ranking : list of dict
+        :func:`rank_schemes`.
+    spec : float
+        The table's levelling spec [arcsec].
+    producer, consumer : float
+        The joint risk targets.
+    campaign : Campaign
+        The validated config (its decision rule).
+    guard : dict, optional
+        :func:`~.design.guard_lever`'s band for the best scheme at ``spec``.
+
+    Returns
+    -------
+    binding : str
+        The constraint in words.
+    levers : list of str
+        The levers with their numbers.
     """
     best = ranking[0]["scheme"]
     v = schemes[best]
@@ -178,7 +238,19 @@ def binding_constraint(schemes, ranking, spec, producer, consumer, campaign, gua
 
 
 def guard_words(g: dict, consumer: float, producer: float) -> str:
-    """The guard-band lever in words with its numbers."""
+    """The guard-band lever in words with its numbers.
+
+    Parameters
+    ----------
+    g : dict
+        :func:`~.design.guard_lever`'s record.
+    consumer, producer : float
+        The joint risk targets.
+
+    Returns
+    -------
+    str
+    """
     rc, rp, rp0 = (g[k]["rate"] for k in ("consumer_risk", "producer_risk", "producer_risk_simple"))
     if not g["feasible"]:
         return (

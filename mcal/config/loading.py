@@ -124,7 +124,27 @@ _Loader.add_implicit_resolver(
 
 
 def read_yaml(path: str | Path) -> tuple[Any, str]:
-    """Parse a YAML file with ``safe_load`` semantics; returns (data, text)."""
+    """Parse a YAML config file with ``safe_load`` semantics, bounded in size,
+    depth and alias expansion, duplicate keys refused.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    data : object
+        The parsed document.
+    text : str
+        The file's text.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file (and the line where there is one): a folder or no file,
+        unreadable, too large, not YAML, a duplicate key, too deep or too many values.
+    """
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"config file {str(path)!r} is a folder; give the YAML file in it")
@@ -216,7 +236,18 @@ def _path(loc: tuple) -> list:
 
 
 def format_path(parts: list) -> str:
-    """A pydantic error location as a config key path (``tilt.alpha.sigma``)."""
+    """A pydantic error location as a config key path.
+
+    Parameters
+    ----------
+    parts : list
+        The error's ``loc``.
+
+    Returns
+    -------
+    str
+        ``'tilt.alpha.sigma'``, list indices in brackets.
+    """
     out = ""
     for p in parts:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
@@ -231,7 +262,17 @@ def _show(value: Any) -> str:
 
 
 def describe_error(err: Any) -> str:
-    """One human sentence for one pydantic error dict."""
+    """One sentence for one pydantic error: the value and what is allowed.
+
+    Parameters
+    ----------
+    err : dict
+        One of ``ValidationError.errors()``.
+
+    Returns
+    -------
+    str
+    """
     kind, ctx = err["type"], err.get("ctx") or {}
     parts = _path(err["loc"])
     if kind == "unknown_key":
@@ -287,7 +328,20 @@ def describe_error(err: Any) -> str:
 
 
 def schema_error(source: str, e: ValidationError) -> ConfigError:
-    """A one-line :class:`ConfigError` from a pydantic ValidationError."""
+    """A one-line ConfigError from a pydantic ValidationError: the first
+    error's key, value and what is allowed.
+
+    Parameters
+    ----------
+    source : str
+        The config's file (or ``'<mapping>'``).
+    e : pydantic.ValidationError
+        The error.
+
+    Returns
+    -------
+    ConfigError
+    """
     errors = e.errors()
     first = errors[0]
     root = _path(first["loc"])[:1]

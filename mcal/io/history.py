@@ -287,8 +287,18 @@ class History:
 
 
 def make_engine(url: str):
-    """The SQLAlchemy engine of a history URL, waiting at most :data:`LOCK_WAIT_S` for a lock
-    in each statement (SQLite's busy timeout, PostgreSQL's ``lock_timeout``).
+    """The SQLAlchemy engine of a history URL, waiting at most
+    :data:`LOCK_WAIT_S` for a lock in each statement (SQLite's busy timeout, PostgreSQL's
+    ``lock_timeout``).
+
+    Parameters
+    ----------
+    url : str
+        A SQLAlchemy URL (``sqlite:///reports/history.db``, ``postgresql://…``).
+
+    Returns
+    -------
+    sqlalchemy.engine.Engine
     """
     import sqlalchemy as sa
 
@@ -304,9 +314,20 @@ def make_engine(url: str):
 
 
 def open_history(url: str, create: bool = True) -> History:
-    """Open (creating or migrating) the history at the SQLAlchemy ``url``; with ``create``
-    False a database that holds no history yet (an SQLite file that is not there, an empty
-    server database) is refused instead of created: what the reading commands do.
+    """Open (creating or migrating) the history at a SQLAlchemy URL.
+
+    Parameters
+    ----------
+    url : str
+        The history's URL.
+    create : bool
+        Create a history where there is none; False refuses a database that holds no history
+        yet (an SQLite file that is not there, an empty server database): what the reading
+        commands do.
+
+    Returns
+    -------
+    History
 
     Raises
     ------
@@ -470,8 +491,18 @@ def _verdict_record(u: dict) -> tuple[dict, list]:
 
 
 def result_folders(root: str | Path) -> list[Path]:
-    """Every folder under ``root`` (itself included) whose manifest names a calibrate or
-    infer run, in path order.
+    """Every folder under a root (itself included) whose manifest names a
+    calibrate or infer run.
+
+    Parameters
+    ----------
+    root : str or Path
+        The folder to search.
+
+    Returns
+    -------
+    list of Path
+        In path order.
     """
     root = Path(root)
     if not root.is_dir():

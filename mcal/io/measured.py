@@ -40,7 +40,20 @@ class Source:
 
 
 def as_source(x, name: str):
-    """A path for a file, a :class:`Source` for a DataFrame."""
+    """What the readers take: a path for a file, a :class:`Source` for a
+    DataFrame.
+
+    Parameters
+    ----------
+    x : str, Path or pandas.DataFrame
+        The input.
+    name : str
+        The DataFrame's name in messages.
+
+    Returns
+    -------
+    str, Path or Source
+    """
     import pandas as pd
 
     return Source(x, name) if isinstance(x, pd.DataFrame) else Path(x)
@@ -193,17 +206,46 @@ POOL_COLUMNS = ("table", "session")
 
 
 def pool_columns(path) -> list[str]:
-    """Which of :data:`POOL_COLUMNS` the file (or :class:`Source`) ``path`` has."""
+    """Which pooling columns a file has.
+
+    Parameters
+    ----------
+    path : str, Path or Source
+        A measured or raw-outputs file.
+
+    Returns
+    -------
+    list of str
+        Those of :data:`POOL_COLUMNS` (table, session) in its header.
+    """
     header, _ = _iter_rows(path, "input")
     return [c for c in POOL_COLUMNS if c in header]
 
 
 def pool_labels(path, columns: tuple[str, ...], what: str) -> dict[str, tuple[str, ...]]:
-    """{serial: the unit's values of ``columns``} from a measured or raw-outputs file (a raw
-    file has a row per position: every row of a unit must carry the same values).
+    """Each unit's values of the pooling columns, from a measured or
+    raw-outputs file (a raw file has a row per position: every row of a unit must carry the same
+    values).
 
-    One :class:`~mcal.errors.InputError` line for a missing column ("pooling columns
-    missing"), an empty cell or a unit whose rows disagree.
+    Parameters
+    ----------
+    path : str, Path or Source
+        The file.
+    columns : tuple of str
+        The pooling columns.
+    what : str
+        The file's role in messages.
+
+    Returns
+    -------
+    dict of str to tuple of str
+        Serial to its values of ``columns``.
+
+    Raises
+    ------
+    InputError
+        One line for a missing column ("pooling columns missing"), an empty cell or a unit
+        whose rows disagree.
     """
     header, rows = _iter_rows(path, what)
     missing = [c for c in columns if c not in header]

@@ -125,9 +125,20 @@ def _as_frame(measured):
 
 
 def pooling_columns(problem, present: dict) -> tuple[str, ...]:
-    """The columns that pool the units (:mod:`~mcal.analysis.attribution.pooling`):
-    ``problem.pool_by``, or with 'auto' those of table and session that the input files have
-    (``present``: each source's pooling columns); () for none.
+    """The columns that pool the units (:mod:`mcal.analysis.attribution.pooling`).
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        Its ``pool_by``.
+    present : dict
+        Each input file's pooling columns.
+
+    Returns
+    -------
+    tuple of str
+        ``problem.pool_by``, or with 'auto' those of table and session the input files have;
+        () for none.
     """
     if problem.pool_by != "auto":
         return tuple(problem.pool_by)
@@ -161,10 +172,30 @@ def _pools(columns, present: dict) -> dict[str, dict[str, str]] | None:
 
 
 def read_units(problem, measured=None, raw=None, reference=None, scale=None) -> list:
-    """The units to attribute from a measured-coefficients table and/or raw outputs (paths or
-    DataFrames). With raw outputs alone the coefficients are fitted (eq. 9); with both, the
-    fit must agree with the measured coefficients. With pooling (``problem.pool_by``, or
-    'auto' and table/session columns in the input) each unit carries its pool.
+    """The units to attribute, from a measured-coefficients table and/or raw
+    outputs. With raw outputs alone the coefficients are fitted (eq. 9); with both, the fit must
+    agree with the measured coefficients. With pooling each unit carries its pool.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem (scheme, form, pooling).
+    measured : str, Path or pandas.DataFrame, optional
+        Measured coefficients (config form).
+    raw : str, Path or pandas.DataFrame, optional
+        Per-position raw outputs.
+    reference, scale : ndarray[12], optional
+        For the check that the measured file is in the config's form.
+
+    Returns
+    -------
+    list of UnitData
+
+    Raises
+    ------
+    InputError
+        One line naming the file, line and column of a bad row, or a unit whose fitted and
+        measured coefficients disagree.
     """
     if measured is None and raw is None:
         raise InputError("give the measured coefficients (--measured) or the raw outputs (--raw)")
@@ -212,8 +243,28 @@ def _read_units(problem, m_src, r_src, reference, scale) -> list:
 
 
 def attribute_on(problem, units, progress, config, scheduler, staging=None):
-    """Attribute units on the config's executor (a Dask cluster when asked for; its scratch
-    folders in ``staging``).
+    """Attribute units on the config's executor (a Dask cluster when asked
+    for).
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    units : list of UnitData
+        The units.
+    progress : callable or None
+        ``progress(done, total)``.
+    config : Campaign
+        The config (its ``compute`` section).
+    scheduler : str or None
+        A Dask scheduler's address.
+    staging : str or Path, optional
+        Where a Dask LocalCluster keeps its scratch folders.
+
+    Returns
+    -------
+    list of UnitAttribution
+        In the units' order.
     """
     compute = config.spec.compute if isinstance(config, Campaign) else None
     run = attribute_pooled if any(u.pool is not None for u in units) else attribute_units
@@ -294,8 +345,23 @@ def infer(
 
 
 def verdict_file(problem, results, measured=None, raw=None, elapsed_s: float = 0.0):
-    """verdict.json's content (a :class:`~.analysis.attribution.results.VerdictFile`) for
-    ``results`` (their verdicts worded) of ``problem``.
+    """verdict.json's content for attributed units.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    results : list of UnitAttribution
+        Their verdicts worded (:func:`~mcal.analysis.attribution.wording.with_words`).
+    measured, raw : str, optional
+        The input files' names.
+    elapsed_s : float
+        The attribution's time [s].
+
+    Returns
+    -------
+    VerdictFile
+        :class:`~mcal.analysis.attribution.results.VerdictFile`.
     """
     tilt = problem.tilt
     return VerdictFile(

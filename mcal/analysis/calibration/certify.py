@@ -76,7 +76,31 @@ def conformance_t(y, u, nu, lower, upper) -> np.ndarray:
 
 
 def unit_decision(rule, y, U, lower, upper, priors, k_cfg) -> tuple[np.ndarray, np.ndarray]:
-    """Guard bands w[12] and statements[12] (None where unchecked) of one unit."""
+    """The guard bands and statements of one unit's coefficients under the
+    decision rule.
+
+    Parameters
+    ----------
+    rule : DecisionRule
+        The config's rule.
+    y : ndarray[12]
+        The measured values, config form.
+    U : ndarray[12]
+        Their expanded uncertainties.
+    lower, upper : ndarray[12]
+        Tolerance limits, ±inf where unchecked.
+    priors : list
+        The true-value distributions, for a risk-based guard band (None each otherwise).
+    k_cfg : float
+        The configured coverage factor (u = U / k for the guard band).
+
+    Returns
+    -------
+    w : ndarray[12]
+        The guard bands, in each coefficient's unit.
+    statements : ndarray[12] of object
+        Each coefficient's statement (:data:`mcal.conformity.STATEMENTS`), None where unchecked.
+    """
     w = np.zeros(12)
     checked = np.isfinite(lower) | np.isfinite(upper)
     for i in np.flatnonzero(checked):
@@ -86,7 +110,24 @@ def unit_decision(rule, y, U, lower, upper, priors, k_cfg) -> tuple[np.ndarray, 
 
 
 def decision_record(rule, statements, serial: str, tolerance_words) -> DecisionResult:
-    """The unit's conformity statement from its coefficients' statements."""
+    """The unit's conformity statement from its coefficients' statements.
+
+    Parameters
+    ----------
+    rule : DecisionRule
+        The config's rule.
+    statements : ndarray[12] of object
+        Per coefficient (None where unchecked).
+    serial : str
+        The unit.
+    tolerance_words : callable or dict
+        Each checked coefficient's tolerance in words.
+
+    Returns
+    -------
+    DecisionResult
+        Whether it conforms or fails, the failing coefficients and the statement's text.
+    """
     checked = [(n, s) for n, s in zip(COEFFICIENTS, statements, strict=True) if s is not None]
     failed = [n for n, s in checked if s in ("reject", "fail")]
     conditional = [n for n, s in checked if s in ("conditional pass", "conditional fail")]
@@ -126,9 +167,23 @@ def decision_record(rule, statements, serial: str, tolerance_words) -> DecisionR
 
 
 def budget_references(refs: References, station: str | None, spec_arcsec: float) -> dict:
-    """Budget line (its short label) -> the reference standard or data it rests on, in words:
-    each force source's own words (:attr:`mcal.model.sources.Source.reference`), the
-    levelling's table and spec, and the station whose outputs give the Type A terms.
+    """Each budget line's reference standard or data, in words: each
+    force source's own words (:attr:`mcal.model.sources.Source.reference`), the levelling's table
+    and spec, and the station whose outputs give the Type A terms.
+
+    Parameters
+    ----------
+    refs : References
+        The lab's stated references (turntable, certificates, gravity's source).
+    station : str or None
+        The test station (``lab.station``).
+    spec_arcsec : float
+        The turntable's levelling spec [arcsec].
+
+    Returns
+    -------
+    dict of str to str
+        Budget line (its short label) to its reference.
     """
     station_words = f"test station {station or 'not identified (lab.station)'}"
     out = {
@@ -146,8 +201,27 @@ def budget_references(refs: References, station: str | None, spec_arcsec: float)
 
 
 def traceability_words(stated: str | None, terms: list[Term], references: dict, g: str) -> str:
-    """The certificate's traceability statement (ISO/IEC 17025:2017 §7.8.4.1 c): the lab's
-    words, then g and the reference standards of the combined Type B lines.
+    """The certificate's traceability statement: the lab's words,
+    then g and the reference standards of the combined Type B lines.
+
+    Parameters
+    ----------
+    stated : str or None
+        ``lab.traceability``.
+    terms : list of Term
+        The budget's lines.
+    references : dict of str to str
+        :func:`budget_references`.
+    g : str
+        The gravity's reference in words.
+
+    Returns
+    -------
+    str
+
+    References
+    ----------
+    ISO/IEC 17025:2017 §7.8.4.1 c), §6.5.
     """
     head = stated or "Not stated by the laboratory (lab.traceability)"
     refs = [g] + [
@@ -503,9 +577,32 @@ def unit_records(
     p_invalid: float = 1e-6,
     references: dict | None = None,
 ) -> list[UnitCalibration]:
-    """The :class:`UnitCalibration` of every unit of a batch fit. A unit whose checks find
-    its data not valid (:func:`_invalidates`, :func:`_implausible`, a tilt at the fit's bound)
-    gets status 'invalid', no certificate number and no decision.
+    """The record of every unit of a batch fit. A unit whose checks find its
+    data not valid (:func:`_invalidates`, :func:`_implausible`, a tilt at the fit's bound) gets
+    status 'invalid', no certificate number and no decision.
+
+    Parameters
+    ----------
+    fit : BatchFit
+        The batch's fits, budgets and checks.
+    stations : list of StationData
+        The units' station data, in the fit's order.
+    campaign : Campaign
+        The validated config (tolerances, decision rule, priors, lab).
+    date : str
+        The date of issue, YYYY-MM-DD.
+    prefix : str
+        The certificate numbers' prefix.
+    levelling_spec : float
+        The turntable's levelling spec [arcsec].
+    p_invalid : float
+        ``checks.p_invalid``: the residual level's p-value below which the data are not valid.
+    references : dict, optional
+        :func:`budget_references`, for the budget's lines.
+
+    Returns
+    -------
+    list of UnitCalibration
     """
     rule = campaign.decision_rule
     k_cfg = float(campaign.spec.decision.coverage_factor)
