@@ -913,13 +913,13 @@ def test_non_binary_statements_at_the_guard_band_edges():
         "fail",
         "fail",
     ]
-    d = decision_record(rule, st, "SN", None)
+    d = decision_record(rule, st, "SN")
     assert d.statement == "fail" and not d.conforms
     assert d.failed == ["k1_z", "E_xy"]
     assert d.conditional == ["k0_y", "k0_z", "k1_x", "k1_y"]
     # only conditional statements: neither confirmed nor rejected
     st2 = np.where(np.isin(st, ["fail"]), "pass", st)
-    d2 = decision_record(rule, st2, "SN", None)
+    d2 = decision_record(rule, st2, "SN")
     assert not d2.conforms and not d2.failed and "neither confirmed nor rejected" in d2.text
 
 

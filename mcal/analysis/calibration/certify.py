@@ -109,7 +109,7 @@ def unit_decision(rule, y, U, lower, upper, priors, k_cfg) -> tuple[np.ndarray, 
     return w, np.asarray(np.where(checked, st, None))
 
 
-def decision_record(rule, statements, serial: str, tolerance_words) -> DecisionResult:
+def decision_record(rule, statements, serial: str) -> DecisionResult:
     """The unit's conformity statement from its coefficients' statements.
 
     Parameters
@@ -120,8 +120,6 @@ def decision_record(rule, statements, serial: str, tolerance_words) -> DecisionR
         Per coefficient (None where unchecked).
     serial : str
         The unit.
-    tolerance_words : callable or dict
-        Each checked coefficient's tolerance in words.
 
     Returns
     -------
@@ -620,7 +618,7 @@ def unit_records(
             rule, fit.estimate[u, c12], U_rep, lower, upper, campaign.priors, k_cfg
         )
         coeffs = _coefficient_results(fit, u, campaign, w, st, U_rep, pc_all[u], cmc, unit_of)
-        decision = decision_record(rule, st, serial, None)
+        decision = decision_record(rule, st, serial)
         residuals = ResidualsResult(
             positions=list(campaign.scheme.codes),
             values=fit.residuals[u].tolist(),
