@@ -295,8 +295,21 @@ def _kill_cluster_processes() -> None:
 
 
 def from_spec(compute, scheduler: str | None = None, local_directory=None):
-    """The executor context of a config's ``compute`` section (``--scheduler`` overrides);
-    ``local_directory``: see :func:`executor`.
+    """The executor context of a config's ``compute`` section.
+
+    Parameters
+    ----------
+    compute : ComputeSpec
+        The section (backend, workers, scheduler).
+    scheduler : str, optional
+        A Dask scheduler's address (``--scheduler``; implies the dask backend).
+    local_directory : str or Path, optional
+        Where a Dask LocalCluster keeps its scratch folders (:func:`executor`).
+
+    Returns
+    -------
+    context manager
+        Yields a :class:`LocalExecutor` or :class:`DaskExecutor`, closed after.
     """
     backend = "dask" if scheduler else compute.backend
     return executor(

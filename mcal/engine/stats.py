@@ -27,10 +27,19 @@ QUANTILES = (0.025, 0.5, 0.975)
 
 
 def tree_sum(x: np.ndarray) -> np.ndarray:
-    """Row sums of ``x`` [ncol, n] by pairwise halving, in this order: with m values left,
+    """Row sums by pairwise halving, in this order: with m values left,
     ``t[j] = t[j] + t[j + h]`` for j < h = m // 2, then, m odd, ``t[h − 1] = t[h − 1] + t[2h]``;
-    until one value is left. As accurate as numpy's pairwise sum (error O(log n) ulp), but
-    each addition is specified, so :mod:`.kernel` gives the same bits.
+    until one value is left. As accurate as numpy's pairwise sum (error O(log n) ulp), but each
+    addition is specified, so :mod:`.kernel` gives the same bits.
+
+    Parameters
+    ----------
+    x : ndarray[ncol, n]
+        The values.
+
+    Returns
+    -------
+    ndarray[ncol]
     """
     m = x.shape[1]
     if m == 1:
@@ -50,7 +59,17 @@ def tree_sum(x: np.ndarray) -> np.ndarray:
 
 
 def block_slices(block_sizes) -> list[slice]:
-    """The column slices of consecutive blocks of the given sizes in a chunk."""
+    """The column slices of consecutive blocks in a chunk.
+
+    Parameters
+    ----------
+    block_sizes : sequence of int
+        The blocks' sizes.
+
+    Returns
+    -------
+    list of slice
+    """
     ends = np.cumsum(np.asarray(block_sizes)).tolist()
     return [slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True)]
 

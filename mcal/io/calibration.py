@@ -24,10 +24,19 @@ PER_UNIT_ARRAYS = {
 
 
 def arrays_table(units) -> pa.Table:
-    """calibration.parquet: one row per unit — ``unit``, ``positions`` (the scheme's codes),
-    ``residuals`` [P][3] and ``studentised`` [P][3] (x, y, z; null where undefined) of the
-    fit, and the 12 × 12 ``covariance`` of the coefficients (config form, in
+    """calibration.parquet: one row per unit with ``unit``, ``positions``
+    (the scheme's codes), ``residuals`` [P][3] and ``studentised`` [P][3] (x, y, z; null where
+    undefined) of the fit, and the 12 × 12 ``covariance`` of the coefficients (config form, in
     :data:`~mcal.physics.coefficients.COEFFICIENTS` order).
+
+    Parameters
+    ----------
+    units : iterable of UnitCalibration
+        The units.
+
+    Returns
+    -------
+    pyarrow.Table
     """
     return pa.table(
         {
@@ -45,9 +54,16 @@ def arrays_table(units) -> pa.Table:
 
 
 def write_json(file, path: Path) -> None:
-    """calibration.json written unit by unit (a 10 000-unit file is 126 MB of text: as one
-    string, and its UTF-8 copy, it was the command's largest allocation), the same document
-    as ``file.model_dump_json(indent=2, exclude=PER_UNIT_ARRAYS)``.
+    """Write calibration.json unit by unit (a 10 000-unit file is 126 MB of
+    text: as one string, and its UTF-8 copy, it was the command's largest allocation): the same
+    document as ``file.model_dump_json(indent=2, exclude=PER_UNIT_ARRAYS)``.
+
+    Parameters
+    ----------
+    file : CalibrationFile
+        calibration.json's content.
+    path : Path
+        Where to write.
     """
     head = file.model_dump_json(indent=2, exclude={"units"})
     assert head.endswith("\n}")  # indent=2: the closing brace on a line of its own
@@ -68,12 +84,29 @@ def write_calibration(
     invalid: dict[str, bytes] | None = None,
     dccs: dict[str, bytes] | None = None,
 ):
-    """Write a :class:`mcal.workflow.CalibrationResult`; ``certificates`` maps serial -> PDF
-    (``certificate_<unit>.pdf``, valid units only), ``invalid`` the "measurement not valid"
-    reports of the others (``invalid_<unit>.pdf``), ``dccs`` the valid units' Digital
-    Calibration Certificates (``certificate_<unit>.xml``).
+    """Write a calibration run's folder atomically, with its manifest.
     The serials were checked as they were read (one file name each, :mod:`mcal.io.text`); the
     CSV files' text cells are neutralised against spreadsheet formulas.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+        The run (:func:`mcal.calibrate`).
+    folder : OutputFolder, str or Path
+        The output folder (claimed, or a path claimed here).
+    certificates : dict of str to bytes, optional
+        Serial to ``certificate_<unit>.pdf`` (valid units only).
+    summary_pdf : bytes, optional
+        summary.pdf.
+    invalid : dict of str to bytes, optional
+        Serial to the "measurement not valid" report, ``invalid_<unit>.pdf``.
+    dccs : dict of str to bytes, optional
+        Serial to the valid unit's Digital Calibration Certificate, ``certificate_<unit>.xml``.
+
+    Returns
+    -------
+    Outputs
+        :class:`~mcal.io.atomic.Outputs`: written, removed and foreign files.
     """
     run = {
         "command": "calibrate",

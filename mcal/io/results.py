@@ -21,14 +21,38 @@ CONFIG = "config.yaml"
 
 
 def summary_json(summary) -> str:
-    """summary.json's text: the typed summary's serialisation (or a plain dict's JSON)."""
+    """summary.json's text.
+
+    Parameters
+    ----------
+    summary : CampaignSummary or dict
+        The typed summary (or a plain dict).
+
+    Returns
+    -------
+    str
+        Its JSON serialisation.
+    """
     if hasattr(summary, "to_json"):
         return summary.to_json()
     return json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
 
 
 def identity(campaign, command: str) -> dict:
-    """The run's identity for the manifest."""
+    """The run's identity for the manifest.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+    command : str
+        The command.
+
+    Returns
+    -------
+    dict
+        The command, the campaign's name, the config's SHA-256, its source and the seed.
+    """
     return {
         "command": command,
         "name": campaign.name,
@@ -39,13 +63,22 @@ def identity(campaign, command: str) -> dict:
 
 
 def write_results(result, folder: OutputFolder | str | Path, extra=None):
-    """Write a :class:`mcal.workflow.CampaignResult` into ``folder`` (claimed by
-    :func:`mcal.io.folder.claim`, or a path claimed here), atomically, with its manifest;
+    """Write a campaign run into a folder, atomically, with its manifest;
     files of the folder's previous run that this one does not write are removed.
 
-    ``extra`` is an optional callable ``extra(temp)`` writing more files (the report) in the
-    same atomic step. Returns the :class:`~mcal.io.atomic.Outputs` (written, removed,
-    foreign files).
+    Parameters
+    ----------
+    result : CampaignResult
+        The run (:func:`mcal.run`).
+    folder : OutputFolder, str or Path
+        The output folder (claimed by :func:`mcal.io.folder.claim`, or a path claimed here).
+    extra : callable, optional
+        ``extra(temp)`` writing more files (the report) in the same atomic step.
+
+    Returns
+    -------
+    Outputs
+        :class:`~mcal.io.atomic.Outputs`: written, removed and foreign files.
     """
     store = getattr(result, "store", None)
     with atomic_outputs(folder, identity(result.campaign, "run")) as temp:

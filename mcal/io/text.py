@@ -24,9 +24,22 @@ FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
 def check_serial(where: str, serial: str, stems: dict[str, str]) -> None:
-    """Raise a one-line :class:`InputError` (``where``: the file, line and column) unless
-    ``serial`` is a usable serial whose file name no other serial of ``stems`` (stem ->
-    serial, updated) already has.
+    """Check a serial that names files, against the serials read before.
+
+    Parameters
+    ----------
+    where : str
+        The file, line and column, for the message.
+    serial : str
+        The serial.
+    stems : dict of str to str
+        File stem to serial of the serials read before (updated).
+
+    Raises
+    ------
+    InputError
+        One line: the serial is empty, too long, holds characters a file name cannot, or has
+        another serial's file name.
     """
     if not serial:
         raise InputError(f"{where}: empty serial")
@@ -76,14 +89,35 @@ def neutralise(cell):
 
 
 def restore(cell: str) -> str:
-    """The inverse of :func:`neutralise`, for a cell read back."""
+    """The inverse of :func:`neutralise`, for a cell read back.
+
+    Parameters
+    ----------
+    cell : str
+        The cell as written.
+
+    Returns
+    -------
+    str
+    """
     if cell.startswith("'") and cell[1:].startswith(FORMULA_START):
         return cell[1:]
     return cell
 
 
 def safe_frame(frame: pd.DataFrame) -> pd.DataFrame:
-    """``frame`` with every text cell neutralised (numeric columns untouched)."""
+    """A frame with every text cell neutralised (:func:`neutralise`; numeric
+    columns untouched).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy.
+    """
     out = frame.copy()
     for column in out.columns:
         kind = out[column].dtype

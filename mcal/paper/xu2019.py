@@ -291,7 +291,25 @@ def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
 def claim_checks(
     fits: dict[str, MisalignmentFit], table: pd.DataFrame | None = None
 ) -> dict[str, dict]:
-    """Check the text's two claims with the fitted misalignments (k1 = 1)."""
+    """Check the seed paper's two claims with the fitted misalignments
+    (k1 = 1).
+
+    Parameters
+    ----------
+    fits : dict of str to MisalignmentFit
+        :func:`fit_misalignments`.
+    table : pandas.DataFrame, optional
+        Table 1 (default the shipped copy).
+
+    Returns
+    -------
+    dict of str to dict
+        Per claim, what it says and what the table and the fits give.
+
+    References
+    ----------
+    Xu et al. 2019, §3 and Table 1.
+    """
     table = load_table1() if table is None else table
     K = np.eye(3)
     for f in fits.values():
@@ -384,9 +402,19 @@ def claim_checks(
 
 
 def compare_table1(result) -> Reproduction:
-    """Compare a run of the bundled campaign (configs/xu2019-table1.yaml, a
-    :class:`~mcal.workflow.CampaignResult`) with Table 1; :func:`mcal.paper.reproduce.
-    reproduce_table1` runs it and calls this.
+    """Compare a run of the bundled campaign (configs/xu2019-table1.yaml)
+    with Table 1; :func:`mcal.paper.reproduce.reproduce_table1` runs it and calls this.
+
+    Parameters
+    ----------
+    result : CampaignResult
+        The run.
+
+    Returns
+    -------
+    Reproduction
+        Per column and row, mcal's value against the printed one, within the printed
+        precision or not.
     """
     table = load_table1()
     samples = result.samples  # one noise-free calibration per sweep value
@@ -431,7 +459,17 @@ def compare_table1(result) -> Reproduction:
 
 
 def format_comparison(rep: Reproduction) -> str:
-    """Plain-text comparison for ``mcal reproduce xu2019``."""
+    """The plain-text comparison ``mcal reproduce xu2019`` prints.
+
+    Parameters
+    ----------
+    rep : Reproduction
+        :func:`compare_table1`.
+
+    Returns
+    -------
+    str
+    """
     cols = [c for c in rep.table.columns if c != "tilt_arcsec"]
     short = {c: c.replace("rel_err_", "Δ") for c in cols}
     lines = [

@@ -40,14 +40,33 @@ def _residual_names(problem: InferenceProblem, kind: str) -> list[list[str]]:
 
 
 def fit_check(problem, lik, theta_map, patterns, n_identified: int) -> tuple[FitCheck, dict]:
-    """A posterior predictive check of the measurement under the fitted explanation: the
-    tilt at the posterior mode and each accelerometer's most probable change pattern, with
-    the changed coefficients at their fitted values (a change of any size is part of the
-    explanation, never a misfit) and the unchanged ones at their reference.
+    """A posterior predictive check of the measurement under the fitted
+    explanation: the tilt at the posterior mode and each accelerometer's most probable change
+    pattern, with the changed coefficients at their fitted values (a change of any size is part
+    of the explanation, never a misfit) and the unchanged ones at their reference. χ² is the
+    whitened residual with the changed coefficients fitted (Woodbury: χ² with m − (number
+    changed) degrees of freedom per accelerometer under the model), less the angles the data
+    identify. The standardised residuals name the observations at fault.
 
-    χ² is the whitened residual with the changed coefficients fitted (Woodbury: χ² with m −
-    (number changed) degrees of freedom per accelerometer under the model), less the angles
-    the data identify. The standardised residuals name the observations at fault.
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    lik : SpikeSlabLikelihood
+        The unit's likelihood.
+    theta_map : ndarray[3]
+        The posterior mode [arcsec].
+    patterns : ndarray[3]
+        Each accelerometer's most probable change pattern (index of 16).
+    n_identified : int
+        The angles the data identify.
+
+    Returns
+    -------
+    check : FitCheck
+        χ², its degrees of freedom, p-value and whether it is a misfit.
+    residuals : dict
+        The standardised residuals per observation.
     """
     chi2_i = lik.changed_residual(theta_map, patterns)  # [3]
     chi2 = float(chi2_i.sum())
@@ -133,10 +152,24 @@ MAX_CHANGES = 2
 
 
 def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
-    """:class:`DataAlone` of one unit; ``starts`` [k, 3]: tilts to start the tilt-only
-    search from (the posterior's modes). The change-only explanation frees the (up to two)
-    coefficients that fit best; the second may be fitting noise, which only makes a tie — an
-    inconclusive verdict — more likely.
+    """The data-alone comparison of one unit: the best tilt-only explanation
+    against the best change-only one (up to two changed coefficients), by likelihood alone (no
+    change prior, no tilt prior). The second change may be fitting noise, which only makes a
+    tie, an inconclusive verdict, more likely.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    lik : SpikeSlabLikelihood
+        The unit's likelihood.
+    starts : ndarray[k, 3]
+        Tilts to start the tilt-only search from (the posterior's modes) [arcsec].
+
+    Returns
+    -------
+    DataAlone
+        Both explanations' χ², their difference and the change pattern.
     """
     from scipy.optimize import minimize
 

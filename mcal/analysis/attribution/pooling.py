@@ -41,7 +41,18 @@ MAX_EXCLUSION_ROUNDS = 3
 
 
 def pool_label(pool: dict[str, str]) -> str:
-    """A pool's name from its columns' values: 'table T-01, session 2026-12-01'."""
+    """A pool's name from its columns' values.
+
+    Parameters
+    ----------
+    pool : dict of str to str
+        Pooling column to value.
+
+    Returns
+    -------
+    str
+        'table T-01, session 2026-12-01'.
+    """
     return ", ".join(f"{c} {v}" for c, v in pool.items())
 
 
@@ -75,9 +86,18 @@ def _excluded(r: UnitAttribution) -> UnitAttribution:
 
 
 def pool_task(task) -> list[UnitAttribution]:
-    """One pool fitted and summarised (a picklable unit of work): ``(problem, units,
-    indices)``, the pool's units in input order and their input indices. Its units' results,
-    in that order.
+    """One pool fitted and summarised (a picklable unit of work).
+
+    Parameters
+    ----------
+    task : tuple
+        ``(problem, units, indices)``: the problem, the pool's units in input order and their
+        input indices.
+
+    Returns
+    -------
+    list of UnitAttribution
+        The pool's units' results, in that order.
     """
     problem, units, indices = task
     pool = units[0].pool
@@ -104,7 +124,18 @@ def pool_task(task) -> list[UnitAttribution]:
 
 
 def pools_of(units: list[UnitData]) -> dict[str, list[int]]:
-    """{pool label: the input indices of its units}, pools in order of first appearance."""
+    """The pools of a list of units.
+
+    Parameters
+    ----------
+    units : list of UnitData
+        The units, each with its pool.
+
+    Returns
+    -------
+    dict of str to list of int
+        Pool label to the input indices of its units, pools in order of first appearance.
+    """
     out: dict[str, list[int]] = {}
     for k, u in enumerate(units):
         if u.pool is None:

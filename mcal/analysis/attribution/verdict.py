@@ -77,7 +77,20 @@ class UnitAttribution:
 
 
 def odds_scaled(p, factor: float):
-    """The probability whose odds are ``factor`` times those of p."""
+    """The probability whose odds are a factor times those of p.
+
+    Parameters
+    ----------
+    p : float or ndarray
+        Probabilities in [0, 1].
+    factor : float
+        The odds' factor, > 0.
+
+    Returns
+    -------
+    float or ndarray
+        p f / (1 − p + p f).
+    """
     o = np.asarray(p, dtype=float) / (1.0 - np.asarray(p, dtype=float)) * factor
     return o / (1.0 + o)
 
@@ -325,7 +338,33 @@ def summarise(
     crn: CommonNumbers,
     units_sharing: int = 1,
 ) -> UnitAttribution:
-    """The verdict of unit ``k`` of ``fit`` (one unit, or one of several sharing the tilt)."""
+    """The verdict of one unit of a fit: its probabilities (conditional on the
+    data, under the stated priors, and under the other reasonable priors), the checks (fit,
+    convergence, identifiability, the data-alone comparison) and the decision.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    unit : UnitData
+        The unit.
+    k : int
+        Its index in the fit.
+    fit : TiltFit
+        The fit (one unit, or several sharing the tilt).
+    liks : list of SpikeSlabLikelihood
+        The fit's units' likelihoods.
+    crn : CommonNumbers
+        The resampling's common random numbers.
+    units_sharing : int
+        The units sharing the tilt.
+
+    Returns
+    -------
+    UnitAttribution
+        The verdict (probabilities withheld where the fit check rejects the model), the tilt's
+        posterior draws [arcsec] and the corner plot's data.
+    """
     tilt, prior = problem.tilt, problem.unit
     spec, t = problem.spec_arcsec, problem.threshold
     main = numbers(fit, k, liks, tilt, prior, crn, problem.shape)
@@ -412,8 +451,18 @@ WITHHELD = "the fit check rejects every explanation"
 
 
 def withheld(v: UnitVerdict) -> UnitVerdict:
-    """``v`` with every posterior probability null (the model that would give them fails
-    the fit check); the data, the fit check and the diagnostics stay.
+    """A verdict with every posterior probability null, the model that would
+    give them failing the fit check; the data, the fit check and the diagnostics stay.
+
+    Parameters
+    ----------
+    v : UnitVerdict
+        The verdict.
+
+    Returns
+    -------
+    UnitVerdict
+        A copy, ``withheld`` set to :data:`WITHHELD`.
     """
     coefficients = {
         n: c.model_copy(update={"p_changed": None, "p_within_tolerance": None, "corrected": None})

@@ -228,12 +228,31 @@ def _rss_of(scheme: Scheme, variants: list, Y: np.ndarray, joint: bool) -> list[
 def orientation_search(
     scheme: Scheme, Y: np.ndarray, flagged: list[int], limit: float, joint: bool = False
 ) -> Finding | None:
-    """The orientation (or exchange of two positions) that explains flagged outliers.
+    """The orientation (or exchange of two positions) that explains
+    flagged outliers.
 
-    Hypotheses: each flagged position set at each of the other up axes (represented by a code
-    of the scheme with that up axis, else the first right-handed one), and each flagged
-    position exchanged with any position of another up axis. The best is reported when it
-    cuts the residual sum of squares 100-fold and leaves no outlier.
+    Hypotheses: each flagged position set at each of the other up axes (represented by a code of
+    the scheme with that up axis, else the first right-handed one), and each flagged position
+    exchanged with any position of another up axis. The best is reported when it cuts the
+    residual sum of squares 100-fold and leaves no outlier.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The scheme.
+    Y : ndarray[P, 3]
+        The unit's outputs [output units].
+    flagged : list of int
+        The outlying positions (indices).
+    limit : float
+        The outlier limit (normal-equivalent studentised residual).
+    joint : bool
+        Fit each hypothesis with the tilt (the joint fit), not at zero tilt.
+
+    Returns
+    -------
+    Finding or None
+        The best hypothesis in words with its numbers; None when none explains the outliers.
     """
     P = scheme.n_positions
     codes = tuple(scheme.codes)
@@ -295,7 +314,29 @@ class LevelTests:
 
 
 def level_tests(s: np.ndarray, dof: float, sigma_model: float, ses, se_dofs) -> LevelTests:
-    """:class:`LevelTests` of residual standard deviations s[U, 3] on ``dof``."""
+    """The residual level's tests: each accelerometer's residual standard
+    deviation against the noise model (χ²) and, where the positions' standard errors are given,
+    against them.
+
+    Parameters
+    ----------
+    s : ndarray[U, 3]
+        Residual standard deviations [output units].
+    dof : float
+        Their degrees of freedom.
+    sigma_model : float
+        The noise model's σ per position [output units].
+    ses : ndarray or None
+        The positions' standard errors of the mean from the station [output units].
+    se_dofs : ndarray or None
+        Their degrees of freedom.
+
+    Returns
+    -------
+    LevelTests
+        Per unit and accelerometer: χ² = ν s²/σ² and its p-value, and F = s² / (mean se²) and
+        its p-value (NaN where not applicable).
+    """
     from scipy import stats
 
     nan = np.full(s.shape, np.nan)
@@ -403,11 +444,29 @@ def _checks(
 def drift_findings(
     est: Estimator, Y: np.ndarray, plain: np.ndarray, U: np.ndarray, form: str
 ) -> list[list[Finding]]:
-    """``calibration.drift = estimate``: per unit and accelerometer, the linear bias drift of
-    the fit with it (``est``), its standard uncertainty from that fit's residuals (Type A, P − Q
-    degrees of freedom), its two-sided t-test against no drift, and how far correcting it
-    moves the accelerometer's coefficients from the plain fit (``plain`` [U, N₀], config form)
-    against their U [U, N₀]: a warning where p < :data:`CHECK_P`, else an info line.
+    """``calibration.drift = estimate``: per unit and accelerometer, the
+    linear bias drift of the fit with it, its standard uncertainty from that fit's residuals
+    (Type A, P − Q degrees of freedom), its two-sided t-test against no drift, and how far
+    correcting it moves the accelerometer's coefficients from the plain fit against their U: a
+    warning where p < :data:`CHECK_P`, else an info line.
+
+    Parameters
+    ----------
+    est : Estimator
+        The estimator with the drift.
+    Y : ndarray[U, P, 3]
+        The outputs [output units].
+    plain : ndarray[U, N0]
+        The plain fit's parameters, config form.
+    U : ndarray[U, N0]
+        Their expanded uncertainties.
+    form : {'output', 'normalised'}
+        The config's form.
+
+    Returns
+    -------
+    list of list of Finding
+        Per unit, one per accelerometer.
     """
     from scipy import stats
 

@@ -121,9 +121,23 @@ def identifiability(scheme: Scheme, convention: str, K: np.ndarray) -> Identifia
 
 
 def linear_tilt_start(scheme: Scheme, K: np.ndarray, residuals: np.ndarray) -> np.ndarray:
-    """First-order tilt (α, β arcsec) of each unit from its fixed-tilt residuals [U, P, 3]:
-    the least-squares fit of the residuals by the tilt's residual signatures (the starting
-    point of the joint fit), ndarray[U, 2], within the fit's bounds.
+    """The first-order tilt of each unit from its fixed-tilt residuals:
+    the least-squares fit of the residuals by the tilt's residual signatures (the joint fit's
+    starting point), within the fit's bounds.
+
+    Parameters
+    ----------
+    scheme : Scheme
+        The scheme.
+    K : ndarray[3, 3]
+        The nominal response [output/g].
+    residuals : ndarray[U, P, 3]
+        The fixed-tilt fit's residuals [output units].
+
+    Returns
+    -------
+    ndarray[U, 2]
+        (α, β) [arcsec].
     """
     D = _tilt_effect(scheme, K)  # [2, P, 3]
     Dr = D - np.einsum("pq,mqi->mpi", scheme.A, np.einsum("qp,mpi->mqi", scheme.H, D))
@@ -226,23 +240,44 @@ JOINT_CHUNK = 4096
 
 
 def joint_fit_batch(C: np.ndarray, Y: np.ndarray, x0: np.ndarray, bounded: bool = False):
-    """The joint fit of :func:`_joint_fit` (unit weights) for every unit at once: a
-    Levenberg-Marquardt iteration in the tilt alone, with the coefficients projected out
+    """The joint fit of the coefficients and the tilt for every unit at
+    once: a Levenberg-Marquardt iteration in the tilt alone, with the coefficients projected out
     (variable projection: they are linear given θ). The Jacobian of the projected residuals is
     Kaufman's, −P⊥ (∂A/∂θ) M; its gradient Jᵀr equals the exact one (the dropped term lies in
     A's range, orthogonal to r), so the minimum is the same as the per-unit fit's.
 
-    ``C``: the position matrices of the scheme, [P, 3, 3] (``Scheme.C``), or of one scheme per
-    unit, [U, P, 3, 3] (the exchanged-position search fits each hypothesis so).
+    Parameters
+    ----------
+    C : ndarray[P, 3, 3] or ndarray[U, P, 3, 3]
+        The position matrices of the scheme (``Scheme.C``), or of one scheme per unit (the
+        exchanged-position search fits each hypothesis so).
+    Y : ndarray[U, P, 3]
+        The outputs [output units].
+    x0 : ndarray[U, 2]
+        Starting tilts [arcsec].
+    bounded : bool
+        Keep every step within ±:data:`TILT_BOUND` and accept a unit whose cost no step within
+        it lowers (for the exchanged-position search, which needs each hypothesis's residual
+        sum of squares, not a tilt).
 
-    ``bounded``: keep every step within the fit's bound ±:data:`TILT_BOUND` (the
-    per-unit fit's bounded refit), and accept a unit whose cost no step within it lowers —
-    for the exchanged-position search, which needs each hypothesis's residual sum of squares,
-    not a tilt.
+    Returns
+    -------
+    c_out : ndarray[U, 12]
+        Output-form coefficients.
+    theta : ndarray[U, 2]
+        (α, β) [arcsec].
+    cov : ndarray[U, 14, 14]
+        Their covariance for unit weights.
+    residuals : ndarray[U, P, 3]
+        [output units].
+    ok : ndarray[U] of bool
+        False for a unit that does not converge within :data:`JOINT_MAX_ITER` steps or leaves
+        the bound: it is left to the per-unit fit (scipy, bounded).
 
-    Returns (c_out[U, 12], theta[U, 2], cov[U, 14, 14] for unit weights, residuals[U, P, 3],
-    ok[U]); a unit that does not converge within :data:`JOINT_MAX_ITER` steps or leaves the
-    fit's bound has ``ok`` False and is left to the per-unit fit (scipy, bounded).
+    References
+    ----------
+    Golub and Pereyra, Separable nonlinear least squares, Inverse Problems 19 (2003) R1-R26;
+    Kaufman, BIT 15 (1975) 49-57.
     """
     n = len(Y)
     theta = np.array(x0, dtype=float, copy=True)
