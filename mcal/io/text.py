@@ -38,8 +38,8 @@ def check_serial(where: str, serial: str, stems: dict[str, str]) -> None:
     Raises
     ------
     InputError
-        One line: the serial is empty, too long, holds characters a file name cannot, or has
-        another serial's file name.
+        One line: the serial is empty, holds a control character or is too long
+        (:func:`mcal.specbase.text_problem`), or gives another serial's file name.
     """
     if not serial:
         raise InputError(f"{where}: empty serial")

@@ -169,7 +169,8 @@ def data_alone(problem: InferenceProblem, lik, starts: np.ndarray) -> DataAlone:
     Returns
     -------
     DataAlone
-        Both explanations' χ², their difference and the change pattern.
+        Both explanations' χ² and degrees of freedom, the coefficients the change-only one
+        frees, and the tilt-only one's tilt [arcsec] and whether it is beyond the spec.
     """
     from scipy.optimize import minimize
 
