@@ -66,7 +66,16 @@ WORKER_CONFIG = {
 
 
 class LocalExecutor:
-    """Worker processes on this machine."""
+    """Worker processes on this machine.
+
+    Parameters
+    ----------
+    workers : int
+        Processes.
+    keep : bool
+        Keep one pool for the executor's life (closed by :meth:`close`), shared by a run's
+        many engine calls.
+    """
 
     backend = "local"
 
@@ -110,7 +119,15 @@ class _Owned:
 
 
 class DaskExecutor:
-    """A dask.distributed client (module docstring)."""
+    """A dask.distributed client (module docstring).
+
+    Parameters
+    ----------
+    client : distributed.Client
+        The client.
+    workers : int
+        The cluster's workers.
+    """
 
     backend = "dask"
 

@@ -36,8 +36,20 @@ EXTRAS = {
 
 
 def require_extra(extra: str, purpose: str) -> None:
-    """Raise :class:`MissingExtra` naming ``pip install 'mcal[extra]'`` unless every package
-    of ``extra`` can be imported (checked without importing them).
+    """Check that an extra's packages can be imported (without
+    importing them).
+
+    Parameters
+    ----------
+    extra : str
+        The extra (``'report'``, ``'fast'``, ``'dask'``, …).
+    purpose : str
+        What needs it, for the message.
+
+    Raises
+    ------
+    MissingExtra
+        One line naming ``pip install 'mcal[extra]'``.
     """
     import importlib.util
 

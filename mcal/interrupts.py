@@ -25,7 +25,14 @@ class Terminated(BaseException):
 
 
 def record(signum: int) -> None:
-    """Remember that ``signum`` arrived (the command line's handlers)."""
+    """Remember that a signal arrived (the command line's
+    handlers).
+
+    Parameters
+    ----------
+    signum : int
+        The signal's number.
+    """
     _pending.append(signum)
 
 

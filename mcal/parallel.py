@@ -252,7 +252,18 @@ def pmap(
 
 
 def new_pool(workers: int) -> WorkerPool:
-    """A started pool of ``workers`` processes (this platform's start method)."""
+    """A started pool of worker processes (this platform's start
+    method).
+
+    Parameters
+    ----------
+    workers : int
+        Processes.
+
+    Returns
+    -------
+    WorkerPool
+    """
     return WorkerPool(workers)
 
 
@@ -264,11 +275,29 @@ def pimap(
     window: int | None = None,
     pool: WorkerPool | None = None,
 ) -> Iterator:
-    """:func:`pmap` as an iterator, with at most ``window`` items submitted and not yet
-    yielded (default: no bound but one task per worker at a time): results that are large
-    (per-sample frames) are then consumed before more are made, so memory stays bounded when
-    this process is slower than the workers. ``pool``: an open pool to use (kept open after;
-    a run's many engine calls share one).
+    """:func:`pmap` as an iterator, with at most ``window`` items
+    submitted and not yet yielded: results that are large (per-sample frames) are then consumed
+    before more are made, so memory stays bounded when this process is slower than the workers.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function of one item.
+    items : sequence
+        The items.
+    workers : int
+        The most worker processes.
+    progress : callable, optional
+        ``progress(done, total)``.
+    window : int, optional
+        The most items in flight (default: one task per worker at a time, no other bound).
+    pool : WorkerPool, optional
+        An open pool to use (kept open after).
+
+    Yields
+    ------
+    object
+        ``fn(item)``, in the items' order.
     """
     items = list(items)
     n = min(workers, len(items))

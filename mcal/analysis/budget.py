@@ -481,20 +481,43 @@ def _shortfall(y, u1, u_mc, mean, y_low, y_high, delta, kp) -> str:
 def gum_validation(
     gum: GumInputs, errors, n_dig: int, n: int, p: float = 0.95, adaptive: bool = False
 ) -> dict[str, GumValidation]:
-    """JCGM 101 §8 per coefficient: the GUM uncertainty framework's interval against the
-    Monte Carlo one of the run's n errors (``ColumnStats``: mean, std, quantiles at
-    (1 ± p)/2).
+    """JCGM 101 §8 per coefficient: the GUM
+    uncertainty framework's interval against the Monte Carlo one of the run's n errors.
 
     The GUM framework's result is the model at the input estimates (``gum.estimate``: the
-    noise-free error at the inputs' expectations, no mean shift) with the first-order u of
-    the law of propagation; that interval y ± k_p·u is the one validated (d_low, d_high
-    against δ from the Monte Carlo u rounded to ``n_dig`` digits). The higher-order u (GUM
-    5.1.2) is a second, labelled result (``higher_order``) validated the same way.
+    noise-free error at the inputs' expectations, no mean shift) with the first-order u of the
+    law of propagation; that interval y ± k_p·u is the one validated (d_low, d_high against δ
+    from the Monte Carlo u rounded to ``n_dig`` digits). The higher-order u (GUM 5.1.2) is a
+    second, labelled result (``higher_order``) validated the same way.
 
     The Monte Carlo endpoints have a standard error ≈ √(p'(1 − p')/n)/pdf(endpoint), p' =
-    (1 − p)/2 (the normal pdf at the Monte Carlo u); unless the run is adaptive (JCGM 101
-    §7.9, ``samples: auto``) the comparison is decided only when that is at most δ/5, and is
-    "not decided" otherwise (more samples would decide it).
+    (1 − p)/2 (the normal pdf at the Monte Carlo u); unless the run is adaptive (JCGM 101 §7.9,
+    ``samples: auto``) the comparison is decided only when that is at most δ/5, and is "not
+    decided" otherwise (more samples would decide it).
+
+    Parameters
+    ----------
+    gum : GumInputs
+        The GUM framework's estimate and u per coefficient (:func:`budget`).
+    errors : ColumnStats
+        The run's error statistics (mean, std, quantiles at (1 ± p)/2).
+    n_dig : int
+        Significant digits of u.
+    n : int
+        The run's samples.
+    p : float
+        The coverage probability.
+    adaptive : bool
+        The run was adaptive (JCGM 101 §7.9).
+
+    Returns
+    -------
+    dict of str to GumValidation
+        Per coefficient.
+
+    References
+    ----------
+    JCGM 101:2008 §8, §7.9; JCGM 100:2008 (GUM) 5.1.2.
     """
     from scipy.special import ndtri
 

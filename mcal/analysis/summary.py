@@ -144,10 +144,31 @@ def summarise_run(
     acceptance=None,
     sweep_value: float | None = None,
 ) -> RunSummary:
-    """The summary of one run (one sweep value, ``sweep_value``) as its typed record;
-    ``acceptance`` (the decision rule applied, :class:`~mcal.analysis.acceptance.Acceptance`)
-    adds each coefficient's uncertainty, guard band and acceptance limits. The budget and the
-    adaptive record are added by the workflow (:meth:`RunSummary.model_copy`).
+    """The summary of one run (one sweep value) as
+    its typed record. The budget and the adaptive record are added by the workflow
+    (:meth:`RunSummary.model_copy`).
+
+    Parameters
+    ----------
+    res : SimulationResult
+        The engine's run.
+    nominal : ndarray[12]
+        Nominal coefficients, config form.
+    lower, upper : ndarray[12]
+        Tolerance limits, ±inf where unchecked.
+    tolerances : dict of str to Tolerance
+        Per coefficient, for the words.
+    form : {'output', 'normalised'}
+        The config's form.
+    acceptance : Acceptance, optional
+        The decision rule applied: adds each coefficient's u, guard band and acceptance limits.
+    sweep_value : float, optional
+        The run's sweep value, in the tilt section's unit.
+
+    Returns
+    -------
+    RunSummary
+        Per coefficient its error statistics and rates, the joint rates, the tilt.
     """
     s = res.errors
     n = res.n

@@ -19,9 +19,21 @@ QUIET = False
 
 
 class Progress:
-    """A progress bar (tqdm) on stderr, shown only on a terminal, only after ``delay``
-    seconds and never with ``--quiet``; called as ``progress(done, total)`` by the engine,
-    the calibration, the attribution, the design study and the report builders.
+    """A progress bar (tqdm) on stderr, shown only on a
+    terminal, only after ``delay`` seconds and never with ``--quiet``; called as
+    ``progress(done, total)`` by the engine, the calibration, the attribution, the design study
+    and the report builders.
+
+    Parameters
+    ----------
+    label : str
+        The bar's label.
+    delay : float
+        Seconds before it shows [s].
+    stream : file, optional
+        Where it is drawn (default stderr).
+    unit : str
+        What it counts.
     """
 
     def __init__(self, label: str, delay: float = 1.0, stream=None, unit: str = "it"):

@@ -25,16 +25,26 @@ if TYPE_CHECKING:
 
 
 def calibration_setup(campaign: Campaign) -> CalibrationSetup:
-    """What ``mcal calibrate`` needs from this campaign
-    (:class:`~mcal.analysis.calibration.CalibrationSetup`): the noise model, the tilt
-    section's moments for the levelling term (own random stream), the coverage probability
-    of the configured k, the estimator with the IEEE 1293 terms of ``model.terms``.
+    """What ``mcal calibrate`` needs from a
+    campaign: the noise model, the tilt section's moments for the levelling term (own random
+    stream), the coverage probability of the configured k, the estimator with the IEEE 1293
+    terms of ``model.terms``, and the configured force sources (:func:`force_sources`).
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+
+    Returns
+    -------
+    CalibrationSetup
+        :class:`~mcal.analysis.calibration.CalibrationSetup`.
 
     Raises
     ------
     ConfigError
-        A term of ``model.terms`` the scheme does not identify (one line naming it, what
-        it goes into and a scheme that separates them).
+        A term of ``model.terms`` the scheme does not identify (one line naming it, what it
+        goes into and a scheme that separates them).
     """
     cal = campaign.spec.calibration
     tilt = campaign.tilt(None)
@@ -73,10 +83,19 @@ def calibration_setup(campaign: Campaign) -> CalibrationSetup:
 
 
 def force_sources(campaign: Campaign) -> tuple:
-    """The configured turntable and gravity sources as
-    :class:`~mcal.analysis.calibration.ForceSource` moments, each from
-    ``calibration.levelling_samples`` draws of it alone on its own stream: the Type B
-    terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
+    """The configured turntable and gravity sources
+    as moments, each from ``calibration.levelling_samples`` draws of it alone on its own stream:
+    the Type B terms of ``mcal calibrate`` and the covariance ``mcal infer`` marginalises.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+
+    Returns
+    -------
+    tuple of ForceSource
+        :class:`~mcal.analysis.calibration.ForceSource`, in ``mcal calibrate``'s order.
     """
     seed = campaign.spec.seed
     return tuple(

@@ -56,7 +56,19 @@ def _given(x: float | None) -> float:
 
 
 def to_distribution(spec, scale: float = 1.0) -> Distribution:
-    """Engine distribution from a config value (number or ``{dist: ...}``), times ``scale``."""
+    """The engine distribution of a config value.
+
+    Parameters
+    ----------
+    spec : float or distribution spec
+        A number (fixed) or a ``{dist: ...}`` spec.
+    scale : float
+        Multiplies it (a unit conversion: arcsec to rad).
+
+    Returns
+    -------
+    Distribution
+    """
     if spec is None:
         return Fixed(0.0)
     if isinstance(spec, int | float):

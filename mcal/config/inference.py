@@ -27,8 +27,19 @@ REFERENCE_SIGMA = 1.0e-5
 
 
 def per_coefficient(mapping: dict, default: np.ndarray) -> np.ndarray:
-    """A per-coefficient array [12] from a config mapping of groups (k0, k1, E) and
-    coefficient names (a name overrides its group), ``default`` where neither is given.
+    """A per-coefficient array from a config
+    mapping of groups (k0, k1, E) and coefficient names (a name overrides its group).
+
+    Parameters
+    ----------
+    mapping : dict
+        Group or coefficient name to value.
+    default : ndarray[12]
+        Where neither is given.
+
+    Returns
+    -------
+    ndarray[12]
     """
     out = np.array(default, dtype=float)
     for group, names in GROUPS.items():
@@ -145,19 +156,28 @@ def _method(inf, where: str) -> str:
 
 
 def inference_problem(campaign: Campaign) -> InferenceProblem:
-    """The ``inference`` section of ``campaign`` resolved to a frozen
-    :class:`~mcal.analysis.attribution.problem.InferenceProblem` (config form; angles in
-    arcsec), without the decision rule's acceptance (it needs a pilot simulation:
-    :func:`mcal.workflow.pilot.inference_problem` adds it). Deterministic: no pilot runs; the
-    configured turntable and gravity sources' moments (:func:`.calibration.force_sources`)
-    come from their own seeded streams.
+    """The ``inference`` section of a campaign
+    resolved to a frozen problem (config form; angles in arcsec), without the decision rule's
+    acceptance (it needs a pilot simulation: :func:`mcal.workflow.pilot.inference_problem` adds
+    it). Deterministic: no pilot runs; the configured turntable and gravity sources' moments
+    (:func:`.calibration.force_sources`) come from their own seeded streams.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+
+    Returns
+    -------
+    InferenceProblem
+        :class:`~mcal.analysis.attribution.problem.InferenceProblem`.
 
     Raises
     ------
     ConfigError
         A prior the section cannot give (a changed sigma not above the reference sigma, a
-        change range below its lower scale, a tilt prior not wider than the levelling spec,
-        a method the spread shape or the pooling does not allow), in one line naming the key.
+        change range below its lower scale, a tilt prior not wider than the levelling spec, a
+        method the spread shape or the pooling does not allow), in one line naming the key.
     """
     inf = campaign.spec.inference
     where = f"config error in {campaign.source}: inference"

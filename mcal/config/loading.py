@@ -15,7 +15,17 @@ from .schema import UNION_TAGS
 
 
 class DuplicateKey(yaml.YAMLError):
-    """A key given twice in one YAML mapping."""
+    """A key given twice in one YAML mapping.
+
+    Parameters
+    ----------
+    key : object
+        The key.
+    line : int
+        The line of its second occurrence.
+    first : int
+        The line of its first.
+    """
 
     def __init__(self, key, line, first):
         super().__init__(f"duplicate key {key!r} at line {line} (first at line {first})")

@@ -34,7 +34,19 @@ def _strip(annotation: Any) -> Any:
 
 
 def type_words(annotation: Any) -> str:
-    """What a field allows, in words, from its annotation."""
+    """What a config field allows, in words.
+
+    Parameters
+    ----------
+    annotation : object
+        The field's type annotation.
+
+    Returns
+    -------
+    str
+        The allowed values or types for the configuration reference ("`a` or `b`", "list of
+        …", "section (below)").
+    """
     a = _strip(annotation)
     origin = get_origin(a)
     if origin is Literal:

@@ -93,16 +93,37 @@ def _and_into(acc, row, n):  # pragma: no cover - compiled
 def post(
     est, true, scale, shift, first, last, limits, guarded, hist, err, mean, m2, counts, flags
 ):  # pragma: no cover - compiled; tested against the numpy path to the bit
-    """One block: errors ``err`` [c, n], histogram, moments ``mean``/``m2`` [c] and the
-    conformity counts ``counts`` [5, c + 1] (added to), for estimates ``est`` [c, n] and true
-    values ``true`` [c, n] or [c, 1].
+    """The engine's post-estimate work on one block, in one
+    compiled pass: errors, histogram, moments and the conformity counts (added to).
 
-    ``limits`` [6, c]: acceptance low/high, tolerance low/high, outer (T ± w) low/high;
-    counts rows: passed, good, good ∧ passed (the joint event), within tolerance, within
-    T ± w (the last two only when ``guarded``); column c counts the samples where the event
-    holds for every coefficient. ``flags`` [6, n] uint8 is scratch: rows 0-3 those events
-    for every coefficient so far (passed, good, within T, within T ± w), rows 4-5 one
-    coefficient's event.
+    ``limits`` rows: acceptance low/high, tolerance low/high, outer (T ± w) low/high. Counts
+    rows: passed, good, good ∧ passed (the joint event), within tolerance, within T ± w (the
+    last two only when ``guarded``); column c counts the samples where the event holds for every
+    coefficient. ``flags`` rows 0-3 are those events for every coefficient so far (passed, good,
+    within T, within T ± w), rows 4-5 one coefficient's event.
+
+    Parameters
+    ----------
+    est : ndarray[c, n]
+        Estimates.
+    true : ndarray[c, n] or ndarray[c, 1]
+        True values.
+    scale, shift, first, last : ndarray[c]
+        The histogram's bins per column.
+    limits : ndarray[6, c]
+        The limits above.
+    guarded : bool
+        Count the last two rows.
+    hist : ndarray
+        The histogram's counts (added to).
+    err : ndarray[c, n]
+        Filled with est − true.
+    mean, m2 : ndarray[c]
+        The block's mean and sum of squared deviations (filled).
+    counts : ndarray[5, c + 1]
+        Added to.
+    flags : ndarray[6, n] of uint8
+        Scratch.
     """
     ncol, n = est.shape
     fixed = true.shape[1] == 1

@@ -252,7 +252,21 @@ DISTRIBUTIONS: Registry[type[Distribution]] = Registry(
 
 
 def describe_config(v, unit: str) -> str:
-    """A config value (a number, or a distribution mapping) in words, from the registry."""
+    """A config value in words, from the
+    distribution registry.
+
+    Parameters
+    ----------
+    v : float or dict
+        A number, or a distribution mapping (``{dist: normal, sigma: 5}``).
+    unit : str
+        Its unit.
+
+    Returns
+    -------
+    str
+        The distribution's words ('3 arcsec (fixed)' for a number, '0' for None).
+    """
     if v is None:
         return "0"
     if isinstance(v, int | float):

@@ -65,9 +65,30 @@ def loaded() -> bool:
 
 
 def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
-    """'numpy' or 'numba' for a run of ``n_blocks`` blocks on ``workers`` processes (see the
-    module docstring). 'numba' is loaded here, in the calling process, so that worker
-    processes forked after it inherit it.
+    """The post-estimate kernel of a run (module
+    docstring). 'numba' is loaded here, in the calling process, so that worker processes forked
+    after it inherit it.
+
+    Parameters
+    ----------
+    kernel : {'auto', 'numpy', 'numba'} or None
+        ``compute.kernel`` (None: auto); ``mcal.options(kernel=...)`` replaces auto.
+    n_blocks : int
+        The run's blocks (all of a campaign's runs).
+    workers : int
+        Its worker processes.
+
+    Returns
+    -------
+    str
+        ``'numpy'`` or ``'numba'``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown kernel.
+    MissingExtra
+        ``numba`` asked for without it installed, or with a kernel that does not load.
     """
     global _broken
     name = kernel or "auto"
@@ -123,8 +144,15 @@ def load():
 
 
 class BlockPass:
-    """The kernel for the blocks of one run: ``stats`` (its bins set) and ``model``'s limits,
-    taken once.
+    """The compiled kernel for the blocks of one run, with
+    its bins and limits taken once.
+
+    Parameters
+    ----------
+    stats : StreamingStats
+        The run's statistics, its bins set.
+    model : SimulationModel
+        The run's model (its limits).
     """
 
     def __init__(self, stats, model):

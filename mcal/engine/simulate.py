@@ -126,10 +126,24 @@ MIN_TASK_BLOCKS = 16
 
 
 def task_chunks(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool) -> int:
-    """Chunks in one worker task, for ``n_chunks`` chunks of ``per_chunk`` blocks on
-    ``workers``: about :data:`TASKS_PER_WORKER` tasks each, none under
-    :data:`MIN_TASK_BLOCKS` blocks — unless the samples are kept, whose frames travel back
-    (tasks of about four blocks bound the memory).
+    """Chunks in one worker task: about
+    :data:`TASKS_PER_WORKER` tasks each, none under :data:`MIN_TASK_BLOCKS` blocks, unless the
+    samples are kept, whose frames travel back (tasks of about four blocks bound the memory).
+
+    Parameters
+    ----------
+    n_chunks : int
+        The run's chunks.
+    workers : int
+        Worker processes.
+    per_chunk : int
+        Blocks per chunk.
+    keep_samples : bool
+        The per-sample table is kept.
+
+    Returns
+    -------
+    int
     """
     k = max(-(-n_chunks // (TASKS_PER_WORKER * workers)), -(-MIN_TASK_BLOCKS // per_chunk), 1)
     if keep_samples:

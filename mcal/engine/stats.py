@@ -92,7 +92,14 @@ class ColumnStats:
 
 
 class StreamingStats:
-    """Accumulate :class:`ColumnStats` of an ``ndarray[ncol, n]`` stream, block by block."""
+    """Accumulate :class:`ColumnStats` of a stream,
+    block by block (the result does not depend on how the blocks are grouped into chunks).
+
+    Parameters
+    ----------
+    ncol : int
+        The stream's columns (the coefficients).
+    """
 
     def __init__(self, ncol: int):
         self.ncol = ncol

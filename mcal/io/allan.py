@@ -12,7 +12,18 @@ import numpy as np
 
 
 def octave(n: int) -> int:
-    """The largest power of two m with m ≤ n/8 (the averaging time τ = m samples)."""
+    """The largest power of two m with m ≤ n/8.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+
+    Returns
+    -------
+    int
+        m (the averaging time τ = m samples), at least 1.
+    """
     m = 1
     while 2 * m <= n // 8:
         m *= 2

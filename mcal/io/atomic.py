@@ -40,9 +40,14 @@ def _sha256(path: Path) -> str:
 
 
 class Outputs:
-    """What :func:`atomic_outputs` yields: call it with a file name to get the path in the
-    staging area to write; after the block, ``written``, ``removed`` and ``foreign`` say what
-    happened.
+    """What :func:`atomic_outputs` yields: call it with a file
+    name to get the path in the staging area to write; after the block, ``written``,
+    ``removed`` and ``foreign`` say what happened.
+
+    Parameters
+    ----------
+    folder : OutputFolder
+        The claimed folder.
     """
 
     def __init__(self, folder: OutputFolder):

@@ -68,7 +68,18 @@ _LEGACY_TEMP = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
 
 
 def read_manifest(folder: str | Path) -> dict | None:
-    """The folder's manifest, or None (absent or not one of mcal's)."""
+    """A folder's manifest.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder.
+
+    Returns
+    -------
+    dict or None
+        The manifest; None where absent or not one of mcal's.
+    """
     p = Path(folder) / MANIFEST
     try:
         data = json.loads(p.read_text(encoding="utf-8"))

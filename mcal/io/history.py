@@ -144,7 +144,15 @@ MIGRATIONS: dict[int, tuple[str, Callable]] = {
 
 
 class History:
-    """An open history (:func:`open_history`)."""
+    """An open history (:func:`open_history`).
+
+    Parameters
+    ----------
+    url : str
+        Its SQLAlchemy URL.
+    engine : sqlalchemy.engine.Engine
+        Its engine (:func:`make_engine`).
+    """
 
     def __init__(self, url: str, engine) -> None:
         self.url = url

@@ -24,8 +24,20 @@ from .text import SERIAL_MAX, check_serial, restore, text_problem
 
 
 class Source:
-    """A DataFrame given to the Python API, read as the CSV file it would be written as (line
-    1 the header): the same checks and messages as for a file.
+    """A DataFrame given to the Python API, read as the CSV
+    file it would be written as (line 1 the header): the same checks and messages as for a file.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The table.
+    name : str
+        Its name in messages.
+
+    Raises
+    ------
+    InputError
+        An empty table.
     """
 
     def __init__(self, df, name: str):

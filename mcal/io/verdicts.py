@@ -15,8 +15,23 @@ from .text import file_stem
 def write_inference(
     result, folder: OutputFolder | str | Path, pdfs: dict[str, bytes] | None = None
 ):
-    """Write an :class:`mcal.workflow.InferenceResult`; ``pdfs`` maps serial -> PDF bytes (the
-    serials were checked as they were read: one file name each, :mod:`mcal.io.text`).
+    """Write an attribution's folder atomically, with
+    its manifest (the serials were checked as they were read: one file name each,
+    :mod:`mcal.io.text`).
+
+    Parameters
+    ----------
+    result : InferenceResult
+        The attribution (:func:`mcal.infer`).
+    folder : OutputFolder, str or Path
+        The output folder (claimed, or a path claimed here).
+    pdfs : dict of str to bytes, optional
+        Serial to its acceptance PDF.
+
+    Returns
+    -------
+    Outputs
+        :class:`~mcal.io.atomic.Outputs`.
     """
     run = {"command": "infer", "name": result.file.name, "config_sha256": result.file.config_sha256}
     with atomic_outputs(folder, run) as temp:

@@ -79,7 +79,22 @@ def _rows(v: UnitVerdict) -> list[dict]:
 
 
 def context(unit, file=None, source: str = "") -> dict:
-    """Template context from a :class:`~mcal.analysis.attribution.attribute.UnitAttribution`."""
+    """The acceptance report's template context.
+
+    Parameters
+    ----------
+    unit : UnitAttribution
+        The unit's attribution.
+    file : VerdictFile, optional
+        The fleet's verdict file.
+    source : str
+        Where the unit's data came from.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
     v: UnitVerdict = unit.verdict
     corner = None
     if unit.corner is not None and len(unit.corner):
@@ -143,8 +158,17 @@ def render_acceptance(unit, file=None, source: str = "") -> str:
 
 
 def acceptance_pdf_task(task) -> bytes:
-    """(unit, verdict file, source) -> PDF bytes: a picklable unit of work, so the reports of
-    a fleet render on the attribution's worker processes.
+    """One unit's acceptance PDF (a picklable
+    task, so that a fleet's reports render on the attribution's worker processes).
+
+    Parameters
+    ----------
+    task : tuple
+        ``(unit, verdict file, source)``.
+
+    Returns
+    -------
+    bytes
     """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 

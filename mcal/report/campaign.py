@@ -70,8 +70,19 @@ class CampaignReport:
 
 
 def describe_value(v, unit: str) -> str:
-    """A config value (number, distribution mapping or its validated spec) in words (the
-    registry's wording).
+    """A config value in words (the registry's
+    wording).
+
+    Parameters
+    ----------
+    v : float, dict or distribution spec
+        A number, a distribution mapping or its validated spec.
+    unit : str
+        Its unit.
+
+    Returns
+    -------
+    str
     """
     return describe_config(v.model_dump() if hasattr(v, "model_dump") else v, unit)
 
@@ -351,8 +362,18 @@ def _angles(spec: CampaignSpec, s: CampaignSummary) -> dict[str, str]:
 
 
 def context(rep: CampaignReport) -> dict:
-    """Everything the campaign template shows (read from the typed summary and the typed,
-    validated config).
+    """The campaign report's template context, read from
+    the typed summary and the typed, validated config.
+
+    Parameters
+    ----------
+    rep : CampaignReport
+        The run's summary, preview and config.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
     """
     s = rep.summary
     spec = rep.spec

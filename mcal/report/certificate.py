@@ -224,7 +224,20 @@ def _output_unit(file) -> str:
 
 
 def context(unit, file) -> dict:
-    """Template context of one unit's certificate."""
+    """One unit's certificate's template context.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        A valid unit's record.
+    file : CalibrationFile
+        calibration.json's content.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
     lab = file.lab
     heads, budget = _budget_rows(unit)
     codes = file.scheme["codes"]
@@ -295,7 +308,23 @@ ADVICE = {
 
 
 def invalid_context(unit, file, p_invalid: float) -> dict:
-    """Template context of a unit's "measurement not valid" report."""
+    """The template context of a unit's
+    "measurement not valid" report.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        The invalid unit's record.
+    file : CalibrationFile
+        calibration.json's content.
+    p_invalid : float
+        ``checks.p_invalid``.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
     return {
         "title": "Measurement not valid",
         "u": unit,
@@ -432,8 +461,21 @@ def certificate_pdf_task(task) -> bytes:
 
 
 def summary_context(file, units, limits) -> dict:
-    """Template context of summary.pdf: the calibration ``file``, its ``units`` in the input's
-    order and the campaign's tolerance ``limits`` (lower, upper) in the file's form.
+    """summary.pdf's template context.
+
+    Parameters
+    ----------
+    file : CalibrationFile
+        calibration.json's content.
+    units : list of UnitCalibration
+        The units, in the input's order.
+    limits : (ndarray[12], ndarray[12])
+        The campaign's tolerance limits (lower, upper), in the file's form.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
     """
     decisions: dict[str, int] = {}
     verdicts: dict[str, int] = {}

@@ -14,7 +14,22 @@ TITLE = "Turntable and scheme design report"
 
 
 def context(d: DesignFile, name: str, sha: str) -> dict:
-    """Everything the design template shows."""
+    """The design report's template context.
+
+    Parameters
+    ----------
+    d : DesignFile
+        design.json's content.
+    name : str
+        The campaign's name.
+    sha : str
+        The config's SHA-256.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
     schemes = []
     for s, v in d.schemes.items():
         sens = [

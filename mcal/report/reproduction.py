@@ -43,7 +43,18 @@ def _paper_figure(rep, mine, columns, symbol: str, ylabel: str, title: str) -> s
 
 
 def context(rep) -> dict:
-    """Everything the reproduction template shows."""
+    """The reproduction report's template context.
+
+    Parameters
+    ----------
+    rep : Reproduction
+        ``mcal reproduce xu2019``'s result.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
     s = rep.summary
     tilts = rep.table["tilt_arcsec"].to_numpy()
     est_E = plots.axis_series(s["results"], mean_estimate, GROUPS["E"])

@@ -42,9 +42,29 @@ def _reference_context(ref) -> dict:
 def turntable_context(
     name: str, sessions, charts: dict, alarms: list[str], url: str, spec, refs=()
 ):
-    """Template context: ``sessions`` the table's rows of ``History.session_tilts``, ``charts``
-    angle → :class:`~mcal.analysis.control.Chart`, ``refs`` the reference units calibrated on
-    this table (``mcal history status --reference``).
+    """A turntable report's template context.
+
+    Parameters
+    ----------
+    name : str
+        The table's id.
+    sessions : pandas.DataFrame
+        Its rows of :meth:`mcal.io.history.History.session_tilts`.
+    charts : dict of str to Chart
+        Angle to its :class:`~mcal.analysis.control.Chart`.
+    alarms : list of str
+        The charts' alarms in words.
+    url : str
+        The history's URL.
+    spec : float or None
+        The levelling spec [arcsec].
+    refs : sequence
+        The reference units calibrated on this table (``mcal history status --reference``).
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
     """
     return {
         "references": [_reference_context(r) for r in refs],

@@ -169,9 +169,26 @@ def _counts(records) -> dict[str, int]:
 
 
 def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
-    """The lab section with ``--lab key=value`` overrides, each checked as the config's own
-    value would be (one line naming ``--lab key``: unknown items, a levelling spec that is
-    not a positive number, control characters or newlines in a text).
+    """The lab section with ``--lab key=value``
+    overrides, each checked as the config's own value would be.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The validated config.
+    overrides : dict, optional
+        ``--lab`` items.
+
+    Returns
+    -------
+    dict
+        The lab's items.
+
+    Raises
+    ------
+    InputError
+        One line naming ``--lab key``: an unknown item, a levelling spec that is not a positive
+        number, control characters or newlines in a text.
     """
     data = campaign.spec.lab.model_dump()
     for key, value in (overrides or {}).items():

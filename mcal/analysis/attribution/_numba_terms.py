@@ -107,12 +107,45 @@ def terms(
     out,
     g,
 ):  # pragma: no cover - compiled; tested against the numpy path
-    """Fill ``out[n, 3, 16]`` with log N_z(y_i | θ) and, if ``flat``, ``g[n, 3, 32]`` with the
-    log expected slab density of each (pattern, coefficient) pair, in the order of
-    ``np.nonzero(changed)`` (``changed[16, 4]`` the patterns; the pairs' scales ``log_low``,
-    ``log_high``, ``norm``, ``high`` [3, 32]; ``table`` the slab's, ``gl_t`` and ``gl_w`` its
-    Gauss-Legendre rule). Changes beyond R/100 take the exact expected density
+    """The pattern sums of the
+    spike-and-slab likelihood, compiled: fill ``out`` with log N_z(y_i | θ) and, if ``flat``,
+    ``g`` with the log expected slab density of each (pattern, coefficient) pair, in the order
+    of ``np.nonzero(changed)``. Changes beyond R/100 take the exact expected density
     (:func:`_log_expected`), as in :class:`.slab.ExpectedDensity`.
+
+    Parameters
+    ----------
+    A : ndarray[n, 3, 4, 4]
+        Per tilt and accelerometer, Jᵀ(LDᵀLD)J of the projection.
+    b : ndarray[n, 3, 4]
+        Jᵀ LDᵀ r.
+    q : ndarray[n, 3]
+        |r|².
+    inv_var : ndarray[3, 16, 4]
+        The patterns' prior precisions of the offsets.
+    logdet_sigma : ndarray[3, 16]
+        Their log-determinants.
+    const : float
+        The pattern-free constant.
+    flat : bool
+        The changed coefficients have the scale-free slab (their g filled).
+    changed : ndarray[16, 4] of bool
+        The patterns.
+    log_low, log_high, norm, high : ndarray[3, 32]
+        The pairs' slab scales and constants.
+    table : ndarray
+        The slab's tabulated log H.
+    gl_t, gl_w : ndarray
+        Its Gauss-Legendre rule.
+    out : ndarray[n, 3, 16]
+        Filled.
+    g : ndarray[n, 3, 32]
+        Filled where ``flat``.
+
+    Returns
+    -------
+    int
+        0.
     """
     n = A.shape[0]
     npat = inv_var.shape[1]

@@ -116,11 +116,21 @@ def _one_unit(problem: InferenceProblem, unit: UnitData, k: int) -> list[UnitAtt
 
 
 def attribute_task(task) -> UnitAttribution:
-    """One unit, fitted and summarised (a picklable unit of work for :func:`.parallel.pmap`);
-    refitted once with more steps if it did not converge.
+    """One unit, fitted and
+    summarised (a picklable unit of work for :func:`mcal.parallel.pmap`); refitted once with
+    more steps if it did not converge.
 
-    Its random streams: ``stream(seed, ATTRIBUTION, k)`` with child 0 for the fit and child
-    1 for the posterior draws of the coefficients.
+    Its random streams: ``stream(seed, ATTRIBUTION, k)`` with child 0 for the fit and child 1
+    for the posterior draws of the coefficients.
+
+    Parameters
+    ----------
+    task : tuple
+        ``(problem, unit, k)``: the problem, the unit and its index in the input.
+
+    Returns
+    -------
+    UnitAttribution
     """
     problem, unit, k = task
     return _retried(lambda p: _one_unit(p, unit, k), problem)[0]

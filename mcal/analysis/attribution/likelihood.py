@@ -388,7 +388,21 @@ class Projected:
 
 
 class SpikeSlabLikelihood:
-    """p(y | θ) of one unit with its coefficients integrated out (module docstring)."""
+    """p(y | θ) of one unit with
+    its coefficients integrated out (module docstring).
+
+    Parameters
+    ----------
+    design : TiltDesign
+        The scheme's design as a function of the tilt (its convention).
+    obs : Observation
+        The unit's data with their covariance (:func:`coefficient_observation`,
+        :func:`raw_observation`).
+    prior : UnitPrior
+        The unit's spike-and-slab prior.
+    kernel : {'numpy', 'numba', 'auto'}
+        The pattern sums' kernel (:func:`resolve_kernel`).
+    """
 
     def __init__(
         self, design: TiltDesign, obs: Observation, prior: UnitPrior, kernel: str = "numpy"

@@ -245,10 +245,16 @@ def log_expected_density(mu, var, low, high) -> np.ndarray:
 
 
 class ExpectedDensity:
-    """:func:`log_expected_density` for fixed scales (one per element of the likelihood's
-    [3, 32] changed pairs), with their constants computed once: the likelihood's hot path.
-    The upper scale's H term takes its small-x limit −ln(√(2π) R/√P), exact to O((|μ|/R)²)
-    where it is used (|μ| < R/100); changes nearer the range go through the exact function.
+    """:func:`log_expected_density` for
+    fixed scales (one per element of the likelihood's [3, 32] changed pairs), with their
+    constants computed once: the likelihood's hot path. The upper scale's H term takes its
+    small-x limit −ln(√(2π) R/√P), exact to O((|μ|/R)²) where it is used (|μ| < R/100); changes
+    nearer the range go through the exact function.
+
+    Parameters
+    ----------
+    low, high : array_like
+        The slab's scales a and R per element.
     """
 
     def __init__(self, low, high):
