@@ -28,7 +28,18 @@ Positive = Annotated[float, Field(allow_inf_nan=False, gt=0)]
 
 
 def file_stem(serial: str) -> str:
-    """A serial as a safe file-name part (letters, digits, ., -, _)."""
+    """A serial as a safe file-name part.
+
+    Parameters
+    ----------
+    serial : str
+        The serial.
+
+    Returns
+    -------
+    str
+        Letters, digits, '.', '-' and '_' kept, every other character replaced by '_'.
+    """
     return re.sub(r"[^A-Za-z0-9_.-]", "_", serial) or "_"
 
 

@@ -67,13 +67,20 @@ BATCH = 256
 
 
 def cholesky4(M) -> list:
-    """Lower Cholesky factor of a batch of symmetric positive definite 4 × 4 matrices.
+    """Lower Cholesky factor of a batch of symmetric positive definite 4 × 4
+    matrices. Element formulas on whole batches: for the 10⁴-10⁶ small systems of the
+    likelihood this is 3-5× faster than ``numpy.linalg.cholesky`` on a stack, and the entries may
+    broadcast (the 16 change patterns only differ on the diagonal).
 
-    ``M[i][j]`` (an ndarray ``[4, 4, ...]`` or a nested list of arrays that broadcast
-    together) -> nested list ``L[i][j]`` of arrays. Element formulas on whole batches: for the
-    10⁴-10⁶ small systems of the likelihood this is 3-5× faster than
-    ``numpy.linalg.cholesky`` on a stack, and the entries may broadcast (the 16 change
-    patterns only differ on the diagonal).
+    Parameters
+    ----------
+    M : ndarray[4, 4, ...] or nested list
+        ``M[i][j]``: arrays that broadcast together.
+
+    Returns
+    -------
+    list of list of ndarray
+        ``L[i][j]`` for j ≤ i.
     """
     k = len(M)
     L: list[list] = [[None] * k for _ in range(k)]
@@ -92,7 +99,20 @@ def cholesky4(M) -> list:
 
 
 def forward4(L: list, b) -> list:
-    """Solve L w = b (``b[i]`` arrays broadcasting with L's entries) -> list of arrays."""
+    """Solve L w = b for a batch of 4 × 4 lower triangular systems.
+
+    Parameters
+    ----------
+    L : nested list
+        :func:`cholesky4`'s factor.
+    b : list of ndarray
+        ``b[i]``, broadcasting with L's entries.
+
+    Returns
+    -------
+    list of ndarray
+        w.
+    """
     k = len(L)
     w: list = []
     for i in range(k):
@@ -104,7 +124,20 @@ def forward4(L: list, b) -> list:
 
 
 def backward4(L: list, w) -> list:
-    """Solve Lᵀ x = w -> list of arrays."""
+    """Solve Lᵀ x = w for a batch of 4 × 4 systems.
+
+    Parameters
+    ----------
+    L : nested list
+        :func:`cholesky4`'s factor.
+    w : list of ndarray
+        :func:`forward4`'s solution.
+
+    Returns
+    -------
+    list of ndarray
+        x.
+    """
     k = len(L)
     x = [None] * k
     for i in reversed(range(k)):
@@ -116,11 +149,33 @@ def backward4(L: list, w) -> list:
 
 
 def logdet4(L: list) -> np.ndarray:
+    """Log det(L Lᵀ) = 2 Σ log L_ii of a batch of Cholesky factors.
+
+    Parameters
+    ----------
+    L : nested list
+        :func:`cholesky4`'s factor.
+
+    Returns
+    -------
+    ndarray
+    """
     return 2.0 * sum(np.log(L[i][i]) for i in range(len(L)))
 
 
 def inverse_diagonal4(L: list) -> list:
-    """The diagonal of (L Lᵀ)⁻¹ (as a list of arrays): Σ_i (L⁻¹)_ij² per column j."""
+    """The diagonal of (L Lᵀ)⁻¹: Σ_i (L⁻¹)_ij² per column j.
+
+    Parameters
+    ----------
+    L : nested list
+        :func:`cholesky4`'s factor.
+
+    Returns
+    -------
+    list of ndarray
+        The four diagonal entries.
+    """
     k = len(L)
     inv: list[list] = [[None] * k for _ in range(k)]
     for j in range(k):

@@ -128,15 +128,37 @@ def prior_predictive_study(
     draws: int = 99,
     executor=None,
 ) -> dict:
-    """Units drawn from the model's own prior, attributed (module docstring).
+    """Units drawn from the model's own prior, attributed (module
+    docstring): per unit the tilt from the mixture prior, each coefficient unchanged or changed
+    with probability p_change (spike or slab), a simulated calibration.
 
-    Per unit: the tilt from the mixture prior, each coefficient unchanged or changed with
-    probability p_change (spike or slab), a simulated calibration. Returns per unit the
-    posterior P(beyond spec) with the truth of the same event, P(changed) per coefficient
-    with the truth, and for each sampled angle the rank of the true angle among ``draws``
-    posterior draws and whether the credible interval holds it. ``executor``: where the
-    units are fitted (default this machine's ``inference.workers``; a Dask cluster gives the
-    same records).
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    n_units : int
+        Units.
+    seed : int
+        The study's seed.
+    raw : bool
+        Attribute from raw outputs (else from the coefficients).
+    draws : int
+        Posterior draws for the rank of the true angle.
+    executor : optional
+        Where the units are fitted (default this machine's ``inference.workers``; a Dask
+        cluster gives the same records).
+
+    Returns
+    -------
+    dict
+        Per unit: P(beyond spec | data) with the truth of the same event, P(changed | data) per
+        coefficient with the truth, and per sampled angle the rank of the true angle among the
+        draws and whether the credible interval holds it.
+
+    References
+    ----------
+    Talts et al., Validating Bayesian inference algorithms with simulation-based calibration,
+    arXiv:1804.06788 (2018).
     """
     prior = problem.unit
     units, truths = [], []
@@ -186,12 +208,29 @@ def prior_predictive_study(
 def pooled_prior_predictive_study(
     problem: InferenceProblem, n_pools: int, units_per_pool: int, seed: int, raw: bool = True
 ) -> dict:
-    """Pools drawn from the model's own prior, attributed pooled (:mod:`.pooling`): per pool
-    one tilt from the mixture prior shared by ``units_per_pool`` units, each unit's
-    coefficients unchanged or changed with probability p_change. Returns per pool the pooled
-    P(beyond spec | every unit) with the truth of the same event (the identified angles), for
-    the same checks as :func:`prior_predictive_study`: the mean P(beyond) against the
-    observed frequency, and the reliability table.
+    """Pools drawn from the model's own prior, attributed
+    pooled (:mod:`.pooling`): per pool one tilt from the mixture prior shared by
+    ``units_per_pool`` units, each unit's coefficients unchanged or changed with probability
+    p_change.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    n_pools : int
+        Pools.
+    units_per_pool : int
+        Units in each.
+    seed : int
+        The study's seed.
+    raw : bool
+        Attribute from raw outputs.
+
+    Returns
+    -------
+    dict
+        Per pool the pooled P(beyond spec | every unit) with the truth of the same event (the
+        identified angles), for :func:`pooled_calibration_summary`.
     """
     prior = problem.unit
     units, truths = [], []
@@ -227,8 +266,18 @@ def pooled_prior_predictive_study(
 
 
 def pooled_calibration_summary(study: dict) -> dict:
-    """Mean pooled P(beyond) against the observed frequency, with the binomial sd of the
-    frequency given the predictions (each pool its own Bernoulli), and the reliability table.
+    """The checks of :func:`pooled_prior_predictive_study`: the
+    mean pooled P(beyond) against the observed frequency, with the binomial sd of the frequency
+    given the predictions (each pool its own Bernoulli), and the reliability table.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`pooled_prior_predictive_study`'s result.
+
+    Returns
+    -------
+    dict
     """
     recs = study["records"]
     p = np.array([r["p_beyond"] for r in recs])
@@ -245,8 +294,22 @@ def pooled_calibration_summary(study: dict) -> dict:
 
 
 def reliability(p: np.ndarray, outcome: np.ndarray, edges=(0, 0.05, 0.2, 0.5, 0.8, 0.95, 1)):
-    """Reliability table: per bin of predicted probability, the count, the mean prediction,
-    the observed frequency and its 3σ binomial band around the mean prediction.
+    """A reliability table: per bin of predicted probability, the count, the
+    mean prediction, the observed frequency and its 3σ binomial band around the mean prediction.
+
+    Parameters
+    ----------
+    p : ndarray
+        Predicted probabilities.
+    outcome : ndarray of bool
+        Whether each event happened.
+    edges : sequence of float
+        The bins' edges.
+
+    Returns
+    -------
+    list of dict
+        One per non-empty bin.
     """
     p, outcome = np.clip(np.asarray(p, dtype=float), 0.0, 1.0), np.asarray(outcome, dtype=bool)
     rows = []
@@ -266,8 +329,18 @@ def reliability(p: np.ndarray, outcome: np.ndarray, edges=(0, 0.05, 0.2, 0.5, 0.
 
 
 def calibration_summary(study: dict) -> dict:
-    """The checks of :func:`prior_predictive_study`: mean P(beyond) against its prior (3 s.e.),
-    the reliability tables of P(beyond) and P(changed), tilt coverage and rank uniformity.
+    """The checks of :func:`prior_predictive_study`: mean P(beyond)
+    against its prior (3 s.e.), the reliability tables of P(beyond) and P(changed), tilt coverage
+    and rank uniformity.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`prior_predictive_study`'s result.
+
+    Returns
+    -------
+    dict
     """
     from scipy.stats import chisquare
 
@@ -427,8 +500,24 @@ def _fleet_unit(problem: InferenceProblem, family: str, rng) -> tuple[FleetUnit,
 
 
 def confidently_wrong(verdict: str, table_beyond: bool, unit_out: bool, qualifiers=()) -> bool:
-    """A verdict whose confident claims contradict the truth (inconclusive is never wrong; a
-    table claim qualified as prior-decided is not a confident claim).
+    """Whether a verdict's confident claims contradict the truth
+    (inconclusive is never wrong; a table claim qualified as prior-decided is not a confident
+    claim).
+
+    Parameters
+    ----------
+    verdict : str
+        The verdict.
+    table_beyond : bool
+        The table was truly beyond its spec.
+    unit_out : bool
+        The unit was truly out of tolerance with the tilt removed.
+    qualifiers : sequence of str
+        The verdict's qualifiers.
+
+    Returns
+    -------
+    bool
     """
     table_claimed = not {"table-prior-decided", "table-not-observable"} & set(qualifiers)
     if verdict == "suspect-turntable":
@@ -454,9 +543,27 @@ def _beyond_claimed(problem: InferenceProblem, t: FleetUnit, v) -> bool:
 def fleet(
     problem: InferenceProblem, per_family: int, seed: int, raw: bool = False, executor=None
 ) -> dict:
-    """Units near every limit (:data:`FAMILIES`), attributed; the confusion matrix per family
-    against the true cause and the confident-wrong verdicts (``executor`` as in
-    :func:`prior_predictive_study`).
+    """Units near every limit (:data:`FAMILIES`), attributed: the confusion matrix
+    per family against the true cause and the confident-wrong verdicts.
+
+    Parameters
+    ----------
+    problem : InferenceProblem
+        The problem.
+    per_family : int
+        Units per family.
+    seed : int
+        The study's seed.
+    raw : bool
+        Attribute from raw outputs.
+    executor : optional
+        As for :func:`prior_predictive_study`.
+
+    Returns
+    -------
+    dict
+        ``families`` (per family the verdicts against the true cause), ``n``,
+        ``confident_wrong`` with its ``wrong_records``, and every unit's ``records``.
     """
     units, truths, problems = [], [], []
     families_run = [f for f in FAMILIES if raw or f not in RAW_ONLY]

@@ -290,7 +290,18 @@ class CalibrationFile(_Frozen):
 
 
 def unit_outcome(unit: UnitCalibration) -> str:
-    """'invalid', 'conforms', 'does not conform' or 'conditional'."""
+    """A unit's outcome in one word.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        The unit's record.
+
+    Returns
+    -------
+    str
+        'invalid', 'conforms', 'does not conform' or 'conditional'.
+    """
     if unit.decision is None:
         return "invalid"
     if unit.decision.conforms:
