@@ -155,6 +155,60 @@ def _method(inf, where: str) -> str:
     return method
 
 
+def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
+    """The unit's spike-and-slab prior of the ``inference`` section: the reference and its
+    sigma, the changed sigma (default the tolerance half-width), the change scales.
+    """
+    ref = campaign.nominal.copy()
+    r = inf.reference
+    if r.k0 is not None:
+        ref[0:3] = r.k0
+    if r.k1 is not None:
+        ref[3:6] = r.k1
+    if r.E is not None:
+        ref[6:12] = r.E.values()
+    ref_sigma = per_coefficient(
+        inf.reference_sigma or {}, _reference_sigma_default(campaign.form, ref)
+    )
+    lower, upper = campaign.limits
+    half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
+    default_changed = np.where(np.isfinite(half), half, 100.0 * ref_sigma)
+    changed = per_coefficient(inf.changed_sigma or {}, default_changed)
+    bad = [n for n, a, b in zip(COEFFICIENTS, changed, ref_sigma, strict=True) if a <= b]
+    if bad:
+        j = COEFFICIENTS.index(bad[0])
+        raise ConfigError(
+            f"{where}.changed_sigma: {bad[0]} = {changed[j]:g} is not above its "
+            f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
+            "move further than an unchanged one (the default is the tolerance half-width)"
+        )
+    change_low, change_high = _change_scales(campaign.form, inf, ref, half, ref_sigma, where)
+    return UnitPrior(
+        campaign.form,
+        ref,
+        ref_sigma,
+        changed,
+        np.full(12, inf.p_change),
+        slab=inf.change_prior,
+        change_low=change_low,
+        change_range=change_high,
+    )
+
+
+def _sampler(campaign: Campaign) -> SamplerSettings:
+    """The sampler's settings of the ``inference`` section (its workers resolved)."""
+    inf = campaign.spec.inference
+    return SamplerSettings(
+        walkers=int(inf.walkers),
+        steps=int(inf.steps),
+        max_steps=int(inf.max_steps),
+        importance_samples=int(inf.importance_samples),
+        workers=resolve_workers(inf.workers),
+        kernel=campaign.spec.compute.kernel,
+        sampler=inf.sampler,
+    )
+
+
 def inference_problem(campaign: Campaign) -> InferenceProblem:
     """The ``inference`` section of a campaign
     resolved to a frozen problem (config form; angles in arcsec), without the decision rule's
@@ -181,30 +235,8 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
     """
     inf = campaign.spec.inference
     where = f"config error in {campaign.source}: inference"
-    ref = campaign.nominal.copy()
-    r = inf.reference
-    if r.k0 is not None:
-        ref[0:3] = r.k0
-    if r.k1 is not None:
-        ref[3:6] = r.k1
-    if r.E is not None:
-        ref[6:12] = r.E.values()
-    ref_sigma = per_coefficient(
-        inf.reference_sigma or {}, _reference_sigma_default(campaign.form, ref)
-    )
     lower, upper = campaign.limits
-    half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
-    default_changed = np.where(np.isfinite(half), half, 100.0 * ref_sigma)
-    changed = per_coefficient(inf.changed_sigma or {}, default_changed)
-    bad = [n for n, a, b in zip(COEFFICIENTS, changed, ref_sigma, strict=True) if a <= b]
-    if bad:
-        j = COEFFICIENTS.index(bad[0])
-        raise ConfigError(
-            f"{where}.changed_sigma: {bad[0]} = {changed[j]:g} is not above its "
-            f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
-            "move further than an unchanged one (the default is the tolerance half-width)"
-        )
-    change_low, change_high = _change_scales(campaign.form, inf, ref, half, ref_sigma, where)
+    unit_prior = _unit_prior(campaign, inf, where)
     angles = _tilt_angles(inf, campaign.spec.tilt.unit, where)
     free = CONVENTIONS[campaign.spec.tilt.convention].free_angles
     tilt_angles = [a if k in free else None for k, a in enumerate(angles)]  # fixed at 0
@@ -223,16 +255,7 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
         lower=lower,
         upper=upper,
         tolerances=descriptions,
-        unit=UnitPrior(
-            campaign.form,
-            ref,
-            ref_sigma,
-            changed,
-            np.full(12, inf.p_change),
-            slab=inf.change_prior,
-            change_low=change_low,
-            change_range=change_high,
-        ),
+        unit=unit_prior,
         tilt=TiltPrior(tuple(tilt_angles), float(inf.prior_beyond_spec)),
         threshold=float(inf.threshold),
         credible=float(inf.credible),
@@ -245,15 +268,7 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
             else ("auto" if inf.pool_by == "auto" and not inf.shared_tilt else ())
         ),
         seed=int(campaign.spec.seed),
-        sampler=SamplerSettings(
-            walkers=int(inf.walkers),
-            steps=int(inf.steps),
-            max_steps=int(inf.max_steps),
-            importance_samples=int(inf.importance_samples),
-            workers=resolve_workers(inf.workers),
-            kernel=campaign.spec.compute.kernel,
-            sampler=inf.sampler,
-        ),
+        sampler=_sampler(campaign),
         name=campaign.name,
         description=campaign.spec.description,
         config_sha256=campaign.sha256,
