@@ -14,21 +14,10 @@ from ..physics.schemes import SCHEMES
 from .common import Progress, claim, print_outputs
 
 
-def main(args) -> int:
-    """``mcal design`` with the parsed arguments.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The parsed command line (:func:`mcal.cli.build_parser`).
-
-    Returns
-    -------
-    int
-        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
-        in one line by :func:`mcal.cli.main` (exit status 1).
+def _schemes_and_specs(args, campaign) -> tuple[list[str], tuple]:
+    """The schemes and levelling specs [arcsec] of the command line, checked (one line naming
+    the option), and the risk targets checked.
     """
-    campaign = load_config(args.config)
     names = [s.strip() for s in args.schemes.split(",")] if args.schemes else list(SCHEMES)
     if not args.schemes and not isinstance(campaign.spec.scheme, str):
         names.append("config")
@@ -54,6 +43,60 @@ def main(args) -> int:
             ) from None
         if any(x < 0 or x != x for x in specs):
             raise McalError(f"--specs = {args.specs!r}: a levelling spec must be >= 0 arcsec")
+    return names, specs
+
+
+def _print_result(result, name: str, n_schemes: int, n_specs: int, samples: int) -> None:
+    """The design's summary on stdout: each scheme's largest spec, the recommendation, the
+    ranking, the binding constraint and the levers.
+    """
+    print(
+        f"{name}: design over {n_schemes} scheme(s) × {n_specs} levelling specs × "
+        f"{samples:,} calibrations, {result.elapsed_s:.1f} s"
+    )
+    for n, v in result.schemes.items():
+        m = v.max_spec_arcsec
+        print(
+            f"  {n}: "
+            + (
+                "no spec is level enough (even a level table exceeds a target: noise and "
+                "unit spread)"
+                if m is None
+                else f"levelling spec up to ±{m:g}″"
+            )
+        )
+    print(f"  recommended: {result.recommended or 'none'}")
+    print(
+        f"  ranking at ±{result.reference_spec_arcsec:g}″ (by the worse risk over its target, "
+        "then R_C, then R_P):"
+    )
+    for k, r in enumerate(result.ranking, 1):
+        tur = f", smallest TUR {r.tur_min:.2g}" if r.tur_min is not None else ""
+        print(
+            f"    {k}. {r.scheme}: R_C {r.consumer_risk:.3g}, R_P {r.producer_risk:.3g} "
+            f"({r.worst_over_target:.3g}× its target){tur}"
+        )
+    print(f"  binding: {result.binding}")
+    for lever in result.levers:
+        print(f"  lever: {lever}")
+
+
+def main(args) -> int:
+    """``mcal design`` with the parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (:func:`mcal.cli.build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status, 0; an error is raised as :class:`~mcal.errors.McalError` and reported
+        in one line by :func:`mcal.cli.main` (exit status 1).
+    """
+    campaign = load_config(args.config)
+    names, specs = _schemes_and_specs(args, campaign)
     with claim(args.output or campaign.folder("design"), "design", args) as folder:
         t0 = time.perf_counter()
 
@@ -82,34 +125,6 @@ def main(args) -> int:
             temp("design.json").write_text(result.to_json())
             if pdf is not None:
                 temp("design.pdf").write_bytes(pdf)
-    print(
-        f"{campaign.name}: design over {len(names)} scheme(s) × {len(specs)} levelling specs × "
-        f"{args.samples:,} calibrations, {result.elapsed_s:.1f} s"
-    )
-    for n, v in result.schemes.items():
-        m = v.max_spec_arcsec
-        print(
-            f"  {n}: "
-            + (
-                "no spec is level enough (even a level table exceeds a target: noise and "
-                "unit spread)"
-                if m is None
-                else f"levelling spec up to ±{m:g}″"
-            )
-        )
-    print(f"  recommended: {result.recommended or 'none'}")
-    print(
-        f"  ranking at ±{result.reference_spec_arcsec:g}″ (by the worse risk over its target, "
-        "then R_C, then R_P):"
-    )
-    for k, r in enumerate(result.ranking, 1):
-        tur = f", smallest TUR {r.tur_min:.2g}" if r.tur_min is not None else ""
-        print(
-            f"    {k}. {r.scheme}: R_C {r.consumer_risk:.3g}, R_P {r.producer_risk:.3g} "
-            f"({r.worst_over_target:.3g}× its target){tur}"
-        )
-    print(f"  binding: {result.binding}")
-    for lever in result.levers:
-        print(f"  lever: {lever}")
+    _print_result(result, campaign.name, len(names), len(specs), args.samples)
     print_outputs(temp)
     return 0
