@@ -141,6 +141,70 @@ NEXT_STEPS = {
 }
 
 
+def _angle_scope(v: UnitVerdict) -> tuple[str, str]:
+    """Statements about the table name the angles the data identify, and only those: the
+    scope (" in α") where an angle is unidentified, and the note on what would identify it.
+    """
+    unidentified = [k.split("_")[0] for k, a in v.tilt.items() if a.sampled and not a.identified]
+    scope = f" in {', '.join(v.beyond_spec_angles)}" if unidentified else ""
+    prior_note = ""
+    if unidentified and v.beyond_spec_angles:
+        prior_note = (
+            f" The tilt angle{'s' if len(unidentified) > 1 else ''} {', '.join(unidentified)} "
+            "cannot be told from these data; a heading-diverse scheme (twelve-90, twentyfour) "
+            "with the raw per-position outputs (--raw) would identify "
+            f"{'them' if len(unidentified) > 1 else 'it'}."
+        )
+    return scope, prior_note
+
+
+def _reject_words(v: UnitVerdict, spec, scope, pb, p_out, changed, prior_note) -> str:
+    """The recommendation of a ``reject-unit`` verdict (with its qualifiers)."""
+    if "table-not-observable" in v.qualifiers:
+        return (
+            f"Reject the unit: it is out of tolerance with probability {p_out} in every "
+            f"explanation of the data; most probably changed: {_coef_list(changed, v)}. "
+            f"About the table nothing is said: {QUALIFIERS['table-not-observable']}. To "
+            "check its level, calibrate with a heading-diverse scheme (twelve-90, "
+            "twentyfour) and pass the raw per-position outputs (--raw)."
+        )
+    if "table-prior-decided" in v.qualifiers:
+        return (
+            f"Reject the unit: it is out of tolerance with probability {p_out} once the "
+            f"tilt is removed, in every explanation of the data; most probably changed: "
+            f"{_coef_list(changed, v)}. Whether the table is within its {spec} spec the "
+            f"data cannot tell: {QUALIFIERS['table-prior-decided']} (P(beyond) {_is(pb)}, "
+            "from the prior). To settle it, re-level and recalibrate, or calibrate another "
+            "unit on the same table."
+        )
+    return (
+        f"Reject the unit: {_coef_list(changed, v)} changed. The table is within its "
+        f"{spec} levelling spec{scope} (P(beyond) {_is(pb)}), and the unit is out of "
+        f"tolerance with probability {p_out} once the tilt is removed." + prior_note
+    )
+
+
+def _inconclusive_words(v: UnitVerdict, spec, scope, pb, p_out, prior_note) -> str:
+    """The recommendation of an ``inconclusive`` verdict: why, and what would decide it."""
+    steps = "; ".join(NEXT_STEPS[r] for r in v.reasons)
+    if "hidden-failure" in v.reasons:
+        return (
+            "Inconclusive: every measured coefficient is within its tolerance, but a tilt may "
+            f"hide a change: P(out) {_is(p_out)} once the tilt is removed (P(table beyond its "
+            f"{spec} spec{scope}) {_is(pb)}); an accept needs P(out) ≤ "
+            f"{pct(1 - v.threshold)}. What would decide it: {steps}." + prior_note
+        )
+    why = "; ".join(REASONS[r] for r in v.reasons)
+    if v.p_tilt_beyond_spec is None:
+        table = "the table's level is not observed by these data"
+    else:
+        table = f"P(table beyond its {spec} spec{scope}) {_is(pb)}"
+    return (
+        f"Inconclusive: {why} ({table}, P(out of tolerance once the tilt is removed) = "
+        f"{p_out}). What would decide it: {steps}." + prior_note
+    )
+
+
 def recommendation(v: UnitVerdict) -> str:
     """What to do, in words, with the numbers behind it.
 
@@ -166,17 +230,7 @@ def recommendation(v: UnitVerdict) -> str:
     failed = ", ".join(v.failed)
     p_changed = v.p_changed or {}
     changed = v.changed or sorted(p_changed, key=lambda n: -p_changed[n])[:1]
-    # Statements about the table name the angles the data identify, and only those.
-    unidentified = [k.split("_")[0] for k, a in v.tilt.items() if a.sampled and not a.identified]
-    scope = f" in {', '.join(v.beyond_spec_angles)}" if unidentified else ""
-    prior_note = ""
-    if unidentified and v.beyond_spec_angles:
-        prior_note = (
-            f" The tilt angle{'s' if len(unidentified) > 1 else ''} {', '.join(unidentified)} "
-            "cannot be told from these data; a heading-diverse scheme (twelve-90, twentyfour) "
-            "with the raw per-position outputs (--raw) would identify "
-            f"{'them' if len(unidentified) > 1 else 'it'}."
-        )
+    scope, prior_note = _angle_scope(v)
     if v.verdict == "accept":
         text = "Accept the unit: every measured coefficient is within its tolerance."
         if (v.p_tilt_beyond_spec or 0.0) > 0.5:
@@ -193,51 +247,14 @@ def recommendation(v: UnitVerdict) -> str:
             f"({_corrected(v.failed, v)}, {100 * v.credible:g} % intervals)." + prior_note
         )
     if v.verdict == "reject-unit":
-        if "table-not-observable" in v.qualifiers:
-            return (
-                f"Reject the unit: it is out of tolerance with probability {p_out} in every "
-                f"explanation of the data; most probably changed: {_coef_list(changed, v)}. "
-                f"About the table nothing is said: {QUALIFIERS['table-not-observable']}. To "
-                "check its level, calibrate with a heading-diverse scheme (twelve-90, "
-                "twentyfour) and pass the raw per-position outputs (--raw)."
-            )
-        if "table-prior-decided" in v.qualifiers:
-            return (
-                f"Reject the unit: it is out of tolerance with probability {p_out} once the "
-                f"tilt is removed, in every explanation of the data; most probably changed: "
-                f"{_coef_list(changed, v)}. Whether the table is within its {spec} spec the "
-                f"data cannot tell: {QUALIFIERS['table-prior-decided']} (P(beyond) {_is(pb)}, "
-                "from the prior). To settle it, re-level and recalibrate, or calibrate another "
-                "unit on the same table."
-            )
-        return (
-            f"Reject the unit: {_coef_list(changed, v)} changed. The table is within its "
-            f"{spec} levelling spec{scope} (P(beyond) {_is(pb)}), and the unit is out of "
-            f"tolerance with probability {p_out} once the tilt is removed." + prior_note
-        )
+        return _reject_words(v, spec, scope, pb, p_out, changed, prior_note)
     if v.verdict == "turntable-and-unit":
         return (
             f"Re-level the turntable, and reject the unit: the table is beyond its {spec} "
             f"spec{scope} (P {_is(pb)}) and even with the tilt removed the unit is out of "
             f"tolerance (P {_is(p_out)}); changed: {_coef_list(changed, v)}." + prior_note
         )
-    steps = "; ".join(NEXT_STEPS[r] for r in v.reasons)
-    if "hidden-failure" in v.reasons:
-        return (
-            "Inconclusive: every measured coefficient is within its tolerance, but a tilt may "
-            f"hide a change: P(out) {_is(p_out)} once the tilt is removed (P(table beyond its "
-            f"{spec} spec{scope}) {_is(pb)}); an accept needs P(out) ≤ "
-            f"{pct(1 - v.threshold)}. What would decide it: {steps}." + prior_note
-        )
-    why = "; ".join(REASONS[r] for r in v.reasons)
-    if v.p_tilt_beyond_spec is None:
-        table = "the table's level is not observed by these data"
-    else:
-        table = f"P(table beyond its {spec} spec{scope}) {_is(pb)}"
-    return (
-        f"Inconclusive: {why} ({table}, P(out of tolerance once the tilt is removed) = "
-        f"{p_out}). What would decide it: {steps}." + prior_note
-    )
+    return _inconclusive_words(v, spec, scope, pb, p_out, prior_note)
 
 
 def misfit_advice(v: UnitVerdict) -> str:
