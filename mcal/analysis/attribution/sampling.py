@@ -267,34 +267,11 @@ def local_scale(log_prob: Callable, x: np.ndarray, cap: np.ndarray) -> np.ndarra
     return sd
 
 
-def sample(
-    log_prob: Callable,
-    x0: np.ndarray,
-    scale: np.ndarray,
-    walkers: int,
-    steps: int,
-    max_steps: int,
-    seed: np.random.SeedSequence,
-) -> Chain:
-    """Run emcee (vectorised log-probability) from around ``x0`` until converged.
-
-    Parameters
-    ----------
-    log_prob : callable ndarray[n, ndim] -> ndarray[n]
-    x0 : ndarray[ndim] or ndarray[k, ndim]
-        Starting point (the MAP), or several modes: the walkers are shared out among them, so
-        that differential-evolution moves can jump between modes.
-    scale : ndarray[ndim]
-        Posterior scale per parameter, for the initial jitter.
-    walkers, steps, max_steps : int
-        Ensemble size; minimum and maximum chain length.
-    seed : numpy.random.SeedSequence
-        Two children: the walkers' jitter, emcee's own generator.
+def _start(log_prob: Callable, modes: np.ndarray, scale, walkers: int, rng) -> np.ndarray:
+    """The walkers' start: shared out among the modes, jittered by a tenth of ``scale``, and
+    pulled towards their mode where they started outside the prior.
     """
-    modes = np.atleast_2d(x0)
     ndim = modes.shape[1]
-    rng = generator(child(seed, 0))
-    emcee_seed = child(seed, 1)
     centre = modes[np.arange(walkers) % len(modes)]
     p0 = centre + 0.1 * scale * rng.standard_normal((walkers, ndim))
     bad = ~np.isfinite(log_prob(p0))
@@ -304,14 +281,14 @@ def sample(
         p0[bad] = centre[bad] + 0.5 * (p0[bad] - centre[bad])
         bad = ~np.isfinite(log_prob(p0))
     p0[bad] = centre[bad]
-    x0 = modes[0]
-    # Differential-evolution moves: on these near-Gaussian posteriors the autocorrelation
-    # time is about 11 steps (stretch move: about 36), with acceptance near 0.3.
-    guarded = _Interruptible(log_prob)
-    sampler = emcee.EnsembleSampler(
-        walkers, ndim, guarded, vectorize=True, moves=emcee.moves.DEMove()
-    )
-    sampler.random_state = np.random.RandomState(np.random.MT19937(emcee_seed)).get_state()
+    return p0
+
+
+def _run_until_converged(sampler, guarded, p0, steps: int, max_steps: int) -> tuple:
+    """Run the sampler in stretches of at least :data:`CHECK` steps until the chain is longer
+    than 50 autocorrelation times with a settled estimate (or 100 times), or ``max_steps``:
+    (steps done, τ or None, converged, notes).
+    """
     state = p0
     notes: list[str] = []
     tau_prev = None
@@ -340,6 +317,47 @@ def sample(
         if done >= steps and kept > 50 * tau.max() and (settled or kept > 100 * tau.max()):
             converged = True
             break
+    return done, tau, converged, notes
+
+
+def sample(
+    log_prob: Callable,
+    x0: np.ndarray,
+    scale: np.ndarray,
+    walkers: int,
+    steps: int,
+    max_steps: int,
+    seed: np.random.SeedSequence,
+) -> Chain:
+    """Run emcee (vectorised log-probability) from around ``x0`` until converged.
+
+    Parameters
+    ----------
+    log_prob : callable ndarray[n, ndim] -> ndarray[n]
+    x0 : ndarray[ndim] or ndarray[k, ndim]
+        Starting point (the MAP), or several modes: the walkers are shared out among them, so
+        that differential-evolution moves can jump between modes.
+    scale : ndarray[ndim]
+        Posterior scale per parameter, for the initial jitter.
+    walkers, steps, max_steps : int
+        Ensemble size; minimum and maximum chain length.
+    seed : numpy.random.SeedSequence
+        Two children: the walkers' jitter, emcee's own generator.
+    """
+    modes = np.atleast_2d(x0)
+    ndim = modes.shape[1]
+    rng = generator(child(seed, 0))
+    emcee_seed = child(seed, 1)
+    p0 = _start(log_prob, modes, scale, walkers, rng)
+    x0 = modes[0]
+    # Differential-evolution moves: on these near-Gaussian posteriors the autocorrelation
+    # time is about 11 steps (stretch move: about 36), with acceptance near 0.3.
+    guarded = _Interruptible(log_prob)
+    sampler = emcee.EnsembleSampler(
+        walkers, ndim, guarded, vectorize=True, moves=emcee.moves.DEMove()
+    )
+    sampler.random_state = np.random.RandomState(np.random.MT19937(emcee_seed)).get_state()
+    done, tau, converged, notes = _run_until_converged(sampler, guarded, p0, steps, max_steps)
     acc = float(np.mean(sampler.acceptance_fraction))
     if not 0.2 <= acc <= 0.5:
         notes.append(f"acceptance fraction {acc:.2f} is outside 0.2-0.5")
