@@ -232,6 +232,18 @@ def _worker_task(task):
     return stats, counts, frames
 
 
+def _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_stats, kernel):
+    """The worker tasks of the chunks after the first (:func:`task_chunks` of them each, in
+    order) and each task's samples.
+    """
+    k = task_chunks(len(rest), workers, per_chunk, keep_samples)
+    groups = [rest[i : i + k] for i in range(0, len(rest), k)]
+    tasks = [
+        (model, n, seed, stream, g, keep_samples, err_stats.empty_like(), kernel) for g in groups
+    ]
+    return tasks, [_samples_of(g, n) for g in groups]
+
+
 def _simulate(
     model,
     n,
@@ -265,13 +277,8 @@ def _simulate(
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats.binned:
         ex = executor if executor is not None else LocalExecutor(workers)
-        k = task_chunks(len(rest), workers, per_chunk, keep_samples)
-        groups = [rest[i : i + k] for i in range(0, len(rest), k)]
-        tasks = [
-            (model, n, seed, stream, g, keep_samples, err_stats.empty_like(), kernel)
-            for g in groups
-        ]
-        sizes = [_samples_of(g, n) for g in groups]
+        tasks, sizes = _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples,
+                              err_stats, kernel)  # fmt: skip
         base = done
 
         def report(i, total):
@@ -289,19 +296,8 @@ def _simulate(
                     frames.append(f)
     else:
         for c in rest:
-            fr, _ = _run_chunks(
-                model,
-                n,
-                seed,
-                stream,
-                noise,
-                [c],
-                keep_samples,
-                err_stats,
-                counts,
-                sink,
-                kernel=kernel,
-            )
+            fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats,
+                                counts, sink, kernel=kernel)  # fmt: skip
             frames.extend(fr)
             done += _samples_of([c], n)
             if progress is not None:
