@@ -23,6 +23,7 @@ Dask's ~1 ms per task.
 from __future__ import annotations
 
 import contextlib
+import logging
 import signal
 import sys
 import threading
@@ -168,6 +169,51 @@ class DaskExecutor:
 
 
 @contextlib.contextmanager
+def _remote(address: str):
+    """A running Dask scheduler's executor (closed after): one line when none answers."""
+    from distributed import Client
+
+    try:
+        remote = Client(address, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError) as e:
+        raise McalError(
+            f"compute.address / --scheduler {address}: no Dask scheduler answered within "
+            f"{CONNECT_TIMEOUT:g} s ({type(e).__name__}); start one with 'dask scheduler' "
+            "and its workers with 'dask worker ADDRESS'"
+        ) from None
+    try:
+        n = max(1, len(remote.scheduler_info().get("workers", {})))
+        yield DaskExecutor(remote, n)
+    finally:
+        remote.close()
+
+
+def _close_cluster(client, cluster, interrupted: bool) -> None:
+    """Close a LocalCluster and its client: at once after an interrupt (the workers killed,
+    a short close that may not finish), else in the normal way.
+    """
+    if interrupted:
+        # The workers killed, then a short close that may not finish: the interrupt
+        # goes on unchanged (the command line then ends its process at once).
+        _kill_cluster_processes()
+        # What the half-closed cluster logs as the process ends (cancelled nanny tasks)
+        # is noise after an interrupt the command has already reported.
+        logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+        with contextlib.suppress(Exception):
+            if client is not None:
+                client.close(timeout=0.5)
+            if cluster is not None:
+                cluster.close(timeout=1)
+        if cluster is not None:  # not closed again at exit (Dask would wait 10 s)
+            cluster.shutdown_on_close = False
+    else:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+@contextlib.contextmanager
 def executor(
     backend: str = "local",
     workers: int = 1,
@@ -200,25 +246,12 @@ def executor(
             ex.close()
         return
     require_extra("dask", "compute.backend: dask")
-    import logging
-
     from distributed import Client, LocalCluster
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
     if address:
-        try:
-            remote = Client(address, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError) as e:
-            raise McalError(
-                f"compute.address / --scheduler {address}: no Dask scheduler answered within "
-                f"{CONNECT_TIMEOUT:g} s ({type(e).__name__}); start one with 'dask scheduler' "
-                "and its workers with 'dask worker ADDRESS'"
-            ) from None
-        try:
-            n = max(1, len(remote.scheduler_info().get("workers", {})))
-            yield DaskExecutor(remote, n)
-        finally:
-            remote.close()
+        with _remote(address) as ex:
+            yield ex
         return
     import dask
 
@@ -252,25 +285,7 @@ def executor(
         interrupted = not isinstance(e, Exception)  # Ctrl-C, SIGTERM: stop now
         raise
     finally:
-        if interrupted:
-            # The workers killed, then a short close that may not finish: the interrupt
-            # goes on unchanged (the command line then ends its process at once).
-            _kill_cluster_processes()
-            # What the half-closed cluster logs as the process ends (cancelled nanny tasks)
-            # is noise after an interrupt the command has already reported.
-            logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
-            with contextlib.suppress(Exception):
-                if client is not None:
-                    client.close(timeout=0.5)
-                if cluster is not None:
-                    cluster.close(timeout=1)
-            if cluster is not None:  # not closed again at exit (Dask would wait 10 s)
-                cluster.shutdown_on_close = False
-        else:
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
+        _close_cluster(client, cluster, interrupted)
 
 
 @contextlib.contextmanager
