@@ -123,7 +123,9 @@ def _statement(parent, name: str, declaration: str, **extra) -> ET.Element:
 
 
 def _administrative(root, unit, file) -> None:
-    lab = file.lab
+    """The DCC's administrativeData: software, core data, the item and the people, the
+    statements.
+    """
     adm = _e(root, "administrativeData")
     sw = _e(_e(adm, "dccSoftware"), "software")
     _text(sw, "name", "mcal")
@@ -135,6 +137,31 @@ def _administrative(root, unit, file) -> None:
         "accelerometer calibration on turntables; SHA-256 of its installed files "
         + (file.software.get("sha256") or "not recorded"),
     )
+    _core(adm, unit, file)
+    item = _e(_e(adm, "items"), "item")
+    _text(item, "name", file.lab.get("item") or f"accelerometer triad {unit.serial}")
+    if file.lab.get("condition"):
+        _text(item, "description", f"condition on receipt: {file.lab['condition']}")
+    ident = _e(_e(item, "identifications"), "identification")
+    _e(ident, "issuer", "customer")
+    _e(ident, "value", unit.serial)
+    _text(ident, "name", "serial number")
+
+    _contact(
+        _e(adm, "calibrationLaboratory"), "contact", file.lab.get("name"), file.lab.get("address")
+    )
+    person = _e(_e(adm, "respPersons"), "respPerson")
+    _text(_e(person, "person"), "name", file.lab.get("authorised_by") or NOT_STATED)
+    _e(person, "role", "authorises the certificate")
+    _e(person, "mainSigner", "true")
+    _contact(adm, "customer", file.lab.get("customer"), file.lab.get("customer_address"))
+
+    _statements(adm, unit, file)
+
+
+def _core(adm, unit, file) -> None:
+    """The DCC's coreData: country, languages, the certificate number and the dates."""
+    lab = file.lab
     core = _e(adm, "coreData")
     _e(core, "countryCodeISO3166_1", lab.get("country") or "ZZ")
     _e(core, "usedLangCodeISO639_1", "en")
@@ -151,22 +178,12 @@ def _administrative(root, unit, file) -> None:
     _e(core, "performanceLocation", "other" if lab.get("location") else "laboratory")
     _e(core, "issueDate", issued)
 
-    item = _e(_e(adm, "items"), "item")
-    _text(item, "name", lab.get("item") or f"accelerometer triad {unit.serial}")
-    if lab.get("condition"):
-        _text(item, "description", f"condition on receipt: {lab['condition']}")
-    ident = _e(_e(item, "identifications"), "identification")
-    _e(ident, "issuer", "customer")
-    _e(ident, "value", unit.serial)
-    _text(ident, "name", "serial number")
 
-    _contact(_e(adm, "calibrationLaboratory"), "contact", lab.get("name"), lab.get("address"))
-    person = _e(_e(adm, "respPersons"), "respPerson")
-    _text(_e(person, "person"), "name", lab.get("authorised_by") or NOT_STATED)
-    _e(person, "role", "authorises the certificate")
-    _e(person, "mainSigner", "true")
-    _contact(adm, "customer", lab.get("customer"), lab.get("customer_address"))
-
+def _statements(adm, unit, file) -> None:
+    """The DCC's statements: the decision rule, the conformity, the specification, the
+    traceability, the unit g, what the lab did not state, deviations and conditions.
+    """
+    lab = file.lab
     sts = _e(adm, "statements")
     d = unit.decision
     assert d is not None  # a valid unit has its decision
