@@ -175,6 +175,29 @@ def _joint_tilt_term(fit: _JointTilt, J: np.ndarray) -> Term:
     )
 
 
+def _per_position_term(est: Estimator, J: np.ndarray, stations: list, choice: str) -> Term:
+    """The output noise's Type A term from each position's standard error (std/√n or the
+    Allan deviation), ν by Welch-Satterthwaite over the positions.
+    """
+    ses = [d.se for d in stations]
+    se = np.stack(ses)  # [U, P, 3]
+    se_dof = np.stack([_se_dof(d) for d in stations])  # [U, P]
+    V = np.einsum("iqp,upi,irp->uiqr", est.H, np.square(se), est.H)
+    parts = np.einsum("iqp,upi->uiqp", np.square(est.H), np.square(se))  # [U, 3, Q, P]
+    nu_m = np.square(parts.sum(-1)) / np.sum(np.square(parts) / se_dof[:, None, None], -1)
+    nu = nu_m[:, est.acc, est.row]  # [U, N] (a first-order stand-in for the form's mixing)
+    return Term(
+        "output noise, Type A from each position's standard error",
+        "A",
+        _to_form(est.blocks_to_cov(V), J),
+        nu,
+        choice == "per-position",
+        "standard error of each position's mean (std/√n or the Allan deviation), ν by "
+        "Welch-Satterthwaite over the positions",
+        short=SHORT_PER_POSITION,
+    )
+
+
 def _noise_terms(
     setup: CalibrationSetup,
     est: Estimator,
@@ -228,24 +251,7 @@ def _noise_terms(
             "degrees of freedom; use per-position or model"
         )
     if have_se:
-        se = np.stack(ses)  # [U, P, 3]
-        se_dof = np.stack([_se_dof(d) for d in stations])  # [U, P]
-        V = np.einsum("iqp,upi,irp->uiqr", est.H, np.square(se), est.H)
-        parts = np.einsum("iqp,upi->uiqp", np.square(est.H), np.square(se))  # [U, 3, Q, P]
-        nu_m = np.square(parts.sum(-1)) / np.sum(np.square(parts) / se_dof[:, None, None], -1)
-        nu = nu_m[:, est.acc, est.row]  # [U, N] (a first-order stand-in for the form's mixing)
-        terms.append(
-            Term(
-                "output noise, Type A from each position's standard error",
-                "A",
-                _to_form(est.blocks_to_cov(V), J),
-                nu,
-                choice == "per-position",
-                "standard error of each position's mean (std/√n or the Allan deviation), ν by "
-                "Welch-Satterthwaite over the positions",
-                short=SHORT_PER_POSITION,
-            )
-        )
+        terms.append(_per_position_term(est, J, stations, choice))
     if setup.noise_white > 0 or setup.bias_drift > 0:
         V4 = est.noise_covariance(setup.noise_white, setup.bias_drift)
         Vm = np.broadcast_to(V4, (n_units, 3, est.Q, est.Q))
