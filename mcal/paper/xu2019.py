@@ -288,33 +288,10 @@ def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
     return out
 
 
-def claim_checks(
-    fits: dict[str, MisalignmentFit], table: pd.DataFrame | None = None
-) -> dict[str, dict]:
-    """Check the seed paper's two claims with the fitted misalignments
-    (k1 = 1).
-
-    Parameters
-    ----------
-    fits : dict of str to MisalignmentFit
-        :func:`fit_misalignments`.
-    table : pandas.DataFrame, optional
-        Table 1 (default the shipped copy).
-
-    Returns
-    -------
-    dict of str to dict
-        Per claim, what it says and what the table and the fits give.
-
-    References
-    ----------
-    Xu et al. 2019, §3 and Table 1.
+def _claim_32_percent(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float) -> dict:
+    """The first claim against the fitted response ``K`` (k1 = 1) and the e_xy interval
+    [lo, hi] the table allows.
     """
-    table = load_table1() if table is None else table
-    K = np.eye(3)
-    for f in fits.values():
-        for name, v in zip(f.names, f.values, strict=True):
-            K[E_POSITIONS[name]] = v
 
     def Khat(tilt_arcsec: float) -> np.ndarray:
         return K @ _rotations(np.array([tilt_arcsec]))[0].T
@@ -329,7 +306,6 @@ def claim_checks(
     # The x column with |e_xz| = needed: e_xy follows from the pinned difference.
     diff = K[0, 2] - K[0, 1]
     needed_resid = min(x_profile(sign * needed - diff, table)[1] for sign in (1.0, -1.0))
-    lo, hi = allowed_e_xy(table)
     largest = max(rel, key=lambda k: abs(rel[k]))
     claim1 = {
         "claim": "E_xz relative error 32 % at 1.5″",
@@ -348,6 +324,14 @@ def claim_checks(
             f"{100 * abs(rel[largest]):.2f} %."
         ),
     }
+    return claim1
+
+
+def _claim_beyond_4000(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float) -> dict:
+    """The second claim against the fitted response ``K`` and the e_xy interval [lo, hi]."""
+
+    def Khat(tilt_arcsec: float) -> np.ndarray:
+        return K @ _rotations(np.array([tilt_arcsec]))[0].T
 
     # Claim 2: "beyond 4000″ the misalignment exceeds 0.02".
     def worst(t):
@@ -398,6 +382,40 @@ def claim_checks(
             f"{max(span):.0f}″."
         ),
     }
+    return claim2
+
+
+def claim_checks(
+    fits: dict[str, MisalignmentFit], table: pd.DataFrame | None = None
+) -> dict[str, dict]:
+    """Check the seed paper's two claims with the fitted misalignments
+    (k1 = 1).
+
+    Parameters
+    ----------
+    fits : dict of str to MisalignmentFit
+        :func:`fit_misalignments`.
+    table : pandas.DataFrame, optional
+        Table 1 (default the shipped copy).
+
+    Returns
+    -------
+    dict of str to dict
+        Per claim, what it says and what the table and the fits give.
+
+    References
+    ----------
+    Xu et al. 2019, §3 and Table 1.
+    """
+    table = load_table1() if table is None else table
+    K = np.eye(3)
+    for f in fits.values():
+        for name, v in zip(f.names, f.values, strict=True):
+            K[E_POSITIONS[name]] = v
+
+    lo, hi = allowed_e_xy(table)
+    claim1 = _claim_32_percent(K, table, lo, hi)
+    claim2 = _claim_beyond_4000(K, table, lo, hi)
     return {"E_xz_32_percent": claim1, "above_0p02_beyond_4000": claim2}
 
 
