@@ -329,6 +329,23 @@ def _cause(informative: bool, tie: bool, convention: str) -> str | None:
     return None
 
 
+def _settings(problem: InferenceProblem, unit: UnitData, units_sharing: int) -> dict:
+    """The verdict's record of what it was computed with: the priors' parameters, the
+    threshold and credible level, the table's spec and convention, the sharing, the data.
+    """
+    return {
+        "prior_beyond_spec": problem.tilt.prior_beyond_spec,
+        "p_change": float(np.mean(problem.unit.p_change)),
+        "threshold": problem.threshold,
+        "credible": problem.credible,
+        "turntable_spec_arcsec": problem.spec_arcsec,
+        "convention": problem.convention,
+        "shared_tilt": units_sharing > 1,
+        "units_sharing": units_sharing,
+        "measured": {n: float(v) for n, v in zip(COEFFICIENTS, unit.measured, strict=True)},
+    }
+
+
 def summarise(
     problem: InferenceProblem,
     unit: UnitData,
@@ -366,7 +383,7 @@ def summarise(
         posterior draws [arcsec] and the corner plot's data.
     """
     tilt, prior = problem.tilt, problem.unit
-    spec, t = problem.spec_arcsec, problem.threshold
+    t = problem.threshold
     main = numbers(fit, k, liks, tilt, prior, crn, problem.shape)
     beyond_idx = main.beyond_angles
     informative = bool(main.identified)
@@ -423,15 +440,7 @@ def summarise(
         log_bayes_factor_se=main.log_bf_se if np.isfinite(main.log_bf_se) else None,
         log_likelihood_ratio_beyond_within=main.log_lr_beyond,
         diagnostics=diagnostics,
-        prior_beyond_spec=tilt.prior_beyond_spec,
-        p_change=float(np.mean(prior.p_change)),
-        threshold=t,
-        credible=problem.credible,
-        turntable_spec_arcsec=spec,
-        convention=problem.convention,
-        shared_tilt=units_sharing > 1,
-        units_sharing=units_sharing,
-        measured={n: float(v) for n, v in zip(COEFFICIENTS, unit.measured, strict=True)},
+        **_settings(problem, unit, units_sharing),
     )
     posterior = pd.DataFrame(theta, columns=names)
     thin = max(1, len(theta) // 5000)
