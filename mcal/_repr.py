@@ -25,7 +25,21 @@ def _value(v: Any) -> str:
 
 
 def compact(kind: str, /, *positional: Any, **items: Any) -> str:
-    """``kind(a, b, key=value, …)`` on one line, cut to :data:`WIDTH` characters."""
+    """A one-line repr, ``kind(a, b, key=value, …)``, cut to :data:`WIDTH` characters.
+
+    Parameters
+    ----------
+    kind : str
+        The type's name.
+    *positional
+        Values shown first.
+    **items
+        Values shown as ``key=value``.
+
+    Returns
+    -------
+    str
+    """
     parts = [_value(p) for p in positional] + [f"{k}={_value(v)}" for k, v in items.items()]
     text = f"{kind}({', '.join(parts)})"
     return text if len(text) <= WIDTH else text[: WIDTH - 4] + "...)"

@@ -79,3 +79,92 @@ def test_a_run_does_not_load_the_other_commands_workflows():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]", r.stdout
+
+
+# --- the layout's size and documentation rules (issue 23, items 7 and 8) ----------------------
+
+#: The longest module and function the layout allows, in code lines: docstrings are not
+#: counted (the numpydoc sections of a module's functions should not force it apart).
+MODULE_LINES, FUNCTION_LINES = 600, 80
+#: The one function allowed longer: the compiled pattern-sum kernel, one loop nest that numba
+#: compiles as a unit (split into called functions, its floating-point order, and so the
+#: verdicts' bits, would be the compiler's to choose).
+LONG_ALLOWED = {("mcal/analysis/attribution/_numba_terms.py", "terms")}
+
+
+def _docstring_range(node) -> range:
+    """The lines of a module's, class's or function's docstring (empty without one)."""
+    first = node.body[0] if node.body else None
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+        if isinstance(first.value.value, str):
+            return range(first.lineno, first.end_lineno + 1)
+    return range(0)
+
+
+def _docstring_lines(fn: ast.FunctionDef) -> int:
+    return len(_docstring_range(fn))
+
+
+def layout_report(package: Path) -> dict:
+    """Modules over MODULE_LINES, functions over FUNCTION_LINES code lines, and public
+    functions and classes whose docstring has no numpydoc Parameters section (those taking
+    arguments) as (file, name) pairs."""
+    long_modules, long_functions, undocumented = [], [], []
+    for path in sorted(package.rglob("*.py")):
+        rel = str(path.relative_to(package.parent))
+        text = path.read_text(encoding="utf-8")
+        tree = ast.parse(text)
+        documented = ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef
+        docs = {n for node in ast.walk(tree) if isinstance(node, documented)
+                for n in _docstring_range(node)}  # fmt: skip
+        if len(text.splitlines()) - len(docs) > MODULE_LINES:
+            long_modules.append(rel)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1 - _docstring_lines(node)
+                if n > FUNCTION_LINES and (rel, node.name) not in LONG_ALLOWED:
+                    long_functions.append((rel, node.name))
+        for node in tree.body:
+            if node.__class__.__name__ not in ("FunctionDef", "ClassDef"):
+                continue
+            if node.name.startswith("_"):
+                continue
+            if isinstance(node, ast.ClassDef):
+                inits = [m for m in node.body if getattr(m, "name", "") == "__init__"]
+                takes = bool(inits)
+            else:
+                args = node.args.args + node.args.kwonlyargs + node.args.posonlyargs
+                takes = any(a.arg not in ("self", "cls") for a in args) or bool(
+                    node.args.vararg or node.args.kwarg
+                )
+            doc = ast.get_docstring(node) or ""
+            if takes and "Parameters\n" not in doc and "Attributes\n" not in doc:
+                undocumented.append((rel, node.name))
+    return {"modules": long_modules, "functions": long_functions, "undocumented": undocumented}
+
+
+def test_modules_and_functions_are_short_and_public_ones_documented():
+    """No module over 600 code lines, no function over 80 (but the compiled kernel), and
+    every public function or class that takes arguments has a numpydoc Parameters (a record
+    class: Attributes) section."""
+    report = layout_report(PACKAGE)
+    assert report == {"modules": [], "functions": [], "undocumented": []}, report
+
+
+def test_the_layout_report_can_fail(tmp_path):
+    """The report sees a long module, a long function and an undocumented public function,
+    and passes a documented one and a private one."""
+    pkg = tmp_path / "mcal"
+    pkg.mkdir()
+    body = "".join(f"    x{k} = {k}\n" for k in range(FUNCTION_LINES + 1))
+    (pkg / "long.py").write_text("def f():\n" + body + "\n" * MODULE_LINES)
+    (pkg / "doc.py").write_text(
+        "def g(a):\n    '''G.'''\n\n\ndef h(a):\n    '''H.\n\n    Parameters\n    ----------\n"
+        "    a : int\n    '''\n\n\ndef _p(a):\n    pass\n"
+    )
+    report = layout_report(pkg)
+    assert report == {
+        "modules": ["mcal/long.py"],
+        "functions": [("mcal/long.py", "f")],
+        "undocumented": [("mcal/doc.py", "g")],
+    }

@@ -93,7 +93,17 @@ def turntable_context(
 
 
 def turntable_pdf(*args) -> bytes:
-    """The PDF of :func:`turntable_context`'s arguments."""
+    """A turntable's report as PDF.
+
+    Parameters
+    ----------
+    *args
+        :func:`turntable_context`'s arguments.
+
+    Returns
+    -------
+    bytes
+    """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
     return pdf_bytes(render("turntable.html", **turntable_context(*args)))
