@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import functools
 import importlib
 import os
 import signal
@@ -319,6 +320,26 @@ def _on_sigint(signum, frame) -> None:
     raise KeyboardInterrupt()
 
 
+def _quiet_recorded_interrupt(unraisable, fallback=None) -> None:
+    """``sys.unraisablehook`` for a command's run: an interrupt that our handlers raised
+    inside a weakref callback or a finaliser (Ctrl-C during an import) is not printed as
+    "Exception ignored in …": it is recorded, and :func:`mcal.interrupts.check` raises it
+    again where the command reports it in one line. Anything else goes to ``fallback``
+    (the previous hook).
+
+    Parameters
+    ----------
+    unraisable : object
+        What Python passes to the hook (``exc_value``, ``object``, …).
+    fallback : callable, optional
+        The hook to delegate to (default :func:`sys.__unraisablehook__`).
+    """
+    swallowed = isinstance(unraisable.exc_value, KeyboardInterrupt | Terminated)
+    if swallowed and interrupts.pending() is not None:
+        return
+    (fallback or sys.__unraisablehook__)(unraisable)
+
+
 @contextlib.contextmanager
 def _signal_handlers():
     """SIGTERM raises :class:`Terminated` and SIGINT :class:`KeyboardInterrupt` in the main
@@ -333,11 +354,14 @@ def _signal_handlers():
     old_int = signal.getsignal(signal.SIGINT)
     if old_int is not signal.SIG_IGN:
         signal.signal(signal.SIGINT, _on_sigint)
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = functools.partial(_quiet_recorded_interrupt, fallback=old_hook)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)
+        sys.unraisablehook = old_hook
 
 
 def _interrupted(e: BaseException, status: int, what: str) -> int:

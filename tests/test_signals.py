@@ -273,3 +273,45 @@ def test_an_interrupt_python_swallowed_still_stops_the_command_and_writes_nothin
     monkeypatch.setattr(mcal.commands.schemes, "main", lambda args: interrupts.record(2) or 0)
     assert main(["schemes"]) == 130
     assert "interrupted after the command had finished" in capsys.readouterr().err
+
+
+def test_a_swallowed_interrupt_prints_no_exception_ignored_line(tmp_path, monkeypatch, capsys):
+    """The rest of that case: Python printed the swallowed KeyboardInterrupt as "Exception
+    ignored in …" with a traceback above mcal's one line (seen in CI: 7 lines of stderr). During
+    a command an interrupt our handler recorded is not printed; any other unraisable is, as
+    before. A real unraisable is made here: a finaliser that raises."""
+    import gc
+
+    from mcal import interrupts
+    from mcal.cli import _signal_handlers
+
+    # pytest collects unraisables itself: the hook before the command is Python's own here
+    monkeypatch.setattr(sys, "unraisablehook", sys.__unraisablehook__)
+
+    class Raises:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    def unraise(exc) -> str:
+        obj = Raises(exc)
+        del obj
+        gc.collect()
+        return capsys.readouterr().err
+
+    try:
+        with _signal_handlers():
+            interrupts.record(signal.SIGINT)  # as _on_sigint does before it raises
+            quiet = unraise(KeyboardInterrupt())
+            interrupts.clear()
+            unrecorded = unraise(KeyboardInterrupt())
+            other = unraise(ValueError("a finaliser's own error"))
+    finally:
+        interrupts.clear()
+    assert quiet == ""
+    assert "Exception ignored" in unrecorded and "KeyboardInterrupt" in unrecorded
+    assert "Exception ignored" in other and "ValueError" in other
+    after = unraise(KeyboardInterrupt())  # the hook is the previous one again
+    assert "Exception ignored" in after
