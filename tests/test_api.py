@@ -157,6 +157,38 @@ def test_shipped_schemas_are_the_models_schemas(name):
     assert schemas.load(name) == json.loads(json.dumps(schemas.generate(name)))
 
 
+def test_a_records_attributes_become_its_schema_fields_descriptions():
+    """A model's numpydoc Attributes section is moved into its schema's properties (each
+    field its entry, the model its summary), on a made-up model and on verdict.json's."""
+    from pydantic import BaseModel
+
+    class Made(BaseModel):
+        """A made-up record.
+
+        Attributes
+        ----------
+        a : float
+            The first, in metres,
+            over two lines.
+        b : int
+            The second.
+        """
+
+        a: float
+        b: int
+        c: str = ""
+
+    d = Made.model_json_schema()
+    schemas._fields_described(d)
+    assert d["description"] == "A made-up record."
+    assert d["properties"]["a"]["description"] == "The first, in metres, over two lines."
+    assert d["properties"]["b"]["description"] == "The second."
+    assert "description" not in d["properties"]["c"]
+    unit = schemas.load("verdict.schema.json")["$defs"]["UnitVerdict"]
+    assert "Attributes" not in unit["description"]
+    assert "| data)" in unit["properties"]["p_tilt_beyond_spec"]["description"]
+
+
 def test_demo_outputs_validate_against_the_shipped_schemas(tmp_path):
     out = tmp_path / "demo"
     assert main(["run", str(ROOT / "configs" / "demo.yaml"), "--samples", "4000", "-o", str(out),

@@ -12,6 +12,7 @@ models' schemas, so they cannot drift).
 from __future__ import annotations
 
 import json
+import re
 from importlib import resources
 
 FILES = {
@@ -40,9 +41,33 @@ def generate(name: str) -> dict:
     module, cls = FILES[name]
     model = getattr(importlib.import_module(module), cls)
     schema = model.model_json_schema(by_alias=True)
+    for definition in [schema, *schema.get("$defs", {}).values()]:
+        _fields_described(definition)
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["$id"] = f"mcal/{name}"
     return schema
+
+
+_ATTRIBUTES = re.compile(r"\n\nAttributes\n-+\n")
+_ENTRY = re.compile(r"^(\w+) : [^\n]*\n((?:    [^\n]*\n?)+)", re.M)
+
+
+def _fields_described(definition: dict) -> None:
+    """A model's numpydoc Attributes section as its properties' descriptions: the
+    definition keeps the summary above the section, each field gets its entry's text.
+    """
+    text = definition.get("description")
+    if not text:
+        return
+    parts = _ATTRIBUTES.split(text, maxsplit=1)
+    if len(parts) != 2:
+        return
+    definition["description"] = parts[0].rstrip()
+    properties = definition.get("properties", {})
+    for m in _ENTRY.finditer(parts[1] + "\n"):
+        if m.group(1) in properties:
+            words = " ".join(line.strip() for line in m.group(2).splitlines())
+            properties[m.group(1)].setdefault("description", words.strip())
 
 
 def load(name: str) -> dict:
