@@ -23,7 +23,21 @@ TILT_COLUMNS = ("tilt_alpha_arcsec", "tilt_beta_arcsec", "tilt_gamma_arcsec")
 
 @dataclass(frozen=True)
 class Tilt:
-    """Tilt angle distributions [rad]; with ``equal`` the alpha draw is used for all three."""
+    """Tilt angle distributions [rad]; with ``equal`` the alpha draw is used for all three.
+
+    Attributes
+    ----------
+    convention : {'body', 'level'}
+        The tilt convention (DESIGN §2.4).
+    alpha : Distribution
+        α's distribution [rad].
+    beta : Distribution
+        β's [rad].
+    gamma : Distribution
+        γ's [rad].
+    equal : bool
+        One draw for all three angles (the paper's α = β = γ).
+    """
 
     convention: str
     alpha: Distribution
@@ -34,7 +48,17 @@ class Tilt:
 
 @dataclass(frozen=True)
 class Noise:
-    """Output noise per position, in output units."""
+    """Output noise per position, in output units.
+
+    Attributes
+    ----------
+    white : float
+        White noise σ per position [output units].
+    quantization : float
+        The output's resolution q [output units] (its noise q/√12).
+    bias_drift : float
+        The bias random walk's step σ_d between positions [output units].
+    """
 
     white: float = 0.0
     quantization: float = 0.0
@@ -53,6 +77,19 @@ class TableErrors:
     ``setting`` and ``wobble`` are drawn per position (and axis) and calibration;
     ``inner_middle`` and ``middle_outer`` per calibration; ``gravity_u`` is the relative
     standard uncertainty u(g)/g of the stated local gravity. None (or 0) where absent.
+
+    Attributes
+    ----------
+    setting : Distribution or None
+        Angle-setting error per position and axis [rad].
+    wobble : Distribution or None
+        Axis wobble per position, two components [rad].
+    inner_middle : Distribution or None
+        Non-orthogonality of the inner and middle axes, per calibration [rad].
+    middle_outer : Distribution or None
+        Of the middle and outer axes [rad].
+    gravity_u : float
+        u(g)/g of the stated local gravity (relative).
     """
 
     setting: Distribution | None = None
@@ -154,7 +191,15 @@ class SimulationModel:
 
 @dataclass(frozen=True)
 class EstimateNoise:
-    """Draws of M's noise: ``L z`` with ``L Lᵀ = Σ`` (ndarray[4, 4]), z standard normal."""
+    """Draws of M's noise: ``L z`` with ``L Lᵀ = Σ`` (ndarray[4, 4]), z standard normal.
+
+    Attributes
+    ----------
+    L : ndarray[12, 12]
+        A factor of the estimate noise's covariance, L Lᵀ = Σ.
+    diagonal : bool
+        Σ is diagonal (L scales each row).
+    """
 
     L: np.ndarray
     diagonal: bool
@@ -183,6 +228,21 @@ class Conformity:
     """Counts of conforming (true within tolerance: good) against accepted (estimate within
     the acceptance limits: pass), per coefficient and for all (index 12), ndarray[13]; and the
     estimates within the tolerance and within T ± w (for the non-binary statements).
+
+    Attributes
+    ----------
+    good_pass : ndarray[13]
+        Conforming and accepted, per coefficient and for all.
+    good_fail : ndarray[13]
+        Conforming and rejected.
+    bad_pass : ndarray[13]
+        Non-conforming and accepted.
+    bad_fail : ndarray[13]
+        Non-conforming and rejected.
+    within_tolerance : ndarray[13]
+        Estimates within the tolerance.
+    within_outer : ndarray[13]
+        Estimates within T ± w.
     """
 
     good_pass: np.ndarray
@@ -195,7 +255,28 @@ class Conformity:
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """What one run produces (frozen; consumed by analysis and reports)."""
+    """What one run produces (frozen; consumed by analysis and reports).
+
+    Attributes
+    ----------
+    n : int
+        Calibrations.
+    path : str
+        The engine path (fast or full).
+    errors : ColumnStats
+        Statistics of the estimation errors (estimate − true), in COEFFICIENTS order, in the
+        model's form.
+    pass_count : ndarray[12]
+        Accepted calibrations per coefficient.
+    pass_all_count : int
+        Calibrations with every coefficient accepted.
+    conformity : Conformity
+        The conformity counts.
+    preview : pandas.DataFrame
+        The first samples (true, estimated, errors, tilt).
+    samples : pandas.DataFrame or None
+        Every sample, where kept and not streamed to a file.
+    """
 
     n: int
     path: str

@@ -76,7 +76,33 @@ def block_slices(block_sizes) -> list[slice]:
 
 @dataclass(frozen=True)
 class ColumnStats:
-    """Statistics of ``ncol`` columns over ``n`` samples (arrays of shape ``[ncol]``)."""
+    """Statistics of ``ncol`` columns over ``n`` samples (arrays of shape ``[ncol]``).
+
+    Attributes
+    ----------
+    n : int
+        Samples.
+    mean : ndarray[ncol]
+        Means.
+    std : ndarray[ncol]
+        Standard deviations (ddof = 1).
+    minimum : ndarray[ncol]
+        Minima.
+    maximum : ndarray[ncol]
+        Maxima.
+    max_abs : ndarray[ncol]
+        Largest absolute values.
+    quantiles : dict of float to ndarray[ncol]
+        Quantiles by probability.
+    quantile_method : str
+        'exact' (every sample kept) or 'histogram (N bins)'.
+    hist_lo : ndarray[ncol]
+        The histogram's lower edges.
+    hist_hi : ndarray[ncol]
+        Its upper edges.
+    hist_counts : ndarray[ncol, N_BINS + 2]
+        Underflow, the bins, overflow.
+    """
 
     n: int
     mean: np.ndarray
