@@ -195,7 +195,7 @@ class EstimateNoise:
 
     Attributes
     ----------
-    L : ndarray[12, 12]
+    L : ndarray[4, 4]
         A factor of the estimate noise's covariance, L Lᵀ = Σ.
     diagonal : bool
         Σ is diagonal (L scales each row).
