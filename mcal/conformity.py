@@ -38,7 +38,15 @@ STATEMENTS = ("pass", "conditional pass", "conditional fail", "fail")
 
 @dataclass(frozen=True)
 class ConformanceProbability:
-    """p_c = P(T_L ≤ Y ≤ T_U | y) and the specific consumer's risk 1 − p_c (JCGM 106 §7, §9.3)."""
+    """p_c = P(T_L ≤ Y ≤ T_U | y) and the specific consumer's risk 1 − p_c (JCGM 106 §7, §9.3).
+
+    Attributes
+    ----------
+    p_c : ndarray or float
+        P(T_L ≤ Y ≤ T_U | y): conditional on the measured value.
+    consumer_risk : ndarray or float
+        The specific consumer's risk 1 − p_c of accepting this item.
+    """
 
     p_c: np.ndarray | float
     consumer_risk: np.ndarray | float
@@ -181,7 +189,17 @@ def global_risks(prior, u: float, lower: float, upper: float, accept_lower=None,
 
 @dataclass(frozen=True)
 class AcceptanceLimits:
-    """Acceptance limits [12] inside (guarded) or outside (relaxed) the tolerance limits."""
+    """Acceptance limits [12] inside (guarded) or outside (relaxed) the tolerance limits.
+
+    Attributes
+    ----------
+    lower : float
+        The lower acceptance limit A_L (−inf for none).
+    upper : float
+        The upper acceptance limit A_U (+inf for none).
+    w : float
+        The guard band (negative: acceptance beyond the tolerance).
+    """
 
     lower: float
     upper: float

@@ -27,7 +27,15 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Tolerance:
-    """One coefficient's tolerance: ``kind`` is 'abs' or 'rel'."""
+    """One coefficient's tolerance: ``kind`` is 'abs' or 'rel'.
+
+    Attributes
+    ----------
+    kind : {'abs', 'rel'}
+        Absolute (in the coefficient's unit) or relative (times |nominal|).
+    value : float
+        The tolerance half-width.
+    """
 
     kind: str
     value: float

@@ -45,7 +45,13 @@ def _ordered(low, high, strict: bool, what: str):
 
 @dataclass(frozen=True)
 class Fixed:
-    """A fixed value (a plain number in the config)."""
+    """A fixed value (a plain number in the config).
+
+    Attributes
+    ----------
+    value : float
+        The value, in the quantity's own unit (an angle: rad, from the config's arcsec).
+    """
 
     value: float
 
@@ -77,7 +83,15 @@ class Fixed:
 
 @dataclass(frozen=True)
 class Normal:
-    """Normal with ``mean`` and standard deviation ``sigma``."""
+    """Normal with ``mean`` and standard deviation ``sigma``.
+
+    Attributes
+    ----------
+    mean : float
+        The mean, in the quantity's own unit (an angle: rad, from the config's arcsec).
+    sigma : float
+        The standard deviation, in the same unit.
+    """
 
     mean: float
     sigma: float
@@ -126,7 +140,16 @@ class Normal:
 
 @dataclass(frozen=True)
 class Uniform:
-    """Uniform on [low, high]."""
+    """Uniform on [low, high].
+
+    Attributes
+    ----------
+    low : float
+        The lower bound, in the quantity's own unit (an angle: rad, from the config's
+        arcsec).
+    high : float
+        The upper bound.
+    """
 
     low: float
     high: float
@@ -182,7 +205,20 @@ class Uniform:
 
 @dataclass(frozen=True)
 class TruncNormal:
-    """Normal(mean, sigma) truncated to [low, high], drawn by inverting the CDF."""
+    """Normal(mean, sigma) truncated to [low, high], drawn by inverting the CDF.
+
+    Attributes
+    ----------
+    mean : float
+        The untruncated mean, in the quantity's own unit (an angle: rad, from the config's
+        arcsec).
+    sigma : float
+        The untruncated standard deviation.
+    low : float
+        The lower truncation point.
+    high : float
+        The upper truncation point.
+    """
 
     mean: float
     sigma: float

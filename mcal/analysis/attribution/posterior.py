@@ -48,7 +48,20 @@ _LOG2PI = np.log(2.0 * np.pi)
 
 @dataclass(frozen=True)
 class UnitData:
-    """One unit's measurement: coefficients in the config's form, optional raw outputs."""
+    """One unit's measurement: coefficients in the config's form, optional raw outputs.
+
+    Attributes
+    ----------
+    serial : str
+        The unit.
+    measured : ndarray[12]
+        Its measured coefficients, config form.
+    raw : ndarray[P, 3] or None
+        Its outputs per position [output units], where given.
+    pool : dict of str to str or None
+        The pooling columns' values: units with the same values share one tilt; None: fitted
+        alone.
+    """
 
     serial: str
     measured: np.ndarray  # [12]

@@ -64,7 +64,19 @@ CAUSE_REASONS = {
 
 @dataclass(frozen=True)
 class UnitAttribution:
-    """One unit's verdict with the posterior samples behind it (for files and plots)."""
+    """One unit's verdict with the posterior samples behind it (for files and plots).
+
+    Attributes
+    ----------
+    verdict : UnitVerdict
+        The verdict (:class:`~.results.UnitVerdict`).
+    posterior : pandas.DataFrame
+        The tilt's posterior draws: alpha/beta/gamma_arcsec.
+    corner : ndarray[n, d]
+        The free angles' draws, thinned, for the corner plot [arcsec].
+    corner_labels : tuple of str
+        Their labels.
+    """
 
     verdict: UnitVerdict
     posterior: pd.DataFrame = field(repr=False)  # tilt samples: alpha/beta/gamma_arcsec
