@@ -130,6 +130,34 @@ class Acceptance:
     ``n_u`` pilot calibrations, with the Monte Carlo standard error ``u_se`` = u/√(2(n − 1)).
     ``U = k·u``; ``w`` the guard band; the acceptance limits are T ∓ w and the outer limits
     of the non-binary statements T ± w (all [12], ±inf where unchecked).
+
+    Attributes
+    ----------
+    rule : DecisionRule
+        The decision rule (:class:`mcal.conformity.DecisionRule`).
+    u : ndarray[12]
+        The measurement uncertainty: the estimation error's standard deviation in the
+        campaign's pilot simulation, in each coefficient's unit (the config's form).
+    u_se : ndarray[12]
+        Its Monte Carlo standard error u/√(2(n − 1)).
+    n_u : int
+        The pilot's calibrations.
+    U : ndarray[12]
+        The expanded uncertainty k·u.
+    w : ndarray[12]
+        The guard bands.
+    lower : ndarray[12]
+        The tolerance limits T_L (−inf where unchecked).
+    upper : ndarray[12]
+        T_U (+inf where unchecked).
+    accept_lower : ndarray[12]
+        The acceptance limits T_L + w.
+    accept_upper : ndarray[12]
+        T_U − w.
+    outer_lower : ndarray[12]
+        T_L − w, for the non-binary statements.
+    outer_upper : ndarray[12]
+        T_U + w.
     """
 
     rule: DecisionRule

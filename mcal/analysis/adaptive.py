@@ -46,7 +46,27 @@ def batch_size(p: float) -> int:
 
 @dataclass(frozen=True)
 class AdaptiveResult:
-    """The outcome of :func:`adaptive_monte_carlo` (arrays per quantity)."""
+    """The outcome of :func:`adaptive_monte_carlo` (arrays per quantity).
+
+    Attributes
+    ----------
+    batches : int
+        h, the batches run.
+    batch_size : int
+        M, samples per batch.
+    y : ndarray[q]
+        Each quantity's estimate (the mean of all samples).
+    u : ndarray[q]
+        Its standard uncertainty.
+    low : ndarray[q]
+        The probabilistically symmetric interval's lower ends.
+    high : ndarray[q]
+        Its upper ends.
+    criteria : dict
+        's_y', 's_u', 's_low', 's_high' (2s), 'delta'.
+    decided_by : str
+        'tolerance' or 'max_samples'.
+    """
 
     batches: int
     batch_size: int

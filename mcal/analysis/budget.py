@@ -253,6 +253,17 @@ def _noise_cov(model: SimulationModel, source: str) -> np.ndarray:
 class GumInputs:
     """The GUM framework's result of one run, per coefficient [12] (what
     :func:`gum_validation` checks against the Monte Carlo).
+
+    Attributes
+    ----------
+    estimate : ndarray
+        The model at the input estimates (the noise-free error at the expectations).
+    mean_shift : ndarray
+        ½ Σ ∂²y/∂x² u²: the second-order mean shift (the Monte Carlo's to show).
+    u_first : ndarray
+        First-order law of propagation.
+    u_second : ndarray
+        With the second-order terms (GUM 5.1.2).
     """
 
     #: The model at the input estimates (the noise-free error at the expectations).
@@ -265,7 +276,15 @@ class GumInputs:
 
 @dataclass(frozen=True)
 class CoefficientBudget:
-    """One coefficient's budget: each source's term and the combined u's."""
+    """One coefficient's budget: each source's term and the combined u's.
+
+    Attributes
+    ----------
+    budget : dict[str, BudgetTerm]
+        Per source, its term.
+    u_combined : CombinedU
+        The combined u's and their checks.
+    """
 
     budget: dict[str, BudgetTerm]
     u_combined: CombinedU
@@ -275,6 +294,17 @@ class CoefficientBudget:
 class RunBudget:
     """The budget of one run (:func:`budget`): the sources, each coefficient's terms, the
     samples of each one-source run, and the GUM framework's result for the validation.
+
+    Attributes
+    ----------
+    samples : int
+        Calibrations of each one-source run.
+    sources : list[dict[str, str]]
+        {"name", "label"} in the registry's order.
+    coefficients : dict[str, CoefficientBudget]
+        Per coefficient.
+    gum : GumInputs
+        The GUM framework's result.
     """
 
     samples: int

@@ -29,7 +29,33 @@ LAMBDA, L_EWMA = 0.2, 3.0
 
 @dataclass(frozen=True)
 class Chart:
-    """One angle's charts over a table's sessions."""
+    """One angle's charts over a table's sessions.
+
+    Attributes
+    ----------
+    values : ndarray
+        The sessions' values.
+    centre : float
+        CL.
+    sigma : float
+        σ = MR̄/d₂ of the baseline.
+    ucl : float
+        CL + 3σ.
+    lcl : float
+        CL − 3σ.
+    ewma : ndarray
+        The EWMA z_t.
+    ewma_ucl : ndarray
+        Its upper limits.
+    ewma_lcl : ndarray
+        Its lower limits.
+    shewhart_alarm : ndarray
+        Bool per session.
+    ewma_alarm : ndarray
+        Bool per session: the EWMA beyond its limits.
+    spec_alarm : ndarray
+        The EWMA beyond warn_fraction × spec.
+    """
 
     values: np.ndarray
     centre: float

@@ -104,7 +104,25 @@ REFINE = 8
 
 @dataclass(frozen=True)
 class DesignTask:
-    """One scheme's risk curves (a picklable unit of work)."""
+    """One scheme's risk curves (a picklable unit of work).
+
+    Attributes
+    ----------
+    campaign : Campaign
+        The validated config.
+    scheme : str
+        The scheme's name.
+    specs : tuple
+        The levelling specs [arcsec].
+    samples : int
+        Calibrations per spec.
+    index : int
+        The scheme's index (its random stream).
+    producer : float
+        The joint R_P target.
+    consumer : float
+        The joint R_C target.
+    """
 
     campaign: Campaign
     scheme: str

@@ -32,7 +32,27 @@ LR_95 = 1.920729410347062
 
 @dataclass(frozen=True)
 class IntervalResult:
-    """The exponential reliability model of a family's recalibrations."""
+    """The exponential reliability model of a family's recalibrations.
+
+    Attributes
+    ----------
+    intervals : int
+        The recalibration intervals.
+    in_tolerance : int
+        Of which in tolerance when received.
+    mean_days : float
+        Their mean [days].
+    rate : float
+        Λ̂ [1/day].
+    rate_bounds : tuple[float, float]
+        95 % likelihood-ratio bounds.
+    target : float
+        The reliability target R*.
+    recommended_days : float
+        T* (inf when no unit was out of tolerance).
+    recommended_bounds : tuple[float, float]
+        T* at the rate's bounds (upper, lower).
+    """
 
     intervals: int
     in_tolerance: int
@@ -128,7 +148,29 @@ def exponential_interval(t_days, in_tolerance, target: float = 0.9) -> IntervalR
 
 @dataclass(frozen=True)
 class Drift:
-    """One coefficient's change between two consecutive calibrations of a unit."""
+    """One coefficient's change between two consecutive calibrations of a unit.
+
+    Attributes
+    ----------
+    unit : str
+        The unit.
+    coefficient : str
+        The coefficient.
+    first : str
+        Time of the earlier calibration.
+    second : str
+        The later calibration's time.
+    days : float
+        Between them [days].
+    delta : float
+        c₂ − c₁, in the coefficient's unit.
+    u : float
+        u(Δ) = √(u₁² + u₂²).
+    z : float
+        Δ / u(Δ).
+    p : float
+        The two-sided normal p-value.
+    """
 
     unit: str
     coefficient: str

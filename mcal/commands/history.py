@@ -262,6 +262,19 @@ class ReferenceUnit:
     """One reference unit's coefficients over its valid calibrations (``mcal history status
     --reference``): the turntables it was calibrated on, each coefficient's chart with the
     calibration times, and the alarms.
+
+    Attributes
+    ----------
+    serial : str
+        The reference unit.
+    calibrations : int
+        Its valid calibrations.
+    turntables : list[str]
+        The tables it was calibrated on.
+    charts : dict
+        Coefficient -> (Chart, [time]).
+    alarms : list[str]
+        The charts' alarms, in words.
     """
 
     serial: str

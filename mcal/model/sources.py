@@ -58,6 +58,22 @@ class References:
     """The laboratory's identification of the standards a force source rests on: what its
     :attr:`Source.reference` words are made of (``mcal calibrate`` builds it from the lab,
     turntable and gravity sections).
+
+    Attributes
+    ----------
+    turntable : str | None
+        The turntable's identification (lab.turntable).
+    certificate : str | None
+        The turntable's own calibration certificate (turntable.certificate).
+    errors : Any
+        The resolved turntable and gravity sections,
+        :class:`~mcal.engine.simulate.TableErrors` [rad].
+    gravity : float
+        The stated g [m/s²] (gravity.value).
+    gravity_u : float
+        Its standard uncertainty [m/s²] (gravity.u).
+    gravity_source : str | None
+        Where it comes from (gravity.source).
     """
 
     turntable: str | None = None

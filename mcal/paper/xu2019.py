@@ -68,7 +68,21 @@ def _rotations(tilt_arcsec: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MisalignmentFit:
-    """Least-squares fit of the misalignments to one scale-factor column."""
+    """Least-squares fit of the misalignments to one scale-factor column.
+
+    Attributes
+    ----------
+    accelerometer : str
+        'x', 'y' or 'z'.
+    names : tuple[str, str]
+        E.g. ('E_xy', 'E_xz').
+    values : tuple[float, float]
+        E / k1 [rad].
+    max_residual : float
+        Largest |model − printed| over the 25 rows.
+    condition : float
+        Condition number of the 25×2 regressor matrix.
+    """
 
     accelerometer: str
     names: tuple[str, str]  # e.g. ('E_xy', 'E_xz')
@@ -169,7 +183,17 @@ def allowed_e_xy(table: pd.DataFrame | None = None, tol: float = PRINTED_PRECISI
 
 @dataclass(frozen=True)
 class DisplayFit:
-    """Display resolution of one printed bias column."""
+    """Display resolution of one printed bias column.
+
+    Attributes
+    ----------
+    step : float
+        S, relative to K0.
+    offset : float
+        Φ, in steps.
+    offset_range : tuple[float, float]
+        The φ interval consistent with all 25 rows.
+    """
 
     step: float  # s, relative to K0
     offset: float  # φ, in steps
@@ -228,7 +252,33 @@ def displayed(exact: np.ndarray, fit: DisplayFit) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Reproduction:
-    """Table 1 side by side with mcal (frozen; consumed by the CLI and the report)."""
+    """Table 1 side by side with mcal (frozen; consumed by the CLI and the report).
+
+    Attributes
+    ----------
+    table : pd.DataFrame
+        Printed.
+    mcal : pd.DataFrame
+        Mcal's numbers in the same columns (bias columns as displayed).
+    exact_bias : pd.DataFrame
+        Exact relative error of K0 before the display rounding.
+    output_bias : pd.DataFrame
+        Relative change of k0 in output units (identically 0).
+    deviation : pd.DataFrame
+        Mcal − printed.
+    max_deviation : dict[str, float]
+        Per column, the largest |mcal − printed|.
+    fits : dict[str, MisalignmentFit]
+        The misalignment fits per accelerometer.
+    display : dict[str, DisplayFit]
+        The bias columns' display resolution.
+    causes : pd.DataFrame
+        One sentence per bias cell.
+    claims : dict[str, dict]
+        The paper's claims checked.
+    summary : dict
+        The campaign's summary.json.
+    """
 
     table: pd.DataFrame  # printed
     mcal: pd.DataFrame  # mcal's numbers in the same columns (bias columns as displayed)

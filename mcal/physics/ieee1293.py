@@ -170,6 +170,15 @@ def term_outputs(k1: np.ndarray, f: np.ndarray, values: dict[str, float]) -> np.
 class Alias:
     """Where an unmodelled term's coefficient goes in the linear fit: ``factor`` × its value
     lands in ``coefficient`` (in the normalised form: k0 in g, k1 relative, E in rad).
+
+    Attributes
+    ----------
+    term : str
+        The left-out term coefficient.
+    coefficient : str
+        The linear coefficient it goes into.
+    factor : float
+        The factor.
     """
 
     term: str

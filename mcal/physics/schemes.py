@@ -38,7 +38,15 @@ from .positions import all_right_handed, position_matrix, tumble_code
 
 @dataclass(frozen=True)
 class SchemeInfo:
-    """A named scheme: its codes and a one-line description."""
+    """A named scheme: its codes and a one-line description.
+
+    Attributes
+    ----------
+    codes : tuple[str, ...]
+        Its position codes.
+    description : str
+        One line about it.
+    """
 
     codes: tuple[str, ...]
     description: str

@@ -50,6 +50,20 @@ class CampaignReport:
     """What the campaign report is made of (frozen): the typed summary
     (:class:`~mcal.analysis.campaign_results.CampaignSummary`), the preview samples and the
     resolved config.
+
+    Attributes
+    ----------
+    summary : CampaignSummary
+        The typed summary.json.
+    preview : pd.DataFrame
+        The samples' preview.
+    config_yaml : str
+        The resolved config.
+    issued : str
+        The date of issue.
+    config_spec : CampaignSpec | None
+        The validated config when the caller has it (a run's own campaign); else it is read
+        from ``config_yaml`` (a saved folder's config.yaml), once.
     """
 
     summary: CampaignSummary

@@ -99,6 +99,23 @@ class DataAlone:
     tilt prior, no slab: χ² of the best *tilt only* (every coefficient at its reference
     spike, the tilt free within the prior's bounds) and of the best *change only* (a level
     table, up to :data:`MAX_CHANGES` coefficients free), and whether both fit.
+
+    Attributes
+    ----------
+    chi2_tilt : float
+        χ² of the best tilt-only explanation.
+    chi2_change : float
+        χ² of the best change-only explanation.
+    dof_tilt : int
+        Its degrees of freedom.
+    dof_change : int
+        Its degrees of freedom.
+    change_pattern : tuple[str, ...]
+        The coefficients the best change-only explanation frees.
+    tilt_arcsec : tuple[float, float, float]
+        The best tilt-only explanation.
+    tilt_beyond : bool
+        ... puts the table beyond its levelling spec.
     """
 
     chi2_tilt: float

@@ -45,7 +45,19 @@ VERDICTS = ("accept", "suspect-turntable", "reject-unit", "turntable-and-unit", 
 
 @dataclass(frozen=True)
 class Rule:
-    """A verdict for a failing unit: the answers it needs (``'yes'`` or ``'no'``)."""
+    """A verdict for a failing unit: the answers it needs (``'yes'`` or ``'no'``).
+
+    Attributes
+    ----------
+    verdict : str
+        The verdict.
+    beyond : str
+        Answer on p_beyond.
+    out : str
+        Answer on p_any_out.
+    meaning : str
+        What it means, in words.
+    """
 
     verdict: str
     beyond: str  # answer on p_beyond
@@ -122,7 +134,30 @@ def answer(p: float, threshold: float) -> str:
 
 @dataclass(frozen=True)
 class DecisionInput:
-    """What the rule reads (all posterior numbers, no text)."""
+    """What the rule reads (all posterior numbers, no text).
+
+    Attributes
+    ----------
+    measured_fails : bool
+        A measured coefficient fails its tolerance.
+    p_beyond : float
+        P(table beyond spec | data).
+    p_any_out : float
+        P(some coefficient out of tolerance, the tilt removed | data).
+    converged : bool
+        The sampler converged.
+    misfit : bool
+        The fit check rejects every explanation.
+    tilt_informative : bool
+        The data identify some tilt angle.
+    log_lr_beyond : float
+        Log of the data's own likelihood ratio, best explanation beyond the spec against
+        best within it (the tilt prior left out). The table's answer must have the data's
+        support.
+    data_undecided : bool
+        The best tilt-only and the best change-only explanations fit equally well by their
+        fit alone (no prior at all): the priors, not the data, would pick the cause.
+    """
 
     measured_fails: bool
     p_beyond: float
@@ -140,7 +175,17 @@ class DecisionInput:
 
 @dataclass(frozen=True)
 class Decision:
-    """A verdict with the reasons it is inconclusive and the qualifiers it does not claim."""
+    """A verdict with the reasons it is inconclusive and the qualifiers it does not claim.
+
+    Attributes
+    ----------
+    verdict : str
+        The verdict.
+    reasons : tuple[str, ...]
+        Why inconclusive.
+    qualifiers : tuple[str, ...]
+        What a standing verdict does not claim.
+    """
 
     verdict: str
     reasons: tuple[str, ...] = ()  # why inconclusive

@@ -196,6 +196,16 @@ class Observation:
     """One unit's data: ``y[3, m]`` per accelerometer (output form) with noise ``S[m, m]``, or
     ``S[3, m, m]`` per accelerometer where the turntable's errors are marginalised
     (:func:`table_covariance`).
+
+    Attributes
+    ----------
+    kind : str
+        'coefficients' or 'raw'.
+    y : ndarray[3, m]
+        The data per accelerometer (output form).
+    S : ndarray[m, m] or ndarray[3, m, m]
+        Their covariance (one, or one per accelerometer with the table sources
+        marginalised).
     """
 
     kind: str  # 'coefficients' or 'raw'
@@ -319,7 +329,17 @@ def raw_observation(outputs: np.ndarray, scheme: Scheme, noise, table=(), K=None
 
 @dataclass(frozen=True)
 class TiltDesign:
-    """D(θ) of a scheme and convention, vectorised over tilt samples."""
+    """D(θ) of a scheme and convention, vectorised over tilt samples.
+
+    Attributes
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    convention : str
+        The tilt convention.
+    kind : str
+        'coefficients' or 'raw'.
+    """
 
     scheme: Scheme
     convention: str
@@ -426,6 +446,15 @@ _PAIRS_TO_PATTERNS = (np.arange(16)[None, :] == _CHANGED_PAIRS[0][:, None]).asty
 class Projected:
     """The whitened sufficient statistics at a batch of tilts (module docstring): A [n, 3, 4,
     4], b [n, 3, 4], q [n, 3].
+
+    Attributes
+    ----------
+    A : ndarray[n, 3, 4, 4]
+        Jᵀ(LDᵀLD)J per tilt and accelerometer.
+    b : ndarray[n, 3, 4]
+        Jᵀ LDᵀ r.
+    q : ndarray[n, 3]
+        |r|².
     """
 
     A: np.ndarray

@@ -26,7 +26,17 @@ _LOG2PI = np.log(2.0 * np.pi)
 
 @dataclass(frozen=True)
 class CommonNumbers:
-    """Common random numbers of one unit's posterior draws (reused by every prior variant)."""
+    """Common random numbers of one unit's posterior draws (reused by every prior variant).
+
+    Attributes
+    ----------
+    resample : ndarray
+        [Nc] stratified uniforms.
+    pattern : ndarray
+        [Nc, 3] uniforms.
+    eps : ndarray
+        [4, Nc, 3] standard normals.
+    """
 
     resample: np.ndarray  # [Nc] stratified uniforms
     pattern: np.ndarray  # [Nc, 3] uniforms
@@ -45,7 +55,39 @@ class CommonNumbers:
 
 @dataclass(frozen=True)
 class Numbers:
-    """The posterior numbers of one unit under one choice of priors."""
+    """The posterior numbers of one unit under one choice of priors.
+
+    Attributes
+    ----------
+    log_z : float
+        log p(data) under the priors.
+    log_z_se : float
+        Its Monte Carlo standard error.
+    importance_ess : float
+        The importance weights' effective sample size.
+    log_z_within : float
+        Log ∫ p(y|θ) W(θ) dθ (the within-spec component alone).
+    log_z_beyond : float
+        Log ∫ p(y|θ) B(θ) dθ.
+    log_bf_se : float
+        Standard error of log Z_beyond − log Z_within.
+    log_lr_beyond : float
+        Max log p(y|θ) beyond spec − max within: the data's own answer.
+    beyond_angles : list[int]
+        The angles the beyond-spec event is about.
+    identified : list[int]
+        Free angles whose posterior sd is within the spec.
+    p_beyond : float
+        P(an identified angle beyond spec | data).
+    p_beyond_se : float
+        Its Monte Carlo standard error.
+    p_changed : ndarray
+        [12].
+    theta : ndarray
+        [Nc, 3] posterior draws of the tilt (resampled).
+    draws : ndarray
+        [Nc, 12] posterior draws of the true coefficients, config form.
+    """
 
     log_z: float
     log_z_se: float

@@ -209,6 +209,18 @@ MIN_SAMPLES = 50
 
 @dataclass(frozen=True)
 class Modes:
+    """The candidate tilts of a fit, scored under the sampling and the actual prior.
+
+    Attributes
+    ----------
+    theta : ndarray
+        [k, 3].
+    score_sampling : ndarray
+        [k] log posterior, sampling prior.
+    score_actual : ndarray
+        [k] log posterior, actual prior.
+    """
+
     theta: np.ndarray  # [k, 3]
     score_sampling: np.ndarray  # [k] log posterior, sampling prior
     score_actual: np.ndarray  # [k] log posterior, actual prior

@@ -135,6 +135,19 @@ class AngleDensity:
     With ``inside_mass = ½`` this is the prior's f (module docstring); :meth:`continuous`
     gives the same shape with the inside mass that makes the density continuous at ±spec —
     what the sampler explores (no cliff for the walkers to cross).
+
+    Attributes
+    ----------
+    spec : float
+        The levelling spec [arcsec].
+    low : float
+        The support's lower end [arcsec].
+    high : float
+        Its upper end [arcsec].
+    shape : str
+        'log-uniform' or 'uniform' in |θ| beyond the spec.
+    inside_mass : float
+        The mass uniform on ±spec.
     """
 
     spec: float

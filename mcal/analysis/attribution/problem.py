@@ -22,7 +22,29 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class SamplerSettings:
-    """emcee and importance-sampling settings of one fit."""
+    """emcee and importance-sampling settings of one fit.
+
+    Attributes
+    ----------
+    walkers : int
+        emcee's walkers.
+    steps : int
+        Minimum chain length; extended until converged ...
+    max_steps : int
+        ... up to this cap.
+    importance_samples : int
+        The importance sampler's draws per round.
+    coefficient_draws : int
+        Posterior draws of the coefficients per unit.
+    workers : int
+        Processes for the independent fits.
+    sampler : str
+        'importance': adaptive importance sampling from the modes, emcee only where its
+        checks fail; 'emcee': always the chain first (:func:`.posterior.fit_closed_form`).
+    kernel : str
+        The pattern sums' kernel (config ``compute.kernel``;
+        :func:`.likelihood.resolve_kernel`).
+    """
 
     walkers: int = 32
     steps: int = 600  # minimum chain length; extended until converged ...

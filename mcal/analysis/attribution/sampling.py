@@ -56,7 +56,33 @@ MIN_PILOT_ESS = 1000
 
 @dataclass(frozen=True)
 class Chain:
-    """Posterior samples and how trustworthy they are."""
+    """Posterior samples and how trustworthy they are.
+
+    Attributes
+    ----------
+    samples : ndarray
+        [n, ndim], burn-in removed, thinned.
+    log_prob : ndarray
+        [n].
+    map_point : ndarray[ndim]
+        The maximum a posteriori point the chain started from.
+    tau : ndarray | None
+        Integrated autocorrelation time per parameter [steps].
+    acceptance : float | None
+        None: no chain (adaptive importance sampling).
+    steps : int
+        Steps run.
+    walkers : int
+        Walkers.
+    converged : bool
+        More than 50 autocorrelation times with a settled estimate.
+    ess : ndarray | None
+        Effective sample size per parameter.
+    notes : tuple[str, ...]
+        What the run reported.
+    sampler : str
+        'emcee', or 'importance' when the samples are resampled importance draws.
+    """
 
     samples: np.ndarray = field(repr=False)  # [n, ndim], burn-in removed, thinned
     log_prob: np.ndarray = field(repr=False)  # [n]
@@ -387,7 +413,19 @@ def sample(
 
 @dataclass(frozen=True)
 class Evidence:
-    """log Z with its standard error and the importance sampler's effective sample size."""
+    """log Z with its standard error and the importance sampler's effective sample size.
+
+    Attributes
+    ----------
+    log_z : float
+        log Z = log mean(w).
+    se : float
+        Its standard error.
+    ess : float
+        The effective sample size (Σw)²/Σw².
+    n : int
+        The draws.
+    """
 
     log_z: float
     se: float

@@ -412,6 +412,26 @@ def _rotation(omega_arcsec) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FleetUnit:
+    """One unit of the validation fleet: its family, its truth and what a verdict should say.
+
+    Attributes
+    ----------
+    family : str
+        The validation family (a key of FAMILIES).
+    tilt : ndarray
+        [3] arcsec.
+    true : ndarray
+        [12] config form.
+    table_beyond : bool
+        The table (or, in the body convention, the fixture) beyond spec.
+    unit_out : bool
+        The true coefficients outside their tolerance.
+    changed : tuple[str, ...]
+        The coefficients truly changed.
+    raw_error : tuple[int, int, float] | None
+        (position, axis, size in noise σ) of an error added to one raw output, or None.
+    """
+
     family: str
     tilt: np.ndarray  # [3] arcsec
     true: np.ndarray  # [12] config form

@@ -50,7 +50,57 @@ from .tilt import (
 
 @dataclass(frozen=True)
 class BatchFit:
-    """The calibration of a batch of U units (arrays over units first)."""
+    """The calibration of a batch of U units (arrays over units first).
+
+    Attributes
+    ----------
+    serials : list[str]
+        The units, in order.
+    estimator : Estimator
+        The estimator of the fit (its terms, their units and words).
+    names : tuple[str, ...]
+        The parameters: the twelve coefficients, then the fitted terms (N in all).
+    dof_acc : float
+        Residual degrees of freedom per accelerometer (P − Q, less 2/3 with the joint tilt).
+    outputs : ndarray
+        [U, P, 3].
+    eq9 : ndarray
+        [U, N] plain least squares (eq. 9), config form (terms in IEEE units).
+    estimate : ndarray
+        [U, N] the reported estimate (tilt removed where joint), config form.
+    residuals : ndarray
+        [U, P, 3] of the reported fit.
+    studentised : ndarray
+        [U, P, 3] externally studentised (nan where undefined).
+    s : ndarray
+        [U, 3].
+    dof : float
+        Of s per accelerometer.
+    terms : list[Term]
+        The budget's lines.
+    cov : ndarray
+        [U, N, N] combined.
+    u : ndarray
+        [U, N].
+    nu_eff : ndarray
+        [U, N].
+    k : ndarray
+        [U, N].
+    U : ndarray
+        [U, N].
+    coverage : float
+        The coverage probability.
+    tilt : ndarray | None
+        [U, 2] arcsec (alpha, beta) when estimated.
+    tilt_cov : ndarray | None
+        [U, 2, 2] arcsec².
+    identifiability : Identifiability
+        Whether the scheme identifies the tilt.
+    tilt_mode : str
+        'joint' or 'budget'.
+    findings : list[list[Finding]]
+        Per unit, the checks' findings.
+    """
 
     serials: list[str]
     #: The estimator of the fit (its terms, their units and words).
@@ -82,7 +132,46 @@ class BatchFit:
 
 @dataclass(frozen=True)
 class CalibrationSetup:
-    """What a calibration needs besides the outputs (resolved from the campaign)."""
+    """What a calibration needs besides the outputs (resolved from the campaign).
+
+    Attributes
+    ----------
+    scheme : Scheme
+        The calibration scheme.
+    convention : str
+        The tilt convention.
+    form : str
+        The config's form.
+    noise_white : float
+        White ⊕ quantisation/√12 [output units].
+    bias_drift : float
+        The bias drift's step [output units].
+    noise_choice : str
+        Residuals | per-position | model.
+    tilt_choice : str
+        Auto | joint | budget.
+    tilt_mean : ndarray
+        [3P] of δf (:func:`levelling_moments`).
+    tilt_second : ndarray
+        [3P, 3P] of δf.
+    tilt_draws : int
+        The levelling moments' draws.
+    nominal_out : ndarray
+        [12] output form.
+    coverage : float
+        The coverage probability of the configured k.
+    outlier_limit : float
+        The outlier limit (normal-equivalent studentised residual).
+    p_invalid : float
+        Checks.p_invalid: a residual level below this p-value makes the data not valid.
+    table : tuple[ForceSource, ...]
+        The configured turntable and gravity sources (:func:`table_sources`), Type B terms.
+    estimator : Estimator | None
+        The estimator with the IEEE 1293 terms the config fits (None: the linear model).
+    drift_estimator : Estimator | None
+        Calibration.drift = estimate: the same estimator with the drift, fitted beside the
+        reported fit for the checks (:func:`drift_findings`).
+    """
 
     scheme: Scheme
     convention: str

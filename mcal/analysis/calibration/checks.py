@@ -30,7 +30,23 @@ _AXIS_WORDS.update({(2, 1): "z up", (2, -1): "z down"})
 
 @dataclass(frozen=True)
 class Finding:
-    """One check's finding for one unit."""
+    """One check's finding for one unit.
+
+    Attributes
+    ----------
+    kind : str
+        'outlier', 'orientation', 'noise-level', 'between-within', 'info'.
+    severity : str
+        'warning' or 'info'.
+    message : str
+        The finding, in words.
+    position : int | None
+        1-based.
+    axis : str | None
+        The accelerometer, where one.
+    p : float | None
+        The test's p-value (noise-level, between-within).
+    """
 
     kind: str  # 'outlier', 'orientation', 'noise-level', 'between-within', 'info'
     severity: str  # 'warning' or 'info'
@@ -305,6 +321,17 @@ class LevelTests:
     """The residual-level tests of a batch, computed once for all units (arrays [U, 3]):
     χ² of s against the noise model's σ and F of s² against the within-position variance,
     with their upper-tail p-values (nan where a test does not apply).
+
+    Attributes
+    ----------
+    chi2 : ndarray[U, 3]
+        ν s²/σ² against the noise model.
+    chi2_p : ndarray[U, 3]
+        Its upper-tail p-value.
+    F : ndarray[U, 3]
+        s² over the positions' mean se² (between/within).
+    F_p : ndarray[U, 3]
+        Its upper-tail p-value.
     """
 
     chi2: np.ndarray

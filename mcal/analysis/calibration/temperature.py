@@ -35,7 +35,27 @@ MODELLED = ("k0_x", "k0_y", "k0_z", "k1_x", "k1_y", "k1_z")
 
 @dataclass(frozen=True)
 class TemperatureFit:
-    """One coefficient's temperature model (:func:`fit_temperature`)."""
+    """One coefficient's temperature model (:func:`fit_temperature`).
+
+    Attributes
+    ----------
+    order : int
+        1 linear, 2 quadratic.
+    params : ndarray
+        [c_ref, a(, b)].
+    cov : ndarray
+        Their covariance.
+    chi2 : float
+        χ² of the weighted fit.
+    dof : int
+        N − order − 1.
+    p_quadratic : float | None
+        The F-test's p-value (None with fewer than 4 runs).
+    scaled : bool
+        The covariance was scaled by χ²/ν.
+    reason : str
+        Why this order, in words.
+    """
 
     order: int  # 1 linear, 2 quadratic
     params: np.ndarray  # [c_ref, a(, b)]

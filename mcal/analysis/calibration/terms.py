@@ -277,6 +277,29 @@ class ForceSource:
     """A source that moves the specific forces of the positions (the tilt, the turntable's
     errors, the local gravity), as the moments of that change δf over ``n`` draws of it alone:
     what :func:`force_term` turns into a Type B term through the calibration's estimator.
+
+    Attributes
+    ----------
+    source : str
+        The budget's words.
+    short : str
+        Its short label.
+    force_mean : ndarray
+        E[δf] and E[δf δfᵀ] of the per-position specific forces, [P·3] and [P·3, P·3] vec
+        over (p, j) (mean included): what the calibration's estimator maps into its Type B
+        term, and what attribution's raw-output likelihood marginalises.
+    force_second : ndarray[3P, 3P]
+        E[δf δfᵀ] of the per-position specific forces, mean included [g²].
+    n : int
+        The draws the moments come from.
+    note : str
+        How the term was evaluated.
+    mean : ndarray | None
+        The moments of its linear least-squares image ΔF = H δf, [12] and [12, 12] vec over
+        (q, j): what attribution's coefficient likelihood marginalises (None for the tilt's
+        levelling term, which attribution models as a parameter).
+    second : ndarray[12, 12] or None
+        E[ΔF ΔFᵀ] of its least-squares image.
     """
 
     source: str  # the budget's words

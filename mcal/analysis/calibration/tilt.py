@@ -35,6 +35,15 @@ class Identifiability:
     ``fraction[a]`` is the part of angle a's effect on the outputs outside the span of the
     design matrix (1: all of it is seen in the residuals, 0: it is absorbed by the
     coefficients); ``identified`` needs every free angle above :data:`IDENTIFIED_FRACTION`.
+
+    Attributes
+    ----------
+    identified : bool
+        Every free angle is identified.
+    fraction : dict[str, float]
+        Per angle, the part of its effect outside the design's span.
+    reason : str
+        In words.
     """
 
     identified: bool
