@@ -105,6 +105,25 @@ def _docstring_lines(fn: ast.FunctionDef) -> int:
     return len(_docstring_range(fn))
 
 
+def _undocumented_fields(cls: ast.ClassDef) -> list[str]:
+    """A record's public fields that neither its Attributes section nor an attribute
+    docstring (the string right after the field, as the config schema's) describes."""
+    doc = ast.get_docstring(cls) or ""
+    if "Attributes\n" in doc or "Parameters\n" in doc:
+        return []
+    out = []
+    for k, node in enumerate(cls.body):
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        if node.target.id.startswith("_"):
+            continue
+        after = cls.body[k + 1] if k + 1 < len(cls.body) else None
+        described = isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+        if not (described and isinstance(after.value.value, str)):
+            out.append(node.target.id)
+    return out
+
+
 def layout_report(package: Path) -> dict:
     """Modules over MODULE_LINES, functions over FUNCTION_LINES code lines, and public
     functions and classes whose docstring has no numpydoc Parameters section (those taking
@@ -132,6 +151,9 @@ def layout_report(package: Path) -> dict:
             if isinstance(node, ast.ClassDef):
                 inits = [m for m in node.body if getattr(m, "name", "") == "__init__"]
                 takes = bool(inits)
+                if not inits and _undocumented_fields(node):
+                    undocumented.append((rel, node.name))
+                    continue
             else:
                 args = node.args.args + node.args.kwonlyargs + node.args.posonlyargs
                 takes = any(a.arg not in ("self", "cls") for a in args) or bool(
@@ -144,9 +166,10 @@ def layout_report(package: Path) -> dict:
 
 
 def test_modules_and_functions_are_short_and_public_ones_documented():
-    """No module over 600 code lines, no function over 80 (but the compiled kernel), and
-    every public function or class that takes arguments has a numpydoc Parameters (a record
-    class: Attributes) section."""
+    """No module over 600 code lines, no function over 80 (but the compiled kernel), every
+    public function or class that takes arguments has a numpydoc Parameters section, and
+    every public record's fields are described (an Attributes section, or each field's
+    attribute docstring)."""
     report = layout_report(PACKAGE)
     assert report == {"modules": [], "functions": [], "undocumented": []}, report
 
@@ -160,11 +183,13 @@ def test_the_layout_report_can_fail(tmp_path):
     (pkg / "long.py").write_text("def f():\n" + body + "\n" * MODULE_LINES)
     (pkg / "doc.py").write_text(
         "def g(a):\n    '''G.'''\n\n\ndef h(a):\n    '''H.\n\n    Parameters\n    ----------\n"
-        "    a : int\n    '''\n\n\ndef _p(a):\n    pass\n"
+        "    a : int\n    '''\n\n\ndef _p(a):\n    pass\n\n\n"
+        "class R:\n    '''R.'''\n\n    x: int\n\n\n"
+        "class S:\n    '''S.'''\n\n    x: int\n    '''The x.'''\n"
     )
     report = layout_report(pkg)
     assert report == {
         "modules": ["mcal/long.py"],
         "functions": [("mcal/long.py", "f")],
-        "undocumented": [("mcal/doc.py", "g")],
+        "undocumented": [("mcal/doc.py", "g"), ("mcal/doc.py", "R")],
     }
