@@ -398,9 +398,9 @@ def risk_curves(curves: dict, targets: dict) -> str:
     Parameters
     ----------
     curves : dict of str to list
-        Per scheme, its risk rows (spec [arcsec], the risks as Monte Carlo rates).
+        Per scheme, its risk rows (``spec_arcsec`` and the risks as Monte Carlo rate records).
     targets : dict
-        The joint risk targets by name (producer, consumer).
+        The joint risk targets: ``producer_risk`` and ``consumer_risk``.
 
     Returns
     -------
