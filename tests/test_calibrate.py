@@ -1344,3 +1344,35 @@ def test_the_certificates_attribution_line_never_prints_a_probability_as_a_certa
         assert "= 0.00 %" not in line and "= 100.00 %" not in line, line
         if p is not None and p < 1e-3:
             assert "P(table beyond its levelling spec | data) &lt; 0.1 %" in line, line
+
+
+def test_the_table_sources_moments_are_drawn_once_per_command(monkeypatch):
+    """The turntable and gravity sources' moments are a Monte Carlo each (0.14 s with a
+    turntable section here): loading the config draws none (its meaning checks need none),
+    and `mcal calibrate` with a failing unit attributed draws them once, for the certificate's
+    budget and the attribution's likelihood alike (it drew them four times: the load, the
+    levelling spec, the set-up and the attribution). The problem resolved with the set-up's
+    moments is the one resolved from scratch."""
+    import pickle
+
+    import mcal.config.calibration as config_calibration
+    from mcal.config.calibration import force_sources
+    from mcal.config.inference import inference_problem
+
+    calls = []
+    real = config_calibration.table_sources
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(config_calibration, "table_sources", counting)
+    cfg = yaml.safe_load(open("configs/demo.yaml"))
+    cfg["turntable"] = {"position_error": {"dist": "normal", "sigma": 30}}
+    campaign = load_config(cfg)
+    assert calls == []
+    r = calibrate(campaign, "configs/demo-station.csv")
+    assert [u.serial for u in r.units if u.verdict is not None] == ["ST-03"]  # attributed
+    assert len(calls) == 1
+    again = inference_problem(campaign, table=force_sources(campaign))
+    assert pickle.dumps(again) == pickle.dumps(inference_problem(campaign))

@@ -40,16 +40,10 @@ class RiskRow(_Frozen):
 
     spec_arcsec: float
     consumer_risk: Rate
-    """P(the unit is non-conforming and accepted), joint."""
     producer_risk: Rate
-    """P(the unit is conforming and rejected), joint."""
     pass_: Rate = Field(alias="pass")
-    """P(the unit is accepted)."""
     p_conforming: Rate
-    """P(the unit is conforming)."""
     tur_min: float | None = None
-    """The smallest test uncertainty ratio (tolerance half-width / k·u) of the checked
-    coefficients at this spec."""
     tur_min_coefficient: str | None = None
 
 
@@ -72,7 +66,6 @@ class TermBias(_Frozen):
     coefficient: str
     bias: float
     share: float | None
-    """|bias| over the tolerance half-width (None: the coefficient is not checked)."""
 
 
 class TermEffects(_Frozen):
@@ -89,11 +82,8 @@ class TermEffects(_Frozen):
     """
 
     identified: list[str]
-    """The term coefficients the scheme identifies when fitted together."""
     unidentified: dict[str, str]
-    """The others, each with what it equals at every position."""
     biases: list[TermBias]
-    """Left out of the linear fit: the bias of each nonzero term per coefficient."""
 
 
 class SchemeDesign(_Frozen):
@@ -120,21 +110,12 @@ class SchemeDesign(_Frozen):
     """
 
     codes: list[str]
-    """Its position codes."""
     sensitivity: dict[str, dict[str, float]]
-    """d(estimated coefficient)/d(angle) at zero tilt [the coefficient's unit per arcsec],
-    coefficient -> {alpha, beta, gamma}."""
     first_order_free: list[str]
-    """The coefficients no angle moves to first order."""
     max_spec_arcsec: float | None
-    """The largest levelling spec at and below which both risks meet their targets (grid
-    value refined by bisection); None when even a level table does not."""
     max_spec_grid_arcsec: float | None
-    """The same on the grid alone."""
     risks: list[RiskRow]
-    """The risk curve, one row per spec of the grid and of the bisection."""
     terms: TermEffects | None = None
-    """What the configured IEEE 1293 terms do on this scheme (None without model.terms)."""
 
 
 class RankEntry(_Frozen):
@@ -161,7 +142,6 @@ class RankEntry(_Frozen):
     consumer_risk: float
     producer_risk: float
     worst_over_target: float
-    """max(R_C / its target, R_P / its target): below 1 both targets are met."""
     tur_min: float | None = None
 
 
@@ -190,16 +170,10 @@ class GuardLever(_Frozen):
     scheme: str
     spec_arcsec: float
     r: float
-    """w = r·U (U = k·u per coefficient) of a guarded binary rule (ILAC-G8 §4.2.2): the
-    smallest r whose joint R_C is within its target on the design's calibrations."""
     feasible: bool
-    """False when that band would be as wide as a tolerance (no unit accepted)."""
     consumer_risk: Rate
-    """P(non-conforming and accepted), joint, under that band."""
     producer_risk: Rate
-    """P(conforming and rejected), joint, under that band: the band's cost."""
     producer_risk_simple: Rate
-    """The same under simple acceptance (w = 0), for comparison."""
 
 
 class Targets(_Frozen):
@@ -289,7 +263,6 @@ class DesignFile(_Frozen):
     convention: str
     form: str
     samples: int
-    """Calibrations per scheme and spec."""
     targets: Targets
     specs_arcsec: list[float]
     decision_rule: str
@@ -297,20 +270,11 @@ class DesignFile(_Frozen):
     risk_definitions: RiskDefinitions
     schemes: dict[str, SchemeDesign]
     recommended: str | None
-    """The scheme with the loosest levelling spec meeting both targets (the first of equals),
-    None when no scheme meets them."""
     reference_spec_arcsec: float = 0.0
-    """The spec the ranking is at: the lab's levelling spec, or the grid's smallest."""
     ranking: list[RankEntry] = []
-    """The schemes at the reference spec, best first: by the worse risk over its target, then
-    R_C, then R_P."""
     binding: str = ""
-    """What limits the best scheme (the unit or the tilt), with its numbers."""
     levers: list[str] = []
-    """What would move it."""
     guard_band: GuardLever | None = None
-    """The guard band of the best scheme at the reference spec that meets the R_C target, with
-    the R_P it costs."""
 
 
 __all__ = [

@@ -459,7 +459,7 @@ class Campaign:
                         f"leaves no acceptance interval (tolerance half-width {half:g}); the "
                         "guard band must be below it"
                     )
-        inference_problem(self)  # the inference section's meaning
+        inference_problem(self, table=())  # the inference section's meaning (no moments drawn)
 
     def _check_folders(self) -> None:
         """Each command's folder is its own (two commands in one folder: one line)."""

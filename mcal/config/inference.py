@@ -209,7 +209,7 @@ def _sampler(campaign: Campaign) -> SamplerSettings:
     )
 
 
-def inference_problem(campaign: Campaign) -> InferenceProblem:
+def inference_problem(campaign: Campaign, table: tuple | None = None) -> InferenceProblem:
     """The ``inference`` section of a campaign
     resolved to a frozen problem (config form; angles in arcsec), without the decision rule's
     acceptance (it needs a pilot simulation: :func:`mcal.workflow.pilot.inference_problem` adds
@@ -220,6 +220,12 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
     ----------
     campaign : Campaign
         The validated config.
+    table : tuple of ForceSource, optional
+        The configured turntable and gravity sources' moments, where the caller has them
+        (:func:`.calibration.force_sources`, or the calibration set-up's ``table``): each is
+        a Monte Carlo of ``calibration.levelling_samples`` draws, not to be drawn again.
+        ``()`` for a resolution that needs no moments (the config's meaning checks, the
+        levelling spec).
 
     Returns
     -------
@@ -273,7 +279,7 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
         description=campaign.spec.description,
         config_sha256=campaign.sha256,
         acceptance=None,
-        table=force_sources(campaign),
+        table=force_sources(campaign) if table is None else tuple(table),
     )
 
 

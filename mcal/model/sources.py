@@ -77,18 +77,11 @@ class References:
     """
 
     turntable: str | None = None
-    """The turntable's identification (lab.turntable)."""
     certificate: str | None = None
-    """The turntable's own calibration certificate (turntable.certificate)."""
     errors: Any = None
-    """The resolved turntable and gravity sections, :class:`~mcal.engine.simulate.TableErrors`
-    [rad]."""
     gravity: float = STANDARD_GRAVITY
-    """The stated g [m/s²] (gravity.value)."""
     gravity_u: float = 0.0
-    """Its standard uncertainty [m/s²] (gravity.u)."""
     gravity_source: str | None = None
-    """Where it comes from (gravity.source)."""
 
     def table(self) -> str:
         """The table and its certificate ("turntable T-01, calibration certificate TT-0142")."""

@@ -338,16 +338,17 @@ def errata_residuals(table: pd.DataFrame | None = None) -> dict[str, float]:
     return out
 
 
+def _tilted(K: np.ndarray, tilt_arcsec: float) -> np.ndarray:
+    """K̂ = K Rᵀ: the response the paper's body-convention tilt α = β = γ = θ gives [output/g]."""
+    return K @ _rotations(np.array([tilt_arcsec]))[0].T
+
+
 def _claim_32_percent(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float) -> dict:
     """The first claim against the fitted response ``K`` (k1 = 1) and the e_xy interval
     [lo, hi] the table allows.
     """
-
-    def Khat(tilt_arcsec: float) -> np.ndarray:
-        return K @ _rotations(np.array([tilt_arcsec]))[0].T
-
     # Claim 1: "the relative error of E_xz reaches 32 % at 1.5″".
-    K15 = Khat(1.5)
+    K15 = _tilted(K, 1.5)
     rel = {
         n: float((K15[E_POSITIONS[n]] - K[E_POSITIONS[n]]) / K[E_POSITIONS[n]]) for n in GROUPS["E"]
     }
@@ -380,24 +381,21 @@ def _claim_32_percent(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float) 
 def _claim_beyond_4000(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float) -> dict:
     """The second claim against the fitted response ``K`` and the e_xy interval [lo, hi]."""
 
-    def Khat(tilt_arcsec: float) -> np.ndarray:
-        return K @ _rotations(np.array([tilt_arcsec]))[0].T
-
     # Claim 2: "beyond 4000″ the misalignment exceeds 0.02".
     def worst(t):
-        Kh = Khat(t)
+        Kh = _tilted(K, t)
         return float(np.abs(Kh - np.diag(np.diag(Kh))).max())
 
     crossings = {}
     for name in GROUPS["E"]:
 
         def g(t, ij=E_POSITIONS[name]):
-            return abs(Khat(t)[ij]) - 0.02
+            return abs(_tilted(K, t)[ij]) - 0.02
 
         crossings[name] = float(brentq(g, 1.0, 20000.0)) if g(20000.0) > 0 else None
     first = min((v, k) for k, v in crossings.items() if v is not None)
     above = [float(t) for t in table["tilt_arcsec"].to_numpy() if worst(t) > 0.02]
-    K4000 = Khat(4000.0)
+    K4000 = _tilted(K, 4000.0)
     at4000 = {n: float(K4000[E_POSITIONS[n]]) for n in crossings}
     # E_xy ≈ e_xy + θ: its crossing over the e_xy interval the table allows (lo, hi above).
     span = []
@@ -407,7 +405,7 @@ def _claim_beyond_4000(K: np.ndarray, table: pd.DataFrame, lo: float, hi: float)
         span.append(
             float(
                 brentq(
-                    lambda t, Ke=Ke: abs((Ke @ _rotations(np.array([t]))[0].T)[0, 1]) - 0.02,
+                    lambda t, Ke=Ke: abs(_tilted(Ke, t)[0, 1]) - 0.02,
                     1.0,
                     20000.0,
                 )

@@ -212,7 +212,7 @@ def lab_details(campaign: Campaign, overrides: dict | None = None) -> dict:
             raise InputError(f"--lab {describe_error(e.errors()[0])}") from None
         data[key] = value
     if data.get("levelling_spec") is None:
-        data["levelling_spec"] = float(resolve_inference(campaign).spec_arcsec)
+        data["levelling_spec"] = float(resolve_inference(campaign, table=()).spec_arcsec)
     return data
 
 
@@ -249,10 +249,12 @@ def _attribute_failing(
     progress: Callable[[int, int], None] | None,
     scheduler: str | None,
     staging: str | Path | None,
+    table: tuple,
 ) -> tuple[list, dict]:
     """The failing units attributed (``do_attr``), each record with its verdict or the reason
     it was not attributed (a data problem; terms or drift attribution's model lacks):
-    (records, attributions by serial).
+    (records, attributions by serial). ``table``: the set-up's table-source moments, which
+    the attribution's likelihood marginalises (not drawn again).
     """
     attributions: dict = {}
 
@@ -301,7 +303,7 @@ def _attribute_failing(
         ]
         failing = []
     if do_attr and failing:
-        problem = inference_problem(campaign)
+        problem = inference_problem(campaign, table)
         index = {s: k for k, s in enumerate(stations)}
         units = [
             UnitData(r.serial, fit.eq9[index[r.serial], :12], stations[r.serial].outputs)
@@ -445,7 +447,7 @@ def calibrate(
     records = [r.model_copy(update=where[r.serial]) if r.serial in where else r for r in records]
     do_attr = campaign.spec.calibration.attribution if attribution is None else attribution
     records, attributions = _attribute_failing(
-        campaign, records, fit, stations, do_attr, progress, scheduler, staging
+        campaign, records, fit, stations, do_attr, progress, scheduler, staging, setup.table
     )
     file = _calibration_file(
         campaign, raw, raw_bytes, setup, details, records, fit.terms, references, date, t0

@@ -92,7 +92,7 @@ def acceptance(campaign: Campaign, sweep_value: float | None = None, index: int 
     )
 
 
-def inference_problem(campaign: Campaign) -> InferenceProblem:
+def inference_problem(campaign: Campaign, table: tuple | None = None) -> InferenceProblem:
     """The attribution's problem: the ``inference`` section resolved
     (:func:`mcal.config.inference.inference_problem`, no simulation) with the decision rule
     applied (:func:`acceptance`, a pilot simulation).
@@ -101,6 +101,9 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
     ----------
     campaign : Campaign
         The validated config.
+    table : tuple of ForceSource, optional
+        The table sources' moments where the caller has them (``mcal calibrate``: its
+        set-up's), as :func:`mcal.config.inference.inference_problem` takes them.
 
     Returns
     -------
@@ -108,7 +111,7 @@ def inference_problem(campaign: Campaign) -> InferenceProblem:
         :class:`~mcal.analysis.attribution.problem.InferenceProblem`, its ``acceptance``
         set.
     """
-    problem = resolve_inference(campaign)
+    problem = resolve_inference(campaign, table)
     return dataclasses.replace(problem, acceptance=acceptance(campaign))
 
 

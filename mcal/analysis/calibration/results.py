@@ -70,8 +70,6 @@ class BudgetLine(_Frozen):
     dof: dict[str, float | None]  # None = infinite
     mean: dict[str, float] | None = None  # mean effect of a Type B term from a distribution
     reference: str | None = None
-    """The reference standard or data the term rests on ("turntable T-01, calibration
-    certificate TT-0142: angle-setting error u = 30″"): the budget's traceability."""
 
 
 class CoefficientResult(_Frozen):
@@ -342,9 +340,7 @@ class ResidualsResult(_Frozen):
 
     positions: list[str]
     values: list[list[float]] | None = None
-    """Per position and accelerometer; in calibration.parquet (not in calibration.json)."""
     studentised: list[list[float | None]] | None = None
-    """Per position and accelerometer; in calibration.parquet (not in calibration.json)."""
     s: dict[str, float]
     dof: float
 
@@ -379,14 +375,10 @@ class AllanNoise(_Frozen):
     taus_s: list[float]
     adev: list[float]
     white: float
-    """N: σ(τ) = N/√τ, from the first averaging time."""
     tau_min_s: float
-    """Where the curve is lowest: the recommended dwell per position."""
     adev_min: float
     bias_instability: float | None = None
-    """B = σ_min / 0.664; None where the curve has not turned up within the record."""
     rate_random_walk: float | None = None
-    """K: σ(τ) = K √(τ/3), from the last point; None where the curve still falls."""
     minimum_reached: bool
 
 
@@ -469,18 +461,12 @@ class UnitCalibration(_Frozen):
 
     serial: str
     status: Literal["valid", "invalid"] = "valid"
-    """'invalid': a check found the data not valid (see ``checks``, ``invalidates``): no
-    certificate number, no conformity statement, and the fit's values are not results."""
     certificate_id: str | None
     layout: str
     positions: int
     coefficients: dict[str, CoefficientResult]
     terms: dict[str, TermResult] | None = None
-    """The fitted IEEE 1293 terms (``K2_x``, ``K3_y``, ``Kc_xy``, …) with their uncertainty,
-    None without ``model.terms``."""
     covariance: list[list[float]] | None = None
-    """The 12 × 12 covariance of the coefficients (config form, COEFFICIENTS order); in
-    calibration.parquet (not in calibration.json)."""
     budget: list[BudgetLine]
     residuals: ResidualsResult
     tilt: TiltResult
@@ -489,17 +475,10 @@ class UnitCalibration(_Frozen):
     verdict: UnitVerdict | None = None
     input_sha256: str
     noise: dict[str, AllanNoise] | None = None
-    """Per accelerometer, from a time-series file: the noise as the Allan deviation shows it
-    (None for averaged rows)."""
     temperature_c: float | None = None
-    """The mean temperature of the positions [°C] (None without a temperature column)."""
     item: str | None = None
-    """The unit's serial when this record is one run of a calibration at several
-    temperatures (its temperature model: the file's ``temperature[item]``)."""
     table: str | None = None
-    """The turntable from the raw file's ``table`` column (None without it: ``lab.turntable``)."""
     session: str | None = None
-    """The session from the raw file's ``session`` column (None without it: the run's date)."""
 
     def __repr__(self) -> str:
         """One line: serial, certificate and the decision."""
@@ -596,22 +575,12 @@ class CalibrationFile(_Frozen):
     lab: dict[str, str | float | None]
     units: dict[str, UnitCalibration]
     cmc: dict[str, float] = {}
-    """The laboratory's CMC (lab.cmc): no U reported below it."""
     software: dict = {}
-    """The code that computed it: mcal's version and the SHA-256 of its installed files."""
     specification: str | None = None
-    """The specification the tolerances come from (``tolerances.source``)."""
     traceability: str = ""
-    """The traceability statement (ISO/IEC 17025:2017 §7.8.4.1 c): the laboratory's own words
-    (lab.traceability) and the reference standards of the budget's lines."""
     gravity: dict = {}
-    """The g the outputs are per: value [m/s²], u, source, and whether it is the standard
-    gravity 9.80665 m/s²."""
     temperature: dict[str, TemperatureModel] = {}
-    """Per unit calibrated at several temperatures: its temperature model."""
     counts: dict[str, int] = {}
-    """Units by outcome, the invalid apart: 'conforms', 'does not conform', 'conditional',
-    'invalid' (measurement not valid: no certificate)."""
     run_info: dict
 
 
