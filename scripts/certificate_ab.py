@@ -4,9 +4,12 @@ calibrated here), each rendered to PDF/A-3b with the two templates in turn, in o
 that the machine's drift hits both alike.
 
     .venv/bin/python scripts/certificate_ab.py [--against d5074dc] [--repeats 4]
+    .venv/bin/python scripts/certificate_ab.py --ua [--repeats 4]
 
 Prints one JSON object: the median and range [s] of each template's renderings (the first
-round, which loads the fonts, left out).
+round, which loads the fonts, left out). With ``--ua``, this template rendered with
+WeasyPrint's stock user-agent style sheet against mcal's narrowed one
+(:func:`mcal.report.pdf.ua_stylesheet`).
 """
 
 from __future__ import annotations
@@ -19,9 +22,11 @@ import time
 from pathlib import Path
 
 import jinja2
+import weasyprint
 
 from mcal.report import certificate as C
 from mcal.report import format as fmt
+from mcal.report import pdf
 from mcal.report.pdf import pdf_bytes
 from mcal.report.render import environment
 from mcal.workflow import calibrate
@@ -55,10 +60,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--against", default="d5074dc", help="the revision to compare with")
     ap.add_argument("--repeats", type=int, default=4)
+    ap.add_argument("--ua", action="store_true", help="stock against narrowed UA style sheet")
     args = ap.parse_args()
     r = calibrate(ROOT / "configs/demo.yaml", ROOT / "configs/demo-station.csv")
     config_yaml = r.campaign.resolved_yaml()
-    envs = {args.against: _environment_at(args.against), "now": environment()}
+    if args.ua:
+        envs = {"stock UA sheet": environment(), "narrowed UA sheet": environment()}
+    else:
+        envs = {args.against: _environment_at(args.against), "now": environment()}
+    narrowed = pdf._report_html()
     times: dict[str, list[float]] = {k: [] for k in envs}
     valid = [u for u in r.units if u.valid]
     for rep in range(args.repeats):
@@ -68,6 +78,8 @@ def main() -> None:
             files = C.attachments(u, r.file, config_yaml, r.stations[u.serial].lines)
             for name, env in envs.items():
                 html = env.get_template("certificate.html").render(**ctx)
+                stock = name == "stock UA sheet"
+                pdf._report_html = (lambda: weasyprint.HTML) if stock else (lambda: narrowed)
                 t0 = time.perf_counter()
                 pdf_bytes(html, C.VARIANT, files)
                 if rep > 0:  # the first round loads the fonts

@@ -402,3 +402,107 @@ def test_the_campaign_report_reads_typed_records_the_same_from_a_run_and_from_it
     back = dataclasses.replace(from_folder(tmp_path / "run"), issued=issued)
     assert back.config_spec is None  # the folder's config.yaml is the source here
     assert render_campaign(back) == html
+
+
+def _layout(document) -> list[tuple]:
+    """Every box of every page, margin boxes included: its kind, position, size and text to
+    1e-4 px (a fingerprint of the layout)."""
+    out = []
+    for page in document.pages:
+        for box in page._page_box.descendants():
+            size = [box.width, box.height]
+            size = [round(v, 4) if isinstance(v, (int, float)) else None for v in size]
+            out.append(
+                (type(box).__name__, round(box.position_x, 4), round(box.position_y, 4), *size)
+                + (getattr(box, "text", None),)
+            )
+    return out
+
+
+def test_the_narrowed_user_agent_sheet_lays_out_every_report_box_for_box(campaign_dir, attributed):
+    """Issue 24 item 11 (certificates under 0.5 s): mcal's reports render with WeasyPrint's
+    HTML5 user-agent sheet minus its universal pseudo-element rules (`::marker` scoped to li,
+    the footnote and note rules left out), which its cascade matched on every element. Each
+    kind of report — campaign, acceptance, certificate, invalid-measurement report and fleet
+    summary, from real runs — has the same boxes at the same places with the same text, on
+    the same pages, and the same PDF outline, as with the stock sheet. The fingerprint is not
+    blind: a list item that is not an li, whose marker the narrowed sheet does not style (its
+    letter then takes the item's upper case), changes it."""
+    weasyprint = pytest.importorskip("weasyprint")
+    from mcal.report.certificate import (
+        invalid_context,
+        render_certificate,
+        summary_context,
+        unit_file,
+    )
+    from mcal.report.pdf import data_only_fetcher, html_document, ua_stylesheet
+    from mcal.report.render import render
+
+    assert ua_stylesheet() is not None  # the pinned WeasyPrint's sheet has the five rules once
+    templates = ROOT / "mcal" / "report" / "templates"
+    for path in templates.iterdir():  # what the narrowing relies on
+        text = path.read_text()
+        assert "footnote" not in text and "list-item" not in text and "note-" not in text
+    r = mcal.calibrate(ROOT / "configs/demo.yaml", ROOT / "configs/demo-station.csv")
+    valid = next(u for u in r.units if u.valid)
+    invalid = next(u for u in r.units if not u.valid)  # ST-04, exchanged positions
+    assert r.units[0].decision is not None
+    htmls = {
+        "campaign": render_campaign(from_folder(campaign_dir)),
+        "acceptance": render_acceptance(
+            next(u for u in attributed.units if u.verdict.serial == "SN-B"), attributed.file
+        ),
+        "certificate": render_certificate(valid, unit_file(valid, r.file)),
+        "invalid": render(
+            "invalid.html", **invalid_context(invalid, unit_file(invalid, r.file), 1e-6)
+        ),
+        "summary": render(
+            "calibration_summary.html", **summary_context(r.file, r.units, r.campaign.limits)
+        ),
+    }
+    item = htmls["invalid"].replace(
+        "<h2>",
+        '<div style="display: list-item; list-style: lower-alpha inside; '
+        'text-transform: uppercase">an item</div><h2>',
+        1,
+    )
+    for name, html in {**htmls, "item": item}.items():
+        stock = weasyprint.HTML(string=html, url_fetcher=data_only_fetcher()).render()
+        ours = html_document(html).render()
+        same = _layout(ours) == _layout(stock)
+        assert same == (name != "item"), name
+        if name != "item":
+            assert len(ours.pages) == len(stock.pages) > 0
+            assert ours.make_bookmark_tree() == stock.make_bookmark_tree(), name
+
+
+def test_a_large_fleets_strip_is_one_image_inside_vector_axes():
+    """The fleet summary's strip plots: up to FLEET_VECTOR_UNITS units every marker and bar
+    is a vector path; beyond it they are embedded images (WeasyPrint draws SVG a path at a
+    time: 200 units' strips took 7 s of the summary), with the axes, limits and labels still
+    vector, the same bytes on every call, and the image's pixels showing the bars."""
+    import base64
+    import io
+    from types import SimpleNamespace
+
+    from PIL import Image
+
+    from mcal.report.plots import FLEET_VECTOR_UNITS, fleet_strip
+
+    lower, upper = np.full(12, -1e-3), np.full(12, 1e-3)
+    names = ("k0_x", "k0_y", "k0_z")
+
+    def fleet(n):
+        rng = np.random.default_rng(3)
+        coef = lambda: SimpleNamespace(value=rng.normal(0, 4e-4), U=2e-4)  # noqa: E731
+        return [SimpleNamespace(coefficients={k: coef() for k in names}) for _ in range(n)]
+
+    small = fleet_strip(fleet(FLEET_VECTOR_UNITS), names, lower, upper, "k0")
+    large = fleet_strip(fleet(FLEET_VECTOR_UNITS + 1), names, lower, upper, "k0")
+    assert "<image" not in small and small.count("<path") > 3 * FLEET_VECTOR_UNITS
+    assert 1 <= large.count("<image") <= len(names)  # matplotlib merges adjacent rasterised artists
+    assert large.count("<path") < small.count("<path") / 3
+    assert large == fleet_strip(fleet(FLEET_VECTOR_UNITS + 1), names, lower, upper, "k0")
+    png = base64.b64decode(large.split('xlink:href="data:image/png;base64,')[1].split('"')[0])
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"))
+    assert (pixels < 200).sum() > 500  # the markers and bars are drawn in it

@@ -9,6 +9,13 @@ Fonts come from the system through fontconfig: DejaVu Sans for Latin and Greek t
 WenQuanYi Micro Hei for Chinese (both installed by ``make fonts`` where missing). WenQuanYi is
 chosen over Noto Sans CJK because WeasyPrint subsets it in under a second where Noto's 16 MB
 CFF font takes 3-5 s per face.
+
+The user-agent style sheet is WeasyPrint's own HTML5 sheet with its universal pseudo-element
+rules narrowed (:func:`ua_stylesheet`): ``::marker`` to ``li::marker`` and the footnote and
+note rules left out. A selector with no element name is matched against every element, and
+those five rules cost WeasyPrint's cascade a tenth of a certificate's time; mcal's reports
+have no footnotes or notes and no list item but ``li``, and the pages they make are the same
+box for box (tests/test_report.py).
 """
 
 from __future__ import annotations
@@ -39,6 +46,82 @@ def cjk_font_available() -> bool:
     return bool(out.stdout.strip())
 
 
+#: The UA sheet's rules that :func:`ua_stylesheet` narrows: each is matched on every element
+#: (no element name in its selector) and none makes a box in mcal's reports.
+_NARROWED = {"::marker": "li::marker"}
+_LEFT_OUT = (
+    "::footnote-call",
+    "::footnote-marker",
+    "::note-call",
+    "::note-marker",
+    "::note-callback",
+)
+
+
+@functools.cache
+def ua_stylesheet():
+    """WeasyPrint's HTML5 user-agent style sheet with its universal pseudo-element rules
+    narrowed to what mcal's reports can hold: ``::marker`` scoped to ``li`` (the only list
+    items), the footnote and note rules left out (no report floats a footnote or makes a note).
+
+    Returns
+    -------
+    weasyprint.CSS or None
+        The narrowed sheet, once per process; None where the installed WeasyPrint's sheet
+        does not have these rules exactly once each (another version): then its own sheet is
+        used unchanged.
+    """
+    from weasyprint import CSS
+    from weasyprint.css.counters import CounterStyle
+    from weasyprint.html import UA
+
+    kept, found = [], {key: 0 for key in (*_NARROWED, *_LEFT_OUT)}
+    for line in UA.split("\n"):
+        selector, brace, rest = line.partition(" {")
+        if brace and selector in found:
+            found[selector] += 1
+            if selector in _LEFT_OUT:
+                continue
+            line = _NARROWED[selector] + brace + rest
+        kept.append(line)
+    if any(n != 1 for n in found.values()):
+        return None
+    return CSS(string="\n".join(kept), counter_style=CounterStyle())
+
+
+@functools.cache
+def _report_html():
+    """WeasyPrint's ``HTML`` class, with :func:`ua_stylesheet` where it applies."""
+    from weasyprint import HTML
+
+    sheet = ua_stylesheet()
+    if sheet is None:
+        return HTML
+
+    class ReportHTML(HTML):
+        def _ua_stylesheets(self, forms=False):
+            return [sheet, *super()._ua_stylesheets(forms)[1:]]
+
+    return ReportHTML
+
+
+def html_document(html: str, url_fetcher=None):
+    """WeasyPrint's ``HTML`` of a report, with :func:`ua_stylesheet`.
+
+    Parameters
+    ----------
+    html : str
+        From :mod:`.render`.
+    url_fetcher : optional
+        WeasyPrint's URL fetcher (default :func:`data_only_fetcher`).
+
+    Returns
+    -------
+    weasyprint.HTML
+    """
+    return _report_html()(string=html, url_fetcher=url_fetcher or data_only_fetcher())
+
+
 def data_only_fetcher():
     """WeasyPrint's URL fetcher, for ``data:`` URLs only (the figures); any other URL raises
     ``ValueError`` before anything is opened, and WeasyPrint renders without the resource.
@@ -67,8 +150,6 @@ def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
         Embedded files; in PDF/A-3 they are associated files with that AFRelationship
         (``Source``, ``Data``, ``Supplement``…).
     """
-    from weasyprint import HTML
-
     if _has_cjk(html) and not cjk_font_available():
         warnings.warn(
             "no font with Chinese glyphs is installed; Chinese text in the report will show as "
@@ -93,7 +174,7 @@ def pdf_bytes(html: str, variant: str | None = None, attachments=None) -> bytes:
             for name, data, description, relationship in attachments
         ]
         options["finisher"] = _unique_associated_files
-    return HTML(string=html, url_fetcher=fetcher).write_pdf(**options)
+    return html_document(html, fetcher).write_pdf(**options)
 
 
 def _unique_associated_files(document, pdf) -> None:

@@ -66,13 +66,15 @@ def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
     return buf.getvalue()
 
 
-def to_svg(fig) -> str:
+def to_svg(fig, raster_dpi: float | None = None) -> str:
     """The figure as inline SVG text; the figure is closed after.
 
     Parameters
     ----------
     fig : matplotlib.figure.Figure
         The figure.
+    raster_dpi : float, optional
+        The resolution of its rasterised artists, where it has any [dpi].
 
     Returns
     -------
@@ -80,7 +82,10 @@ def to_svg(fig) -> str:
         The figure as inline SVG.
     """
     buf = io.StringIO()
-    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "mcal"}, bbox_inches="tight")
+    dpi = {} if raster_dpi is None else {"dpi": raster_dpi}  # the rasterised artists' only
+    fig.savefig(
+        buf, format="svg", metadata={"Date": None, "Creator": "mcal"}, bbox_inches="tight", **dpi
+    )
     text = buf.getvalue()
     return text[text.index("<svg") :]
 
@@ -447,6 +452,15 @@ def risk_curves(curves: dict, targets: dict) -> str:
         return to_svg(fig)
 
 
+#: The most units :func:`fleet_strip` draws as vector paths: beyond it the markers and bars are
+#: one image at :data:`RASTER_DPI` inside the SVG (matplotlib's mixed-mode rendering; the axes,
+#: limits and text stay vector). WeasyPrint draws SVG in Python, a path at a time: 200 units'
+#: 7200 paths took 7 s of a 5 s summary's profile, the image a few milliseconds.
+FLEET_VECTOR_UNITS = 40
+#: The resolution of the rasterised parts of an SVG figure [dpi].
+RASTER_DPI = 200
+
+
 def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
     """Each coefficient of a group across a fleet, as (value − centre) /
     half-width of its tolerance (±1 = the limits), one column per coefficient; error bars ±U.
@@ -481,14 +495,18 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
             else:
                 c, h = float(np.median(v)), float(np.max(np.abs(v - np.median(v))) or 1.0)
             x = k + np.linspace(-0.25, 0.25, len(v)) if len(v) > 1 else np.array([k])
-            ax.errorbar(x, (v - c) / h, yerr=U / h, fmt="o", ms=2.5, lw=0.6, color=BAR_COLOUR)
+            y, dy = (v - c) / h, U / h
+            bars = ax.errorbar(x, y, yerr=dy, fmt="o", ms=2.5, lw=0.6, color=BAR_COLOUR)
+            if len(units) > FLEET_VECTOR_UNITS:  # one embedded image, not a path per bar
+                for artist in bars.get_children():
+                    artist.set_rasterized(True)
         if scaled_any:
             for y in (-1, 1):
                 ax.axhline(y, color=LIMIT_COLOUR, ls="--", lw=0.8)
         ax.set_xticks(range(len(names)), list(names))
         ax.set_ylabel("(value − centre) / half-tolerance")
         ax.set_title(f"{group} across the fleet (bars ±U; dashed: tolerance limits)")
-        return to_svg(fig)
+        return to_svg(fig, RASTER_DPI if len(units) > FLEET_VECTOR_UNITS else None)
 
 
 def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:
