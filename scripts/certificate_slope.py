@@ -3,7 +3,7 @@ command with and without ``--no-report`` at each fleet size, on all cores, and t
 unit of the reports; between two sizes the slope is the marginal cost of one certificate
 (the fixed costs, the pool's start and the summary's figures, cancel).
 
-    .venv/bin/python scripts/certificate_slope.py 20 80
+    .venv/bin/python scripts/certificate_slope.py 20 80 [--scheme twelve-180]
 
 Prints one line per size: wall time with and without the reports [s] and the reports' time
 per unit [s]; then the slope between the first and the last size.
@@ -25,10 +25,12 @@ base.pop("output", None)
 mcal = [str(ROOT / ".venv/bin/mcal")]
 tmp = Path(tempfile.mkdtemp())
 res = {}
-sizes = [int(a) for a in sys.argv[1:]]
+args = sys.argv[1:]
+scheme = args.pop(args.index("--scheme") + 1) if "--scheme" in args else "twelve-180"
+sizes = [int(a) for a in args if a != "--scheme"]
 for n in sizes:
-    station_file(dict(base, scheme="twelve-180"), n, tmp / f"{n}.csv")
-    (tmp / f"{n}.yaml").write_text(yaml.safe_dump(dict(base, scheme="twelve-180")))
+    station_file(dict(base, scheme=scheme), n, tmp / f"{n}.csv")
+    (tmp / f"{n}.yaml").write_text(yaml.safe_dump(dict(base, scheme=scheme)))
     cmd = [
         *mcal,
         "calibrate",
