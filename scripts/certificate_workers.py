@@ -25,7 +25,7 @@ from bench_calibrate import ROOT, station_file
 
 import mcal
 from mcal.parallel import pmap
-from mcal.report.certificate import report_task, report_tasks
+from mcal.report.certificate import render_certificate, report_task, report_tasks, unit_file
 from mcal.report.dcc import dcc_xml
 
 
@@ -53,6 +53,9 @@ def main() -> None:
     jobs = report_tasks(r, r.campaign.resolved_yaml(), 1e-6, dccs)
     certificates = [j for j in jobs if j[0] == "certificate"][: args.certificates]
     out: dict = {"scheme": args.scheme, "units": args.units, "certificates": len(certificates)}
+    first = next(u for u in r.units if u.valid)
+    html = render_certificate(first, unit_file(first, r.file))
+    out["table_cells"] = html.count("<td") + html.count("<th")  # a certificate's
     for workers in (1, 2) if certificates else ():
         t0 = time.perf_counter()
         times = pmap(timed_task, certificates, workers)

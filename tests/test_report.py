@@ -405,18 +405,15 @@ def test_the_campaign_report_reads_typed_records_the_same_from_a_run_and_from_it
 
 
 def _layout(document) -> list[tuple]:
-    """Every box of every page, margin boxes included: its kind, position, size and text to
-    1e-4 px (a fingerprint of the layout)."""
-    out = []
-    for page in document.pages:
-        for box in page._page_box.descendants():
-            size = [box.width, box.height]
-            size = [round(v, 4) if isinstance(v, (int, float)) else None for v in size]
-            out.append(
-                (type(box).__name__, round(box.position_x, 4), round(box.position_y, 4), *size)
-                + (getattr(box, "text", None),)
-            )
-    return out
+    """Every box of every page, margin boxes included: its kind, position, size and text,
+    exactly (a fingerprint of the layout; the same renderer on the same input repeats itself
+    to the bit)."""
+    return [
+        (type(box).__name__, box.position_x, box.position_y, box.width, box.height)
+        + (getattr(box, "text", None),)
+        for page in document.pages
+        for box in page._page_box.descendants()
+    ]
 
 
 def test_the_narrowed_user_agent_sheet_lays_out_every_report_box_for_box(campaign_dir, attributed):
@@ -501,8 +498,25 @@ def test_a_large_fleets_strip_is_one_image_inside_vector_axes():
     large = fleet_strip(fleet(FLEET_VECTOR_UNITS + 1), names, lower, upper, "k0")
     assert "<image" not in small and small.count("<path") > 3 * FLEET_VECTOR_UNITS
     assert 1 <= large.count("<image") <= len(names)  # matplotlib merges adjacent rasterised artists
-    assert large.count("<path") < small.count("<path") / 3
+    assert large.count("<path") < small.count("<path") / 3  # 41 units' paths: ~2 a marker
     assert large == fleet_strip(fleet(FLEET_VECTOR_UNITS + 1), names, lower, upper, "k0")
     png = base64.b64decode(large.split('xlink:href="data:image/png;base64,')[1].split('"')[0])
     pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"))
-    assert (pixels < 200).sum() > 500  # the markers and bars are drawn in it
+    # the markers and bars are drawn in it: 123 markers of 2.5 pt are each about 7 px across
+    # at 200 dpi, some 4000 dark pixels before the bars; 500 is a floor an empty image fails
+    assert (pixels < 200).sum() > 500
+
+
+@pytest.mark.parametrize(
+    ("p", "text"),
+    [(1e-3, "0.1 %"), (9.99e-4, "< 0.1 %"), (0.999, "99.9 %"), (0.9991, "> 99.9 %"),
+     (0.0, "< 0.1 %"), (1.0, "> 99.9 %"), (None, "—")],
+)  # fmt: skip
+def test_the_attributions_percentages_are_bounds_at_their_last_digit(p, text):
+    """The attribution's one-decimal percentages (wording.pct), which the certificates'
+    two-decimal ones share: at and just past the last printed digit, a probability is a value
+    on one side and a bound on the other, compared as a probability (1e-3 is "0.1 %")."""
+    from mcal.analysis.attribution.wording import pct, stated
+
+    assert pct(p) == text
+    assert stated(p) == (text if text[0] in "<>—" else f"= {text}")

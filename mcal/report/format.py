@@ -13,6 +13,8 @@ from decimal import ROUND_CEILING, ROUND_HALF_UP, Decimal
 
 import numpy as np
 
+from ..analysis.attribution.wording import pct, stated
+
 
 def _sig(x: float, digits: int) -> str:
     if x == 0:
@@ -199,7 +201,8 @@ def limits(lower: float | None, upper: float | None, U: float) -> str:
 
 
 def bounded_percent(p: float | None) -> str:
-    """A computed (not sampled) probability as a percentage to 0.01 %,
+    """A computed (not sampled) probability as a percentage to 0.01 %
+    (:func:`mcal.analysis.attribution.wording.pct` at two decimals),
     never printed as a certainty it is not: above 99.99 % it reads "> 99.99 %", below 0.01 %
     "< 0.01 %", an exact 0 or 1 included, as a model's tail beyond a few hundred u underflows to
     0 in floating point without being impossible (and "> 99.99 %" is true of a certainty too).
@@ -214,13 +217,7 @@ def bounded_percent(p: float | None) -> str:
     str
         '12.34 %', '> 99.99 %', '< 0.01 %', or '—' for None.
     """
-    if p is None:
-        return "—"
-    if p > 0.9999:
-        return "> 99.99 %"
-    if p < 1e-4:
-        return "< 0.01 %"
-    return f"{100 * p:.2f} %"
+    return pct(p, 2)
 
 
 def bounded_relation(p: float | None) -> str:
@@ -236,8 +233,7 @@ def bounded_relation(p: float | None) -> str:
     str
         "= 12.34 %", "> 99.99 %", "< 0.01 %".
     """
-    text = bounded_percent(p)
-    return text if text[0] in "<>" else f"= {text}"
+    return stated(p, 2)
 
 
 def quantile_se(std: float, n: int, p: float = 0.025) -> float:

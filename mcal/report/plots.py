@@ -484,6 +484,7 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
     """
     with matplotlib.rc_context(_STYLE):
         fig, ax = _subplots(figsize=(6.6, 2.4))
+        raster = len(units) > FLEET_VECTOR_UNITS  # one embedded image, not a path per bar
         scaled_any = False
         for k, n in enumerate(names):
             i = COEFFICIENTS.index(n)
@@ -497,16 +498,15 @@ def fleet_strip(units, names: Sequence[str], lower, upper, group: str) -> str:
             x = k + np.linspace(-0.25, 0.25, len(v)) if len(v) > 1 else np.array([k])
             y, dy = (v - c) / h, U / h
             bars = ax.errorbar(x, y, yerr=dy, fmt="o", ms=2.5, lw=0.6, color=BAR_COLOUR)
-            if len(units) > FLEET_VECTOR_UNITS:  # one embedded image, not a path per bar
-                for artist in bars.get_children():
-                    artist.set_rasterized(True)
+            for artist in bars.get_children():
+                artist.set_rasterized(raster)
         if scaled_any:
             for y in (-1, 1):
                 ax.axhline(y, color=LIMIT_COLOUR, ls="--", lw=0.8)
         ax.set_xticks(range(len(names)), list(names))
         ax.set_ylabel("(value − centre) / half-tolerance")
         ax.set_title(f"{group} across the fleet (bars ±U; dashed: tolerance limits)")
-        return to_svg(fig, RASTER_DPI if len(units) > FLEET_VECTOR_UNITS else None)
+        return to_svg(fig, RASTER_DPI if raster else None)
 
 
 def allan_deviation(curves: Sequence[tuple[str, dict]], unit: str) -> str:

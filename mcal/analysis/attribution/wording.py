@@ -14,10 +14,10 @@ ANSWER_WORDS = {"yes": "≥ {t}", "no": "≤ {nt}"}
 
 
 def _is(text: str) -> str:
-    """'= 12.3 %' for a printed probability, or the bound itself ('< 0.1 %', '> 99.9 %'):
-    never '= < 0.1 %'.
+    """'= 12.3 %' for a printed probability, or the bound itself ('< 0.1 %', '> 99.9 %'),
+    or '—' for none: never '= < 0.1 %' or '= —'.
     """
-    return text if text[:1] in "<>" else f"= {text}"
+    return text if text[:1] in "<>—" else f"= {text}"
 
 
 def pct(p: float | None, digits: int = 1) -> str:
@@ -39,13 +39,13 @@ def pct(p: float | None, digits: int = 1) -> str:
     """
     if p is None:
         return "—"
-    x = 100.0 * p
-    step = 10.0**-digits
-    if x < step:
+    step = 10.0**-digits  # the last printed digit [%]
+    tiny = step / 100  # the same as a probability (compared as one: 1e-4 is '0.01 %')
+    if p < tiny:
         return f"< {step:g} %"
-    if x > 100 - step:
+    if p > 1 - tiny:
         return f"> {100 - step:g} %"
-    return f"{x:.{digits}f} %"
+    return f"{100.0 * p:.{digits}f} %"
 
 
 def stated(p: float | None, digits: int = 1) -> str:
@@ -61,7 +61,7 @@ def stated(p: float | None, digits: int = 1) -> str:
     Returns
     -------
     str
-        '= 12.3 %', or the bound (:func:`pct`).
+        '= 12.3 %', the bound (:func:`pct`), or '—' for None.
     """
     return _is(pct(p, digits))
 
