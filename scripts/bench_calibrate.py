@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.physics.coefficients import convert
 from mcal.physics.ieee1293 import term_outputs
 from mcal.physics.model import outputs, specific_forces
@@ -43,17 +43,17 @@ def station_file(cfg: dict, n: int, path: Path, seed: int = 0, values=None) -> N
     IEEE 1293 terms ``values`` where given).
     """
     c = load_config(cfg)
-    nom = convert(c.nominal, c.form, "output")
+    nom = convert(resolve.nominal(c), c.spec.unit.form, "output")
     rng = np.random.default_rng(seed)
     rows = []
     for u in range(n):
         a, b = rng.normal(0, 5, 2) * np.pi / 648000
-        f = specific_forces(c.scheme, rotation_soa(a, b, 0.0), "level")
+        f = specific_forces(resolve.scheme(c), rotation_soa(a, b, 0.0), "level")
         y = outputs(nom, f)
         if values:
             y = y + term_outputs(nom[3:6], f[:, :, None], values)[:, :, 0]
         y = y + rng.normal(0, 0.01, y.shape)
-        for p in range(c.scheme.n_positions):
+        for p in range(resolve.scheme(c).n_positions):
             rows.append((f"SN-{u:05d}", p + 1, *y[p]))
     pd.DataFrame(rows, columns=["unit", "position", "out_x", "out_y", "out_z"]).to_csv(
         path, index=False, float_format="%.12g"

@@ -27,11 +27,12 @@ CHILD = """
 import sys, time, yaml
 from threadpoolctl import threadpool_limits
 from mcal.config import load_config
+from mcal.config.resolve import engine_model
 from mcal.engine.kernel import resolve
 from mcal.engine.simulate import simulate
 cfg = yaml.safe_load(open(sys.argv[1]))
 cfg["noise"] = {"white": 0.01}
-model = load_config(cfg).simulation_model()
+model = engine_model(load_config(cfg))
 n = int(float(sys.argv[2]))
 kernel = resolve("auto", 10**6)
 with threadpool_limits(limits=int(sys.argv[3]) or None):

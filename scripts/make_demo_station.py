@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.model import outputs, specific_forces
 from mcal.physics.rotations import rotation_soa
@@ -46,17 +46,20 @@ def main() -> None:
     start = dt.datetime(2026, 12, 10, 8, 0, tzinfo=dt.UTC)
     rows = []
     for k, (serial, (a, b), changed, swap) in enumerate(UNITS):
-        truth = c.nominal.copy()
+        truth = resolve.nominal(c).copy()
         for name, value in changed.items():
             truth[COEFFICIENTS.index(name)] = value
         R = rotation_soa(a * ARCSEC, b * ARCSEC, 0.0)
-        y = outputs(convert(truth, c.form, "output"), specific_forces(c.scheme, R, "level"))
+        y = outputs(
+            convert(truth, c.spec.unit.form, "output"),
+            specific_forces(resolve.scheme(c), R, "level"),
+        )
         samples = y[:, None, :] + rng.normal(0.0, STD, (len(y), N, 3))
         mean, std = samples.mean(axis=1), samples.std(axis=1, ddof=1)
         if swap is not None:
             i, j = swap
             mean[[i, j]], std[[i, j]] = mean[[j, i]], std[[j, i]]
-        for p in range(c.scheme.n_positions):
+        for p in range(resolve.scheme(c).n_positions):
             t = start + dt.timedelta(hours=k, minutes=4 * p)
             rows.append(
                 [

@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from mcal.analysis.adaptive import adaptive_monte_carlo, batch_size
 from mcal.analysis.budget import GumInputs, Inputs, budget, gum_validation, numerical_tolerance
 from mcal.cli import main
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.engine.simulate import simulate, simulate_arrays
 from mcal.physics import turntable as T
 from mcal.physics.coefficients import COEFFICIENTS
@@ -102,7 +102,7 @@ def test_fast_and_full_paths_agree_with_turntable_errors(conv):
         turntable=TABLE,
         gravity={"value": 9.80665, "u": 2e-5},
     )
-    m = load_config(cfg).simulation_model()
+    m = resolve.engine_model(load_config(cfg))
     _, fast = simulate_arrays(replace(m, path="fast"), 2000, 3)
     _, full = simulate_arrays(replace(m, path="full"), 2000, 3)
     np.testing.assert_allclose(fast, full, rtol=0, atol=1e-13)
@@ -117,7 +117,7 @@ def test_gravity_scales_the_response_exactly():
         noise={"white": 1e-9},
         gravity={"value": 9.81, "u": 1e-3},
     )
-    m = load_config(cfg).simulation_model()
+    m = resolve.engine_model(load_config(cfg))
     true, est = simulate_arrays(m, 1000, 2)
     ratio = est[3] / true[3]
     assert np.all(np.abs(est[0] - true[0]) < 1e-8)
@@ -138,7 +138,7 @@ def test_budget_white_noise_term_is_the_closed_form_and_the_sum_checks():
         noise={"white": 1e-5},
         turntable=TABLE,
     )
-    m = load_config(cfg).simulation_model()
+    m = resolve.engine_model(load_config(cfg))
     n = 50_000
     b = budget(m, n, 4)
     S = build_scheme("xu2019").AtA_inv
@@ -163,7 +163,7 @@ def test_scale_factor_is_second_order_in_the_body_convention_and_gum_fails_it():
     """
     tilt = normal_tilt("body", 100, gamma={"dist": "normal", "sigma": 100})
     cfg = base_config(tilt=tilt, noise={"white": 1e-7})
-    m = load_config(cfg).simulation_model()
+    m = resolve.engine_model(load_config(cfg))
     n = 200_000
     b = budget(m, n, 5)
     k1 = b.coefficients["k1_x"].budget
@@ -212,7 +212,7 @@ def test_budget_is_reproducible_and_independent_of_the_chunk(tmp_path, monkeypat
 
 
 def test_inputs_error_is_zero_at_a_perfect_table():
-    m = load_config(base_config(turntable=TABLE)).simulation_model()
+    m = resolve.engine_model(load_config(base_config(turntable=TABLE)))
     inp = Inputs(m)
     x = np.zeros_like(inp.mean)
     x[inp.groups["gravity"]] = 1.0
@@ -305,7 +305,7 @@ def test_campaign_samples_auto_runs_exactly_the_adaptive_batches():
     for c in a["criteria"].values():
         assert max(c["y"], c["u"], c["low"], c["high"]) <= c["delta"]
     # the summary's run is the batches' samples: its mean error equals the pooled one
-    m = load_config(cfg).simulation_model(None, None)
+    m = resolve.engine_model(load_config(cfg), None, None)
     true, est = simulate_arrays(m, a["samples"], cfg["seed"], 0)
     np.testing.assert_allclose(
         [entry["coefficients"][n]["mean_err"] for n in COEFFICIENTS],

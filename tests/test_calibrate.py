@@ -20,7 +20,7 @@ import yaml
 
 from mcal.analysis.calibration import identifiability, normal_equivalent
 from mcal.cli import main
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.config.calibration import calibration_setup
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import COEFFICIENTS, convert
@@ -67,8 +67,10 @@ def simulate_units(
     (γ = 0), white noise and optional rounding to ``quantization``; returns (frame, tilts).
     """
     c = load_config(cfg)
-    scheme, conv = c.scheme, c.spec.tilt.convention
-    nom = convert(c.nominal, c.form, "output") if truth_out is None else truth_out
+    scheme, conv = resolve.scheme(c), c.spec.tilt.convention
+    nom = (
+        convert(resolve.nominal(c), c.spec.unit.form, "output") if truth_out is None else truth_out
+    )
     rng = np.random.default_rng(seed)
     rows, tilts = [], []
     for u in range(n):
@@ -111,7 +113,7 @@ def test_noise_free_level_table_returns_the_generating_coefficients():
     c = load_config(cfg)
     for u in r.units:
         got = np.array([u.coefficients[n].value for n in COEFFICIENTS])
-        np.testing.assert_allclose(got, c.nominal, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got, resolve.nominal(c), rtol=1e-12, atol=1e-15)
         assert max(abs(x) for row in u.residuals.values for x in row) < 1e-9
 
 
@@ -210,7 +212,7 @@ def coverage_run(case, n: int, seed: int, levelling: int):
     )
     frame, tilts = simulate_units(cfg, n, seed, tilt_sigma=5.0, white=0.01, quantization=1e-3)
     r = calibrate(cfg, frame, attribution=False)
-    truth = load_config(cfg).nominal
+    truth = resolve.nominal(load_config(cfg))
     value = np.array([[u.coefficients[c].value for c in COEFFICIENTS] for u in r.units])
     U = np.array([[u.coefficients[c].U for c in COEFFICIENTS] for u in r.units])
     u = np.array([[u.coefficients[c].u for c in COEFFICIENTS] for u in r.units])
@@ -273,7 +275,7 @@ def test_joint_tilt_estimate_covers_the_true_tilt():
     lo, hi = coverage_band(0.9545, n)
     assert np.all((inside.mean(axis=0) >= lo) & (inside.mean(axis=0) <= hi)), inside.mean(0)
     # and the coefficients are corrected: the tilt's ±α/2 misalignment shift is gone
-    truth = load_config(cfg).nominal
+    truth = resolve.nominal(load_config(cfg))
     err = np.array([[u.coefficients[c].value for c in COEFFICIENTS] for u in r.units]) - truth
     assert np.abs(err.mean(axis=0)).max() < 3 * err.std(axis=0).max() / math.sqrt(n) + 1e-12
 
@@ -310,7 +312,7 @@ def test_levelling_term_is_the_campaigns_tilt_effect():
     from mcal.engine.simulate import simulate
 
     c = load_config(cfg)
-    res = simulate(c.simulation_model(), 20000, seed=3)
+    res = simulate(resolve.engine_model(c), 20000, seed=3)
     rms = np.sqrt(res.errors.std**2 + res.errors.mean**2)
     for n in ("k1_x", "E_xy", "E_yx"):
         i = COEFFICIENTS.index(n)
@@ -391,7 +393,7 @@ def test_implausible_values_make_the_data_not_valid():
     c = load_config(cfg)
     frames = []
     for serial, factor, seed in (("TEN", 10.0, 42), ("NEAR", 1.9, 43)):
-        truth = convert(c.nominal, c.form, "output").copy()
+        truth = convert(resolve.nominal(c), c.spec.unit.form, "output").copy()
         truth[3:6] *= factor
         f, _ = simulate_units(cfg, 1, seed, truth_out=truth)
         frames.append(f.assign(unit=serial))
@@ -487,8 +489,8 @@ def test_time_series_layout_and_per_position_noise():
     """
     cfg = demo_like(calibration={"noise": "per-position"})
     c = load_config(cfg)
-    sch = c.scheme
-    nom = convert(c.nominal, c.form, "output")
+    sch = resolve.scheme(c)
+    nom = convert(resolve.nominal(c), c.spec.unit.form, "output")
     y = forward.outputs(nom, sch.codes, "level")
     rng = np.random.default_rng(8)
     rows = []
@@ -524,7 +526,7 @@ def test_time_series_layout_and_per_position_noise():
 def test_per_position_layout_with_std_columns_and_codes():
     cfg = demo_like(calibration={"noise": "per-position"})
     frame, _ = simulate_units(cfg, 1, 9)
-    codes = load_config(cfg).scheme.codes
+    codes = resolve.scheme(load_config(cfg)).codes
     frame["position"] = [codes[p - 1] for p in frame["position"]]
     frame = frame.sample(frac=1.0, random_state=1)  # any row order, positions by code
     frame["n"] = 100
@@ -532,7 +534,7 @@ def test_per_position_layout_with_std_columns_and_codes():
         frame[f"std_{a}"] = 0.1
     u = calibrate(cfg, frame, attribution=False).units[0]
     line = next(b for b in u.budget if b.short == "noise: per position")
-    S = load_config(cfg).scheme.AtA_inv
+    S = resolve.scheme(load_config(cfg)).AtA_inv
     # se = 0.1/√100 at every position: H diag(se²) Hᵀ = 0.01²(AᵀA)⁻¹ exactly; divided by the
     # fitted k1 (1000 to the noise's 1e-5 relative) for the normalised K0
     assert line.u["k0_x"] == pytest.approx(0.01 * math.sqrt(S[0, 0]) / 1000.0, rel=1e-4)
@@ -555,7 +557,7 @@ def test_guard_band_uses_the_units_own_expanded_uncertainty():
     c = load_config(cfg)
     probe, _ = simulate_units(cfg, 1, 12, tilt_sigma=0.0, white=0.0)
     U = calibrate(cfg, probe, attribution=False).units[0].coefficients["E_xy"].U
-    truth = c.nominal.copy()
+    truth = resolve.nominal(c).copy()
     truth[COEFFICIENTS.index("E_xy")] = 4e-5 - 0.5 * U
     frame, _ = simulate_units(
         cfg, 1, 12, tilt_sigma=0.0, white=0.0, truth_out=convert(truth, "normalised", "output")
@@ -579,7 +581,7 @@ def test_failing_unit_is_attributed_in_the_same_run():
         cfg = yaml.safe_load(fh)
     cfg["calibration"] = {"noise": "model"}
     c = load_config(cfg)
-    truth = c.nominal.copy()
+    truth = resolve.nominal(c).copy()
     truth[COEFFICIENTS.index("E_xy")] = 0.03  # beyond |E| ≤ 0.02: the unit changed
     frame, _ = simulate_units(
         cfg, 1, 13, tilt_sigma=0.0, white=1e-6, truth_out=convert(truth, "normalised", "output")
@@ -985,7 +987,7 @@ def test_the_turntable_and_gravity_sources_enter_the_certificates_uncertainty():
     for name in COEFFICIENTS:
         u2 = sum(b.u[name] ** 2 for b in unit.budget if b.combined)
         assert unit.coefficients[name].u ** 2 == pytest.approx(u2, rel=1e-9), name
-    model = load_config(cfg).simulation_model()
+    model = resolve.engine_model(load_config(cfg))
     for short, source in sources.items():
         res = simulate(replace(model, crn=frozenset({source})), 20000, 5, 0)
         rms = np.hypot(res.errors.mean, res.errors.std)

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 import mcal
+from mcal.config import resolve
 from mcal.config.campaign import load_config
 from mcal.errors import ConfigError
 
@@ -122,7 +123,7 @@ def test_valid_config_loads_with_defaults():
     c = load_config(base_config())
     assert c.spec.monte_carlo.chunk == 16384
     assert c.output_dir.as_posix() == "reports/test"
-    assert c.scheme.n_positions == 12
+    assert resolve.scheme(c).n_positions == 12
 
 
 def test_yaml_reads_exponents_without_a_dot(tmp_path):
@@ -158,18 +159,18 @@ def test_disk_check_counts_sweep_values_and_only_what_the_run_keeps(monkeypatch,
     from collections import namedtuple
 
     import mcal
-    from mcal.config.campaign import SAMPLE_BYTES
+    from mcal.config.resolve import SAMPLE_BYTES
 
     cfg = base_config(sweep={"tilt": [1, 2, 3]}, tilt={"equal": 0}, monte_carlo={"samples": 10**6})
     c = load_config(cfg)  # loading checks no disk
-    assert c.sample_table_bytes == 3 * 10**6 * SAMPLE_BYTES
+    assert resolve.sample_table_bytes(c) == 3 * 10**6 * SAMPLE_BYTES
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**12, 0, 10**9))
     with pytest.raises(ConfigError, match=r"× 3 sweep values.*of disk.*--no-samples"):
         mcal.run(c, staging=tmp_path)
     assert list(tmp_path.iterdir()) == []
     cfg["output"] = {"samples": False}
-    assert load_config(cfg).sample_table_bytes == 0
+    assert resolve.sample_table_bytes(load_config(cfg)) == 0
 
 
 def _cli(*args, cwd):

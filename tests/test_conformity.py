@@ -25,6 +25,7 @@ from scipy import stats
 
 import mcal
 from mcal.cli import main
+from mcal.config import resolve
 from mcal.config.inference import inference_problem as resolve_inference
 from mcal.conformity import (
     DecisionRule,
@@ -382,7 +383,7 @@ def test_the_config_layer_resolves_without_a_pilot_and_the_pilot_u_is_the_error_
     monkeypatch.setattr(pilot, "simulate", real)
     u, u_se, n = pilot.measurement_uncertainty(c)
     n_cfg = c.spec.decision.uncertainty_samples
-    errors = real(c.simulation_model(), n_cfg, c.spec.seed, UNCERTAINTY_STREAM).errors
+    errors = real(resolve.engine_model(c), n_cfg, c.spec.seed, UNCERTAINTY_STREAM).errors
     assert n == n_cfg
     np.testing.assert_allclose(u, errors.std, rtol=1e-12)
     np.testing.assert_allclose(u_se, u / np.sqrt(2 * (n - 1)), rtol=1e-12)
@@ -410,14 +411,14 @@ def test_sensitivity_equals_finite_differences_and_the_body_symmetry():
     for convention in ("body", "level"):
         for name in ("xu2019", "twelve-90", "twelve-180", "twentyfour"):
             s = build_scheme(name)
-            S = sensitivity(s, convention, c.nominal, c.form)
+            S = sensitivity(s, convention, resolve.nominal(c), c.spec.unit.form)
             p = replace(base, scheme=s, convention=convention)
             h = 0.1
             fd = np.column_stack(
                 [
                     (
-                        noise_free(p, c.nominal, np.eye(3)[a] * h)
-                        - noise_free(p, c.nominal, -np.eye(3)[a] * h)
+                        noise_free(p, resolve.nominal(c), np.eye(3)[a] * h)
+                        - noise_free(p, resolve.nominal(c), -np.eye(3)[a] * h)
                     )
                     / (2 * h)
                     for a in range(3)
@@ -425,11 +426,14 @@ def test_sensitivity_equals_finite_differences_and_the_body_symmetry():
             )
             np.testing.assert_allclose(S, fd, atol=1e-12 * 1000, rtol=1e-6)
     body = [
-        sensitivity(build_scheme(n), "body", c.nominal, c.form) for n in ("xu2019", "twentyfour")
+        sensitivity(build_scheme(n), "body", resolve.nominal(c), c.spec.unit.form)
+        for n in ("xu2019", "twentyfour")
     ]
     np.testing.assert_allclose(body[0], body[1], atol=1e-18)
     assert np.all(np.abs(body[0][:3]) < 1e-12)
-    level180 = sensitivity(build_scheme("twelve-180"), "level", c.nominal, c.form)
+    level180 = sensitivity(
+        build_scheme("twelve-180"), "level", resolve.nominal(c), c.spec.unit.form
+    )
     assert np.all(np.abs(level180) < 1e-15)
 
 
@@ -610,12 +614,12 @@ def test_the_binding_constraint_at_its_limits(rc0, max_spec, binds):
         for s, c in ((0.0, rc0), (10.0, max(rc0, 0.002)))
     ]  # fmt: skip
     schemes = {"s": {"risks": rows, "max_spec_arcsec": max_spec}}
-    campaign = SimpleNamespace(decision_rule=SimpleNamespace(rule="simple"))
+    setup = SimpleNamespace(decision_rule=SimpleNamespace(rule="simple"))
     ranking = rank_schemes(schemes, 10.0, 0.01, 0.001)
     guard = {"scheme": "s", "spec_arcsec": 10.0, "r": 0.5, "feasible": True,
              "consumer_risk": rate(0.001), "producer_risk": rate(0.02),
              "producer_risk_simple": rate(0.005)}  # fmt: skip
-    text, levers = binding_constraint(schemes, ranking, 10.0, 0.01, 0.001, campaign, guard)
+    text, levers = binding_constraint(schemes, ranking, 10.0, 0.01, 0.001, setup, guard)
     assert text.startswith(binds), text
     if binds == "the tilt":
         assert levers[0] == f"re-level the table to ±{max_spec:.3g}″"
@@ -640,13 +644,14 @@ def test_the_guard_band_lever_meets_the_consumers_risk_target_and_states_its_cos
 
     cfg = yaml.safe_load(open("configs/demo.yaml"))
     n, target = 20000, 0.001
-    g = guard_lever(load_config(cfg), "twentyfour", 10.0, n, target)
+    g = guard_lever(resolve.campaign_setup(load_config(cfg)), "twentyfour", 10.0, n, target)
     assert g["feasible"] and g["r"] > 0
     assert g["consumer_risk"]["count"] <= target * n < g["consumer_risk"]["count"] + 1
 
     def risks(r):
         c = dict(cfg, decision={**cfg.get("decision", {}), "rule": "guarded", "guard": {"r": r}})
-        curve = scheme_curves(DesignTask(load_config(c), "twentyfour", (10.0,), n, 0))
+        setup = resolve.campaign_setup(load_config(c))
+        curve = scheme_curves(DesignTask(setup, "twentyfour", (10.0,), n, 0))
         row = curve["curve"][0]
         return row["consumer_risk"]["count"], row["producer_risk"]["count"]
 
@@ -666,7 +671,7 @@ def test_the_guard_band_lever_with_a_coefficient_measured_without_error():
     cfg = yaml.safe_load(open("configs/demo.yaml"))
     cfg["noise"] = {"white": 0.0}
     cfg["tilt"] = {"convention": cfg["tilt"]["convention"], "alpha": 0, "beta": 0}
-    c = load_config(cfg)
+    c = resolve.campaign_setup(load_config(cfg))
     g = guard_lever(c, "twentyfour", 0.0, 5000, 0.001)
     row = scheme_curves(DesignTask(c, "twentyfour", (0.0,), 5000, 0))["curve"][0]
     assert g["r"] == 0.0 and g["feasible"]

@@ -16,6 +16,7 @@ import yaml
 
 import mcal
 from mcal.cli import main
+from mcal.config import resolve
 from mcal.workflow.pilot import inference_problem
 
 from .conftest import base_config, dask_processes
@@ -271,7 +272,7 @@ def test_engine_tasks_carry_their_own_streams(cluster):
     from mcal.config import load_config
     from mcal.engine.simulate import simulate
 
-    m = load_config(base_config()).simulation_model()
+    m = resolve.engine_model(load_config(base_config()))
     n = 20 * 16384
     a = simulate(m, n, 5, kernel="numpy")
     with executor("dask", 2, cluster.scheduler_address) as ex:

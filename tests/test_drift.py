@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.config.calibration import calibration_setup
 from mcal.errors import ConfigError
 from mcal.physics.coefficients import COEFFICIENTS, convert
@@ -42,7 +42,7 @@ def _station(n: int, seed: int, drift=DRIFT) -> pd.DataFrame:
     """n units on CODES: forward.outputs with tilt N(0, 1″) in α and β, white noise 0.01, and
     out_i += drift_i × (p − (P − 1)/2) at the p-th position of the scheme's order."""
     c = load_config(_config("off"))
-    truth = convert(c.nominal, c.form, "output")
+    truth = convert(resolve.nominal(c), c.spec.unit.form, "output")
     rng = np.random.default_rng(seed)
     P = len(CODES)
     step = np.arange(P) - (P - 1) / 2
@@ -76,7 +76,7 @@ def test_a_corrected_drift_is_recovered_and_the_coefficients_cover_the_truth():
     assert list(r.units[0].terms) == drifts
     assert r.units[0].terms["drift_x"].unit == "g/position"
     assert r.units[0].residuals.dof == len(CODES) - 5
-    truth = np.concatenate([c.nominal, DRIFT / 1000.0])  # k1 = 1000 output/g
+    truth = np.concatenate([resolve.nominal(c), DRIFT / 1000.0])  # k1 = 1000 output/g
     value = np.array([[*[x.coefficients[k].value for k in COEFFICIENTS],
                        *[x.terms[k].value for k in drifts]] for x in r.units])  # fmt: skip
     U = np.array([[*[x.coefficients[k].U for k in COEFFICIENTS],
@@ -92,7 +92,7 @@ def test_a_corrected_drift_is_recovered_and_the_coefficients_cover_the_truth():
         rw, sw = variance_ratio(value - truth, wrong * u)
         assert abs(rw - 1) > 4 * sw, (wrong, rw, sw)
     plain = calibrate(_config("off"), frame, attribution=False)
-    err = _values(plain) - c.nominal
+    err = _values(plain) - resolve.nominal(c)
     f = np.array([forward.position_matrix(code)[2] for code in CODES])
     step = np.arange(len(CODES)) - (len(CODES) - 1) / 2
     image = np.linalg.lstsq(np.column_stack([np.ones(len(f)), f]), step, rcond=None)[0]

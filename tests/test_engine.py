@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import mcal
+from mcal.config import resolve
 from mcal.engine.distributions import Fixed, Normal, TruncNormal, Uniform
 from mcal.engine.simulate import BLOCK, Noise, SimulationModel, Tilt, simulate
 from mcal.engine.stats import N_BINS, PILOT, StreamingStats
@@ -301,7 +302,7 @@ def test_workers_give_bit_identical_numbers(path):
         monte_carlo={"path": path},
         unit={**base_config()["unit"], "spread": {"E": {"dist": "normal", "sigma": 1e-5}}},
     )
-    m = load_config(cfg).simulation_model()
+    m = resolve.engine_model(load_config(cfg))
     n = (2 * MIN_BLOCKS_PER_WORKER + 3) * BLOCK - 77
     a = simulate(m, n, 3, workers=1)
     b = simulate(m, n, 3, workers=2)

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from mcal.cli import main
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.engine.simulate import simulate
 from mcal.physics.coefficients import COEFFICIENTS, convert
 from mcal.physics.ieee1293 import TERMS, observability, term_outputs
@@ -120,7 +120,7 @@ def test_the_engine_simulates_the_terms_and_the_linear_fit_keeps_their_bias(path
     k1_y by k1·K3 = 0.2 (xu2019, the observability's factors); the white noise's standard
     error of the mean error (u/√n, with u from the run) bounds the agreement at 4 s.e."""
     cfg = _k2_config(terms=["K2", "K3"], values={"K2_x": 1e-4, "K3_y": 2e-4})
-    m = replace(load_config(cfg).simulation_model(), path=path)
+    m = replace(resolve.engine_model(load_config(cfg)), path=path)
     r = simulate(m, 20000, 1, 0)
     se = r.errors.std / np.sqrt(20000)
     assert abs(r.errors.mean[0] - 1e-4 / 3) < 4 * se[0]
@@ -256,9 +256,9 @@ def test_calibrate_fits_the_terms_and_their_u_covers_the_truth():
 
     cfg = _terms_config()
     c = load_config(cfg)
-    truth_out = convert(c.nominal, c.form, "output")
+    truth_out = convert(resolve.nominal(c), c.spec.unit.form, "output")
     n = 600
-    frame = _term_station(c.scheme.codes, truth_out, TERM_VALUES, n, seed=12)
+    frame = _term_station(resolve.scheme(c).codes, truth_out, TERM_VALUES, n, seed=12)
     r = calibrate(cfg, frame, attribution=False)
     u0 = r.units[0]
     order = {"K2": 0, "K3": 1, "Kc": 2}  # term_names: per term, then per accelerometer
@@ -267,7 +267,7 @@ def test_calibrate_fits_the_terms_and_their_u_covers_the_truth():
     assert u0.tilt.mode == "budget"
     assert any("IEEE 1293 terms" in ch.message for ch in u0.checks)  # why not joint
     assert r.units[0].residuals.dof == 36 - 4 - 4  # K2, K3 and two Kc per accelerometer
-    truth = np.concatenate([c.nominal, [TERM_VALUES[k] for k in u0.terms]])
+    truth = np.concatenate([resolve.nominal(c), [TERM_VALUES[k] for k in u0.terms]])
     allnames = list(COEFFICIENTS) + list(u0.terms)
     value = np.array([[x.coefficients[k].value for k in COEFFICIENTS]
                       + [x.terms[k].value for k in u0.terms] for x in r.units])  # fmt: skip
@@ -296,8 +296,8 @@ def test_calibrate_fits_the_terms_and_their_u_covers_the_truth():
     lin_cfg = _terms_config(model={})
     lin_cfg["calibration"]["tilt"] = "budget"  # a joint tilt would absorb part of the terms
     lin = calibrate(lin_cfg, frame[frame.unit < "U030"], attribution=False)
-    err0 = np.array([x.coefficients["k0_x"].value for x in lin.units]) - c.nominal[0]
-    f = np.array([forward.position_matrix(code)[2] for code in c.scheme.codes])
+    err0 = np.array([x.coefficients["k0_x"].value for x in lin.units]) - resolve.nominal(c)[0]
+    f = np.array([forward.position_matrix(code)[2] for code in resolve.scheme(c).codes])
     v = TERM_VALUES
     term_x = f[:, 0] * (v["K2_x"] * f[:, 0] + v["K3_x"] * f[:, 0] ** 2 + v["Kc_xy"] * f[:, 1]
                         + v["Kc_xz"] * f[:, 2])  # fmt: skip
@@ -316,9 +316,9 @@ def test_the_fitted_terms_reach_the_certificate_and_the_files(tmp_path):
     cfg = _terms_config()
     cfg["calibration"]["attribution"] = True
     c = load_config(cfg)
-    truth = convert(c.nominal, c.form, "output")
+    truth = convert(resolve.nominal(c), c.spec.unit.form, "output")
     truth[0] += 1.0  # k0_x 1 output unit (1e-3 g) off its nominal: beyond its ±5e-4 g
-    frame = _term_station(c.scheme.codes, truth, TERM_VALUES, 2, 5)
+    frame = _term_station(resolve.scheme(c).codes, truth, TERM_VALUES, 2, 5)
     raw = tmp_path / "raw.csv"
     frame.to_csv(raw, index=False, float_format="%.17g")
     cp = tmp_path / "t.yaml"

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.io.allan import noise_terms, pooled_adev
 from mcal.physics.coefficients import convert
 from mcal.workflow import calibrate
@@ -97,8 +97,8 @@ def test_a_time_series_file_carries_its_noise_to_calibration_json_and_the_checks
     info line in its checks naming the recommended dwell or that the curve still falls."""
     cfg = demo_like()
     c = load_config(cfg)
-    sch = c.scheme
-    y = forward.outputs(convert(c.nominal, c.form, "output"), sch.codes, "level")
+    sch = resolve.scheme(c)
+    y = forward.outputs(convert(resolve.nominal(c), c.spec.unit.form, "output"), sch.codes, "level")
     rng = np.random.default_rng(3)
     rows = []
     n, rate = 256, 10.0
@@ -127,13 +127,13 @@ def test_a_time_series_file_carries_its_noise_to_calibration_json_and_the_checks
     caption = "Allan deviation of each accelerometer's time series, pooled over the positions"
     assert caption in render_certificate(u, r.file)
     assert caption not in render_certificate(per_position.units[0], per_position.file)
-    assert summary_context(r.file, r.units, r.campaign.limits)["adev"].startswith(
+    assert summary_context(r.file, r.units, resolve.limits(r.campaign))["adev"].startswith(
         "data:image/svg+xml;base64,"
     )
     assert (
-        summary_context(r.file, r.units, r.campaign.limits)["adev_units"] == 1
-        and summary_context(per_position.file, per_position.units, per_position.campaign.limits)[
-            "adev"
-        ]
+        summary_context(r.file, r.units, resolve.limits(r.campaign))["adev_units"] == 1
+        and summary_context(
+            per_position.file, per_position.units, resolve.limits(per_position.campaign)
+        )["adev"]
         is None
     )

@@ -15,7 +15,7 @@ import yaml
 from scipy import stats
 
 from mcal.cli import main
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.conformity import prior_of
 from mcal.engine.distributions import DISTRIBUTIONS
 from mcal.errors import RegistryError
@@ -77,11 +77,11 @@ def test_a_toy_source_registered_once_reaches_all_five_commands(toy):
     from mcal.engine.simulate import simulate
 
     campaign = load_config(_demo())
-    model = campaign.simulation_model()
+    model = resolve.engine_model(campaign)
     assert "toy_lift" in [s.name for s in model_sources.present(model)]
     # run: the engine draws it; alone (crn) it gives u(k1)/k1 = U_TOY
     alone = simulate(replace(model, crn=frozenset({"toy_lift"})), 20000, 5, 0)
-    k1 = campaign.nominal[3]
+    k1 = resolve.nominal(campaign)[3]
     assert alone.errors.std[3] / k1 == pytest.approx(U_TOY, rel=0.03)
     without = simulate(replace(model, crn=frozenset({"white"})), 20000, 5, 0)
     assert without.errors.std[3] < 0.1 * alone.errors.std[3]
@@ -96,10 +96,12 @@ def test_a_toy_source_registered_once_reaches_all_five_commands(toy):
     # (measured 9e-13 relative), so 1e-9 leaves only floating-point room
     assert line["u_first"] / k1 == pytest.approx(U_TOY, rel=1e-9)
     # design: a 3e-4 scale error against a 50 ppm k1 tolerance fails most units
-    with_toy = design(campaign, ["twelve-180"], specs=(0.0,), samples=4000)
+    with_toy = design(resolve.campaign_setup(campaign), ["twelve-180"], specs=(0.0,), samples=4000)
     model_sources.SOURCES.unregister("toy_lift")
     try:
-        level = design(load_config(_demo()), ["twelve-180"], specs=(0.0,), samples=4000)
+        level = design(
+            resolve.campaign_setup(load_config(_demo())), ["twelve-180"], specs=(0.0,), samples=4000
+        )
     finally:
         model_sources.register(toy)
     rate = with_toy.schemes["twelve-180"].risks[0].pass_.rate

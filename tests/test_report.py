@@ -17,6 +17,7 @@ import yaml
 
 import mcal
 from mcal.cli import main
+from mcal.config import resolve
 from mcal.physics.coefficients import COEFFICIENTS
 from mcal.report import CampaignReport, render_campaign
 from mcal.report.acceptance import render_acceptance
@@ -454,7 +455,8 @@ def test_the_narrowed_user_agent_sheet_lays_out_every_report_box_for_box(campaig
             "invalid.html", **invalid_context(invalid, unit_file(invalid, r.file), 1e-6)
         ),
         "summary": render(
-            "calibration_summary.html", **summary_context(r.file, r.units, r.campaign.limits)
+            "calibration_summary.html",
+            **summary_context(r.file, r.units, resolve.limits(r.campaign)),
         ),
     }
     item = htmls["invalid"].replace(

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from mcal.analysis.calibration.temperature import QUADRATIC_P, fit_temperature
-from mcal.config import load_config
+from mcal.config import load_config, resolve
 from mcal.errors import InputError
 from mcal.physics.coefficients import convert
 from mcal.workflow import calibrate
@@ -33,9 +33,9 @@ def _runs(n_items: int, seed: int, temps=TEMPS, curve=0.0, jitter=0.05, cfg=None
     k0(T) = k0 + a (T − 25) + curve (T − 25)², k1(T) = k1 (1 + b (T − 25)), tilt N(0, 5″),
     white noise 0.01, each position's temperature T + N(0, jitter)."""
     c = load_config(cfg or demo_like())
-    nominal = np.array(c.nominal, dtype=float)
+    nominal = np.array(resolve.nominal(c), dtype=float)
     rng = np.random.default_rng(seed)
-    codes = c.scheme.codes
+    codes = resolve.scheme(c).codes
     rows = []
     for k in range(n_items):
         for T in temps:
@@ -43,7 +43,7 @@ def _runs(n_items: int, seed: int, temps=TEMPS, curve=0.0, jitter=0.05, cfg=None
             v[0:3] += SLOPE_K0 * (T - 25) + curve * (T - 25) ** 2
             v[3:6] *= 1 + SLOPE_K1 * (T - 25)
             a, b = rng.normal(0.0, 5.0, 2) * forward.ARCSEC
-            y = forward.outputs(convert(v, c.form, "output"), codes, "level", (a, b, 0.0))
+            y = forward.outputs(convert(v, c.spec.unit.form, "output"), codes, "level", (a, b, 0.0))
             y = y + rng.normal(0.0, 0.01, y.shape)
             t = T + rng.normal(0.0, jitter, len(codes))
             rows += [{"unit": f"U{k:03d}", "position": p + 1, "out_x": y[p, 0],
@@ -87,8 +87,8 @@ def test_a_calibration_at_four_temperatures_recovers_the_coefficients_within_u()
     assert list(model.runs) == ["U000@5.0C", "U000@25.0C", "U000@45.0C", "U000@65.0C"]
     assert model.reference_c == 25.0
     c = load_config(cfg)
-    truth = {**{f"k0_{a}": (c.nominal[i], SLOPE_K0[i]) for i, a in enumerate("xyz")},
-             **{f"k1_{a}": (c.nominal[3 + i], c.nominal[3 + i] * SLOPE_K1[i])
+    truth = {**{f"k0_{a}": (resolve.nominal(c)[i], SLOPE_K0[i]) for i, a in enumerate("xyz")},
+             **{f"k1_{a}": (resolve.nominal(c)[3 + i], resolve.nominal(c)[3 + i] * SLOPE_K1[i])
                 for i, a in enumerate("xyz")}}  # fmt: skip
     lo, hi = coverage_band(r.file.coverage_probability, n)
     for name, (at, slope) in truth.items():

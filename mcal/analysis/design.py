@@ -25,7 +25,6 @@ For each scheme (in the config's tilt convention):
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,9 +42,7 @@ from .acceptance import apply_rule
 from .attribution.priors import ANGLES, output_jacobian
 from .design_levers import binding_constraint, largest_spec, rank_schemes, term_effects, terms_lever
 from .design_results import DesignFile
-
-if TYPE_CHECKING:
-    from ..config.campaign import Campaign
+from .setup import CampaignSetup
 
 ARCSEC = np.pi / 648000.0
 #: The default grid of levelling specs [arcsec]: 0 (the noise alone) and 19 values from 0.5″
@@ -108,8 +105,9 @@ class DesignTask:
 
     Attributes
     ----------
-    campaign : Campaign
-        The validated config.
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis
+        (:func:`mcal.config.resolve.campaign_setup`).
     scheme : str
         The scheme's name.
     specs : tuple
@@ -124,7 +122,7 @@ class DesignTask:
         The joint R_C target.
     """
 
-    campaign: Campaign
+    setup: CampaignSetup
     scheme: str
     specs: tuple
     samples: int
@@ -133,9 +131,14 @@ class DesignTask:
     consumer: float = 0.001
 
 
-def _tilt_within(campaign, spec: float):
+def _scheme(setup: CampaignSetup, name: str):
+    """The scheme ``name``, or the config's own for ``'config'``."""
+    return setup.scheme if name == "config" else build_scheme(name)
+
+
+def _tilt_within(setup, spec: float):
     """The campaign's tilt with α, β (and γ in the body convention) uniform on ±spec."""
-    t = campaign.tilt()
+    t = setup.model.tilt
     s = spec * ARCSEC
     u = Uniform(-s, s)
     gamma = u if t.convention == "body" else t.gamma
@@ -151,7 +154,7 @@ def scheme_curves(task: DesignTask) -> dict:
     Parameters
     ----------
     task : DesignTask
-        The campaign, the scheme, the specs [arcsec], the samples and the risk targets.
+        The setup, the scheme, the specs [arcsec], the samples and the risk targets.
 
     Returns
     -------
@@ -165,15 +168,15 @@ def scheme_curves(task: DesignTask) -> dict:
     ----------
     JCGM 106:2012 §9 (global risks, here joint over the checked coefficients).
     """
-    campaign = task.campaign
-    scheme = build_scheme(task.scheme if task.scheme != "config" else campaign.spec.scheme)
-    lower, upper = campaign.limits
-    rule = campaign.decision_rule
-    priors = [prior_of(campaign.nominal[i], campaign.spread[i]) for i in range(12)]
+    setup = task.setup
+    scheme = _scheme(setup, task.scheme)
+    lower, upper = setup.limits
+    rule = setup.decision_rule
+    priors = [prior_of(setup.nominal[i], setup.spread[i]) for i in range(12)]
     checked = np.isfinite(lower) | np.isfinite(upper)
 
     def row(spec):
-        true, est = _calibrations(campaign, task.scheme, spec, task.samples)
+        true, est = _calibrations(setup, task.scheme, spec, task.samples)
         err = est - true
         u = err.std(axis=1, ddof=1)
         n = task.samples
@@ -219,17 +222,17 @@ def scheme_curves(task: DesignTask) -> dict:
     }
 
 
-def _calibrations(campaign, scheme_name: str, spec: float, samples: int):
+def _calibrations(setup, scheme_name: str, spec: float, samples: int):
     """(true, est) [12, n] of ``samples`` calibrations of one scheme with the tilt uniform on
     ±spec, on the design's random stream (the same numbers as its risk curve at that spec).
     """
-    scheme = build_scheme(scheme_name if scheme_name != "config" else campaign.spec.scheme)
-    base = replace(campaign.simulation_model(), scheme=scheme)
-    model = replace(base, tilt=_tilt_within(campaign, spec))
-    return simulate_arrays(model, samples, campaign.spec.seed, DESIGN_STREAM)
+    scheme = _scheme(setup, scheme_name)
+    base = replace(setup.model, scheme=scheme)
+    model = replace(base, tilt=_tilt_within(setup, spec))
+    return simulate_arrays(model, samples, setup.seed, DESIGN_STREAM)
 
 
-def guard_lever(campaign, scheme_name: str, spec: float, samples: int, consumer: float) -> dict:
+def guard_lever(setup, scheme_name: str, spec: float, samples: int, consumer: float) -> dict:
     """The smallest guard band w = r·U (U = k·u per coefficient, u the
     coefficient's error spread at this spec) of a guarded binary rule (ILAC-G8 §4.2.2) that
     brings the joint consumer's risk to its target, and the producer's risk it costs, on the
@@ -244,7 +247,7 @@ def guard_lever(campaign, scheme_name: str, spec: float, samples: int, consumer:
 
     Parameters
     ----------
-    campaign : Campaign
+    setup : Campaign
         The validated config (its lot, noise, tolerances and coverage factor).
     scheme_name : str
         A scheme name, or ``'config'`` for the config's own scheme.
@@ -266,11 +269,11 @@ def guard_lever(campaign, scheme_name: str, spec: float, samples: int, consumer:
     ----------
     ILAC-G8:09/2019 §4.2.2; JCGM 106:2012 §8.
     """
-    lower, upper = campaign.limits
-    true, est = _calibrations(campaign, scheme_name, spec, samples)
+    lower, upper = setup.limits
+    true, est = _calibrations(setup, scheme_name, spec, samples)
     n = est.shape[1]
     u = (est - true).std(axis=1, ddof=1)
-    U = campaign.decision_rule.k * u
+    U = setup.decision_rule.k * u
     checked = np.isfinite(lower) | np.isfinite(upper)
     distance = np.minimum(est - lower[:, None], upper[:, None] - est)  # > 0 inside the limits
     with np.errstate(divide="ignore", invalid="ignore"):  # U = 0: w = r·U = 0 for every r
@@ -299,7 +302,7 @@ def guard_lever(campaign, scheme_name: str, spec: float, samples: int, consumer:
 
 
 def design(
-    campaign,
+    setup,
     schemes,
     specs=DEFAULT_SPECS,
     samples=100_000,
@@ -316,8 +319,9 @@ def design(
 
     Parameters
     ----------
-    campaign : Campaign
-        The validated config.
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis
+        (:func:`mcal.config.resolve.campaign_setup`).
     schemes : sequence of str
         Scheme names (``'config'`` for the config's own).
     specs : sequence of float
@@ -342,23 +346,22 @@ def design(
     ----------
     JCGM 106:2012 §9; ILAC-G8:09/2019 §4.
     """
-    require_honoured("design", campaign.simulation_model())
-    reference = campaign.spec.lab.levelling_spec  # the table's own spec, where stated
+    require_honoured("design", setup.model)
+    reference = setup.levelling_spec  # the table's own spec, where stated
     specs = tuple(sorted({float(s) for s in specs} | ({float(reference)} if reference else set())))
     tasks = [
-        DesignTask(campaign, s, specs, samples, k, producer, consumer)
-        for k, s in enumerate(schemes)
+        DesignTask(setup, s, specs, samples, k, producer, consumer) for k, s in enumerate(schemes)
     ]
     if executor is not None:
         curves = list(executor.imap(scheme_curves, tasks, progress))
     else:
         curves = pmap(scheme_curves, tasks, workers, progress)
-    convention = campaign.spec.tilt.convention
+    convention = setup.convention
     out = {}
     for name, c in zip(schemes, curves, strict=True):
-        scheme = build_scheme(name if name != "config" else campaign.spec.scheme)
-        S = sensitivity(scheme, convention, campaign.nominal, campaign.form)
-        scale = np.maximum(np.abs(campaign.nominal), 1.0)
+        scheme = _scheme(setup, name)
+        S = sensitivity(scheme, convention, setup.nominal, setup.form)
+        scale = np.maximum(np.abs(setup.nominal), 1.0)
         free = [COEFFICIENTS[i] for i in range(12) if np.all(np.abs(S[i]) <= ZERO * scale[i])]
         out[name] = {
             "codes": c["codes"],
@@ -369,28 +372,28 @@ def design(
             "max_spec_arcsec": c["max_spec"],
             "max_spec_grid_arcsec": c["max_spec_grid"],
             "risks": c["curve"],
-            "terms": term_effects(campaign, scheme),
+            "terms": term_effects(setup, scheme),
         }
     feasible = {k: v["max_spec_arcsec"] for k, v in out.items() if v["max_spec_arcsec"] is not None}
     recommended = max(feasible, key=lambda k: feasible[k]) if feasible else None
     ref = float(reference) if reference else specs[0]
     ranking = rank_schemes(out, ref, producer, consumer)
-    guard = guard_lever(campaign, ranking[0]["scheme"], ref, samples, consumer)
-    binding, levers = binding_constraint(out, ranking, ref, producer, consumer, campaign, guard)
-    lever = terms_lever(out, ranking[0]["scheme"], campaign)
+    guard = guard_lever(setup, ranking[0]["scheme"], ref, samples, consumer)
+    binding, levers = binding_constraint(out, ranking, ref, producer, consumer, setup, guard)
+    lever = terms_lever(out, ranking[0]["scheme"], setup)
     if lever is not None:
         levers = [*levers, lever]
     return DesignFile.model_validate(
         {
             "mcal_version": __version__,
-            "name": campaign.name,
-            "config_sha256": campaign.sha256,
+            "name": setup.name,
+            "config_sha256": setup.config_sha256,
             "convention": convention,
-            "form": campaign.form,
+            "form": setup.form,
             "samples": samples,
             "targets": {"producer_risk": producer, "consumer_risk": consumer},
             "specs_arcsec": list(specs),
-            "decision_rule": campaign.decision_rule.describe(),
+            "decision_rule": setup.decision_rule.describe(),
             "tilt_model": (
                 "α, β"
                 + (", γ" if convention == "body" else "")

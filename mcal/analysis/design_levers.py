@@ -16,7 +16,7 @@ from ..physics.schemes import SCHEMES, build_scheme
 TERM_SHARE = 0.1
 
 
-def term_effects(campaign, scheme) -> dict | None:
+def term_effects(setup, scheme) -> dict | None:
     """What the configured IEEE 1293 terms do on a scheme, exactly
     (:func:`mcal.physics.ieee1293.observability`): which it identifies when fitted together,
     and, left out of the linear fit, the bias each nonzero one leaves per coefficient in the
@@ -24,7 +24,7 @@ def term_effects(campaign, scheme) -> dict | None:
 
     Parameters
     ----------
-    campaign : Campaign
+    setup : Campaign
         The validated config (``model.terms``, ``model.values``, tolerances).
     scheme : Scheme
         The scheme.
@@ -35,13 +35,13 @@ def term_effects(campaign, scheme) -> dict | None:
         ``identified`` (names), ``unidentified`` (name to what it is confounded with) and
         ``biases``; None without terms.
     """
-    terms = campaign.spec.model.terms
+    terms = setup.terms
     if not terms:
         return None
     o = observability(scheme, terms)
-    values = campaign.spec.model.values
-    lower, upper = campaign.limits
-    k1 = convert(campaign.nominal, campaign.form, "output")[3:6]
+    values = setup.term_values
+    lower, upper = setup.limits
+    k1 = convert(setup.nominal, setup.form, "output")[3:6]
     biases = []
     for a in o.aliases:
         v = values.get(a.term, 0.0)
@@ -51,7 +51,7 @@ def term_effects(campaign, scheme) -> dict | None:
         # the factor is in the normalised form (K0 in g, k1 relative, e in rad): a scale
         # factor, or any coefficient of the output form, carries k1 of its accelerometer
         axis = "xyz".index(a.coefficient.split("_")[1][0])
-        scale = k1[axis] if (campaign.form == "output" or a.coefficient.startswith("k1")) else 1.0
+        scale = k1[axis] if (setup.form == "output" or a.coefficient.startswith("k1")) else 1.0
         bias = a.factor * v * scale
         half = 0.5 * (upper[i] - lower[i])
         share = abs(bias) / half if np.isfinite(half) and half > 0 else None
@@ -65,7 +65,7 @@ def term_effects(campaign, scheme) -> dict | None:
     }
 
 
-def terms_lever(schemes: dict, best: str, campaign) -> str | None:
+def terms_lever(schemes: dict, best: str, setup) -> str | None:
     """The IEEE 1293 terms as a lever: the left-out terms whose bias matters
     (≥ :data:`TERM_SHARE` of a tolerance) on the best scheme, and the schemes, of the study and
     of the named tumbles, that identify every configured term with a nonzero value.
@@ -76,8 +76,9 @@ def terms_lever(schemes: dict, best: str, campaign) -> str | None:
         The design's record of each scheme.
     best : str
         The best scheme's name.
-    campaign : Campaign
-        The validated config.
+    setup : CampaignSetup
+        The setup's config resolved for the analysis
+        (:func:`mcal.config.resolve.campaign_setup`).
 
     Returns
     -------
@@ -91,11 +92,11 @@ def terms_lever(schemes: dict, best: str, campaign) -> str | None:
     if not big:
         return None
     worst = max(big, key=lambda b: b["share"])
-    needed = {n for n, v in campaign.spec.model.values.items() if v}
+    needed = {n for n, v in setup.term_values.items() if v}
     separating = [n for n, v in schemes.items() if needed <= set(v["terms"]["identified"])]
     for n in SCHEMES:
         if n.startswith("tumble-") and n not in schemes:
-            e = term_effects(campaign, build_scheme(n))
+            e = term_effects(setup, build_scheme(n))
             if e is not None and needed <= set(e["identified"]):
                 separating.append(n)
     return (
@@ -167,7 +168,7 @@ def rank_schemes(schemes: dict, spec: float, producer: float, consumer: float) -
     )
 
 
-def binding_constraint(schemes, ranking, spec, producer, consumer, campaign, guard=None) -> tuple:
+def binding_constraint(schemes, ranking, spec, producer, consumer, setup, guard=None) -> tuple:
     """What limits the best scheme, the unit (its spread under the
     rule, the measurement's U) or the tilt, in words with its numbers, and the levers that would
     move it.
@@ -182,7 +183,7 @@ def binding_constraint(schemes, ranking, spec, producer, consumer, campaign, gua
         The table's levelling spec [arcsec].
     producer, consumer : float
         The joint risk targets.
-    campaign : Campaign
+    setup : Campaign
         The validated config (its decision rule).
     guard : dict, optional
         :func:`~.design.guard_lever`'s band for the best scheme at ``spec``.
@@ -202,7 +203,7 @@ def binding_constraint(schemes, ranking, spec, producer, consumer, campaign, gua
     conf = level["p_conforming"]["rate"]
     tur, worst = level.get("tur_min"), level.get("tur_min_coefficient")
     tur_words = f"; the smallest TUR is {tur:.2g} ({worst})" if tur is not None else ""
-    rule = campaign.decision_rule
+    rule = setup.decision_rule
     levers = []
     if rc0 > consumer or rp0 > producer:
         binding = (

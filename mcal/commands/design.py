@@ -6,7 +6,7 @@ import time
 
 from ..analysis.design import DEFAULT_SPECS, design
 from ..compute import from_spec
-from ..config import load_config
+from ..config import load_config, resolve
 from ..errors import McalError
 from ..io.atomic import atomic_outputs
 from ..parallel import resolve_workers
@@ -102,7 +102,7 @@ def main(args) -> int:
 
         with from_spec(campaign.spec.compute, args.scheduler, folder.staging) as ex:
             result = design(
-                campaign,
+                resolve.campaign_setup(campaign),
                 names,
                 specs,
                 args.samples,

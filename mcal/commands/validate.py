@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..config import load_config
+from ..config import load_config, resolve
 
 
 def main(args) -> int:
@@ -22,9 +22,10 @@ def main(args) -> int:
         in one line by :func:`mcal.cli.main` (exit status 1).
     """
     campaign = load_config(args.config)
+    scheme = resolve.scheme(campaign)
     sys.stdout.write(campaign.resolved_yaml())
     print(
-        f"# {args.config}: valid; scheme {campaign.scheme.name} with "
-        f"{campaign.scheme.n_positions} positions; config SHA-256 {campaign.sha256}"
+        f"# {args.config}: valid; scheme {scheme.name} with "
+        f"{scheme.n_positions} positions; config SHA-256 {campaign.sha256}"
     )
     return 0

@@ -19,6 +19,7 @@ from ..analysis.estimator import build_estimator
 from ..model.sources import SOURCES
 from ..physics.coefficients import convert
 from ..seeds import CALIBRATION, generator, stream
+from . import resolve
 
 if TYPE_CHECKING:
     from .campaign import Campaign
@@ -47,7 +48,8 @@ def calibration_setup(campaign: Campaign) -> CalibrationSetup:
         goes into and a scheme that separates them).
     """
     cal = campaign.spec.calibration
-    tilt = campaign.tilt(None)
+    tilt = resolve.tilt(campaign)
+    scheme, form = resolve.scheme(campaign), campaign.spec.unit.form
     rng = generator(stream(campaign.spec.seed, CALIBRATION, 0))
     n = cal.levelling_samples
     a = tilt.alpha.sample(rng, n)
@@ -55,12 +57,12 @@ def calibration_setup(campaign: Campaign) -> CalibrationSetup:
         angles = np.stack([a, a, a])
     else:
         angles = np.stack([a, tilt.beta.sample(rng, n), tilt.gamma.sample(rng, n)])
-    mean, second = levelling_moments(campaign.scheme, tilt.convention, angles)
+    mean, second = levelling_moments(scheme, tilt.convention, angles)
     noise = campaign.spec.noise
     return CalibrationSetup(
-        scheme=campaign.scheme,
+        scheme=scheme,
         convention=tilt.convention,
-        form=campaign.form,
+        form=form,
         noise_white=float(np.hypot(noise.white, noise.quantization / np.sqrt(12.0))),
         bias_drift=float(noise.bias_drift),
         noise_choice=cal.noise,
@@ -68,15 +70,13 @@ def calibration_setup(campaign: Campaign) -> CalibrationSetup:
         tilt_mean=mean,
         tilt_second=second,
         tilt_draws=n,
-        nominal_out=convert(campaign.nominal, campaign.form, "output"),
+        nominal_out=convert(resolve.nominal(campaign), form, "output"),
         coverage=coverage_probability(float(campaign.spec.decision.coverage_factor)),
         outlier_limit=float(cal.outlier_limit),
         p_invalid=float(campaign.spec.checks.p_invalid),
         table=force_sources(campaign),
-        estimator=build_estimator(
-            campaign.scheme, campaign.spec.model.terms, drift=cal.drift == "correct"
-        ),
-        drift_estimator=build_estimator(campaign.scheme, campaign.spec.model.terms, drift=True)
+        estimator=build_estimator(scheme, campaign.spec.model.terms, drift=cal.drift == "correct"),
+        drift_estimator=build_estimator(scheme, campaign.spec.model.terms, drift=True)
         if cal.drift == "estimate"
         else None,
     )
@@ -100,9 +100,9 @@ def force_sources(campaign: Campaign) -> tuple:
     seed = campaign.spec.seed
     return tuple(
         table_sources(
-            campaign.scheme,
+            resolve.scheme(campaign),
             campaign.spec.tilt.convention,
-            campaign.table_errors,
+            resolve.table_errors(campaign),
             campaign.spec.calibration.levelling_samples,
             lambda name: generator(
                 stream(seed, CALIBRATION, 1, int(SOURCES[name].calibration_stream or 0))

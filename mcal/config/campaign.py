@@ -1,4 +1,5 @@
-"""A validated campaign: the config, resolved to what the engine and analysis need.
+"""A validated campaign: the config's spec and its identity (what the engine and the analysis
+are given is resolved from it by :mod:`.resolve`).
 
 ``load_config`` reads YAML (or takes a mapping), validates the schema, then checks meaning:
 the scheme (codes, handedness, rank), tolerances against nominals, the sweep against the tilt
@@ -12,7 +13,6 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -21,20 +21,13 @@ import yaml
 from pydantic import ValidationError
 
 from .._repr import compact
-from ..analysis.acceptance import Tolerance, expand, limits
-from ..conformity import DecisionRule, prior_of
-from ..engine.distributions import DISTRIBUTIONS, Distribution, Fixed
-from ..engine.simulate import BLOCK, Noise, SimulationModel, TableErrors, Tilt
+from ..engine.simulate import BLOCK
 from ..errors import ConfigError, SchemeError
-from ..physics.coefficients import COEFFICIENTS, GROUPS
-from ..physics.ieee1293 import TERMS
-from ..physics.schemes import Scheme, build_scheme
-from .inference import ANGLE_UNITS, inference_problem, per_coefficient
+from ..physics.coefficients import COEFFICIENTS
+from . import resolve
+from .inference import inference_problem
 from .loading import read_yaml, schema_error
-from .schema import (
-    CampaignSpec,
-    GuardSpec,
-)
+from .schema import CampaignSpec
 
 #: Each writing command's folder and the config key that sets it (Campaign.folder).
 FOLDER_KEYS = {
@@ -43,38 +36,31 @@ FOLDER_KEYS = {
     "infer": "output.attribution_dir",
     "design": "output.design_dir",
 }
-#: Bytes per sample of the per-sample table (3 + 36 float64 + 13 bool), on disk at most.
-SAMPLE_BYTES = (3 + 36) * 8 + 13
 #: Working memory per sample of a chunk (per-position outputs and temporaries), generous.
 CHUNK_BYTES_PER_SAMPLE = 4096
-
-
-def _given(x: float | None) -> float:
-    """A value the schema guarantees is set (one of a pair, validated)."""
-    assert x is not None
-    return x
-
-
-def to_distribution(spec, scale: float = 1.0) -> Distribution:
-    """The engine distribution of a config value.
-
-    Parameters
-    ----------
-    spec : float or distribution spec
-        A number (fixed) or a ``{dist: ...}`` spec.
-    scale : float
-        Multiplies it (a unit conversion: arcsec to rad).
-
-    Returns
-    -------
-    Distribution
-    """
-    if spec is None:
-        return Fixed(0.0)
-    if isinstance(spec, int | float):
-        return Fixed(float(spec) * scale)
-    params = spec.model_dump(exclude={"dist"})
-    return DISTRIBUTIONS[spec.dist](**params).scaled(scale)
+#: The views a Campaign once had, and where they are now (Campaign.__getattr__'s message).
+MOVED = {
+    **{
+        name: f"mcal.config.resolve.{name}(campaign)"
+        for name in (
+            "scheme",
+            "nominal",
+            "tolerances",
+            "tolerance_source",
+            "limits",
+            "spread",
+            "sweep_values",
+            "table_errors",
+            "model_terms",
+            "decision_rule",
+            "sample_table_bytes",
+        )
+    },
+    "tilt": "mcal.config.resolve.tilt(campaign, sweep_value)",
+    "simulation_model": "mcal.config.resolve.engine_model(campaign, sweep_value, acceptance)",
+    "form": "campaign.spec.unit.form",
+    "priors": "mcal.config.resolve.campaign_setup(campaign).priors()",
+}
 
 
 def _available_memory() -> int | None:
@@ -183,17 +169,6 @@ class Campaign:
         given, suffix = own[command]
         return Path(given) if given else Path(f"{self.output_dir}{suffix}")
 
-    @property
-    def sample_table_bytes(self) -> int:
-        """Disk the per-sample table of ``mcal run`` needs at most (0 when it is not kept):
-        samples × sweep values × :data:`SAMPLE_BYTES`.
-        """
-        if not self.spec.output.samples:
-            return 0
-        mc = self.spec.monte_carlo
-        n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
-        return n * len(self.sweep_values) * SAMPLE_BYTES
-
     def with_overrides(
         self,
         paths: dict | None = None,
@@ -247,187 +222,34 @@ class Campaign:
             over["output_dir"] = str(output_dir)
         return _validated(data, self.source, self.source_sha256, over)
 
-    # --- resolution for the engine -------------------------------------------------------
-
-    @cached_property
-    def scheme(self) -> Scheme:
-        """The position scheme (config ``scheme``)."""
-        return build_scheme(self.spec.scheme)
-
-    @property
-    def form(self) -> str:
-        """The coefficient form, 'output' or 'normalised' (config ``unit.form``)."""
-        return self.spec.unit.form
-
-    @cached_property
-    def nominal(self) -> np.ndarray:
-        """The unit's nominal coefficients [12] in the config's form."""
-        u = self.spec.unit
-        return np.array([*u.k0, *u.k1, *u.E.values()], dtype=float)
-
-    @cached_property
-    def tolerances(self) -> dict[str, Tolerance]:
-        """Tolerance per coefficient, groups expanded."""
-        raw = {
-            k: Tolerance("abs", v.abs) if v.abs is not None else Tolerance("rel", _given(v.rel))
-            for k, v in self.spec.tolerances.items()
-            if not isinstance(v, str)  # tolerances.source is the specification's name
-        }
-        return expand(raw)
-
-    @property
-    def tolerance_source(self) -> str | None:
-        """The specification the tolerances come from (``tolerances.source``), if stated."""
-        source = self.spec.tolerances.get("source")
-        return source if isinstance(source, str) else None
-
-    @cached_property
-    def limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper tolerance limits [12] (±inf where unchecked)."""
-        return limits(self.nominal, self.tolerances)
-
-    @cached_property
-    def spread(self) -> tuple:
-        """The spread distribution of each coefficient (None where it is fixed), [12]."""
-        spread = self.spec.unit.spread
-        out: list[Distribution | None] = [None] * 12
-        for group, names in GROUPS.items():
-            if group in spread:
-                for n in names:
-                    out[COEFFICIENTS.index(n)] = to_distribution(spread[group])
-        for n, d in spread.items():
-            if n in COEFFICIENTS:
-                out[COEFFICIENTS.index(n)] = to_distribution(d)
-        return tuple(out)
-
-    @property
-    def sweep_values(self) -> list[float | None]:
-        """The sweep's values, or ``[None]`` without a sweep."""
-        return list(self.spec.sweep.values) if self.spec.sweep else [None]
-
-    def tilt(self, sweep_value: float | None = None) -> Tilt:
-        """The engine's tilt [rad] for one sweep value (or the plain config)."""
-        t = self.spec.tilt
-        k = ANGLE_UNITS[t.unit]
-        equal, alpha, beta, gamma = t.equal, t.alpha, t.beta, t.gamma
-        if sweep_value is not None and self.spec.sweep is not None:
-            angle = self.spec.sweep.angle
-            if angle == "equal":
-                equal = sweep_value
-            else:
-                alpha, beta, gamma = (
-                    sweep_value if a == angle else v
-                    for a, v in zip(("alpha", "beta", "gamma"), (alpha, beta, gamma), strict=True)
-                )
-        if equal is not None:
-            d = to_distribution(equal, k)
-            return Tilt(t.convention, d, d, d, equal=True)
-        return Tilt(
-            t.convention,
-            to_distribution(alpha, k),
-            to_distribution(beta, k),
-            to_distribution(gamma, k),
-        )
-
-    def simulation_model(
-        self, sweep_value: float | None = None, acceptance=None
-    ) -> SimulationModel:
-        """The engine model of one run; with an :class:`~mcal.analysis.acceptance.Acceptance`
-        its samples are accepted against the rule's acceptance limits.
-        """
-        lower, upper = self.limits
-        n = self.spec.noise
-        extra = {}
-        if acceptance is not None and acceptance.rule.guarded:
-            extra = dict(
-                accept_lower=acceptance.accept_lower,
-                accept_upper=acceptance.accept_upper,
-                outer_lower=acceptance.outer_lower,
-                outer_upper=acceptance.outer_upper,
-            )
-        return SimulationModel(
-            scheme=self.scheme,
-            tilt=self.tilt(sweep_value),
-            form=self.form,
-            nominal=self.nominal,
-            spread=self.spread,
-            noise=Noise(n.white, n.quantization, n.bias_drift),
-            lower=lower,
-            upper=upper,
-            path=self.spec.monte_carlo.path,
-            table=self.table_errors,
-            terms=self.model_terms,
-            **extra,
-        )
-
-    @cached_property
-    def model_terms(self) -> tuple:
-        """The config's IEEE 1293 terms for the engine: (term, ((coefficient, value), ...))."""
-        m = self.spec.model
-        return tuple(
-            (t, tuple((n, float(m.values.get(n, 0.0))) for n in TERMS[t].names())) for t in m.terms
-        )
-
-    @cached_property
-    def table_errors(self) -> TableErrors:
-        """The turntable and gravity sections as the engine's :class:`TableErrors` [rad]."""
-        t, g = self.spec.turntable, self.spec.gravity
-        k = ANGLE_UNITS["arcsec"]
-        return TableErrors(
-            setting=to_distribution(t.position_error, k),
-            wobble=to_distribution(t.wobble, k),
-            inner_middle=to_distribution(t.orthogonality.inner_middle, k),
-            middle_outer=to_distribution(t.orthogonality.middle_outer, k),
-            gravity_u=float(g.u / g.value),
-        )
-
-    # --- the decision rule -----------------------------------------------------------------
-
-    @cached_property
-    def decision_rule(self):
-        """The config's ILAC-G8 decision rule (:class:`mcal.conformity.DecisionRule`)."""
-        d = self.spec.decision
-        g = d.guard
-        if d.rule != "simple" and g is None:
-            g = GuardSpec(r=1.0)  # the default guard band: w = 1·U
-        w = None
-        if g is not None and g.w is not None:
-            w = tuple(per_coefficient(g.w, np.full(12, np.nan)))
-            w = tuple(None if np.isnan(x) else float(x) for x in w)
-        return DecisionRule(
-            rule=d.rule,
-            k=float(d.coverage_factor),
-            r=None if g is None else g.r,
-            w=w,
-            consumer_risk=None if g is None else g.consumer_risk,
-        )
-
-    @property
-    def priors(self) -> list:
-        """The true-value distribution of each coefficient (:func:`mcal.conformity.prior_of`)
-        for a risk-based guard band; None each otherwise (nothing else uses them, and
-        scipy.stats need not be imported for a run).
-        """
-        if self.decision_rule.consumer_risk is None:
-            return [None] * 12
-        return [prior_of(self.nominal[i], self.spread[i]) for i in range(12)]
-
     # --- what the other layers resolve from it ------------------------------------------
-    # The inference problem (:func:`.inference.inference_problem`), the calibration set-up
-    # (:func:`.calibration.calibration_setup`) and the pilot simulations that apply the
-    # decision rule (:mod:`mcal.workflow.pilot`) are functions of a Campaign, not its methods:
-    # a Campaign simulates nothing and draws no random numbers.
+    # The engine model, the analysis set-up and the views they are made of (scheme, nominal,
+    # tolerances, limits, tilt, decision rule...) are the pure functions of :mod:`.resolve`;
+    # the inference problem and the calibration set-up those of :mod:`.inference` and
+    # :mod:`.calibration`; the pilot simulations run in the workflow (:mod:`mcal.workflow.pilot`).
+    # A Campaign holds the validated spec and its identity, simulates nothing and draws no
+    # random numbers.
+
+    def __getattr__(self, name: str):
+        """A clear error for a view that moved to :mod:`mcal.config.resolve`."""
+        where = MOVED.get(name)
+        if where is None:
+            raise AttributeError(f"'Campaign' object has no attribute {name!r}")
+        raise AttributeError(
+            f"Campaign.{name} is no longer an attribute: a Campaign holds the validated spec "
+            f"and its identity only; use {where}"
+        )
 
     # --- meaning checks ------------------------------------------------------------------
 
     def check(self, available: int | None = None) -> None:
         """Checks that need more than the schema; raises :class:`ConfigError`."""
         try:
-            _ = self.scheme  # builds and checks it (codes, handedness, rank)
+            resolve.scheme(self)  # builds and checks it (codes, handedness, rank)
         except SchemeError as e:
             raise ConfigError(f"config error in {self.source}: scheme: {e}") from None
         try:
-            _ = self.limits  # relative tolerances need nonzero nominals
+            lower, upper = resolve.limits(self)  # relative tolerances need nonzero nominals
         except ConfigError as e:
             raise ConfigError(f"config error in {self.source}: {e}") from None
         sweep, tilt = self.spec.sweep, self.spec.tilt
@@ -448,9 +270,8 @@ class Campaign:
         memory = available if available is not None else _available_memory()
         if memory is not None:
             self._check_memory(memory)
-        rule = self.decision_rule
+        rule = resolve.decision_rule(self)
         if rule.w is not None:
-            lower, upper = self.limits
             for i, n in enumerate(COEFFICIENTS):
                 half = 0.5 * (upper[i] - lower[i])
                 if rule.w[i] is not None and np.isfinite(half) and rule.w[i] >= half:

@@ -12,44 +12,18 @@ from ..analysis.attribution.priors import AngleDensity, TiltPrior, UnitPrior
 from ..analysis.attribution.problem import InferenceProblem, SamplerSettings
 from ..errors import ConfigError
 from ..parallel import resolve_workers
-from ..physics.coefficients import COEFFICIENTS, GROUPS, UNITS, group_of
+from ..physics.coefficients import COEFFICIENTS, UNITS, group_of
 from ..physics.model import CONVENTIONS
+from . import resolve
 from .calibration import force_sources
+from .resolve import ANGLE_UNITS, per_coefficient
 from .schema import DEFAULT_TILT_PRIOR_ARCSEC, DEFAULT_TURNTABLE_SPEC_ARCSEC
 
 if TYPE_CHECKING:
     from .campaign import Campaign
 
-#: Angles per unit of tilt.unit [rad].
-ANGLE_UNITS = {"arcsec": np.pi / 648000.0, "deg": np.pi / 180.0, "rad": 1.0}
 #: Default inference.reference_sigma: this fraction of full scale (1 g), in config units.
 REFERENCE_SIGMA = 1.0e-5
-
-
-def per_coefficient(mapping: dict, default: np.ndarray) -> np.ndarray:
-    """A per-coefficient array from a config
-    mapping of groups (k0, k1, E) and coefficient names (a name overrides its group).
-
-    Parameters
-    ----------
-    mapping : dict
-        Group or coefficient name to value.
-    default : ndarray[12]
-        Where neither is given.
-
-    Returns
-    -------
-    ndarray[12]
-    """
-    out = np.array(default, dtype=float)
-    for group, names in GROUPS.items():
-        if group in mapping:
-            for n in names:
-                out[COEFFICIENTS.index(n)] = mapping[group]
-    for n, v in mapping.items():
-        if n in COEFFICIENTS:
-            out[COEFFICIENTS.index(n)] = v
-    return out
 
 
 def _reference_sigma_default(form: str, ref: np.ndarray) -> np.ndarray:
@@ -159,7 +133,7 @@ def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
     """The unit's spike-and-slab prior of the ``inference`` section: the reference and its
     sigma, the changed sigma (default the tolerance half-width), the change scales.
     """
-    ref = campaign.nominal.copy()
+    ref = resolve.nominal(campaign)
     r = inf.reference
     if r.k0 is not None:
         ref[0:3] = r.k0
@@ -168,9 +142,9 @@ def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
     if r.E is not None:
         ref[6:12] = r.E.values()
     ref_sigma = per_coefficient(
-        inf.reference_sigma or {}, _reference_sigma_default(campaign.form, ref)
+        inf.reference_sigma or {}, _reference_sigma_default(campaign.spec.unit.form, ref)
     )
-    lower, upper = campaign.limits
+    lower, upper = resolve.limits(campaign)
     half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
     default_changed = np.where(np.isfinite(half), half, 100.0 * ref_sigma)
     changed = per_coefficient(inf.changed_sigma or {}, default_changed)
@@ -182,9 +156,10 @@ def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
             f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
             "move further than an unchanged one (the default is the tolerance half-width)"
         )
-    change_low, change_high = _change_scales(campaign.form, inf, ref, half, ref_sigma, where)
+    form = campaign.spec.unit.form
+    change_low, change_high = _change_scales(form, inf, ref, half, ref_sigma, where)
     return UnitPrior(
-        campaign.form,
+        form,
         ref,
         ref_sigma,
         changed,
@@ -241,25 +216,24 @@ def inference_problem(campaign: Campaign, table: tuple | None = None) -> Inferen
     """
     inf = campaign.spec.inference
     where = f"config error in {campaign.source}: inference"
-    lower, upper = campaign.limits
+    model = resolve.engine_model(campaign)
+    form, tolerances = model.form, resolve.tolerances(campaign)
     unit_prior = _unit_prior(campaign, inf, where)
     angles = _tilt_angles(inf, campaign.spec.tilt.unit, where)
     free = CONVENTIONS[campaign.spec.tilt.convention].free_angles
     tilt_angles = [a if k in free else None for k, a in enumerate(angles)]  # fixed at 0
     method = _method(inf, where)
     descriptions = tuple(
-        campaign.tolerances[n].describe(UNITS[campaign.form][group_of(n)], group_of(n))
-        if n in campaign.tolerances
-        else None
+        tolerances[n].describe(UNITS[form][group_of(n)], group_of(n)) if n in tolerances else None
         for n in COEFFICIENTS
     )
     return InferenceProblem(
-        scheme=campaign.scheme,
+        scheme=model.scheme,
         convention=campaign.spec.tilt.convention,
-        noise=campaign.simulation_model().noise,
-        form=campaign.form,
-        lower=lower,
-        upper=upper,
+        noise=model.noise,
+        form=form,
+        lower=model.lower,
+        upper=model.upper,
         tolerances=descriptions,
         unit=unit_prior,
         tilt=TiltPrior(tuple(tilt_angles), float(inf.prior_beyond_spec)),
@@ -283,4 +257,4 @@ def inference_problem(campaign: Campaign, table: tuple | None = None) -> Inferen
     )
 
 
-__all__ = ["ANGLE_UNITS", "REFERENCE_SIGMA", "inference_problem", "per_coefficient"]
+__all__ = ["REFERENCE_SIGMA", "inference_problem"]

@@ -12,6 +12,7 @@ import numpy as np
 from .._version import __version__
 from ..analysis.attribution.wording import stated
 from ..analysis.calibration.results import LAB_ITEMS, NOT_STATED, unit_outcome
+from ..config import resolve
 from ..physics.coefficients import COEFFICIENTS, GROUPS
 from ..specbase import file_stem
 from . import format as fmt
@@ -574,7 +575,7 @@ def report_tasks(
     """
     file = result.file
     jobs: list[tuple[str, str, tuple]] = [
-        ("summary", "", (file, result.units, result.campaign.limits))
+        ("summary", "", (file, result.units, resolve.limits(result.campaign)))
     ]
     for u in result.units:
         slim = unit_file(u, file)

@@ -24,6 +24,7 @@ from ..analysis.calibration import calibrate_batch
 from ..analysis.calibration.certify import budget_references, traceability_words, unit_records
 from ..analysis.calibration.results import CalibrationFile, CheckResult, unit_outcome
 from ..analysis.calibration.temperature import temperature_models
+from ..config import resolve
 from ..config.calibration import calibration_setup
 from ..config.campaign import Campaign
 from ..config.inference import inference_problem as resolve_inference
@@ -144,7 +145,7 @@ def _references(campaign: Campaign, details: dict) -> References:
     return References(
         turntable=details.get("turntable"),
         certificate=campaign.spec.turntable.certificate,
-        errors=campaign.table_errors,
+        errors=resolve.table_errors(campaign),
         gravity=g.value,
         gravity_u=g.u,
         gravity_source=g.source,
@@ -348,20 +349,22 @@ def _calibration_file(
         config_sha256=campaign.sha256,
         raw=source_name,
         raw_sha256=hashlib.sha256(raw_bytes).hexdigest(),
-        form=campaign.form,
-        scheme={"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        form=campaign.spec.unit.form,
+        scheme={"name": setup.scheme.name, "codes": list(setup.scheme.codes)},
         convention=campaign.spec.tilt.convention,
         noise=campaign.spec.calibration.noise,
         coverage_probability=setup.coverage,
         coverage_factor_configured=float(campaign.spec.decision.coverage_factor),
-        decision_rule=campaign.decision_rule.describe(_coverage_words(records, setup.coverage)),
+        decision_rule=resolve.decision_rule(campaign).describe(
+            _coverage_words(records, setup.coverage)
+        ),
         lab={k: v for k, v in details.items() if k != "cmc"},
         cmc=dict(campaign.spec.lab.cmc),
         units={r.serial: r for r in records},
         temperature=temperature,
         counts=_counts(records),
         gravity=_gravity(campaign),
-        specification=campaign.tolerance_source,
+        specification=resolve.tolerance_source(campaign),
         traceability=traceability_words(
             details.get("traceability"), terms, references, _gravity_reference(campaign)
         ),
@@ -425,7 +428,7 @@ def calibrate(
     details = lab_details(campaign, lab)
     src = as_source(raw, "<raw DataFrame>")
     setup = calibration_setup(campaign)
-    stations = read_station(src, campaign.scheme.codes, limit=output_limit(setup.nominal_out))
+    stations = read_station(src, setup.scheme.codes, limit=output_limit(setup.nominal_out))
     where = _table_and_session(src, stations, details.get("turntable"))
     raw_bytes = Path(raw).read_bytes() if isinstance(raw, str | Path) else src.text.encode("utf-8")
     serials = list(stations)
@@ -437,7 +440,7 @@ def calibrate(
     records = unit_records(
         fit,
         [stations[s] for s in serials],
-        campaign,
+        resolve.campaign_setup(campaign),
         date,
         campaign.spec.lab.certificate_prefix,
         float(details["levelling_spec"]),

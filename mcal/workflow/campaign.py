@@ -30,7 +30,7 @@ from ..analysis.campaign_results import (
 )
 from ..analysis.summary import summarise_run
 from ..compute import from_spec
-from ..config import load_config
+from ..config import load_config, resolve
 from ..config.campaign import Campaign
 from ..engine.kernel import resolve as resolve_kernel
 from ..engine.simulate import BLOCK, SimulationResult, simulate
@@ -274,7 +274,7 @@ def _check_disk(campaign: Campaign, staging) -> None:
     """Refuse a run whose per-sample table would not fit where it is staged (at most 90 %
     of the free space): one line naming monte_carlo.samples.
     """
-    need = campaign.sample_table_bytes
+    need = resolve.sample_table_bytes(campaign)
     if not need:
         return
     where = Path(staging) if staging is not None else Path(tempfile.gettempdir())
@@ -286,7 +286,7 @@ def _check_disk(campaign: Campaign, staging) -> None:
         shown = where.parents[1] if staging is not None else where  # DIR of DIR/.mcal/staging-*
         mc = campaign.spec.monte_carlo
         n = mc.max_samples if mc.samples == "auto" else int(mc.samples)
-        runs = len(campaign.sweep_values)
+        runs = len(resolve.sweep_values(campaign))
         most = int(0.9 * free / (need / n))
         raise ConfigError(
             f"monte_carlo.samples = {n}"
@@ -304,14 +304,14 @@ def _sweep_run(campaign: Campaign, k: int, value, done: int, progress, ex, kerne
     """
     spec = campaign.spec
     mc = spec.monte_carlo
-    lower, upper = campaign.limits
     acceptance = pilot.acceptance(campaign, value, k)
-    model = campaign.simulation_model(value, acceptance)
+    model = resolve.engine_model(campaign, value, acceptance)
+    lower, upper = model.lower, model.upper
     auto = mc.samples == "auto"
     adaptive = None
     n_run = mc.max_samples if auto else int(mc.samples)
     # the total the progress runs to: known only run by run when the samples are adaptive
-    total = n_run * len(campaign.sweep_values)
+    total = n_run * len(resolve.sweep_values(campaign))
     if auto:
         adaptive = campaign_samples(model, spec.seed, k, 0.95, mc.n_dig, mc.max_samples)
         n_run = adaptive.samples
@@ -341,7 +341,14 @@ def _sweep_run(campaign: Campaign, k: int, value, done: int, progress, ex, kerne
         kernel=kernel,
     )
     entry = summarise_run(
-        res, campaign.nominal, lower, upper, campaign.tolerances, campaign.form, acceptance, value
+        res,
+        model.nominal,
+        lower,
+        upper,
+        resolve.tolerances(campaign),
+        model.form,
+        acceptance,
+        value,
     )
     if mc.budget:
         entry = _add_budget(
@@ -365,7 +372,7 @@ def _sweep_run(campaign: Campaign, k: int, value, done: int, progress, ex, kerne
 def _summary(campaign: Campaign, n: int, entries: list, elapsed_s: float) -> dict:
     """summary.json's content: the campaign's identity, its decision rule and the entries."""
     spec = campaign.spec
-    rule = campaign.decision_rule
+    rule, scheme = resolve.decision_rule(campaign), resolve.scheme(campaign)
     return {
         "mcal_version": __version__,
         "name": spec.name,
@@ -373,8 +380,8 @@ def _summary(campaign: Campaign, n: int, entries: list, elapsed_s: float) -> dic
         "serial": spec.unit.serial,
         "seed": spec.seed,
         "samples": n,
-        "form": campaign.form,
-        "scheme": {"name": campaign.scheme.name, "codes": list(campaign.scheme.codes)},
+        "form": campaign.spec.unit.form,
+        "scheme": {"name": scheme.name, "codes": list(scheme.codes)},
         "convention": spec.tilt.convention,
         "config_sha256": campaign.sha256,
         "source": campaign.source,
@@ -409,7 +416,7 @@ def _summary(campaign: Campaign, n: int, entries: list, elapsed_s: float) -> dic
 def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
     spec = campaign.spec
     mc = spec.monte_carlo
-    values = campaign.sweep_values
+    values = resolve.sweep_values(campaign)
     auto = mc.samples == "auto"
     n = mc.max_samples if auto else int(mc.samples)
     # run_info.elapsed_s counts from here: the kernel's load is part of what the run costs

@@ -4,7 +4,7 @@ cannot honour before any work.
 
 from __future__ import annotations
 
-from ..config import load_config
+from ..config import load_config, resolve
 from ..config.campaign import Campaign
 from ..model.sources import require_honoured
 
@@ -25,7 +25,7 @@ def honoured(command: str, campaign: Campaign) -> None:
     RegistryError
         One line naming the source, its config key and that the command cannot honour it.
     """
-    require_honoured(command, campaign.simulation_model())
+    require_honoured(command, resolve.engine_model(campaign))
 
 
 def as_campaign(config) -> Campaign:

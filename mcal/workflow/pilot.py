@@ -1,7 +1,8 @@
 """The pilot simulations a command runs before its own work (issue 23, item 3): the decision
 rule needs each coefficient's measurement uncertainty, and that u is the standard deviation
 of the estimation error in the campaign's own simulation. The config layer only resolves
-(:mod:`mcal.config.inference`, :mod:`mcal.config.calibration`); these functions simulate.
+(:mod:`mcal.config.resolve`, :mod:`mcal.config.inference`, :mod:`mcal.config.calibration`);
+these functions simulate.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import numpy as np
 
 from ..analysis.acceptance import Acceptance, apply_rule
 from ..analysis.attribution.problem import InferenceProblem
+from ..config import resolve
 from ..config.campaign import Campaign
 from ..config.inference import inference_problem as resolve_inference
 from ..engine.simulate import simulate
@@ -47,7 +49,10 @@ def measurement_uncertainty(
     """
     n = campaign.spec.decision.uncertainty_samples
     res = simulate(
-        campaign.simulation_model(sweep_value), n, campaign.spec.seed, UNCERTAINTY_STREAM + index
+        resolve.engine_model(campaign, sweep_value),
+        n,
+        campaign.spec.seed,
+        UNCERTAINTY_STREAM + index,
     )
     u = res.errors.std
     return u, u / np.sqrt(2.0 * max(n - 1, 1)), n
@@ -79,15 +84,16 @@ def acceptance(campaign: Campaign, sweep_value: float | None = None, index: int 
     ILAC-G8:09/2019 §4; JCGM 106:2012 §8.
     """
     u, u_se, n = measurement_uncertainty(campaign, sweep_value, index)
-    lower, upper = campaign.limits
+    setup = resolve.campaign_setup(campaign)
+    lower, upper = setup.limits
     return apply_rule(
-        campaign.decision_rule,
+        setup.decision_rule,
         u,
         u_se,
         n,
         lower,
         upper,
-        campaign.priors,
+        setup.priors(),
         where=f"config error in {campaign.source}: decision",
     )
 

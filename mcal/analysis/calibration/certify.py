@@ -17,6 +17,7 @@ from scipy import stats
 from ...model.sources import References, force_sources
 from ...physics.coefficients import AXES, COEFFICIENTS, group_of, units_of
 from ...specbase import file_stem
+from ..setup import CampaignSetup
 from ..summary import _num
 from .batch import BatchFit
 from .results import (
@@ -431,12 +432,12 @@ def _capability(coeffs: dict, min_tur: float) -> list[CheckResult]:
     ]
 
 
-def _coefficient_results(fit, u, campaign, w, st, U_rep, pc, cmc, unit_of) -> dict:
+def _coefficient_results(fit, u, setup, w, st, U_rep, pc, cmc, unit_of) -> dict:
     """Unit ``u``'s :class:`CoefficientResult` per coefficient: value, u, U (never below the
     CMC), the plain least squares, the tolerance with its limits and the statement.
     """
-    lower, upper = campaign.limits
-    tol = campaign.tolerances
+    lower, upper = setup.limits
+    tol = setup.tolerances
     y = fit.estimate[u, :12]
     coeffs = {}
     for i, n in enumerate(COEFFICIENTS):
@@ -457,7 +458,7 @@ def _coefficient_results(fit, u, campaign, w, st, U_rep, pc, cmc, unit_of) -> di
             statement=None if not checked else str(st[i]),
             p_c=float(pc[i]) if checked else None,
             tur=_tur(lower[i], upper[i], float(U_rep[i])) if checked else None,
-            nominal=float(campaign.nominal[i]),
+            nominal=float(setup.nominal[i]),
             cmc_floor=bool(cmc[i] > fit.U[u, i]),
         )
     return coeffs
@@ -533,7 +534,7 @@ def _tilt_checks(tilt: TiltResult, levelling_spec: float, k_tilt: float) -> list
     return []
 
 
-def _unit_checks(fit, u, station, campaign, coeffs, tilt, levelling_spec, k_tilt, p_invalid):
+def _unit_checks(fit, u, station, setup, coeffs, tilt, levelling_spec, k_tilt, p_invalid):
     """Unit ``u``'s checks: the fit's findings, implausible values, capability under simple
     acceptance, the tilt, the noise and the temperatures.
     """
@@ -549,15 +550,15 @@ def _unit_checks(fit, u, station, campaign, coeffs, tilt, levelling_spec, k_tilt
         )
         for f in fit.findings[u]
     ]
-    checks += _implausible(fit.estimate[u, :12], campaign.nominal)
-    if campaign.decision_rule.rule == "simple":
-        checks += _capability(coeffs, float(campaign.spec.decision.min_tur))
+    checks += _implausible(fit.estimate[u, :12], setup.nominal)
+    if setup.decision_rule.rule == "simple":
+        checks += _capability(coeffs, setup.min_tur)
     checks += _tilt_checks(tilt, levelling_spec, k_tilt)
     if station.noise:
         checks.append(_noise_finding(station.noise))
     if station.temperature is not None:
-        span = campaign.spec.checks.temperature_span
-        checks.append(_temperature_finding(station.temperature, campaign.scheme.codes, span))
+        span = setup.temperature_span
+        checks.append(_temperature_finding(station.temperature, setup.scheme.codes, span))
     return checks
 
 
@@ -568,7 +569,7 @@ DATA_PROBLEMS = ("outlier", "orientation", "tilt-bound")
 def unit_records(
     fit: BatchFit,
     stations: list,
-    campaign,
+    setup: CampaignSetup,
     date: str,
     prefix: str,
     levelling_spec: float,
@@ -585,8 +586,9 @@ def unit_records(
         The batch's fits, budgets and checks.
     stations : list of StationData
         The units' station data, in the fit's order.
-    campaign : Campaign
-        The validated config (tolerances, decision rule, priors, lab).
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis (tolerances, decision rule, priors,
+        lab): :func:`mcal.config.resolve.campaign_setup`.
     date : str
         The date of issue, YYYY-MM-DD.
     prefix : str
@@ -602,25 +604,24 @@ def unit_records(
     -------
     list of UnitCalibration
     """
-    rule = campaign.decision_rule
-    k_cfg = float(campaign.spec.decision.coverage_factor)
-    lower, upper = campaign.limits
-    unit_of = units_of(campaign.form, campaign.spec.unit.output_unit)
+    rule = setup.decision_rule
+    k_cfg = rule.k  # the configured coverage factor (decision.coverage_factor)
+    lower, upper = setup.limits
+    priors = setup.priors()
+    unit_of = units_of(setup.form, setup.output_unit)
     k_tilt = float(coverage_factor(np.array([fit.dof]), fit.coverage)[0])
-    cmc = _cmc_vector(campaign.spec.lab.cmc)
+    cmc = _cmc_vector(setup.cmc)
     records = []
     c12 = slice(0, 12)  # the coefficients; the fitted IEEE 1293 terms follow (fit.names)
     pc_all = conformance_t(fit.estimate[:, c12], fit.u[:, c12], fit.nu_eff[:, c12], lower, upper)
     for u, serial in enumerate(fit.serials):
         # ILAC-P14 §5.2: no U below the laboratory's CMC; the decision uses the U reported
         U_rep = np.maximum(fit.U[u, c12], cmc)
-        w, st = unit_decision(
-            rule, fit.estimate[u, c12], U_rep, lower, upper, campaign.priors, k_cfg
-        )
-        coeffs = _coefficient_results(fit, u, campaign, w, st, U_rep, pc_all[u], cmc, unit_of)
+        w, st = unit_decision(rule, fit.estimate[u, c12], U_rep, lower, upper, priors, k_cfg)
+        coeffs = _coefficient_results(fit, u, setup, w, st, U_rep, pc_all[u], cmc, unit_of)
         decision = decision_record(rule, st, serial)
         residuals = ResidualsResult(
-            positions=list(campaign.scheme.codes),
+            positions=list(setup.scheme.codes),
             values=fit.residuals[u].tolist(),
             studentised=[[_num(x) for x in row] for row in fit.studentised[u]],
             s={a: float(fit.s[u, i]) for i, a in enumerate(AXES)},
@@ -629,7 +630,7 @@ def unit_records(
         tilt = _tilt_result(fit, u, levelling_spec, k_tilt)
         station = stations[u]
         checks = _unit_checks(
-            fit, u, station, campaign, coeffs, tilt, levelling_spec, k_tilt, p_invalid
+            fit, u, station, setup, coeffs, tilt, levelling_spec, k_tilt, p_invalid
         )
         if any(c.severity == "warning" and c.kind in DATA_PROBLEMS for c in checks):
             decision = decision.model_copy(
@@ -649,7 +650,7 @@ def unit_records(
                 # no certificate number and no conformity statement on data that are not valid
                 certificate_id=None if invalid else certificate_id(prefix, date, serial, sha),
                 layout=station.layout,
-                positions=campaign.scheme.n_positions,
+                positions=setup.scheme.n_positions,
                 coefficients=coeffs,
                 terms=_term_results(fit, u),
                 covariance=fit.cov[u, c12, c12].tolist(),
