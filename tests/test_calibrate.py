@@ -1057,6 +1057,56 @@ def test_a_min_tur_that_is_not_positive_is_a_one_line_error(tmp_path, capsys):
     assert len(err) == 1 and "decision.min_tur" in err[0], err
 
 
+def test_the_certificate_tabulates_the_residuals_only_where_a_residual_check_warns():
+    """calibration.residual_table: 'auto' (the default) prints the per-position residual table
+    on a certificate only where a residual check warns: a clean unit's certificate states its
+    largest studentised residual instead, checked against the record's own values (the largest
+    |t| over positions and axes, found here by hand). 0.08 added to one output (8σ of the
+    0.01 white noise) raises the residual level's warning, and that unit's certificate has the
+    table. With 'always' every certificate has it, through the command's own tasks and PDF."""
+    pypdf = pytest.importorskip("pypdf")
+    from mcal.report.certificate import (
+        RESIDUAL_KINDS,
+        certificate_pdf_task,
+        render_certificate,
+        report_tasks,
+    )
+    from mcal.report.dcc import dcc_xml
+
+    cfg = demo_like()
+    frame, _ = simulate_units(cfg, 2, 21)
+    frame.loc[(frame.unit == "U001") & (frame.position == 5), "out_y"] += 0.08
+    r = calibrate(cfg, frame, attribution=False)
+    clean, noisy = r.units
+    warned = [c.kind for c in noisy.checks if c.severity == "warning" and c.kind in RESIDUAL_KINDS]
+    assert noisy.valid and warned == ["noise-level"]
+    assert not any(c.severity == "warning" and c.kind in RESIDUAL_KINDS for c in clean.checks)
+    table = "<th>position</th><th>code</th>"
+    html = render_certificate(clean, r.file)
+    t, p, a = max(
+        ((v, p, a) for p, row in enumerate(clean.residuals.studentised)
+         for a, v in zip("xyz", row, strict=True) if v is not None),
+        key=lambda x: abs(x[0]),
+    )  # fmt: skip
+    code = r.file.scheme["codes"][p]
+    assert table not in html
+    assert f"The largest studentised residual is {t:+.2f} (position {p + 1}, {code}, {a})" in html
+    assert table in render_certificate(noisy, r.file)
+    assert table in render_certificate(clean, r.file, "always")
+
+    always = calibrate(
+        demo_like(calibration={"residual_table": "always"}), frame, attribution=False
+    )
+    dccs = {u.serial: dcc_xml(u, always.file) for u in always.units}
+    tasks = [j for j in report_tasks(always, "name: t\n", 1e-6, dccs) if j[0] == "certificate"]
+    assert [task[-1] for _, _, task in tasks] == ["always", "always"]
+    pdf = certificate_pdf_task(tasks[0][2])
+    text = " ".join(
+        " ".join(pg.extract_text() for pg in pypdf.PdfReader(io.BytesIO(pdf)).pages).split()
+    )
+    assert "studentised x" in text and "largest studentised residual" not in text
+
+
 def test_the_certificate_names_the_output_unit_g_the_nominal_and_the_limits():
     """unit.output_unit names the output (k1 in pulse/s per g); g is defined (the standard
     9.80665 m/s², or the local value with its u and source); each coefficient carries its

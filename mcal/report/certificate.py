@@ -224,25 +224,35 @@ def _output_unit(file) -> str:
     return unit.split("/")[0]
 
 
-def context(unit, file) -> dict:
-    """One unit's certificate's template context.
+#: The checks whose evidence is the per-position residuals: where one of them warns, the
+#: certificate prints the residual table (``calibration.residual_table: auto``).
+RESIDUAL_KINDS = ("outlier", "orientation", "noise-level", "between-within")
 
-    Parameters
-    ----------
-    unit : UnitCalibration
-        A valid unit's record.
-    file : CalibrationFile
-        calibration.json's content.
 
-    Returns
-    -------
-    dict
-        The template's variables (user text as it is: the template escapes it).
+def _largest_studentised(unit, codes) -> dict | None:
+    """The largest |studentised residual| of the unit: value, position (1-based), code, axis;
+    None where no position has one (too few degrees of freedom).
     """
-    lab = file.lab
-    heads, budget = _budget_rows(unit)
-    codes = file.scheme["codes"]
-    residuals = [
+    found = [
+        (abs(t), t, p, a)
+        for p, row in enumerate(unit.residuals.studentised)
+        for a, t in zip("xyz", row, strict=True)
+        if t is not None
+    ]
+    if not found:
+        return None
+    _, t, p, a = max(found, key=lambda f: f[0])  # the first of equals, in position order
+    return {"t": f"{t:+.2f}", "position": p + 1, "code": codes[p], "axis": a}
+
+
+def _residuals(unit, codes, residual_table: str) -> dict:
+    """The certificate's residual section: the per-position table where a residual check
+    warns or ``residual_table`` is 'always', else the largest studentised residual alone.
+    """
+    shown = residual_table == "always" or any(
+        c.severity == "warning" and c.kind in RESIDUAL_KINDS for c in unit.checks
+    )
+    rows = [
         {
             "position": p + 1,
             "code": codes[p],
@@ -251,6 +261,30 @@ def context(unit, file) -> dict:
         }
         for p in range(len(codes))
     ]
+    return {"rows": rows if shown else None, "largest": _largest_studentised(unit, codes)}
+
+
+def context(unit, file, residual_table: str = "auto") -> dict:
+    """One unit's certificate's template context.
+
+    Parameters
+    ----------
+    unit : UnitCalibration
+        A valid unit's record.
+    file : CalibrationFile
+        calibration.json's content.
+    residual_table : {'auto', 'always'}
+        ``calibration.residual_table``: the per-position residual table only where a residual
+        check warns (:data:`RESIDUAL_KINDS`), or on every certificate.
+
+    Returns
+    -------
+    dict
+        The template's variables (user text as it is: the template escapes it).
+    """
+    lab = file.lab
+    heads, budget = _budget_rows(unit)
+    residuals = _residuals(unit, file.scheme["codes"], residual_table)
     return {
         "title": "Calibration certificate",
         "u": unit,
@@ -277,7 +311,7 @@ def context(unit, file) -> dict:
     }
 
 
-def render_certificate(unit, file) -> str:
+def render_certificate(unit, file, residual_table: str = "auto") -> str:
     """The certificate of one unit as HTML.
 
     Parameters
@@ -286,13 +320,15 @@ def render_certificate(unit, file) -> str:
         A valid unit's record.
     file : CalibrationFile
         calibration.json's content.
+    residual_table : {'auto', 'always'}
+        ``calibration.residual_table`` (:func:`context`).
 
     Returns
     -------
     str
         The HTML (user text as escaped element content).
     """
-    return render("certificate.html", **context(unit, file))
+    return render("certificate.html", **context(unit, file, residual_table))
 
 
 #: What to do about each kind of failed check (the "measurement not valid" report).
@@ -444,8 +480,9 @@ def certificate_pdf_task(task) -> bytes:
     Parameters
     ----------
     task : tuple
-        ``(unit, file, config_yaml, lines[, dcc])`` (:func:`attachments`); the DCC is made here
-        where the task does not carry it.
+        ``(unit, file, config_yaml, lines[, dcc[, residual_table]])`` (:func:`attachments`,
+        :func:`context`); the DCC is made here where the task does not carry it (None), and
+        the residual table is 'auto' where it is not given.
 
     Returns
     -------
@@ -453,9 +490,11 @@ def certificate_pdf_task(task) -> bytes:
     """
     from .pdf import pdf_bytes  # WeasyPrint, loaded only when a PDF is made
 
-    unit, file, config_yaml, lines, *dcc = task
-    files = attachments(unit, file, config_yaml, lines, dcc[0] if dcc else None)
-    return pdf_bytes(render_certificate(unit, file), VARIANT, files)
+    unit, file, config_yaml, lines, *rest = task
+    dcc = rest[0] if rest else None
+    residual_table = rest[1] if len(rest) > 1 else "auto"
+    files = attachments(unit, file, config_yaml, lines, dcc)
+    return pdf_bytes(render_certificate(unit, file, residual_table), VARIANT, files)
 
 
 # --- the fleet summary -------------------------------------------------------------------------
@@ -574,6 +613,7 @@ def report_tasks(
         ``(kind, serial, task)`` for :func:`report_task`.
     """
     file = result.file
+    table = result.campaign.spec.calibration.residual_table
     jobs: list[tuple[str, str, tuple]] = [
         ("summary", "", (file, result.units, resolve.limits(result.campaign)))
     ]
@@ -581,7 +621,8 @@ def report_tasks(
         slim = unit_file(u, file)
         if u.valid:
             lines = result.stations[u.serial].lines
-            jobs.append(("certificate", u.serial, (u, slim, config_yaml, lines, dccs[u.serial])))
+            task = (u, slim, config_yaml, lines, dccs[u.serial], table)
+            jobs.append(("certificate", u.serial, task))
         else:
             jobs.append(("invalid", u.serial, (u, slim, p_invalid)))
     return jobs

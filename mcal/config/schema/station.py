@@ -170,6 +170,13 @@ class CalibrationSpec(_Model):
     """Attribute every unit that fails its tolerances (turntable or unit) in the same run —
     except a unit whose residual checks found a data problem (outlier, mis-set position).
     """
+    residual_table: Literal["auto", "always"] = "auto"
+    """The per-position residual table on the certificate: 'auto' prints it where a residual
+    check warns (an outlier, positions that look exchanged, a residual level beyond the noise
+    model) and otherwise states the largest studentised residual with its position and axis;
+    'always' prints it on every certificate. The residuals are in calibration.parquet either
+    way, and the raw data are attached to the certificate's PDF.
+    """
 
 
 class ChecksSpec(_Model):
