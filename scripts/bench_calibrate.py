@@ -140,45 +140,46 @@ def main() -> None:
                 "terms": ["K2", "K3"],
                 "wall_s": round(timed(cmd, args.repeats), 3),
             }
-        station_file(dict(base, scheme="twelve-180"), args.certificates, tmp / "few.csv")
-        cfg = dict(base, output={"dir": str(tmp / "few")})
-        (tmp / "few.yaml").write_text(yaml.safe_dump(cfg))
-        base_cmd = [
-            *mcal,
-            "calibrate",
-            str(tmp / "few.yaml"),
-            "--raw",
-            str(tmp / "few.csv"),
-            "--no-attribution",
-            "-o",
-            str(tmp / "few-out"),
-        ]
-        with_pdf = timed(base_cmd, args.repeats)
-        without = timed([*base_cmd, "--no-report"], args.repeats)
-        out["certificates"] = args.certificates
-        out["report_s"] = round(with_pdf - without, 3)
-        out["certificate_s_per_unit"] = round((with_pdf - without) / args.certificates, 3)
-        from mcal.report.certificate import certificate_pdf_task
-        from mcal.workflow import calibrate
+        if args.certificates:  # 0: no certificate timing
+            station_file(dict(base, scheme="twelve-180"), args.certificates, tmp / "few.csv")
+            cfg = dict(base, output={"dir": str(tmp / "few")})
+            (tmp / "few.yaml").write_text(yaml.safe_dump(cfg))
+            base_cmd = [
+                *mcal,
+                "calibrate",
+                str(tmp / "few.yaml"),
+                "--raw",
+                str(tmp / "few.csv"),
+                "--no-attribution",
+                "-o",
+                str(tmp / "few-out"),
+            ]
+            with_pdf = timed(base_cmd, args.repeats)
+            without = timed([*base_cmd, "--no-report"], args.repeats)
+            out["certificates"] = args.certificates
+            out["report_s"] = round(with_pdf - without, 3)
+            out["certificate_s_per_unit"] = round((with_pdf - without) / args.certificates, 3)
+            from mcal.report.certificate import certificate_pdf_task
+            from mcal.workflow import calibrate
 
-        r = calibrate(cfg, tmp / "few.csv", attribution=False)
-        config_yaml = r.campaign.resolved_yaml()
-        times = []
-        for u in r.units:
-            t0 = time.perf_counter()
-            certificate_pdf_task((u, r.file, config_yaml, r.stations[u.serial].lines))
-            times.append(time.perf_counter() - t0)
-        out["certificate_serial_s"] = {
-            "mean": round(float(np.mean(times[1:])), 3),
-            "max": round(float(np.max(times[1:])), 3),
-            "first": round(times[0], 3),
-        }
-        out["note"] = (
-            "report_s: certificates (on all cores) and summary.pdf, as the difference "
-            "of the same command with and without --no-report; certificate_serial_s: "
-            "one certificate rendered in-process on one core (first: with the fonts "
-            "and templates loaded; mean/max over the others)"
-        )
+            r = calibrate(cfg, tmp / "few.csv", attribution=False)
+            config_yaml = r.campaign.resolved_yaml()
+            times = []
+            for u in r.units:
+                t0 = time.perf_counter()
+                certificate_pdf_task((u, r.file, config_yaml, r.stations[u.serial].lines))
+                times.append(time.perf_counter() - t0)
+            out["certificate_serial_s"] = {
+                "mean": round(float(np.mean(times[1:])), 3),
+                "max": round(float(np.max(times[1:])), 3),
+                "first": round(times[0], 3),
+            }
+            out["note"] = (
+                "report_s: certificates (on all cores) and summary.pdf, as the difference "
+                "of the same command with and without --no-report; certificate_serial_s: "
+                "one certificate rendered in-process on one core (first: with the fonts "
+                "and templates loaded; mean/max over the others)"
+            )
     print(json.dumps(out, indent=2))
 
 
