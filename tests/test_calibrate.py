@@ -1065,12 +1065,8 @@ def test_the_certificate_tabulates_the_residuals_only_where_a_residual_check_war
     0.01 white noise) raises the residual level's warning, and that unit's certificate has the
     table. With 'always' every certificate has it, through the command's own tasks and PDF."""
     pypdf = pytest.importorskip("pypdf")
-    from mcal.report.certificate import (
-        RESIDUAL_KINDS,
-        certificate_pdf_task,
-        render_certificate,
-        report_tasks,
-    )
+    from mcal.analysis.calibration.checks import RESIDUAL_KINDS
+    from mcal.report.certificate import certificate_pdf_task, render_certificate, report_tasks
     from mcal.report.dcc import dcc_xml
 
     cfg = demo_like()
@@ -1080,7 +1076,8 @@ def test_the_certificate_tabulates_the_residuals_only_where_a_residual_check_war
     clean, noisy = r.units
     warned = [c.kind for c in noisy.checks if c.severity == "warning" and c.kind in RESIDUAL_KINDS]
     assert noisy.valid and warned == ["noise-level"]
-    assert not any(c.severity == "warning" and c.kind in RESIDUAL_KINDS for c in clean.checks)
+    # a warning that is not a residual check's (simple acceptance at a low TUR): no table
+    assert [c.kind for c in clean.checks if c.severity == "warning"] == ["capability"]
     table = "<th>position</th><th>code</th>"
     html = render_certificate(clean, r.file)
     t, p, a = max(

@@ -80,11 +80,7 @@ def test_the_resolvers_are_pure_and_agree_with_the_spec(monkeypatch):
     assert setup.seed == raw["seed"] and setup.form == unit.get("form", "output")
     assert setup.decision_rule.k == pytest.approx(raw["decision"]["coverage_factor"])
     lower, upper = setup.limits
-    k1_tol = raw["tolerances"]["k1"]
-    if "rel" in k1_tol:  # the demo's scale factors: a relative tolerance of the nominal
-        half = k1_tol["rel"] * np.abs(setup.nominal[3:6])
-    else:
-        half = np.full(3, k1_tol["abs"])
+    half = raw["tolerances"]["k1"]["rel"] * np.abs(nominal[3:6])  # the demo's: relative
     np.testing.assert_allclose(upper[3:6] - setup.nominal[3:6], half, rtol=1e-12)
     np.testing.assert_allclose(setup.nominal[3:6] - lower[3:6], half, rtol=1e-12)
     # the setup's engine model is engine_model's, and its limits are the setup's

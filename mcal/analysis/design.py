@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .._version import __version__
-from ..conformity import mc_rate, prior_of
+from ..conformity import mc_rate
 from ..engine.distributions import Uniform
 from ..engine.simulate import simulate_arrays
 from ..model.sources import require_honoured
@@ -136,7 +136,7 @@ def _scheme(setup: CampaignSetup, name: str):
     return setup.scheme if name == "config" else build_scheme(name)
 
 
-def _tilt_within(setup, spec: float):
+def _tilt_within(setup: CampaignSetup, spec: float):
     """The campaign's tilt with α, β (and γ in the body convention) uniform on ±spec."""
     t = setup.model.tilt
     s = spec * ARCSEC
@@ -172,7 +172,7 @@ def scheme_curves(task: DesignTask) -> dict:
     scheme = _scheme(setup, task.scheme)
     lower, upper = setup.limits
     rule = setup.decision_rule
-    priors = [prior_of(setup.nominal[i], setup.spread[i]) for i in range(12)]
+    priors = setup.priors()  # used by a risk-based guard band only
     checked = np.isfinite(lower) | np.isfinite(upper)
 
     def row(spec):
@@ -247,8 +247,9 @@ def guard_lever(setup, scheme_name: str, spec: float, samples: int, consumer: fl
 
     Parameters
     ----------
-    setup : Campaign
-        The validated config (its lot, noise, tolerances and coverage factor).
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis (its lot, noise, tolerances and
+        coverage factor).
     scheme_name : str
         A scheme name, or ``'config'`` for the config's own scheme.
     spec : float

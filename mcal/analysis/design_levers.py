@@ -24,8 +24,9 @@ def term_effects(setup, scheme) -> dict | None:
 
     Parameters
     ----------
-    setup : Campaign
-        The validated config (``model.terms``, ``model.values``, tolerances).
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis (``model.terms``, ``model.values``,
+        tolerances).
     scheme : Scheme
         The scheme.
 
@@ -77,7 +78,7 @@ def terms_lever(schemes: dict, best: str, setup) -> str | None:
     best : str
         The best scheme's name.
     setup : CampaignSetup
-        The setup's config resolved for the analysis
+        The campaign's config resolved for the analysis
         (:func:`mcal.config.resolve.campaign_setup`).
 
     Returns
@@ -183,8 +184,8 @@ def binding_constraint(schemes, ranking, spec, producer, consumer, setup, guard=
         The table's levelling spec [arcsec].
     producer, consumer : float
         The joint risk targets.
-    setup : Campaign
-        The validated config (its decision rule).
+    setup : CampaignSetup
+        The campaign's config resolved for the analysis (its decision rule).
     guard : dict, optional
         :func:`~.design.guard_lever`'s band for the best scheme at ``spec``.
 

@@ -129,11 +129,12 @@ def _method(inf, where: str) -> str:
     return method
 
 
-def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
-    """The unit's spike-and-slab prior of the ``inference`` section: the reference and its
-    sigma, the changed sigma (default the tolerance half-width), the change scales.
+def _unit_prior(model, inf, where: str) -> UnitPrior:
+    """The unit's spike-and-slab prior of the ``inference`` section (``model``: the campaign's
+    engine model, for its nominal, form and limits): the reference and its sigma, the changed
+    sigma (default the tolerance half-width), the change scales.
     """
-    ref = resolve.nominal(campaign)
+    ref = model.nominal.copy()
     r = inf.reference
     if r.k0 is not None:
         ref[0:3] = r.k0
@@ -142,9 +143,9 @@ def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
     if r.E is not None:
         ref[6:12] = r.E.values()
     ref_sigma = per_coefficient(
-        inf.reference_sigma or {}, _reference_sigma_default(campaign.spec.unit.form, ref)
+        inf.reference_sigma or {}, _reference_sigma_default(model.form, ref)
     )
-    lower, upper = resolve.limits(campaign)
+    lower, upper = model.lower, model.upper
     half = np.where(np.isfinite(upper - lower), (upper - lower) / 2, np.nan)
     default_changed = np.where(np.isfinite(half), half, 100.0 * ref_sigma)
     changed = per_coefficient(inf.changed_sigma or {}, default_changed)
@@ -156,7 +157,7 @@ def _unit_prior(campaign: Campaign, inf, where: str) -> UnitPrior:
             f"reference_sigma {ref_sigma[j]:g}; a changed coefficient must be allowed to "
             "move further than an unchanged one (the default is the tolerance half-width)"
         )
-    form = campaign.spec.unit.form
+    form = model.form
     change_low, change_high = _change_scales(form, inf, ref, half, ref_sigma, where)
     return UnitPrior(
         form,
@@ -218,7 +219,7 @@ def inference_problem(campaign: Campaign, table: tuple | None = None) -> Inferen
     where = f"config error in {campaign.source}: inference"
     model = resolve.engine_model(campaign)
     form, tolerances = model.form, resolve.tolerances(campaign)
-    unit_prior = _unit_prior(campaign, inf, where)
+    unit_prior = _unit_prior(model, inf, where)
     angles = _tilt_angles(inf, campaign.spec.tilt.unit, where)
     free = CONVENTIONS[campaign.spec.tilt.convention].free_angles
     tilt_angles = [a if k in free else None for k, a in enumerate(angles)]  # fixed at 0

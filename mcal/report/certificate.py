@@ -11,6 +11,7 @@ import numpy as np
 
 from .._version import __version__
 from ..analysis.attribution.wording import stated
+from ..analysis.calibration.checks import RESIDUAL_KINDS
 from ..analysis.calibration.results import LAB_ITEMS, NOT_STATED, unit_outcome
 from ..config import resolve
 from ..physics.coefficients import COEFFICIENTS, GROUPS
@@ -224,11 +225,6 @@ def _output_unit(file) -> str:
     return unit.split("/")[0]
 
 
-#: The checks whose evidence is the per-position residuals: where one of them warns, the
-#: certificate prints the residual table (``calibration.residual_table: auto``).
-RESIDUAL_KINDS = ("outlier", "orientation", "noise-level", "between-within")
-
-
 def _largest_studentised(unit, codes) -> dict | None:
     """The largest |studentised residual| of the unit: value, position (1-based), code, axis;
     None where no position has one (too few degrees of freedom).
@@ -252,6 +248,8 @@ def _residuals(unit, codes, residual_table: str) -> dict:
     shown = residual_table == "always" or any(
         c.severity == "warning" and c.kind in RESIDUAL_KINDS for c in unit.checks
     )
+    if not shown:
+        return {"rows": None, "largest": _largest_studentised(unit, codes)}
     rows = [
         {
             "position": p + 1,
@@ -261,7 +259,7 @@ def _residuals(unit, codes, residual_table: str) -> dict:
         }
         for p in range(len(codes))
     ]
-    return {"rows": rows if shown else None, "largest": _largest_studentised(unit, codes)}
+    return {"rows": rows, "largest": None}
 
 
 def context(unit, file, residual_table: str = "auto") -> dict:
@@ -275,7 +273,8 @@ def context(unit, file, residual_table: str = "auto") -> dict:
         calibration.json's content.
     residual_table : {'auto', 'always'}
         ``calibration.residual_table``: the per-position residual table only where a residual
-        check warns (:data:`RESIDUAL_KINDS`), or on every certificate.
+        check warns (:data:`~mcal.analysis.calibration.checks.RESIDUAL_KINDS`), or on every
+        certificate.
 
     Returns
     -------

@@ -56,6 +56,11 @@ class Finding:
     p: float | None = None  # the test's p-value (noise-level, between-within)
 
 
+#: The checks whose evidence is the per-position residuals (Finding.kind): where one warns, a
+#: certificate tabulates the residuals (``calibration.residual_table: auto``).
+RESIDUAL_KINDS = ("outlier", "orientation", "noise-level", "between-within")
+
+
 # --- checks ------------------------------------------------------------------------------------
 
 
@@ -556,6 +561,7 @@ def _se_dof(d) -> np.ndarray:
 
 __all__ = [
     "CHECK_P",
+    "RESIDUAL_KINDS",
     "drift_findings",
     "Finding",
     "level_tests",
