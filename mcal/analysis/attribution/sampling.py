@@ -3,7 +3,8 @@
 Sampling
     Walkers start around the given modes (the first polished by Nelder-Mead) with a jitter
     from the local curvature, and move by differential evolution. The chain is checked every
-    :data:`CHECK` steps once it has ``steps`` steps, and stops when it is longer than 50
+    :data:`CHECK` steps once it has ``steps`` steps (every tenth of its length once that is
+    longer, :data:`CHECK_FRACTION`), and stops when it is longer than 50
     integrated autocorrelation times and the estimate has settled (changed by less than 10 %
     since the previous check, or the chain is longer than 100 τ), up to ``max_steps``. The
     first quarter is discarded as burn-in. Acceptance fractions outside 0.2-0.5 are flagged.
@@ -42,8 +43,14 @@ from ...seeds import child, generator
 
 #: Steps between convergence checks: with τ ≈ 10 steps a chain stops within 50 steps (5 τ)
 #: of reaching 50 τ (the worked example's units: 650 steps, where checks every 100 steps
-#: stopped at 700; an estimate of τ costs about a millisecond).
+#: stopped at 700; an estimate of τ costs about a millisecond at that length).
 CHECK = 50
+#: A long chain is checked after stretches of this fraction of its length (when that is more
+#: than :data:`CHECK`): an estimate of τ costs time in proportion to the chain's length, so
+#: checks every 50 steps cost in proportion to its square — 71 of the 94 s of a
+#: 15-parameter chain of 13 100 steps (test_closed_form_and_full_dimensional_paths_agree),
+#: against a chain that stops at most a tenth longer than it needs.
+CHECK_FRACTION = 0.1
 #: The autocorrelation estimate has settled when it moved by less than this fraction between
 #: two checks. Its own statistical error at 50 τ is 5-10 %, so a tighter criterion would only
 #: chase noise; past 100 τ the chain is accepted as it is.
@@ -311,7 +318,8 @@ def _start(log_prob: Callable, modes: np.ndarray, scale, walkers: int, rng) -> n
 
 
 def _run_until_converged(sampler, guarded, p0, steps: int, max_steps: int) -> tuple:
-    """Run the sampler in stretches of at least :data:`CHECK` steps until the chain is longer
+    """Run the sampler in stretches of at least :data:`CHECK` steps (and of
+    :data:`CHECK_FRACTION` of the chain) until the chain is longer
     than 50 autocorrelation times with a settled estimate (or 100 times), or ``max_steps``:
     (steps done, τ or None, converged, notes).
     """
@@ -322,7 +330,7 @@ def _run_until_converged(sampler, guarded, p0, steps: int, max_steps: int) -> tu
     tau = None
     done = 0
     while done < max_steps:
-        n = min(max(steps - done, CHECK), max_steps - done)
+        n = min(max(steps - done, CHECK, int(CHECK_FRACTION * done)), max_steps - done)
         state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=True)
         if guarded.interrupted:
             raise KeyboardInterrupt

@@ -111,7 +111,8 @@ class InferenceSpec(_Model):
     walkers: Annotated[int, BeforeValidator(_integral), Field(ge=8)] = 32
     """emcee walkers (even, ≥ 8)."""
     steps: Annotated[int, BeforeValidator(_integral), Field(ge=200)] = 600
-    """Minimum chain length; the chain is checked every 50 steps until converged ..."""
+    """Minimum chain length; the chain is checked every 50 steps (every tenth of its length
+    once that is more) until converged ..."""
     max_steps: Annotated[int, BeforeValidator(_integral), Field(ge=200)] = 20000
     """... up to this cap."""
     shared_tilt: bool = False
