@@ -785,6 +785,41 @@ def test_sampler_never_crashes_on_an_autocorrelation_error(monkeypatch, problem)
     assert any("autocorrelation estimate failed" in n for n in v.diagnostics.notes)
 
 
+def test_a_long_chain_is_checked_after_stretches_of_a_tenth_of_its_length(monkeypatch):
+    """Each autocorrelation estimate costs in proportion to the chain's length, so a check
+    every 50 steps costs in proportion to its square. A chain that never converges (τ held at
+    the chain's own length) from 200 to 5000 steps: checked every 50 steps up to 500, then
+    after stretches of a tenth of the chain — 32 estimates where a fixed 50-step cadence took
+    97 — and it still ends at exactly max_steps, unconverged."""
+    stretches = []
+    run = sampling.emcee.EnsembleSampler.run_mcmc
+
+    def recorded(self, state, nsteps, **kwargs):
+        stretches.append(nsteps)
+        return run(self, state, nsteps, **kwargs)
+
+    def never_settles(chain, **kwargs):
+        return np.full(chain.shape[-1], float(len(chain)))
+
+    monkeypatch.setattr(sampling.emcee.EnsembleSampler, "run_mcmc", recorded)
+    monkeypatch.setattr(sampling.emcee.autocorr, "integrated_time", never_settles)
+    chain = sampling.sample(
+        lambda x: -0.5 * (x**2).sum(axis=1),
+        np.zeros(2),
+        np.ones(2),
+        walkers=8,
+        steps=200,
+        max_steps=5000,
+        seed=np.random.SeedSequence(1),
+    )
+    assert not chain.converged and chain.steps == 5000 == sum(stretches)
+    done = np.cumsum([0, *stretches])[:-1]  # the chain's length before each stretch
+    assert stretches[0] == 200 and stretches[1:7] == [50] * 6  # to 500: every 50 steps
+    tenth = (sampling.CHECK_FRACTION * done[7:-1]).astype(int)
+    assert stretches[7:-1] == tenth.tolist() and 0 < stretches[-1] <= 0.1 * done[-1] + 1
+    assert len(stretches) == 32
+
+
 def test_adaptive_importance_sampling_stands_alone_or_hands_over_to_the_chain(monkeypatch, problem):
     """The default sampler: the worked example's tilted unit needs no chain (sampler
     'importance', steps 0, both stages' ESS ≥ 1000 in the note, the pilot's P(beyond) as
