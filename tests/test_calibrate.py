@@ -12,6 +12,8 @@ from __future__ import annotations
 import io
 import json
 import math
+import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -31,6 +33,7 @@ from . import forward
 from .conftest import base_config, normal_tilt
 
 ARCSEC = math.pi / 648000.0
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def demo_like(**over) -> dict:
@@ -541,6 +544,31 @@ def test_per_position_layout_with_std_columns_and_codes():
     # 12 equal parts of n − 1 = 99 degrees of freedom each: ν_eff = 12 × 99 (the joint tilt's
     # term for K0 is 1e-10 of the noise's)
     assert u.coefficients["k0_x"].dof_eff == pytest.approx(12 * 99, rel=1e-3)
+
+
+def test_a_large_station_file_with_position_codes_reads_as_fast_as_with_numbers(tmp_path):
+    """400 units × 12 rows, positions given by code and, the same rows, by number: the same
+    outputs in the scheme's order, and the codes cost no more than a second. Each row's code
+    used to be checked against the 24 right-handed codes found anew (216 determinants a row):
+    12.4 s for these 4800 rows on this machine, against 0.11-0.12 s now (0.10-0.11 s with
+    numbers)."""
+    from mcal.io.station import read_station
+
+    codes = resolve.scheme(load_config(ROOT / "configs" / "demo.yaml")).codes
+    demo = pd.read_csv(ROOT / "configs" / "demo-station.csv")
+    one = demo[demo["unit"] == "ST-01"]
+    numbered = pd.concat([one.assign(unit=f"U{k:03d}") for k in range(400)])
+    coded = numbered.assign(position=[codes[p - 1] for p in numbered["position"]])
+    numbered.to_csv(tmp_path / "numbers.csv", index=False)
+    coded.to_csv(tmp_path / "codes.csv", index=False)
+    by_number = read_station(tmp_path / "numbers.csv", codes)
+    t0 = time.perf_counter()
+    by_code = read_station(tmp_path / "codes.csv", codes)
+    elapsed = time.perf_counter() - t0
+    assert list(by_code) == list(by_number) and len(by_code) == 400
+    for serial, data in by_code.items():
+        np.testing.assert_array_equal(data.outputs, by_number[serial].outputs)
+    assert elapsed < 1.0, f"{elapsed:.2f} s"
 
 
 # --- decision near the limits -----------------------------------------------------------------

@@ -13,6 +13,7 @@ At rest the specific force is g·Up, so the ideal body specific force of positio
 
 from __future__ import annotations
 
+import functools
 import itertools
 import re
 
@@ -199,6 +200,13 @@ def specific_force(code: str) -> np.ndarray:
 
 def all_right_handed() -> list[str]:
     """The 24 right-handed position codes, ordered by the up axis (+x, -x, +y, -y, +z, -z)."""
+    return list(_right_handed())
+
+
+@functools.cache
+def _right_handed() -> tuple[str, ...]:
+    """:func:`all_right_handed`, found once (216 determinants: 4 ms; a station file checks
+    each of its rows' codes against them)."""
     codes = [
         "".join(p) for p in itertools.product(DIRECTIONS, repeat=3) if is_right_handed("".join(p))
     ]
@@ -208,4 +216,4 @@ def all_right_handed() -> list[str]:
         axis = int(np.argmax(np.abs(u)))
         return (axis, 0 if u[axis] > 0 else 1, code)
 
-    return sorted(codes, key=key)
+    return tuple(sorted(codes, key=key))
