@@ -165,7 +165,7 @@ def errors_vs_tilt(preview, unit_of: dict) -> bytes:
         fig.supxlabel("tilt magnitude arccos(cos α cos β) [arcsec]")
         fig.supylabel("error (estimate − true)")
         fig.tight_layout()
-        return to_png(fig)
+        return to_png(fig, tight=False)  # laid out by tight_layout: one draw fewer
 
 
 def sweep_curves(
