@@ -206,7 +206,8 @@ def all_right_handed() -> list[str]:
 @functools.cache
 def _right_handed() -> tuple[str, ...]:
     """:func:`all_right_handed`, found once (216 determinants: 4 ms; a station file checks
-    each of its rows' codes against them)."""
+    each of its rows' codes against them).
+    """
     codes = [
         "".join(p) for p in itertools.product(DIRECTIONS, repeat=3) if is_right_handed("".join(p))
     ]
