@@ -816,7 +816,8 @@ def test_a_long_chain_is_checked_after_stretches_of_a_tenth_of_its_length(monkey
     done = np.cumsum([0, *stretches])[:-1]  # the chain's length before each stretch
     assert stretches[0] == 200 and stretches[1:7] == [50] * 6  # to 500: every 50 steps
     tenth = (sampling.CHECK_FRACTION * done[7:-1]).astype(int)
-    assert stretches[7:-1] == tenth.tolist() and 0 < stretches[-1] <= 0.1 * done[-1] + 1
+    assert stretches[7:-1] == tenth.tolist()
+    assert 0 < stretches[-1] <= sampling.CHECK_FRACTION * done[-1] + 1  # capped at max_steps
     assert len(stretches) == 32
 
 

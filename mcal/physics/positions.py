@@ -205,7 +205,7 @@ def all_right_handed() -> list[str]:
 
 @functools.cache
 def _right_handed() -> tuple[str, ...]:
-    """:func:`all_right_handed`, found once (216 determinants: 4 ms; a station file checks
+    """:func:`all_right_handed`, found once (216 determinants, about 2 ms; a station file checks
     each of its rows' codes against them).
     """
     codes = [

@@ -47,9 +47,9 @@ from ...seeds import child, generator
 CHECK = 50
 #: A long chain is checked after stretches of this fraction of its length (when that is more
 #: than :data:`CHECK`): an estimate of τ costs time in proportion to the chain's length, so
-#: checks every 50 steps cost in proportion to its square — 71 of the 94 s of a
-#: 15-parameter chain of 13 100 steps (test_closed_form_and_full_dimensional_paths_agree),
-#: against a chain that stops at most a tenth longer than it needs.
+#: checks every 50 steps cost in proportion to its square — 64 of the 98 s, under cProfile,
+#: of test_closed_form_and_full_dimensional_paths_agree's 15-parameter chain of 13 100 steps
+#: (5.7 of 31 s now) — against a chain that stops at most a tenth longer than it needs.
 CHECK_FRACTION = 0.1
 #: The autocorrelation estimate has settled when it moved by less than this fraction between
 #: two checks. Its own statistical error at 50 τ is 5-10 %, so a tighter criterion would only
