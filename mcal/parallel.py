@@ -119,11 +119,14 @@ class WorkerPool:
                 # handlers would interrupt Python's after-fork hooks and print their traceback:
                 # the signals stay blocked over the fork, the worker unblocks them once its
                 # handlers are set, and the parent receives what arrived meanwhile right after.
+                # The worker is listed before that: an interrupt raised as the signals are
+                # unblocked reaches abort() with every started worker in hand (one left out
+                # lived on, its SIGINT ignored, holding the terminal's stderr open).
                 with _interrupts_blocked():
                     p.start()
-                there.close()
-                self._procs.append(p)
-                self._conns.append(here)
+                    self._procs.append(p)
+                    self._conns.append(here)
+                    there.close()
         except BaseException:
             self.abort()
             raise

@@ -315,3 +315,37 @@ def test_a_swallowed_interrupt_prints_no_exception_ignored_line(tmp_path, monkey
     assert "Exception ignored" in other and "ValueError" in other
     after = unraise(KeyboardInterrupt())  # the hook is the previous one again
     assert "Exception ignored" in after
+
+
+def test_an_interrupt_as_a_worker_is_forked_leaves_no_worker_alive(monkeypatch):
+    """The signals are held back over each worker's fork and delivered as they are let through
+    again (mcal.parallel.WorkerPool). An interrupt raised right there, after the second
+    worker's fork, must still find both workers to stop: one left out of the pool lived on
+    with SIGINT ignored and the terminal's stderr open, so ``mcal infer`` printed its line
+    but its caller waited forever (seen once in a full run of the Ctrl-C test)."""
+    import contextlib
+    import multiprocessing
+
+    from mcal import parallel
+
+    real = parallel._interrupts_blocked
+    forks = []
+
+    @contextlib.contextmanager
+    def delivered_on_second_unblock():
+        with real():
+            yield
+        forks.append(1)
+        if len(forks) == 2:
+            raise KeyboardInterrupt  # what the pending SIGINT does as it is unblocked
+
+    before = set(multiprocessing.active_children())
+    monkeypatch.setattr(parallel, "_interrupts_blocked", delivered_on_second_unblock)
+    with pytest.raises(KeyboardInterrupt):
+        parallel.WorkerPool(3)
+    left = [p for p in multiprocessing.active_children() if p not in before]
+    for p in left:  # not to leak them into the rest of the session when this fails
+        p.kill()
+        p.join()
+    assert len(forks) == 2
+    assert left == [], f"{len(left)} worker(s) still running after the interrupt"
