@@ -350,10 +350,12 @@ def _on_a_terminal(args: list[str], cwd) -> str:
 
 def test_a_long_command_draws_its_bar_on_a_terminal_and_quiet_silences_it(tmp_path):
     """mcal design over three schemes (several seconds): its bar on a terminal, none with
-    --quiet (the bar's label and tqdm's percentage are the evidence)."""
+    --quiet (the bar's label and tqdm's percentage are the evidence). The bar shows after 1 s,
+    so the run must be longer on any machine: 30 000 samples took 0.8 s on a fast one
+    (2026-12-24), 100 000 take 2-3 s there."""
     root = Path(__file__).resolve().parents[1]
     args = ["design", str(root / "configs/demo.yaml"), "--schemes", "xu2019,twelve-180,six"]
-    args += ["--samples", "30000", "--no-report"]
+    args += ["--samples", "100000", "--no-report"]
     shown = _on_a_terminal([*args, "-o", str(tmp_path / "a")], tmp_path)
     assert "mcal design demo" in shown and "100%" in shown, shown[-500:]
     quiet = _on_a_terminal(["--quiet", *args, "-o", str(tmp_path / "b")], tmp_path)

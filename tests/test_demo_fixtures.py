@@ -9,9 +9,14 @@ that is meant to move the numbers and says so in CHANGELOG, with::
 
     .venv/bin/python -m tests.test_demo_fixtures
 
-Floats are compared to a relative 1e-9: on this machine the outputs are bit-identical run to
-run (checked when the fixtures were made), and 1e-9 leaves room only for a different BLAS's
-last bits, not for any change of the model (a Type B term moves u at the per-cent level).
+Floats are compared to a relative 1e-6 (``REL``). On one machine the outputs are
+bit-identical run to run, but not across machines: on a 2-core AMD EPYC whose numpy has
+AVX-512 loops (2026-12-24), the fixtures made on the previous machine differed in five of
+calibrate's numbers, ST-03's tilt quantiles, by up to 2.3e-8 relative, with the same
+OpenBLAS kernel (Haswell) and identically run to run: the last bits of exp and log feed the
+attribution's mode search and importance sampler. 1e-6 covers that 40 times over and is
+still far below any change of the model (a Type B term moves u at the per-cent level; the
+comparison catches 1e-5, test below).
 """
 
 from __future__ import annotations
@@ -82,7 +87,11 @@ def produce(command: str, out: Path) -> dict:
     return normalised(json.loads((out / result).read_text()))
 
 
-def differences(a, b, path="", rel=1e-9) -> list[str]:
+#: the relative tolerance of a float (module docstring: machines, not models, below it)
+REL = 1e-6
+
+
+def differences(a, b, path="", rel=REL) -> list[str]:
     """Where two JSON documents differ (floats to ``rel``), as 'path: a != b' lines."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = [f"{path}/{k}: only in one" for k in sorted(set(a) ^ set(b))]
@@ -117,7 +126,8 @@ def test_the_comparison_catches_a_one_per_cent_change():
     doc = {"a": [1.0, {"u": 0.0044}], "b": "accept"}
     assert differences(doc, doc) == []
     assert differences(doc, {"a": [1.0, {"u": 0.0044 * 1.01}], "b": "accept"})
-    assert differences(doc, {"a": [1.0, {"u": 0.0044 * (1 + 1e-12)}], "b": "accept"}) == []
+    assert differences(doc, {"a": [1.0, {"u": 0.0044 * (1 + 1e-5)}], "b": "accept"})
+    assert differences(doc, {"a": [1.0, {"u": 0.0044 * (1 + 2.3e-8)}], "b": "accept"}) == []
     assert differences(doc, {"a": [1.0, {"u": 0.0044}], "b": "reject"})
     assert differences(doc, {"a": [1.0], "b": "accept"})
 
