@@ -32,6 +32,8 @@ from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from . import runtime
 
 
@@ -74,6 +76,7 @@ def _serve(conn, state: dict) -> None:
     _ignore_interrupts()
     _unblock_interrupts()  # blocked by the parent around the fork (see WorkerPool)
     runtime.adopt(state)
+    _one_blas_thread()
     while True:
         try:
             task = conn.recv()
@@ -348,6 +351,18 @@ def _unblock_interrupts() -> None:
     """A worker takes the interrupts again once its handlers are set."""
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _INTERRUPTS)
+
+
+def _one_blas_thread() -> None:
+    """A worker keeps to one BLAS thread, for its lifetime: the pool has a worker per core, and
+    OpenBLAS's own threads on top of them contend for the same cores (a 100-unit fleet's
+    attribution on two workers: 9.5 s with two BLAS threads each, 7.7 s with one, figures
+    in docs/performance.md). Libraries loaded later in the worker are held to one thread by
+    their environment variables, set here before they load.
+    """
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+    threadpool_limits(limits=1)
 
 
 def _ignore_interrupts() -> None:

@@ -434,3 +434,23 @@ def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
     assert 0 < counter.passed[12] < n  # the edges bite: neither every sample nor none
     if drawn_true:  # and both wrong decisions occur
         assert res.bad_pass[:12].sum() > 0 and res.good_fail[:12].sum() > 0
+
+
+def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
+    """Each pool worker has a core; OpenBLAS's threads on top contended with the other
+    worker (a fleet's attribution 20 % slower, docs/performance.md). A worker's BLAS libraries
+    report one thread; the calling process's are as they were."""
+    from threadpoolctl import threadpool_info
+
+    from mcal.parallel import pmap
+
+    before = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert before, "numpy's BLAS is loaded in this process"
+    assert pmap(_blas_threads, [0, 1], 2) == [[1] * len(before)] * 2
+    assert [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"] == before
+
+
+def _blas_threads(_) -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
