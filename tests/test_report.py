@@ -522,3 +522,35 @@ def test_the_attributions_percentages_are_bounds_at_their_last_digit(p, text):
 
     assert pct(p) == text
     assert stated(p) == (text if text[0] in "<>—" else f"= {text}")
+
+
+def test_a_laid_out_figures_png_is_matplotlibs_pixels_as_rgb_and_keeps_transparency():
+    """``to_png(fig, tight=False)`` draws on the figure's Agg canvas and writes RGB at zlib
+    level 1 (WeasyPrint re-encodes every PNG; an RGBA one twice). Against matplotlib's own
+    ``savefig`` of the same figure: the same size, dpi and pixels; a figure with a
+    transparent background keeps its alpha channel."""
+    import io
+
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    from mcal.report.plots import to_png
+
+    def figure(transparent: bool):
+        fig = Figure(figsize=(2.0, 1.5))
+        ax = fig.subplots()
+        ax.plot(np.linspace(0, 1, 50), np.linspace(0, 1, 50) ** 2, ".", alpha=0.4)
+        ax.set_title("α β γ")
+        if transparent:
+            fig.patch.set_alpha(0.0)
+        return fig
+
+    for transparent in (False, True):
+        reference = io.BytesIO()
+        figure(transparent).savefig(reference, format="png", dpi=120)
+        want = Image.open(reference)
+        got = Image.open(io.BytesIO(to_png(figure(transparent), dpi=120, tight=False)))
+        assert got.size == want.size == (240, 180)
+        assert round(got.info["dpi"][0]) == 120
+        assert got.mode == ("RGBA" if transparent else "RGB")
+        assert np.array_equal(np.asarray(got), np.asarray(want.convert(got.mode)))

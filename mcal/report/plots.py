@@ -14,7 +14,9 @@ from typing import Any
 import matplotlib
 import matplotlib.ticker
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC
 from ..physics.rotations import tilt_magnitude
@@ -61,8 +63,19 @@ def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
     bytes
     """
     buf = io.BytesIO()
-    bbox = "tight" if tight else None
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches=bbox)
+    if tight:
+        fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None}, bbox_inches="tight")
+        return buf.getvalue()
+    # Drawn on the figure's own Agg canvas and written as RGB at zlib level 1: WeasyPrint
+    # decodes every PNG and writes it again (an RGBA one as two images, colour and alpha), so
+    # matplotlib's RGBA at level 6 was encoded three times over for one page
+    # (docs/performance.md). The figure is opaque; a transparent one keeps its alpha.
+    canvas = FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+    image = Image.fromarray(rgba[..., :3] if rgba[..., 3].min() == 255 else rgba)
+    image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
     return buf.getvalue()
 
 
