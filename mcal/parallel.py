@@ -21,6 +21,7 @@ not a hang.
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import os
 import pickle
@@ -77,6 +78,11 @@ def _serve(conn, state: dict) -> None:
     _unblock_interrupts()  # blocked by the parent around the fork (see WorkerPool)
     runtime.adopt(state)
     _one_blas_thread()
+    # What the worker inherited (modules, the problem, mcal's and its libraries' objects: some
+    # 200 000) is never garbage: out of the collector's way, a full collection scans only what
+    # the tasks made. Each of an acceptance PDF's full collections scanned all of it, about
+    # 70 ms a PDF (docs/performance.md).
+    gc.freeze()
     while True:
         try:
             task = conn.recv()

@@ -450,6 +450,26 @@ def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
     assert [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"] == before
 
 
+def test_a_pool_worker_keeps_what_it_inherited_out_of_the_garbage_collectors_way():
+    """A worker freezes the objects it inherited (gc.freeze): its full collections scan only
+    what its tasks made (an acceptance PDF's took ~70 ms of the 200 000 objects of a fleet's
+    worker, docs/performance.md). The caller's collector is left as it was."""
+    import gc
+
+    from mcal.parallel import pmap
+
+    before = gc.get_freeze_count()
+    frozen = pmap(_frozen, [0, 1], 2)
+    assert min(frozen) > max(before, 10_000), frozen  # the test session's modules, at least
+    assert gc.get_freeze_count() == before
+
+
+def _frozen(_) -> int:
+    import gc
+
+    return gc.get_freeze_count()
+
+
 def _blas_threads(_) -> list[int]:
     from threadpoolctl import threadpool_info
 
