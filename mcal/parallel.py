@@ -80,8 +80,8 @@ def _serve(conn, state: dict) -> None:
     _one_blas_thread()
     # What the worker inherited (modules, the problem, mcal's and its libraries' objects: some
     # 200 000) is never garbage: out of the collector's way, a full collection scans only what
-    # the tasks made. Each of an acceptance PDF's full collections scanned all of it, about
-    # 70 ms a PDF (docs/performance.md).
+    # the tasks made. In eight acceptance PDFs, four full collections took 1.0-1.5 s over it
+    # all, 0.26 s frozen (scripts/acceptance_parts.py, docs/performance.md).
     gc.freeze()
     while True:
         try:
@@ -361,10 +361,10 @@ def _unblock_interrupts() -> None:
 
 def _one_blas_thread() -> None:
     """A worker keeps to one BLAS thread, for its lifetime: the pool has a worker per core, and
-    OpenBLAS's own threads on top of them contend for the same cores (a 100-unit fleet's
-    attribution on two workers: 9.5 s with two BLAS threads each, 7.7 s with one, figures
-    in docs/performance.md). Libraries loaded later in the worker are held to one thread by
-    their environment variables, set here before they load.
+    OpenBLAS's own threads on top of them contend for the same cores (with the frozen heap,
+    a 100-unit fleet on two workers went from 8.6-9.4 to 10.2-10.8 units/s, docs/performance.md).
+    Libraries loaded later in the worker are held to one thread by their environment
+    variables, set here before they load.
     """
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[name] = "1"

@@ -438,8 +438,8 @@ def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
 
 def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
     """Each pool worker has a core; OpenBLAS's threads on top contended with the other
-    worker (a fleet's attribution 20 % slower, docs/performance.md). A worker's BLAS libraries
-    report one thread; the calling process's are as they were."""
+    worker (docs/performance.md). A worker's BLAS libraries report one thread; the calling
+    process's are as they were."""
     from threadpoolctl import threadpool_info
 
     from mcal.parallel import pmap
@@ -452,8 +452,8 @@ def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
 
 def test_a_pool_worker_keeps_what_it_inherited_out_of_the_garbage_collectors_way():
     """A worker freezes the objects it inherited (gc.freeze): its full collections scan only
-    what its tasks made (an acceptance PDF's took ~70 ms of the 200 000 objects of a fleet's
-    worker, docs/performance.md). The caller's collector is left as it was."""
+    what its tasks made (scripts/acceptance_parts.py: eight acceptance PDFs' full collections
+    1.0-1.5 s, frozen 0.26 s; docs/performance.md). The caller's collector is as it was."""
     import gc
 
     from mcal.parallel import pmap
