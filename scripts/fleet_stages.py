@@ -7,7 +7,9 @@ the worked example's units on two workers, then their acceptance PDFs on two wor
 After one unit attributed outside the timing (the kernel and the pool's imports). Prints one
 JSON object: each repeat's attribution and PDF times [s] and the units per second with PDFs.
 Runs at any revision that has :func:`mcal.bench.worked_example_fleet`, so two revisions can be
-timed in turn.
+timed in turn; that is why it repeats bench_fleet's few lines instead of calling a helper,
+and bench_fleet, which runs the attribution once more without the PDFs, does not report the
+stages apart.
 """
 
 from __future__ import annotations

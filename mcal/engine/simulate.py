@@ -223,7 +223,8 @@ def _worker_task(task):
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     counts = _ConformityCounter()
     # One BLAS thread per worker: two processes with two OpenBLAS threads each ran the full
-    # path at 0.86× the single process; pinned, 1.86×.
+    # path at 0.86× the single process; pinned, 1.86×. The local pool's workers keep to one
+    # thread from their start (mcal.parallel); this covers the executors' workers too (Dask).
     keep_freed_memory()
     with threadpool_limits(limits=1):
         frames, _ = _run_chunks(
