@@ -317,6 +317,50 @@ def test_acceptance_layout_from_a_real_attribution(tmp_path, attributed):
     assert html.count("<img") == 1  # the corner plot only
 
 
+def _text_outside_its_cell(document) -> list[tuple[str, float]]:
+    """Every text run in a table cell of a rendered WeasyPrint document that ends past the
+    cell's content box, with how far [px]."""
+    from weasyprint.formatting_structure import boxes
+
+    def inside(box, kind):
+        if isinstance(box, kind):
+            yield box
+        for child in getattr(box, "children", []):
+            yield from inside(child, kind)
+
+    out = []
+    for page in document.pages:
+        for cell in inside(page._page_box, boxes.TableCellBox):
+            right = cell.content_box_x() + cell.width
+            for text in inside(cell, boxes.TextBox):
+                if text.position_x + text.width > right + 0.01:
+                    out.append((text.text, text.position_x + text.width - right))
+    return out
+
+
+def test_acceptance_tables_hold_their_text(attributed):
+    """The acceptance report's tables have fixed column widths (WeasyPrint's automatic table
+    layout measured every cell twice): for the worked example's three units and a unit whose
+    data fit no explanation (the withheld layout), no text runs past its cell."""
+    from mcal.analysis.attribution.attribute import UnitData, attribute, coefficients_from_raw
+    from mcal.report.pdf import html_document
+    from mcal.workflow.pilot import inference_problem
+
+    from .test_inference import CONFIG, simulate_measurement
+
+    p = inference_problem(mcal.load_config(CONFIG))
+    rng = np.random.default_rng(5)
+    _, raw = simulate_measurement(p, p.unit.reference, [0, 0, 0], rng, raw=True)
+    raw = raw.copy()
+    raw[4, 1] += 1000 * p.noise.white  # one output off by 1000 σ: a misfit
+    misfit = attribute(p, [UnitData("misfit", coefficients_from_raw(p, raw), raw)])[0]
+    assert misfit.verdict.withheld
+    for unit in [*attributed.units, misfit]:
+        html = render_acceptance(unit, attributed.file, "configs/xu2019-measured.csv")
+        assert html.count('class="small fixed') >= 2
+        assert _text_outside_its_cell(html_document(html).render()) == [], unit.verdict.serial
+
+
 def test_acceptance_markup_in_a_serial_is_text(attributed):
     from dataclasses import replace as dc_replace
 
@@ -554,3 +598,70 @@ def test_a_laid_out_figures_png_is_matplotlibs_pixels_as_rgb_and_keeps_transpare
         assert round(got.info["dpi"][0]) == 120
         assert got.mode == ("RGBA" if transparent else "RGB")
         assert np.array_equal(np.asarray(got), np.asarray(want.convert(got.mode)))
+
+
+def test_a_corner_plot_drawn_again_on_the_processs_figure_has_a_fresh_figures_pixels():
+    """``plots.corner`` keeps one figure per size and draws each plot on it again (its axes
+    and ticks were half of a corner plot's time). Whatever was drawn before — other scales,
+    signs, sample counts, spec lines in and out of view, truths, another size between — each
+    plot has the pixels of the same plot on a new figure (the path taken while another thread
+    holds the figure, forced here by holding its lock)."""
+    import io
+
+    from PIL import Image
+
+    from mcal.report import plots
+
+    rng = np.random.default_rng(7)
+    cases = [
+        (rng.normal(size=(3000, 3)) * [3.0, 5.0, 8.0], None, 10.0),
+        (rng.normal(size=(800, 3)) * [2e3, 40.0, 1e-2] + [-5e3, 7.0, 0.1], [-5e3, 7.0, 0.1], 10.0),
+        (rng.standard_t(3, size=(5000, 2)) * 20.0, None, 30.0),
+        (rng.normal(size=(2000, 3)) * 0.5 + 12.0, [12.0, 11.0, 13.0], None),
+        (np.abs(rng.normal(size=(1500, 3))) * 300.0, None, 10.0),
+    ]
+    labels = ["α [″]", "β [″]", "γ [″]"]
+
+    def pixels(png: bytes) -> np.ndarray:
+        return np.asarray(Image.open(io.BytesIO(png)))
+
+    for x, truths, spec in cases + cases[::-1]:
+        kw = dict(levels=(0.5, 0.95), truths=None if truths is None else truths, spec=spec)
+        drawn_again = plots.corner(x, labels[: x.shape[1]], **kw)
+        figure = plots._CORNER_FIGURES[x.shape[1]]
+        with plots._CORNER_LOCK:
+            fresh = plots.corner(x, labels[: x.shape[1]], **kw)
+        assert plots._CORNER_FIGURES[x.shape[1]] is figure  # the fresh one was not kept
+        assert np.array_equal(pixels(drawn_again), pixels(fresh))
+    assert sorted(plots._CORNER_FIGURES) == [2, 3]
+
+
+def test_a_corner_plots_panels_line_up_and_show_the_spec_lines_near_the_samples():
+    """Each angle's axis is the same on every panel of its column and row: the samples'
+    extremes, widened (2 % beyond the line) to show a ±spec line that lies within one span of
+    them; a line further off is not drawn and does not widen the axis."""
+    from mcal.report import plots
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(2000, 3)) * [3.0, 0.2, 40.0] + [0.0, 5.0, 0.0]
+    plots.corner(x, ["α", "β", "γ"], spec=10.0)
+    axes = np.asarray(plots._CORNER_FIGURES[3].axes).reshape(3, 3)
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    # α: both lines within a span (spread ≈ 22) -> shown; β: 5 ± 0.7, 10 is over 5 spans away
+    # -> not shown; γ: the lines lie inside the samples -> the extremes exactly
+    width = max(hi[0], 10.0) - min(lo[0], -10.0)
+    want = [
+        (
+            min(lo[0], -10.0 - 0.02 * width) if lo[0] > -10 else lo[0],
+            max(hi[0], 10.0 + 0.02 * width) if hi[0] < 10 else hi[0],
+        ),
+        (lo[1], hi[1]),
+        (lo[2], hi[2]),
+    ]
+    for i in range(3):
+        dashed = [ln.get_xdata()[0] for ln in axes[i, i].lines if ln.get_linestyle() == "--"]
+        assert sorted(dashed) == ([] if i == 1 else [-10.0, 10.0])
+        for ax in axes[i:, i]:
+            assert ax.get_xlim() == pytest.approx(want[i], rel=1e-12)
+        for ax in axes[i, :i]:
+            assert ax.get_ylim() == pytest.approx(want[i], rel=1e-12)

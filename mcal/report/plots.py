@@ -8,6 +8,7 @@ time, and the SVG carries no date and a fixed hash salt: the same data gives the
 from __future__ import annotations
 
 import io
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -355,7 +356,8 @@ def corner(
     Drawn by the ``corner`` package on mcal's own figure: the 2-D panels show contours enclosing
     ``levels`` of the posterior mass (from a 40-bin histogram, highest density first, no
     smoothing), the diagonal the marginal histograms; the ±spec lines are drawn where they do
-    not squash the data.
+    not squash the data, the axes widened to show them (:func:`_corner_ranges`). Drawn on the
+    process's figure of that size when no other thread holds it (:func:`_corner_figure`).
 
     Parameters
     ----------
@@ -379,34 +381,107 @@ def corner(
 
     samples = np.asarray(samples, dtype=float)
     d = samples.shape[1]
-    with matplotlib.rc_context(_STYLE):
-        fig, axes = _subplots(d, d, figsize=(2.2 * d, 2.2 * d), squeeze=False)
-        corner_package.corner(
-            samples,
-            bins=40,
-            labels=list(labels),
-            levels=tuple(levels),
-            truths=None if truths is None else list(truths),
-            truth_color="k",
-            fig=fig,
-            color=BAR_COLOUR,
-            max_n_ticks=4,
-            plot_density=False,
-            no_fill_contours=True,
-            data_kwargs={"ms": 1, "color": "#999999", "alpha": 0.3},
-            hist_kwargs={"histtype": "stepfilled", "alpha": 0.8, "color": BAR_COLOUR},
-        )
-        for i in range(d):
-            ax = axes[i, i]
-            lo, hi = samples[:, i].min(), samples[:, i].max()
-            span = hi - lo
-            for s in () if spec is None else (-spec, spec):
-                if lo - span <= s <= hi + span:  # only where it does not hide the data
-                    ax.axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
-        # fixed margins instead of tight_layout (a whole extra draw), 150 dpi (990 px for the
-        # 6.6″ figure): the corner plot was 1.0 s of each acceptance PDF's 1.9 s
-        fig.subplots_adjust(left=0.12, bottom=0.12, right=0.98, top=0.98, wspace=0.08, hspace=0.08)
-        return to_png(fig, dpi=150, tight=False)
+    ranges, views, shown = _corner_ranges(samples, spec)
+    reuse = ranges is not None and _CORNER_LOCK.acquire(blocking=False)
+    try:
+        with matplotlib.rc_context(_STYLE):
+            fig = _corner_figure(d) if reuse else _subplots(d, d, figsize=(2.2 * d, 2.2 * d))[0]
+            axes = np.asarray(fig.axes).reshape(d, d)
+            corner_package.corner(
+                samples,
+                bins=40,
+                range=ranges,  # the samples' extremes; None (no spread): corner refuses them
+                labels=list(labels),
+                levels=tuple(levels),
+                truths=None if truths is None else list(truths),
+                truth_color="k",
+                fig=fig,
+                color=BAR_COLOUR,
+                max_n_ticks=4,
+                plot_density=False,
+                no_fill_contours=True,
+                data_kwargs={"ms": 1, "color": "#999999", "alpha": 0.3},
+                hist_kwargs={"histtype": "stepfilled", "alpha": 0.8, "color": BAR_COLOUR},
+            )
+            for i, (view, lines) in enumerate(zip(views, shown, strict=True)):
+                for s in lines:
+                    axes[i, i].axvline(s, color=LIMIT_COLOUR, ls="--", lw=1)
+                for ax in axes[i:, i]:  # the angle's column, widened to show its spec lines
+                    ax.set_xlim(view)
+                for ax in axes[i, :i]:  # and its row
+                    ax.set_ylim(view)
+            # fixed margins instead of tight_layout (a whole extra draw), 150 dpi (990 px for
+            # the 6.6″ figure): the corner plot was 1.0 s of each acceptance PDF's 1.9 s
+            fig.subplots_adjust(
+                left=0.12, bottom=0.12, right=0.98, top=0.98, wspace=0.08, hspace=0.08
+            )
+            return to_png(fig, dpi=150, tight=False)
+    finally:
+        if reuse:
+            _CORNER_LOCK.release()
+
+
+def _corner_ranges(samples: np.ndarray, spec: float | None):
+    """Each angle's range on the corner plot, its axis limits and the ±spec lines drawn.
+
+    The histograms' bins span the samples' extremes (corner's own default). A spec line is
+    drawn where it falls within one span of the samples (where it does not squash them), and
+    the axis limits are the extremes widened to show it, 2 % of the width beyond the line,
+    the same on every panel of the angle's column and row (left to itself on mcal's figure,
+    corner widened each panel's autoscaled limits on its own, and a column did not line up).
+
+    Returns
+    -------
+    ranges : list of [lo, hi], or None
+        The bins' ranges; None where an angle has no spread (corner refuses the samples).
+    views : list of [lo, hi]
+        The axis limits (empty with no ranges).
+    shown : list of tuple of float
+        The spec lines per angle (empty with no ranges).
+    """
+    lo, hi = samples.min(axis=0), samples.max(axis=0)
+    if not np.all(lo < hi):
+        return None, [], []
+    ranges, views, shown = [], [], []
+    for a, b in zip(lo.tolist(), hi.tolist(), strict=True):
+        span = b - a
+        near = () if spec is None else (-spec, spec)
+        lines = tuple(s for s in near if a - span <= s <= b + span)
+        left, right = min([a, *lines]), max([b, *lines])
+        pad = 0.02 * (right - left)
+        ranges.append([a, b])
+        views.append([left - pad if left < a else a, right + pad if right > b else b])
+        shown.append(lines)
+    return ranges, views, shown
+
+
+#: One corner figure per process and size, cleared and drawn again for each acceptance report:
+#: making its d² axes and their ticks was more than half of a corner plot's time
+#: (docs/performance.md). The lock keeps a second thread to a figure of its own.
+_CORNER_FIGURES: dict[int, Figure] = {}
+_CORNER_LOCK = threading.Lock()
+
+
+def _corner_figure(d: int) -> Figure:
+    """The process's d × d corner figure with every artist of its last plot removed (axes,
+    spines and ticks kept); made on first use, under the caller's rcParams.
+    """
+    fig = _CORNER_FIGURES.get(d)
+    if fig is None:
+        fig = _CORNER_FIGURES[d] = _subplots(d, d, figsize=(2.2 * d, 2.2 * d))[0]
+        return fig
+    for ax in fig.axes:
+        for artist in [
+            *ax.lines,
+            *ax.collections,
+            *ax.patches,
+            *ax.texts,
+            *ax.images,
+            *ax.tables,
+            *ax.artists,
+        ]:
+            artist.remove()
+    return fig
 
 
 def risk_curves(curves: dict, targets: dict) -> str:
