@@ -74,8 +74,10 @@ def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
     canvas = FigureCanvasAgg(fig)
     fig.set_dpi(dpi)
     canvas.draw()
-    rgba = np.asarray(canvas.buffer_rgba())
-    image = Image.fromarray(rgba[..., :3] if rgba[..., 3].min() == 255 else rgba)
+    rgba = canvas.buffer_rgba()
+    image = Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba, "raw", "RGBA", 0, 1)
+    if np.asarray(rgba)[..., 3].min() == 255:
+        image = image.convert("RGB")  # in C: a strided numpy view was copied first, ~10 ms
     image.save(buf, format="png", compress_level=1, dpi=(dpi, dpi))
     return buf.getvalue()
 
