@@ -83,6 +83,7 @@ def _serve(conn, state: dict) -> None:
     # the tasks made. In eight acceptance PDFs, four full collections took 1.0-1.5 s over it
     # all, 0.26 s frozen (scripts/acceptance_parts.py, docs/performance.md).
     gc.freeze()
+    first = True
     while True:
         try:
             task = conn.recv()
@@ -104,6 +105,15 @@ def _serve(conn, state: dict) -> None:
                 conn.send((False, WorkerError(text or "a task's result could not be pickled")))
         except (BrokenPipeError, EOFError, OSError):  # the parent is gone
             break
+        if first:
+            # What the first task loaded stays for the worker's life (WeasyPrint and its fonts
+            # and style sheets, the corner figure): frozen too, after one full collection.
+            # An acceptance PDF's full collections then take about half as long
+            # (scripts/acceptance_parts.py, docs/performance.md).
+            first = False
+            del task, fn, item, reply
+            gc.collect()
+            gc.freeze()
     conn.close()
 
 

@@ -470,6 +470,35 @@ def _frozen(_) -> int:
     return gc.get_freeze_count()
 
 
+def test_a_pool_worker_freezes_what_its_first_task_loaded():
+    """After its first task a worker collects once and freezes what is left (the modules and
+    caches a report's first PDF loads stay for the worker's life): the objects a task keeps
+    (here a module-level list of 50 000 of them) are frozen by its second task; those of a
+    later task are not frozen again."""
+    from mcal.parallel import WorkerPool
+
+    pool = WorkerPool(1)
+    try:
+        counts = list(pool.imap(_keep_objects, [50_000, 0, 50_000, 0]))
+    finally:
+        pool.close()
+    (f0, _), (f1, _), (f2, _), (f3, _) = counts
+    assert f1 >= f0 + 50_000  # the first task's objects, frozen after it
+    assert f2 == f1 and f3 == f1  # no freeze after later tasks
+    assert [kept for _, kept in counts] == [50_000, 50_000, 100_000, 100_000]
+
+
+_KEPT: list = []
+
+
+def _keep_objects(n: int) -> tuple[int, int]:
+    import gc
+
+    frozen = gc.get_freeze_count()
+    _KEPT.extend([] for _ in range(n))  # empty lists: tracked by the collector
+    return frozen, len(_KEPT)
+
+
 def _blas_threads(_) -> list[int]:
     from threadpoolctl import threadpool_info
 
