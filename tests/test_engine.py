@@ -7,6 +7,8 @@ s² √(2/(n−1)) for normal data.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -315,6 +317,25 @@ def test_workers_give_bit_identical_numbers(path):
         assert np.array_equal(a.pass_count, r.pass_count)
         assert np.array_equal(a.conformity.good_pass, r.conformity.good_pass)
     assert len(c.samples) == n
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc")
+def test_finding_glibcs_mallopt_starts_no_process(monkeypatch):
+    """glibc is opened by its soname: ctypes.util.find_library('c') runs `ldconfig -p` in a
+    subprocess, which cost each pool worker 10 ms of its first task."""
+    import subprocess
+
+    from mcal.engine import allocator
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"a subprocess was started: {args}")
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
+    allocator._mallopt.cache_clear()
+    try:
+        assert allocator._mallopt() is not None
+    finally:
+        allocator._mallopt.cache_clear()
 
 
 def test_the_allocator_is_tuned_only_in_mcals_own_processes_unless_asked(monkeypatch):

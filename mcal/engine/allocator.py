@@ -46,10 +46,15 @@ THRESHOLDS = {M_MMAP_THRESHOLD: 32 * MB, M_TRIM_THRESHOLD: 64 * MB}
 
 @functools.cache
 def _mallopt():
+    # glibc's soname first: ctypes.util.find_library runs `ldconfig -p` in a subprocess, 10 ms
+    # of each pool worker's first task (it is called there, after the fork)
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        return libc.mallopt
+        return ctypes.CDLL("libc.so.6").mallopt
     except (OSError, AttributeError):
+        pass
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c")).mallopt
+    except (OSError, AttributeError, TypeError):
         return None
 
 
