@@ -279,6 +279,25 @@ def test_a_run_imports_no_sampler_stats_or_pdf_engine():
     assert r.stdout.strip() == "[]", r.stdout
 
 
+def test_a_job_that_ends_within_the_delay_draws_no_bar():
+    """The bar shows only once ``commands.common.DELAY`` (1 s) has passed since the command
+    began: a job that finishes sooner leaves the terminal clean, one reported after the delay
+    draws its bar (the clock moved back, not waited for)."""
+    import mcal.commands.common as common
+
+    assert common.DELAY == 1.0
+    quick, slow = _Terminal(), _Terminal()
+    bar = common.Progress("mcal run x", stream=quick)
+    for done in (0, 5, 10):
+        bar(done, 10)
+    assert quick.getvalue() == ""
+    bar = common.Progress("mcal run x", stream=slow)
+    bar.started -= 2 * common.DELAY  # the command began two delays ago
+    for done in (0, 5, 10):
+        bar(done, 10)
+    assert "mcal run x" in slow.getvalue() and "10/10" in slow.getvalue()
+
+
 def test_quiet_turns_the_bar_off(monkeypatch):
     import mcal.commands.common
 
@@ -322,8 +341,9 @@ def test_every_help_is_within_half_a_second_of_a_bare_interpreter():
         assert best(cmd) - bare < 0.5, name
 
 
-def _on_a_terminal(args: list[str], cwd) -> str:
-    """What a command prints on a real pseudo-terminal of 30 × 100 characters."""
+def _on_a_terminal(args: list[str], cwd, bar_delay: float | None = None) -> str:
+    """What a command prints on a real pseudo-terminal of 30 × 100 characters; with
+    ``bar_delay``, its progress bars show after that many seconds instead of 1 s."""
     import fcntl
     import os
     import pty
@@ -333,7 +353,13 @@ def _on_a_terminal(args: list[str], cwd) -> str:
     pid, fd = pty.fork()
     if pid == 0:  # the child: the command, its stdout and stderr on the terminal
         os.chdir(cwd)
-        os.execv(sys.executable, [sys.executable, "-m", "mcal", *args])
+        if bar_delay is None:
+            os.execv(sys.executable, [sys.executable, "-m", "mcal", *args])
+        code = (
+            f"import mcal.commands.common as c; c.DELAY = {bar_delay!r}; "
+            "from mcal.cli import entry; entry()"
+        )
+        os.execv(sys.executable, [sys.executable, "-c", code, *args])
     fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
     out = b""
     while True:
@@ -349,14 +375,14 @@ def _on_a_terminal(args: list[str], cwd) -> str:
 
 
 def test_a_long_command_draws_its_bar_on_a_terminal_and_quiet_silences_it(tmp_path):
-    """mcal design over three schemes (several seconds): its bar on a terminal, none with
-    --quiet (the bar's label and tqdm's percentage are the evidence). The bar shows after 1 s,
-    so the run must be longer on any machine: 30 000 samples took 0.8 s on a fast one
-    (2026-12-24), 100 000 take 2-3 s there."""
+    """mcal design over three schemes: its bar on a terminal, none with --quiet (the bar's
+    label and tqdm's percentage are the evidence). The bar shows at once here
+    (``commands.common.DELAY`` set to 0 in the command's process), so the test does not
+    depend on how fast the machine runs the design (the 1 s default has a test of its own)."""
     root = Path(__file__).resolve().parents[1]
     args = ["design", str(root / "configs/demo.yaml"), "--schemes", "xu2019,twelve-180,six"]
-    args += ["--samples", "100000", "--no-report"]
-    shown = _on_a_terminal([*args, "-o", str(tmp_path / "a")], tmp_path)
+    args += ["--samples", "20000", "--no-report"]
+    shown = _on_a_terminal([*args, "-o", str(tmp_path / "a")], tmp_path, bar_delay=0.0)
     assert "mcal design demo" in shown and "100%" in shown, shown[-500:]
-    quiet = _on_a_terminal(["--quiet", *args, "-o", str(tmp_path / "b")], tmp_path)
+    quiet = _on_a_terminal(["--quiet", *args, "-o", str(tmp_path / "b")], tmp_path, 0.0)
     assert "mcal design demo" not in quiet and "recommended" in quiet

@@ -16,6 +16,8 @@ from ..io.folder import claim as claim_folder
 
 #: ``--quiet``: no progress bars (set once per invocation by :func:`mcal.cli.main`).
 QUIET = False
+#: Seconds before a bar shows (a command that ends sooner draws none) [s].
+DELAY = 1.0
 
 
 class Progress:
@@ -28,17 +30,17 @@ class Progress:
     ----------
     label : str
         The bar's label.
-    delay : float
-        Seconds before it shows [s].
+    delay : float, optional
+        Seconds before it shows [s] (default :data:`DELAY`).
     stream : file, optional
         Where it is drawn (default stderr).
     unit : str
         What it counts.
     """
 
-    def __init__(self, label: str, delay: float = 1.0, stream=None, unit: str = "it"):
+    def __init__(self, label: str, delay: float | None = None, stream=None, unit: str = "it"):
         self.label = label
-        self.delay = delay
+        self.delay = DELAY if delay is None else delay
         self.started = time.monotonic()  # the delay counts from here, not from a first report
         self.stream = stream or sys.stderr
         self.unit = unit
