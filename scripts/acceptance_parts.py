@@ -3,9 +3,11 @@ report made outside the timing: the corner plot, the rest of the template, Weasy
 parse-cascade-layout (``render``) and its PDF writing, and the garbage collector's time by
 generation.
 
-    .venv/bin/python scripts/acceptance_parts.py [--reports 8] [--freeze]
+    .venv/bin/python scripts/acceptance_parts.py [--reports 8] [--freeze | --freeze-first]
 
-``--freeze`` calls ``gc.freeze()`` first, as a pool worker does at its start (mcal.parallel).
+``--freeze`` calls ``gc.freeze()`` after one report made outside the timing, as a pool worker
+does after its first task (mcal.parallel); ``--freeze-first`` calls it before that report, as
+a worker did before stop 40 (at its start only, before WeasyPrint was loaded).
 Prints one JSON object: the mean of each part over ``--reports`` units [ms] and the
 collections of each generation (count, total ms).
 """
@@ -24,13 +26,15 @@ from mcal.report import acceptance, plots
 from mcal.report.pdf import data_only_fetcher, html_document, pdf_bytes
 
 
-def main(reports: int, freeze: bool) -> dict:
+def main(reports: int, freeze: bool, freeze_first: bool = False) -> dict:
     """The parts' mean times and the collections, as a dict."""
     problem, data = bench.worked_example_fleet(reports + 1, 11)
     one = problem.with_sampler(workers=1)
     results = attribute(one, data)
     results = [dataclasses.replace(r, verdict=bench.with_words(r.verdict)) for r in results]
     head = bench.verdict_file(one, results[:1]).model_copy(update={"units": {}})
+    if freeze_first:
+        gc.freeze()
     pdf_bytes(acceptance.render_acceptance(results[0], head, "bench"))
     corner_s = [0.0]
     real_corner = plots.corner
@@ -74,7 +78,8 @@ def main(reports: int, freeze: bool) -> dict:
         gc.callbacks.remove(on_gc)
         plots.corner = real_corner
     parts["template_ms"] -= corner_s[0]
-    out = {"reports": reports, "freeze": freeze, "corner_ms": round(corner_s[0] / reports * 1e3)}
+    out = {"reports": reports, "freeze": "first" if freeze_first else freeze}
+    out["corner_ms"] = round(corner_s[0] / reports * 1e3)
     out.update({k: round(v / reports * 1e3) for k, v in parts.items()})
     out["total_ms"] = sum(v for k, v in out.items() if k.endswith("_ms"))
     out["gc"] = {g: [n, round(t * 1e3)] for g, (n, t) in collections.items()}
@@ -84,6 +89,8 @@ def main(reports: int, freeze: bool) -> dict:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--reports", type=int, default=8)
-    parser.add_argument("--freeze", action="store_true")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--freeze", action="store_true")
+    group.add_argument("--freeze-first", action="store_true")
     args = parser.parse_args()
-    print(json.dumps(main(args.reports, args.freeze)))
+    print(json.dumps(main(args.reports, args.freeze, args.freeze_first)))
