@@ -78,7 +78,7 @@ def main(reports: int, freeze: bool, freeze_first: bool = False) -> dict:
         gc.callbacks.remove(on_gc)
         plots.corner = real_corner
     parts["template_ms"] -= corner_s[0]
-    out = {"reports": reports, "freeze": "first" if freeze_first else freeze}
+    out = {"reports": reports, "freeze": "first" if freeze_first else "after" if freeze else "no"}
     out["corner_ms"] = round(corner_s[0] / reports * 1e3)
     out.update({k: round(v / reports * 1e3) for k, v in parts.items()})
     out["total_ms"] = sum(v for k, v in out.items() if k.endswith("_ms"))

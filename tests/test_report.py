@@ -322,18 +322,14 @@ def _text_outside_its_cell(document) -> list[tuple[str, float]]:
     cell's content box, with how far [px]."""
     from weasyprint.formatting_structure import boxes
 
-    def inside(box, kind):
-        if isinstance(box, kind):
-            yield box
-        for child in getattr(box, "children", []):
-            yield from inside(child, kind)
-
     out = []
     for page in document.pages:
-        for cell in inside(page._page_box, boxes.TableCellBox):
+        for cell in page._page_box.descendants():
+            if not isinstance(cell, boxes.TableCellBox):
+                continue
             right = cell.content_box_x() + cell.width
-            for text in inside(cell, boxes.TextBox):
-                if text.position_x + text.width > right + 0.01:
+            for text in cell.descendants():
+                if isinstance(text, boxes.TextBox) and text.position_x + text.width > right + 0.01:
                     out.append((text.text, text.position_x + text.width - right))
     return out
 
@@ -626,7 +622,7 @@ def test_a_corner_plot_drawn_again_on_the_processs_figure_has_a_fresh_figures_pi
         return np.asarray(Image.open(io.BytesIO(png)))
 
     for x, truths, spec in cases + cases[::-1]:
-        kw = dict(levels=(0.5, 0.95), truths=None if truths is None else truths, spec=spec)
+        kw = dict(levels=(0.5, 0.95), truths=truths, spec=spec)
         drawn_again = plots.corner(x, labels[: x.shape[1]], **kw)
         figure = plots._CORNER_FIGURES[x.shape[1]]
         with plots._CORNER_LOCK:

@@ -48,7 +48,7 @@ AXIS_STYLES = {"x": ("#1f77b4", "o", "-"), "y": ("#2ca02c", "s", "--"), "z": ("#
 
 def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
     """PNG bytes of a figure (for dense scatter plots), with no time stamp in the
-    metadata; the figure is closed after.
+    metadata.
 
     Parameters
     ----------
@@ -83,7 +83,7 @@ def to_png(fig, dpi: int = 200, tight: bool = True) -> bytes:
 
 
 def to_svg(fig, raster_dpi: float | None = None) -> str:
-    """The figure as inline SVG text; the figure is closed after.
+    """The figure as inline SVG text.
 
     Parameters
     ----------
@@ -387,7 +387,7 @@ def corner(
     reuse = ranges is not None and _CORNER_LOCK.acquire(blocking=False)
     try:
         with matplotlib.rc_context(_STYLE):
-            fig = _corner_figure(d) if reuse else _subplots(d, d, figsize=(2.2 * d, 2.2 * d))[0]
+            fig = _corner_figure(d) if reuse else _new_corner_figure(d)
             axes = np.asarray(fig.axes).reshape(d, d)
             corner_package.corner(
                 samples,
@@ -464,13 +464,18 @@ _CORNER_FIGURES: dict[int, Figure] = {}
 _CORNER_LOCK = threading.Lock()
 
 
+def _new_corner_figure(d: int) -> Figure:
+    """A d × d grid of axes, 2.2″ a panel."""
+    return _subplots(d, d, figsize=(2.2 * d, 2.2 * d))[0]
+
+
 def _corner_figure(d: int) -> Figure:
     """The process's d × d corner figure with every artist of its last plot removed (axes,
     spines and ticks kept); made on first use, under the caller's rcParams.
     """
     fig = _CORNER_FIGURES.get(d)
     if fig is None:
-        fig = _CORNER_FIGURES[d] = _subplots(d, d, figsize=(2.2 * d, 2.2 * d))[0]
+        fig = _CORNER_FIGURES[d] = _new_corner_figure(d)
         return fig
     for ax in fig.axes:
         for artist in [
