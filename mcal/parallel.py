@@ -21,6 +21,7 @@ not a hang.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 import multiprocessing
 import os
@@ -33,7 +34,7 @@ from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
 from typing import Any
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from . import runtime
 
@@ -130,6 +131,10 @@ class WorkerPool:
         ctx: Any = multiprocessing.get_context(start_method())
         self._procs: list = []
         self._conns: list = []
+        # This process's BLAS is held to one thread while the pool lives, so that forked
+        # workers inherit one thread and never set it themselves (_limit_blas); restored
+        # when the pool stops.
+        self._blas = _limit_blas()
         try:
             for _ in range(workers):
                 here, there = ctx.Pipe(duplex=True)
@@ -240,6 +245,8 @@ class WorkerPool:
         self.broken = True
         for conn in self._conns:
             conn.close()
+        _restore_blas(self._blas)
+        self._blas = []
 
 
 def pmap(
@@ -373,12 +380,66 @@ def _one_blas_thread() -> None:
     """A worker keeps to one BLAS thread, for its lifetime: the pool has a worker per core, and
     OpenBLAS's own threads on top of them contend for the same cores (with the frozen heap,
     a 100-unit fleet on two workers went from 8.6-9.4 to 10.2-10.8 units/s, docs/performance.md).
-    Libraries loaded later in the worker are held to one thread by their environment
-    variables, set here before they load.
+    A forked worker has inherited one thread from the pool's parent (:class:`WorkerPool`), so
+    nothing is set (:func:`_limit_blas`). Libraries loaded later in the worker are held to one
+    thread by their environment variables, set here before they load.
     """
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[name] = "1"
-    threadpool_limits(limits=1)
+    _limit_blas()
+
+
+@functools.cache
+def _blas_libraries() -> ThreadpoolController:
+    """The BLAS and OpenMP libraries loaded in this process (threadpoolctl; found once, 3-9 ms,
+    and inherited by forked workers).
+    """
+    return ThreadpoolController()
+
+
+def _limit_blas(limit: int = 1) -> list[tuple[Any, int]]:
+    """Hold each threaded library above ``limit`` threads to ``limit``, leaving the others
+    alone; returns those changed, each with its thread count before (for
+    :func:`_restore_blas`).
+
+    Only the libraries above the limit are set because OpenBLAS, after a fork, restarts its
+    thread pool on the next ``openblas_set_num_threads`` call, even one that sets the count
+    it already has; the new threads then spin for about 0.1 s. In a freshly forked pool
+    worker that was every task's ``threadpool_limits(1)``: two spinning threads per worker
+    beside the two workers on two cores made each worker's first block 0.08-0.10 s instead of
+    0.02-0.03 s (docs/performance.md).
+    """
+    changed = []
+    for lib in _blas_libraries().lib_controllers:
+        n = lib.num_threads
+        if n is not None and n > limit:
+            lib.set_num_threads(limit)
+            changed.append((lib, n))
+    return changed
+
+
+def _restore_blas(changed: list[tuple[Any, int]]) -> None:
+    """Give the libraries :func:`_limit_blas` changed their thread counts back."""
+    for lib, n in changed:
+        lib.set_num_threads(n)
+
+
+@contextlib.contextmanager
+def one_blas_thread(limit: int = 1) -> Iterator[None]:
+    """BLAS held to ``limit`` threads for the block, then as it was; a library already at or
+    below it is not touched (:func:`_limit_blas`: in a forked worker, setting OpenBLAS at
+    all restarts its threads).
+
+    Parameters
+    ----------
+    limit : int
+        Threads each BLAS or OpenMP library may use.
+    """
+    changed = _limit_blas(limit)
+    try:
+        yield
+    finally:
+        _restore_blas(changed)
 
 
 def _ignore_interrupts() -> None:
@@ -396,6 +457,7 @@ __all__ = [
     "WorkerPool",
     "available_cpus",
     "new_pool",
+    "one_blas_thread",
     "pimap",
     "pmap",
     "resolve_workers",

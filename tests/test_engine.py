@@ -471,6 +471,52 @@ def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
     assert [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"] == before
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forked workers and /proc: Linux")
+def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back():
+    """OpenBLAS restarts its thread pool after a fork on the next openblas_set_num_threads,
+    even one that sets the count it has, and the new threads spin for ~0.1 s: in a fresh
+    worker, every task's threadpool_limits(1) did that (3 threads, the first block 0.08-0.10 s
+    instead of 0.02-0.03 s; docs/performance.md). The parent holds its BLAS to one thread while
+    the pool lives, the worker inherits it and sets nothing: after tasks that limit BLAS
+    as the engine's does and multiply matrices, the worker is one thread. The caller's BLAS is
+    at one thread while the pool lives and as it was after."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from mcal.parallel import WorkerPool
+
+    def blas():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    with threadpool_limits(limits=2, user_api="blas"):  # the caller: two threads
+        before = blas()
+        assert before and max(before) == 2
+        pool = WorkerPool(2)
+        try:
+            during = blas()
+            seen = list(pool.imap(_threads_after_blas_work, range(4)))
+        finally:
+            pool.close()
+        assert during == [1] * len(before)
+        assert blas() == before
+    assert seen == [(1, [1] * len(before))] * 4, seen
+
+
+def _threads_after_blas_work(_) -> tuple[int, list[int]]:
+    import os
+
+    import numpy as np
+    from threadpoolctl import threadpool_info
+
+    from mcal.parallel import one_blas_thread
+
+    a = np.ones((400, 400))
+    with one_blas_thread():  # what every engine task does
+        a @ a
+    a @ a
+    blas = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    return len(os.listdir("/proc/self/task")), blas
+
+
 def test_a_pool_worker_keeps_what_it_inherited_out_of_the_garbage_collectors_way():
     """A worker freezes the objects it inherited (gc.freeze): its full collections scan only
     what its tasks made (scripts/acceptance_parts.py: eight acceptance PDFs' full collections

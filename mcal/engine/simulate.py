@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from ..compute import LocalExecutor
+from ..parallel import one_blas_thread
 from ..physics.coefficients import COEFFICIENTS, RAD_TO_ARCSEC
 from . import kernel as _kernel
 from .allocator import keep_freed_memory
@@ -217,16 +218,16 @@ def _worker_task(task):
     """(model, n, seed, stream, chunks, keep_samples, empty stats) -> (stats, counts, frames)
     of a run's later chunks on a worker process (picklable, module level).
     """
-    from threadpoolctl import threadpool_limits
-
     model, n, seed, stream, chunks, keep_samples, stats, kernel = task
     noise = model.estimate_noise() if model.resolved_path == "fast" else None
     counts = _ConformityCounter()
     # One BLAS thread per worker: two processes with two OpenBLAS threads each ran the full
     # path at 0.86× the single process; pinned, 1.86×. The local pool's workers keep to one
     # thread from their start (mcal.parallel); this covers the executors' workers too (Dask).
+    # Only a library above one thread is set: after a fork, setting OpenBLAS at all restarts
+    # its threads, which then spin (mcal.parallel._limit_blas).
     keep_freed_memory()
-    with threadpool_limits(limits=1):
+    with one_blas_thread():
         frames, _ = _run_chunks(
             model, n, seed, stream, noise, chunks, keep_samples, stats, counts, kernel=kernel
         )
