@@ -69,11 +69,11 @@ def main() -> None:
             # the first chunk, here: it sets the histogram's bins (as simulate does)
             simulate._run_chunks(model, N, seed, 0, noise, [(0, 1)], False, stats, counts,
                                  None, True)  # fmt: skip
-            items = [
-                ((model, N, seed, 0, [(b, b + 1)], False, stats.empty_like(), "numpy"),
-                 args.set_blas)  # fmt: skip
+            tasks = [
+                (model, N, seed, 0, [(b, b + 1)], False, stats.empty_like(), "numpy")
                 for b in range(1, 2 * args.blocks + 1)
             ]
+            items = [(task, args.set_blas) for task in tasks]
             pool = WorkerPool(2)
             try:
                 seen = list(pool.imap(_timed, items))
@@ -92,10 +92,10 @@ def main() -> None:
             {
                 "set_blas": args.set_blas,
                 "rounds": rounds,
-                "first_block_ms": statistics.median(first),
-                "later_blocks_ms": statistics.median(later),
+                "first_block_ms": round(statistics.median(first), 1),
+                "later_blocks_ms": round(statistics.median(later), 1),
             },
-            indent=1,
+            indent=None,
         )
     )
 
