@@ -97,6 +97,17 @@ class LocalExecutor:
             self._pool = new_pool(self.workers)
         return pimap(fn, items, self.workers, progress, window, pool=self._pool)
 
+    @contextlib.contextmanager
+    def caller_blas(self) -> Iterator[None]:
+        """The calling process's own BLAS threads for the block while the kept pool lives
+        (:meth:`mcal.parallel.WorkerPool.caller_blas`); nothing to do without one.
+        """
+        if self._pool is None:
+            yield
+            return
+        with self._pool.caller_blas():
+            yield
+
     def close(self) -> None:
         """Stop the kept pool, if any (its workers are idle between the run's calls)."""
         if self._pool is not None:
