@@ -21,7 +21,6 @@ not a hang.
 from __future__ import annotations
 
 import contextlib
-import functools
 import gc
 import multiprocessing
 import os
@@ -403,14 +402,6 @@ def _one_blas_thread() -> None:
     _limit_blas()
 
 
-@functools.cache
-def _blas_libraries() -> ThreadpoolController:
-    """The BLAS and OpenMP libraries loaded in this process (threadpoolctl; found once, 3-9 ms,
-    and inherited by forked workers).
-    """
-    return ThreadpoolController()
-
-
 def _limit_blas(limit: int = 1) -> list[tuple[Any, int]]:
     """Hold each threaded library above ``limit`` threads to ``limit``, leaving the others
     alone; returns those changed, each with its thread count before (for
@@ -424,7 +415,8 @@ def _limit_blas(limit: int = 1) -> list[tuple[Any, int]]:
     0.02-0.03 s (docs/performance.md).
     """
     changed = []
-    for lib in _blas_libraries().lib_controllers:
+    # the libraries loaded now (threadpoolctl, 3-9 ms): one loaded since the last call counts
+    for lib in ThreadpoolController().lib_controllers:
         n = lib.num_threads
         if n is not None and n > limit:
             lib.set_num_threads(limit)
