@@ -411,8 +411,8 @@ def _limit_blas(limit: int = 1) -> list[tuple[Any, int]]:
     thread pool on the next ``openblas_set_num_threads`` call, even one that sets the count
     it already has; the new threads then spin for about 0.1 s. In a freshly forked pool
     worker that was every task's ``threadpool_limits(1)``: two spinning threads per worker
-    beside the two workers on two cores made each worker's first block 0.08-0.10 s instead of
-    0.02-0.03 s (docs/performance.md).
+    beside the two workers on two cores made each worker's first block 0.12 s instead of
+    0.035 s (``scripts/first_blocks.py``, docs/performance.md).
     """
     changed = []
     # the libraries loaded now (threadpoolctl, 3-9 ms): one loaded since the last call counts

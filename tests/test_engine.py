@@ -475,8 +475,8 @@ def test_a_pool_worker_keeps_to_one_blas_thread_and_the_caller_keeps_its_own():
 def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back():
     """OpenBLAS restarts its thread pool after a fork on the next openblas_set_num_threads,
     even one that sets the count it has, and the new threads spin for ~0.1 s: in a fresh
-    worker, every task's threadpool_limits(1) did that (3 threads, the first block 0.08-0.10 s
-    instead of 0.02-0.03 s; docs/performance.md). The parent holds its BLAS to one thread while
+    worker, every task's threadpool_limits(1) did that (3 threads, the first block 0.12 s
+    instead of 0.035 s; scripts/first_blocks.py). The parent holds its BLAS to one thread while
     the pool lives, the worker inherits it and sets nothing: after tasks that limit BLAS
     as the engine's does and multiply matrices, the worker is one thread. The caller's BLAS is
     at one thread while the pool lives (its own for a block of WorkerPool.caller_blas) and as
