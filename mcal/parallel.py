@@ -397,9 +397,16 @@ def _one_blas_thread() -> None:
     nothing is set (:func:`_limit_blas`). Libraries loaded later in the worker are held to one
     thread by their environment variables, set here before they load.
     """
+    global _HELD
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[name] = "1"
     _limit_blas()
+    _HELD = True
+
+
+#: This process is a pool worker held to one BLAS thread for its life (:func:`_one_blas_thread`):
+#: :func:`one_blas_thread` has nothing to do there (it found the libraries each task, ~4 ms).
+_HELD = False
 
 
 def _limit_blas(limit: int = 1) -> list[tuple[Any, int]]:
@@ -441,6 +448,9 @@ def one_blas_thread(limit: int = 1) -> Iterator[None]:
     limit : int
         Threads each BLAS or OpenMP library may use.
     """
+    if _HELD:  # a pool worker: one thread already, whatever it loads (_one_blas_thread)
+        yield
+        return
     changed = _limit_blas(limit)
     try:
         yield

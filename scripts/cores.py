@@ -29,6 +29,36 @@ from mcal.workflow.pilot import acceptance
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def fast_path_config(samples: float, workers: int = 1, kernel: str = "auto", out=None) -> dict:
+    """The demo config on the fast path: white noise only (no quantisation), no budget, no
+    per-sample table; ``out`` its output folder (also used by scripts/cores_ab.py and
+    scripts/first_blocks.py).
+    """
+    cfg = yaml.safe_load((ROOT / "configs/demo.yaml").read_text())
+    cfg["noise"] = {"white": 0.01}
+    cfg["monte_carlo"] = {"samples": int(samples), "budget": False}
+    cfg["compute"] = {"workers": workers, "kernel": kernel}
+    if out is not None:
+        cfg["output"] = {"dir": str(out), "samples": False}
+    return cfg
+
+
+def run_once(cfg: dict, tmp: Path, root: Path = ROOT) -> tuple[float, float]:
+    """``mcal run CONFIG --no-report`` of ``cfg`` (its ``output.dir`` set) from the checkout
+    ``root``, whose package ``python -m mcal`` imports: (``run_info.elapsed_s``, the whole
+    command's wall clock) [s].
+    """
+    out = cfg["output"]["dir"]
+    path = tmp / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    cmd = [sys.executable, "-m", "mcal", "run", str(path), "--no-report", "-o", out]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, cwd=root)
+    wall = time.perf_counter() - t0
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    return summary["run_info"]["elapsed_s"], wall
+
+
 def main() -> None:
     """Run the pairs and print the figures."""
     ap = argparse.ArgumentParser()
@@ -36,29 +66,16 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=5)
     ap.add_argument("--kernel", default="auto", choices=("auto", "numpy", "numba"))
     args = ap.parse_args()
-    base = yaml.safe_load((ROOT / "configs/demo.yaml").read_text())
-    base["noise"] = {"white": 0.01}  # the fast path: no quantisation
     elapsed: dict[int, list[float]] = {1: [], 2: []}
     wall: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.pairs):
             for w in (1, 2):
                 out = Path(tmp) / f"w{w}-{r}"
-                cfg = dict(
-                    base,
-                    monte_carlo={"samples": int(args.samples), "budget": False},
-                    compute={"workers": w, "kernel": args.kernel},
-                    output={"dir": str(out), "samples": False},
-                )
-                path = Path(tmp) / "config.yaml"
-                path.write_text(yaml.safe_dump(cfg))
-                cmd = [sys.executable, "-m", "mcal", "run", str(path), "--no-report"]
-                cmd += ["-o", str(out)]
-                t0 = time.perf_counter()
-                subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
-                wall[w].append(round(time.perf_counter() - t0, 2))
-                summary = json.loads((out / "summary.json").read_text())
-                elapsed[w].append(summary["run_info"]["elapsed_s"])
+                cfg = fast_path_config(args.samples, w, args.kernel, out)
+                e, t = run_once(cfg, Path(tmp))
+                elapsed[w].append(e)
+                wall[w].append(round(t, 2))
         campaign = load_config(cfg)
         t0 = time.perf_counter()
         acceptance(campaign)

@@ -1,6 +1,6 @@
 """Two revisions' ``mcal run`` alternated (docs/performance.md): the demo config's fast path
-as in ``scripts/cores.py``, each worker count run at this checkout and at another one (a git
-worktree of the older revision), one after the other, ``reps`` times; the
+(``scripts/cores.py``'s config and run), each worker count run at this checkout and at
+another one (a git worktree of the older revision), one after the other, ``reps`` times; the
 ``run_info.elapsed_s`` of each and, per worker count, the median of the differences
 (other − this) over the alternations. A change that only one worker count should see is
 checked on the other.
@@ -17,14 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
-import yaml
-
-ROOT = Path(__file__).resolve().parents[1]
+from cores import ROOT, fast_path_config, run_once
 
 
 def main() -> None:
@@ -37,27 +33,13 @@ def main() -> None:
     args = ap.parse_args()
     workers = [int(w) for w in args.workers.split(",")]
     trees = {"other": args.other.resolve(), "this": ROOT}
-    base = yaml.safe_load((ROOT / "configs/demo.yaml").read_text())
-    base["noise"] = {"white": 0.01}  # the fast path, as scripts/cores.py
     elapsed: dict[str, dict[int, list[float]]] = {t: {w: [] for w in workers} for t in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.reps):
             for w in workers:
                 for tree, root in trees.items():
-                    out = Path(tmp) / f"{tree}-{w}-{r}"
-                    cfg = dict(
-                        base,
-                        monte_carlo={"samples": int(args.samples), "budget": False},
-                        compute={"workers": w, "kernel": "auto"},
-                        output={"dir": str(out), "samples": False},
-                    )
-                    path = Path(tmp) / "config.yaml"
-                    path.write_text(yaml.safe_dump(cfg))
-                    cmd = [sys.executable, "-m", "mcal", "run", str(path), "--no-report"]
-                    subprocess.run([*cmd, "-o", str(out)], check=True, capture_output=True,
-                                   cwd=root)  # fmt: skip
-                    summary = json.loads((out / "summary.json").read_text())
-                    elapsed[tree][w].append(summary["run_info"]["elapsed_s"])
+                    cfg = fast_path_config(args.samples, w, out=Path(tmp) / f"{tree}-{w}-{r}")
+                    elapsed[tree][w].append(run_once(cfg, Path(tmp), root)[0])
     result: dict = {"samples": int(args.samples), "other": str(args.other), "workers": {}}
     for w in workers:
         diff = [a - b for a, b in zip(elapsed["other"][w], elapsed["this"][w], strict=True)]

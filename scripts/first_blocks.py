@@ -21,9 +21,8 @@ import json
 import os
 import statistics
 import time
-from pathlib import Path
 
-import yaml
+from cores import fast_path_config
 from threadpoolctl import threadpool_limits
 
 from mcal.config import load_config, resolve
@@ -33,7 +32,6 @@ from mcal.parallel import WorkerPool
 from mcal.runtime import owning
 from mcal.workflow.pilot import acceptance
 
-ROOT = Path(__file__).resolve().parents[1]
 N = 4_000_000
 
 
@@ -55,10 +53,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--set-blas", action="store_true")
     args = ap.parse_args()
-    cfg = yaml.safe_load((ROOT / "configs/demo.yaml").read_text())
-    cfg["noise"] = {"white": 0.01}  # the fast path, as scripts/cores.py
-    cfg["monte_carlo"] = {"samples": N, "budget": False}
-    campaign = load_config(cfg)
+    campaign = load_config(fast_path_config(N))
     seed = campaign.spec.seed
     rounds = []
     with owning():  # the allocator tuned, as in the mcal command line
@@ -81,9 +76,9 @@ def main() -> None:
                 pool.close()
             workers: dict[int, dict] = {}
             for pid, ms, threads in seen:
-                w = workers.setdefault(pid, {"ms": [], "threads": threads})
+                w = workers.setdefault(pid, {"ms": []})
                 w["ms"].append(ms)
-                w["threads"] = threads
+                w["threads"] = threads  # after the worker's last block
             rounds.append(list(workers.values()))
     first = [w["ms"][0] for r in rounds for w in r]
     later = [ms for r in rounds for w in r for ms in w["ms"][2:]]

@@ -481,29 +481,26 @@ def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back
     as the engine's does and multiply matrices, the worker is one thread. The caller's BLAS is
     at one thread while the pool lives (its own for a block of WorkerPool.caller_blas) and as
     it was after."""
-    from threadpoolctl import threadpool_info, threadpool_limits
+    from threadpoolctl import threadpool_limits
 
     from mcal.parallel import WorkerPool
 
-    def blas():
-        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
-
     with threadpool_limits(limits=2, user_api="blas"):  # the caller: two threads
-        before = blas()
+        before = _blas_threads(None)
         assert before and max(before) == 2
         pool = WorkerPool(2)
         try:
-            during = blas()
+            during = _blas_threads(None)
             seen = list(pool.imap(_threads_after_blas_work, range(2)))
             with pool.caller_blas():  # the caller's own work beside the pool (mcal bench)
-                own = blas()
-            again = blas()
+                own = _blas_threads(None)
+            again = _blas_threads(None)
             seen += list(pool.imap(_threads_after_blas_work, range(2)))
         finally:
             pool.close()
         assert during == [1] * len(before) and again == during
         assert own == before
-        assert blas() == before
+        assert _blas_threads(None) == before
     assert seen == [(1, [1] * len(before))] * 4, seen
 
 
@@ -511,7 +508,6 @@ def _threads_after_blas_work(_) -> tuple[int, list[int]]:
     import os
 
     import numpy as np
-    from threadpoolctl import threadpool_info
 
     from mcal.parallel import one_blas_thread
 
@@ -519,8 +515,37 @@ def _threads_after_blas_work(_) -> tuple[int, list[int]]:
     with one_blas_thread():  # what every engine task does
         a @ a
     a @ a
-    blas = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
-    return len(os.listdir("/proc/self/task")), blas
+    return len(os.listdir("/proc/self/task")), _blas_threads(None)
+
+
+def test_a_pool_worker_does_not_look_up_its_libraries_for_every_task(monkeypatch):
+    """A pool worker is held to one BLAS thread for its life (its start, and the environment
+    for what it loads later), so the engine task's one_blas_thread() does nothing there; it
+    looked the libraries up with threadpoolctl in every task (~4 ms). In the caller it still
+    does."""
+    import mcal.parallel as par
+
+    assert par.pmap(_one_blas_thread_without_lookup, [0, 1], 2) == [True, True]
+    monkeypatch.setattr(par, "ThreadpoolController", _refuse_lookup)
+    with pytest.raises(AssertionError, match="looked up"), par.one_blas_thread():
+        pass
+
+
+def _refuse_lookup():
+    raise AssertionError("the BLAS libraries were looked up")
+
+
+def _one_blas_thread_without_lookup(_) -> bool:
+    import mcal.parallel as par
+
+    found = par.ThreadpoolController
+    par.ThreadpoolController = _refuse_lookup
+    try:
+        with par.one_blas_thread():
+            pass
+    finally:
+        par.ThreadpoolController = found
+    return True
 
 
 def test_a_pool_worker_keeps_what_it_inherited_out_of_the_garbage_collectors_way():
