@@ -23,6 +23,7 @@ Dask's ~1 ms per task.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import signal
 import sys
@@ -32,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 from . import runtime
 from .errors import McalError, require_extra
-from .parallel import new_pool, pimap, resolve_workers
+from .parallel import HeadStart, new_pool, pimap, resolve_workers, start_method
 
 if TYPE_CHECKING:
     from .parallel import WorkerPool
@@ -97,6 +98,70 @@ class LocalExecutor:
             self._pool = new_pool(self.workers)
         return pimap(fn, items, self.workers, progress, window, pool=self._pool)
 
+    def can_head_start(self) -> bool:
+        """Whether :meth:`imap_head_start` can overlap a fixed cost with the work here: more
+        than one worker, no pool started yet, and workers that inherit this process (fork).
+        """
+        return self.workers > 1 and self._pool is None and start_method() == "fork"
+
+    def imap_head_start(
+        self,
+        fn: Callable,
+        head: Sequence,
+        work: Callable[[], Any],
+        rest: Callable[[int, Any], Sequence],
+        progress: Callable[[int], None] | None = None,
+    ) -> Iterator:
+        """``fn`` over a run's items in order, with one worker starting on them while
+        ``work()`` runs in this process (:class:`mcal.parallel.HeadStart`).
+
+        The pool is forked after ``work`` (its workers inherit what it loaded) and takes the
+        items ``rest(j, work())``: those after the first ``j`` of ``head``, which the first
+        worker claimed before ``work`` ended. Results are yielded in order: the ``j`` of
+        ``head``, then those of ``rest``. With ``keep`` the pool stays for later calls.
+
+        Parameters
+        ----------
+        fn : callable
+            A module-level function of one item.
+        head : sequence
+            The run's first items in the form the first worker runs them (without what
+            ``work`` provides).
+        work : callable
+            This process's work meanwhile; its value goes to ``rest``.
+        rest : callable(j, value) -> sequence
+            The items after the first ``j`` of ``head``, for the pool.
+        progress : callable(k), optional
+            Called with the number of results yielded so far.
+        """
+        first = HeadStart(fn, head)
+        pool: WorkerPool | None = None
+        try:
+            value = work()
+            j = first.stop()
+            pool = new_pool(self.workers)  # forked now: the workers inherit what work() loaded
+            first.hand_over_blas(pool)
+            if self.keep:
+                self._pool = pool
+            later = pool.imap(fn, rest(j, value))
+            # the pool is given its first tasks (and one is done) before the first worker's
+            # results are read: they wait in its pipe meanwhile
+            ahead = list(itertools.islice(later, 1))
+            results = itertools.chain(first.results(), _closing(first), ahead, later)
+            for k, value in enumerate(results, 1):
+                yield value
+                if progress is not None:
+                    progress(k)
+        except BaseException:
+            first.abort()
+            if pool is not None:
+                pool.abort()
+                self._pool = None
+            raise
+        finally:
+            if pool is not None and not self.keep:
+                pool.close()
+
     @contextlib.contextmanager
     def caller_blas(self) -> Iterator[None]:
         """The calling process's own BLAS threads for the block while the kept pool lives
@@ -113,6 +178,18 @@ class LocalExecutor:
         if self._pool is not None:
             self._pool.close()
             self._pool = None
+
+    def abort(self) -> None:
+        """Stop the kept pool's workers now, busy or not (:meth:`WorkerPool.abort`)."""
+        if self._pool is not None:
+            self._pool.abort()
+            self._pool = None
+
+
+def _closing(first: HeadStart) -> Iterator:
+    """No items: closes ``first`` when its results have been read (in a chain of results)."""
+    first.close()
+    yield from ()
 
 
 class _Owned:
@@ -253,8 +330,13 @@ def executor(
         ex = LocalExecutor(workers, keep=True)  # a run's engine calls share one pool
         try:
             yield ex
-        finally:
-            ex.close()
+        except BaseException:
+            # Ctrl-C, SIGTERM or an error, perhaps between two results of a task list whose
+            # tasks are still running: stop the workers now (close() waits for their tasks,
+            # up to 5 s a worker)
+            ex.abort()
+            raise
+        ex.close()
         return
     require_extra("dask", "compute.backend: dask")
     from distributed import Client, LocalCluster

@@ -124,10 +124,16 @@ class WorkerPool:
     ----------
     workers : int
         Processes to start (now).
+    serve : callable, optional
+        Each worker's loop, ``serve(conn, state, *args)`` (default :func:`_serve`: tasks
+        sent one at a time; :class:`HeadStart` gives its own).
+    args : tuple
+        Its further arguments, inherited by the workers.
     """
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, serve: Callable | None = None, args: tuple = ()):
         ctx: Any = multiprocessing.get_context(start_method())
+        serve = _serve if serve is None else serve
         self._procs: list = []
         self._conns: list = []
         # This process's BLAS is held to one thread while the pool lives, so that forked
@@ -137,7 +143,7 @@ class WorkerPool:
         try:
             for _ in range(workers):
                 here, there = ctx.Pipe(duplex=True)
-                p = ctx.Process(target=_serve, args=(there, runtime.snapshot()), daemon=True)
+                p = ctx.Process(target=serve, args=(there, runtime.snapshot(), *args), daemon=True)
                 # A Ctrl-C or SIGTERM that reaches the new process before it has set its own
                 # handlers would interrupt Python's after-fork hooks and print their traceback:
                 # the signals stay blocked over the fork, the worker unblocks them once its
@@ -260,6 +266,123 @@ class WorkerPool:
             conn.close()
         _restore_blas(self._blas)
         self._blas = []
+
+
+def _serve_head(conn, state: dict, fn: Callable, items: Sequence, claim) -> None:
+    """The loop of :class:`HeadStart`'s worker: claim the next item (``claim``: a lock, the
+    next index and the limit, shared with the parent) and run it, until the limit is reached
+    or an item raises; then send back each result, ``(True, fn(item))``, in order, and
+    ``(False, exception)`` for the one that raised.
+
+    The results are kept until then: the parent reads them only after its own work, and a
+    worker sending each as it is made would wait at its second (an engine task's result is
+    some 200 kB, a socket's buffer about as much).
+    """
+    _ignore_interrupts()
+    _unblock_interrupts()
+    runtime.adopt(state)
+    _one_blas_thread()
+    lock, following, limit = claim
+    replies = []
+    while True:
+        with lock:
+            k = following.value
+            if k >= limit.value:
+                break
+            following.value = k + 1
+        try:
+            replies.append((True, fn(items[k])))
+        except Exception as e:  # noqa: BLE001 - sent to the parent, raised there
+            e.add_note("in a worker process:\n" + "".join(traceback.format_exception(e)))
+            replies.append((False, e))
+            break
+    try:
+        for reply in replies:
+            conn.send(reply)
+    except (BrokenPipeError, EOFError, OSError):  # the parent is gone
+        pass
+    conn.close()
+
+
+class HeadStart:
+    """One worker, forked now, that runs ``fn`` over ``items`` in order while this process
+    does something else, until :meth:`stop`.
+
+    Made for a fixed cost that the pool's workers must inherit (the engine's compiled kernel,
+    loaded in 0.4-0.5 s): this process pays it while the worker uses the idle core, and the
+    pool is forked after it. Each item is claimed from a counter the worker shares with this
+    process, so :meth:`stop` knows at once which items are the worker's: those it has claimed,
+    the one it is on included. Items and results are those of :meth:`WorkerPool.imap`.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function of one item.
+    items : sequence
+        The items the worker may take, from the first; inherited, not pickled, on Linux.
+    """
+
+    def __init__(self, fn: Callable, items: Sequence):
+        ctx: Any = multiprocessing.get_context(start_method())
+        self._lock = ctx.Lock()
+        self._next = ctx.RawValue("q", 0)  # the next item to claim
+        self._limit = ctx.RawValue("q", len(items))  # no claim from here on
+        claim = (self._lock, self._next, self._limit)
+        self._pool = WorkerPool(1, _serve_head, (fn, list(items), claim))
+        self._stopped: int | None = None
+
+    def stop(self) -> int:
+        """No further claims: the number of items the worker has claimed (it finishes the
+        one it is on, whose result :meth:`results` still gives).
+        """
+        with self._lock:
+            self._limit.value = self._next.value
+            self._stopped = int(self._next.value)
+        return self._stopped
+
+    def results(self) -> Iterator:
+        """``fn(item)`` of each claimed item, in order (after :meth:`stop`); a task's error is
+        raised here, and a worker that ended without its results is an error naming it.
+        """
+        assert self._stopped is not None, "stop() first"
+        conn, proc = self._pool._conns[0], self._pool._procs[0]
+        for _ in range(self._stopped):
+            if not conn.poll():
+                wait([conn, proc.sentinel])
+                if not conn.poll():
+                    raise RuntimeError(
+                        f"worker process {proc.pid} ended (exit code {proc.exitcode}) during "
+                        "a task; see its message above"
+                    )
+            ok, value = conn.recv()
+            if not ok:
+                raise value
+            yield value
+
+    def hand_over_blas(self, pool: WorkerPool) -> None:
+        """Give ``pool`` (started while this worker lives) the BLAS threads this process had
+        before: ``pool`` restores them when it stops, not this worker's end.
+        """
+        pool._blas, self._pool._blas = self._pool._blas + pool._blas, []
+
+    def close(self) -> None:
+        """Wait for the worker's end (after :meth:`results`); stop it at once otherwise."""
+        proc = self._pool._procs[0]
+        if self._stopped is None or proc.exitcode is None and not _ended(proc, 5):
+            self._pool.abort()
+            return
+        self._pool.broken = True
+        self._pool._close_pipes()
+
+    def abort(self) -> None:
+        """Stop the worker now."""
+        self._pool.abort()
+
+
+def _ended(proc, timeout: float) -> bool:
+    """Whether ``proc`` ends within ``timeout`` seconds."""
+    proc.join(timeout)
+    return proc.exitcode is not None
 
 
 def pmap(
@@ -469,6 +592,7 @@ def _ignore_interrupts() -> None:
 
 
 __all__ = [
+    "HeadStart",
     "WorkerError",
     "WorkerPool",
     "available_cpus",

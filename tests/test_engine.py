@@ -601,3 +601,25 @@ def _blas_threads(_) -> list[int]:
     from threadpoolctl import threadpool_info
 
     return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_an_interrupt_between_two_results_stops_the_kept_pools_busy_workers_at_once():
+    """Ctrl-C reaching `mcal run` while it merges one task's result, with the other tasks still
+    running on the kept pool: leaving the executor's context stops the workers at once. It
+    closed the pool instead, which waits for each worker's task (up to 5 s each): the run
+    took 10 s to stop (tests/test_signals.py's run-SIGINT case, seen on a slow machine). The
+    results' iterator is held in a variable, as the engine holds it: the interrupt's traceback
+    keeps it alive, so nothing closes it before the executor's exit."""
+    import multiprocessing
+    import time
+
+    from mcal.compute import executor
+
+    t0 = None
+    with pytest.raises(KeyboardInterrupt), executor("local", 2) as ex:
+        results = ex.imap(time.sleep, [0.05, 30.0, 30.0])  # kept, as the engine keeps it
+        for _ in results:  # the second worker busy
+            t0 = time.monotonic()
+            raise KeyboardInterrupt  # the interrupt, in the caller's own work between results
+    assert t0 is not None and time.monotonic() - t0 < 2.0
+    assert not multiprocessing.active_children()

@@ -47,6 +47,12 @@ KERNELS = ("auto", "numpy", "numba")
 #: 305 blocks a worker and 1.14 at 396 (2 workers), 0.92 at 442, 1.03 at 457, 0.88 at 488
 #: (2 workers), 0.995 at 457 (1 worker).
 MIN_BLOCKS = 448
+#: What :func:`resolve` returns, with ``defer``, when ``auto`` chooses numba and this process
+#: has not loaded it: the engine loads it (:func:`settle`) where the load can overlap work.
+#: A pool's first worker then starts on the run's first blocks in numpy while this process
+#: loads the kernel, and the pool forked after it inherits the kernel
+#: (:meth:`mcal.compute.LocalExecutor.imap_head_start`; the same numbers).
+PENDING = "numba (to load)"
 _post = None
 _broken = False  # auto found numba installed but its kernel did not load (warned once)
 
@@ -64,10 +70,11 @@ def loaded() -> bool:
     return _post is not None
 
 
-def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
+def resolve(kernel: str | None, n_blocks: int, workers: int = 1, defer: bool = False) -> str:
     """The post-estimate kernel of a run (module
     docstring). 'numba' is loaded here, in the calling process, so that worker processes forked
-    after it inherit it.
+    after it inherit it; with ``defer`` the load that ``auto`` chooses is left to the engine
+    (:data:`PENDING`).
 
     Parameters
     ----------
@@ -77,11 +84,15 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
         The run's blocks (all of a campaign's runs).
     workers : int
         Its worker processes.
+    defer : bool
+        ``auto``'s load of numba left to the engine: :data:`PENDING` instead of ``'numba'``
+        while this process has not loaded it (``mcal run``). :data:`PENDING` given as
+        ``kernel`` stays pending until it is loaded.
 
     Returns
     -------
     str
-        ``'numpy'`` or ``'numba'``.
+        ``'numpy'``, ``'numba'`` or (``defer``) :data:`PENDING`.
 
     Raises
     ------
@@ -90,7 +101,8 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
     MissingExtra
         ``numba`` asked for without it installed, or with a kernel that does not load.
     """
-    global _broken
+    if kernel == PENDING:
+        return "numba" if loaded() else "numpy" if _broken else PENDING
     name = kernel or "auto"
     source = "compute.kernel"
     if name == "auto" and runtime.get("kernel"):
@@ -111,19 +123,30 @@ def resolve(kernel: str | None, n_blocks: int, workers: int = 1) -> str:
         enough = n_blocks >= MIN_BLOCKS * max(workers, 1)
         if _broken or not (installed() and (loaded() or enough)):
             return "numpy"
-        try:
-            load()
-        except Exception as exc:  # the same numbers without it: say so once, go on in numpy
-            if not _broken:
-                warnings.warn(
-                    f"compute.kernel auto: numba's kernel does not load ({type(exc).__name__}: "
-                    f"{exc}); the engine runs in numpy (the same numbers)",
-                    stacklevel=2,
-                )
-            _broken = True
-            return "numpy"
-        return "numba"
+        if defer and not loaded():
+            return PENDING
+        return settle()
     return "numpy"
+
+
+def settle() -> str:
+    """Load the kernel that ``auto`` chose (:data:`PENDING`, or at once in :func:`resolve`):
+    ``'numba'``, or ``'numpy'`` if it does not load here (warned once: the same numbers).
+    """
+    global _broken
+    if _broken:
+        return "numpy"
+    try:
+        load()
+    except Exception as exc:  # the same numbers without it: say so once, go on in numpy
+        warnings.warn(
+            f"compute.kernel auto: numba's kernel does not load ({type(exc).__name__}: "
+            f"{exc}); the engine runs in numpy (the same numbers)",
+            stacklevel=3,
+        )
+        _broken = True
+        return "numpy"
+    return "numba"
 
 
 def load():

@@ -246,6 +246,35 @@ def _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_s
     return tasks, [_samples_of(g, n) for g in groups]
 
 
+#: The head start's tasks, in blocks (:func:`_head_start`): small, so that the first worker's
+#: task in hand when the kernel is loaded ends soon after the pool starts.
+HEAD_TASK_BLOCKS = MIN_TASK_BLOCKS
+
+
+def _head_start(ex, model, n, seed, stream, rest, per_chunk, err_stats):
+    """The results (an iterator) of the chunks ``rest`` when ``auto`` chose the compiled
+    kernel and this process has not loaded it (:data:`.kernel.PENDING`), on a local executor
+    that has no pool yet; None when the run is too short for it.
+
+    One worker starts on the first chunks in numpy, in tasks of :data:`HEAD_TASK_BLOCKS`
+    blocks (at most a quarter of the run), while this process loads the kernel (0.4-0.5 s);
+    the pool forked after it runs the chunks the first worker did not claim with the kernel
+    (:meth:`mcal.compute.LocalExecutor.imap_head_start`). The same numbers: every block is
+    drawn from its own stream and merged in block order, and both kernels give the same bits.
+    """
+    k = max(1, HEAD_TASK_BLOCKS // per_chunk)
+    groups = [rest[i : i + k] for i in range(0, len(rest) // 4 // k * k, k)]
+    if not groups:
+        return None
+    head = [(model, n, seed, stream, g, False, err_stats.empty_like(), "numpy") for g in groups]
+
+    def later(j, kernel):
+        return _tasks(model, n, seed, stream, rest[j * k :], ex.workers, per_chunk, False,
+                      err_stats, kernel)[0]  # fmt: skip
+
+    return ex.imap_head_start(_worker_task, head, _kernel.settle, later)
+
+
 def _simulate(
     model,
     n,
@@ -279,16 +308,24 @@ def _simulate(
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats.binned:
         ex = executor if executor is not None else LocalExecutor(workers)
-        tasks, sizes = _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples,
-                              err_stats, kernel)  # fmt: skip
-        base = done
+        head = None
+        if kernel == _kernel.PENDING and isinstance(ex, LocalExecutor) and ex.can_head_start():
+            head = _head_start(ex, model, n, seed, stream, rest, per_chunk, err_stats)
+        if head is not None:
+            results = head  # progress below, from each result's samples
+        else:
+            kernel = _kernel.settle() if kernel == _kernel.PENDING else kernel
+            tasks, sizes = _tasks(model, n, seed, stream, rest, workers, per_chunk,
+                                  keep_samples, err_stats, kernel)  # fmt: skip
+            base = done
 
-        def report(i, total):
-            if progress is not None:
-                progress(base + sum(sizes[:i]), n)
+            def report(i, total):
+                if progress is not None:
+                    progress(base + sum(sizes[:i]), n)
 
-        window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
-        for st, ct, fr in ex.imap(_worker_task, tasks, report, window):
+            window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
+            results = ex.imap(_worker_task, tasks, report, window)
+        for st, ct, fr in results:
             err_stats.merge(st)
             counts.merge(ct)
             for f in fr:
@@ -296,7 +333,11 @@ def _simulate(
                     sink(f)
                 else:
                     frames.append(f)
+            if head is not None and progress is not None:
+                done += ct.n
+                progress(done, n)
     else:
+        kernel = _kernel.settle() if kernel == _kernel.PENDING else kernel
         for c in rest:
             fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats,
                                 counts, sink, kernel=kernel)  # fmt: skip

@@ -422,9 +422,10 @@ def _run(campaign: Campaign, progress, ex, staging=None) -> CampaignResult:
     # run_info.elapsed_s counts from here: the kernel's load is part of what the run costs
     t0 = time.perf_counter()
     # the kernel for the whole campaign: 'auto' weighs loading numba against all its runs'
-    # blocks (none when the per-sample table is kept: those runs are numpy's)
+    # blocks (none when the per-sample table is kept: those runs are numpy's). Its load is
+    # left to the engine, which overlaps it with a first worker's blocks (kernel.PENDING).
     blocks = 0 if spec.output.samples else -(-n * len(values) // BLOCK)
-    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers)
+    kernel = resolve_kernel(spec.compute.kernel, blocks, ex.workers, defer=True)
     store = None
     if spec.output.samples:
         store = SampleStore(Path(staging) if staging is not None else None)
