@@ -13,7 +13,7 @@ from .analysis.attribution.attribute import attribute
 from .bench import worked_example_fleet
 from .compute import executor
 from .config import load_config
-from .engine.simulate import BLOCK, task_chunks
+from .engine.simulate import BLOCK, task_sizes
 from .parallel import available_cpus
 from .workflow.campaign import _run
 
@@ -93,7 +93,7 @@ def bench_scale(
                     best("fleet_local_s", lambda: attribute(problem, data))
                 best(f"fleet_dask{w}_s", lambda ex=ex: attribute(problem, data, executor=ex))
     blocks = -(-samples // BLOCK) - 1  # the first chunk (one block) runs in the parent
-    out["sweep_tasks"] = values * -(-blocks // task_chunks(blocks, 2, 1, False))
+    out["sweep_tasks"] = values * len(task_sizes(blocks, 2, 1, False))
     out["overhead_per_task_s"] = (out["sweep_dask2_s"] - out["sweep_local_s"]) / out["sweep_tasks"]
     out["sweep_dask2_over_local"] = out["sweep_dask2_s"] / out["sweep_local_s"]
     out["fleet_dask2_over_local"] = out["fleet_dask2_s"] / out["fleet_local_s"]

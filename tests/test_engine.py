@@ -405,6 +405,61 @@ def test_worker_tasks_are_sized_by_count_and_by_a_minimum_of_blocks():
     assert task_chunks(3, 2, 1, False) == 16  # fewer blocks than one task: one task
 
 
+def test_a_runs_last_tasks_shrink_so_that_the_workers_end_together():
+    """simulate.task_sizes: every chunk once, in order; tasks of task_chunks' size first, and
+    where those are at least twice MIN_TASK_BLOCKS, shrinking at the end to what is left over
+    2·workers, down to MIN_TASK_BLOCKS (only the last one under it). Smaller tasks, equal ones
+    as before (4·10⁶ samples: 8 of ~31 blocks), and kept samples' tasks of four blocks."""
+    from mcal.engine.simulate import MIN_TASK_BLOCKS, task_chunks, task_sizes
+
+    for n_chunks in (1, 3, 15, 60, 243, 487, 977, 4000):
+        for workers in (1, 2, 3, 8):
+            for per_chunk in (1, 2, 4, 16):
+                sizes = task_sizes(n_chunks, workers, per_chunk, False)
+                k = task_chunks(n_chunks, workers, per_chunk, False)
+                small = -(-MIN_TASK_BLOCKS // per_chunk)
+                assert sum(sizes) == n_chunks and min(sizes) >= 1
+                assert sizes == sorted(sizes, reverse=True) and sizes[0] == min(k, n_chunks)
+                assert all(x >= small for x in sizes[:-1])
+                if k < 2 * small:  # equal tasks, the last one what is left
+                    assert sizes[:-1] == [k] * (len(sizes) - 1)
+                    continue
+                left = n_chunks
+                for x in sizes:  # each a 2·workers-th of what was left, within [small, k]
+                    assert x == min(k, max(small, -(-left // (2 * workers))), left)
+                    left -= x
+                assert sizes[-1] <= small  # the workers end within a small task
+    assert task_sizes(243, 2, 1, False) == [31] * 7 + [26]  # 4·10⁶ samples: as before
+    assert task_sizes(927, 2, 1, False)[:5] == [116] * 5  # 1.6·10⁷: ~1 s tasks first
+    assert task_sizes(927, 2, 1, False)[-4:] == [16, 16, 16, 12]
+    assert set(task_sizes(243, 2, 1, True)[:-1]) == {4}
+
+
+def test_shrinking_tasks_give_the_one_process_numbers(monkeypatch):
+    """The run split into shrinking tasks (MIN_TASK_BLOCKS made 2 blocks so that 45 blocks
+    shrink) gives one process's numbers to the bit, on the fast path."""
+    from mcal.config import load_config
+    from mcal.engine import simulate as sim
+
+    from .conftest import base_config
+
+    cfg = base_config(
+        noise={"white": 1e-5},
+        unit={**base_config()["unit"], "spread": {"E": {"dist": "normal", "sigma": 1e-5}}},
+    )
+    m = resolve.engine_model(load_config(cfg))
+    n = 45 * sim.BLOCK - 5
+    a = sim.simulate(m, n, 4, workers=1)
+    monkeypatch.setattr(sim, "MIN_TASK_BLOCKS", 2)
+    assert len(set(sim.task_sizes(44, 2, 1, False))) > 2  # shrinking here
+    b = sim.simulate(m, n, 4, workers=2)
+    for k in ("mean", "std", "minimum", "maximum", "hist_counts"):
+        assert np.array_equal(getattr(a.errors, k), getattr(b.errors, k)), k
+    assert np.array_equal(a.pass_count, b.pass_count)
+    for name in ("good_pass", "good_fail", "bad_pass", "bad_fail"):
+        assert np.array_equal(getattr(a.conformity, name), getattr(b.conformity, name))
+
+
 @pytest.mark.parametrize("drawn_true", [False, True])
 def test_conformity_counts_at_the_limits_follow_their_definitions(drawn_true):
     """The engine's counts (simulate._ConformityCounter) on estimates and true values placed

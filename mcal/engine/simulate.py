@@ -152,6 +152,42 @@ def task_chunks(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool)
     return k
 
 
+def task_sizes(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool) -> list[int]:
+    """Chunks in each worker task, in order: :func:`task_chunks` each, except near the end of
+    a run whose tasks are at least twice :data:`MIN_TASK_BLOCKS` blocks. There each task is
+    what is left over ``2·workers``, down to :data:`MIN_TASK_BLOCKS` blocks (guided
+    scheduling), so that the workers end within a small task of each other: with equal tasks
+    a worker a few per cent slower than the other kept it waiting 0.2-0.6 s at the end of a
+    1.6·10⁷-sample run (tasks of ~1 s; docs/performance.md). The numbers do not depend on it.
+
+    Parameters
+    ----------
+    n_chunks : int
+        The run's chunks.
+    workers : int
+        Worker processes.
+    per_chunk : int
+        Blocks per chunk.
+    keep_samples : bool
+        The per-sample table is kept (tasks of :func:`task_chunks`, all equal).
+
+    Returns
+    -------
+    list of int
+        Chunks per task, summing to ``n_chunks``.
+    """
+    k = task_chunks(n_chunks, workers, per_chunk, keep_samples)
+    small = -(-MIN_TASK_BLOCKS // per_chunk)
+    if keep_samples or k < 2 * small:
+        return [min(k, n_chunks - i) for i in range(0, n_chunks, k)]
+    sizes, left = [], n_chunks
+    while left:
+        size = min(k, max(small, -(-left // (2 * workers))), left)
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
 def _run_chunks(
     model,
     n,
@@ -235,11 +271,11 @@ def _worker_task(task):
 
 
 def _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_stats, kernel):
-    """The worker tasks of the chunks after the first (:func:`task_chunks` of them each, in
-    order) and each task's samples.
+    """The worker tasks of the chunks after the first (:func:`task_sizes` of them, in order)
+    and each task's samples.
     """
-    k = task_chunks(len(rest), workers, per_chunk, keep_samples)
-    groups = [rest[i : i + k] for i in range(0, len(rest), k)]
+    cuts = np.cumsum([0, *task_sizes(len(rest), workers, per_chunk, keep_samples)])
+    groups = [rest[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
     tasks = [
         (model, n, seed, stream, g, keep_samples, err_stats.empty_like(), kernel) for g in groups
     ]
@@ -511,4 +547,5 @@ __all__ = [
     "simulate",
     "simulate_arrays",
     "task_chunks",
+    "task_sizes",
 ]
