@@ -26,6 +26,12 @@ line ``MCAL_KERNEL`` in the environment — when the config says ``auto``):
     its share of the blocks. Runs that keep the per-sample table use numpy (its flags are per
     sample). An installed numba whose kernel does not load (a numpy it does not support, say):
     ``auto`` warns once and runs numpy, an explicit ``numba`` is a one-line error.
+
+``mcal run`` leaves ``auto``'s load to the engine (:data:`PENDING`): on two or more local
+workers, one worker starts on the run's first blocks in numpy while this process loads the
+kernel, on the core that would otherwise be idle, and the pool forked after the load inherits
+it (:meth:`mcal.compute.LocalExecutor.imap_head_start`). On one worker the load comes after
+the first chunk instead of before the run: the same cost.
 """
 
 from __future__ import annotations
