@@ -287,7 +287,7 @@ def _tasks(model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_s
 HEAD_TASK_BLOCKS = MIN_TASK_BLOCKS
 
 
-def _head_start(ex, model, n, seed, stream, rest, per_chunk, err_stats):
+def _head_start(ex, model, n, seed, stream, rest, workers, per_chunk, err_stats):
     """The results (an iterator) of the chunks ``rest`` when ``auto`` chose the compiled
     kernel and this process has not loaded it (:data:`.kernel.PENDING`), on a local executor
     that has no pool yet; None when the run is too short for it.
@@ -305,10 +305,37 @@ def _head_start(ex, model, n, seed, stream, rest, per_chunk, err_stats):
     head = [(model, n, seed, stream, g, False, err_stats.empty_like(), "numpy") for g in groups]
 
     def later(j, kernel):
-        return _tasks(model, n, seed, stream, rest[j * k :], ex.workers, per_chunk, False,
+        return _tasks(model, n, seed, stream, rest[j * k :], workers, per_chunk, False,
                       err_stats, kernel)[0]  # fmt: skip
 
     return ex.imap_head_start(_worker_task, head, _kernel.settle, later)
+
+
+def _worker_results(
+    ex, model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_stats, kernel,
+    progress, done,
+):  # fmt: skip
+    """The results of the chunks ``rest`` on the executor's workers (tasks sized for
+    ``workers`` of them), in order, and whether the
+    caller reports the progress from each result's samples (the head start,
+    :func:`_head_start`, when the kernel is :data:`.kernel.PENDING`); else the executor
+    reports it by tasks.
+    """
+    if kernel == _kernel.PENDING and isinstance(ex, LocalExecutor) and ex.can_head_start():
+        head = _head_start(ex, model, n, seed, stream, rest, workers, per_chunk, err_stats)
+        if head is not None:
+            return head, True
+    kernel = _kernel.settle() if kernel == _kernel.PENDING else kernel
+    tasks, sizes = _tasks(
+        model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_stats, kernel
+    )
+
+    def report(i, total):
+        if progress is not None:
+            progress(done + sum(sizes[:i]), n)
+
+    window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
+    return ex.imap(_worker_task, tasks, report, window), False
 
 
 def _simulate(
@@ -344,23 +371,10 @@ def _simulate(
     workers = min(workers, (n_blocks - chunks[0][1]) // MIN_BLOCKS_PER_WORKER)
     if workers > 1 and err_stats.binned:
         ex = executor if executor is not None else LocalExecutor(workers)
-        head = None
-        if kernel == _kernel.PENDING and isinstance(ex, LocalExecutor) and ex.can_head_start():
-            head = _head_start(ex, model, n, seed, stream, rest, per_chunk, err_stats)
-        if head is not None:
-            results = head  # progress below, from each result's samples
-        else:
-            kernel = _kernel.settle() if kernel == _kernel.PENDING else kernel
-            tasks, sizes = _tasks(model, n, seed, stream, rest, workers, per_chunk,
-                                  keep_samples, err_stats, kernel)  # fmt: skip
-            base = done
-
-            def report(i, total):
-                if progress is not None:
-                    progress(base + sum(sizes[:i]), n)
-
-            window = 2 * workers if keep_samples else None  # frames: a bounded number in flight
-            results = ex.imap(_worker_task, tasks, report, window)
+        results, by_counts = _worker_results(
+            ex, model, n, seed, stream, rest, workers, per_chunk, keep_samples, err_stats,
+            kernel, progress, done,
+        )  # fmt: skip
         for st, ct, fr in results:
             err_stats.merge(st)
             counts.merge(ct)
@@ -369,7 +383,7 @@ def _simulate(
                     sink(f)
                 else:
                     frames.append(f)
-            if head is not None and progress is not None:
+            if by_counts and progress is not None:
                 done += ct.n
                 progress(done, n)
     else:
