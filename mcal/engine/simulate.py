@@ -95,7 +95,9 @@ def simulate(
         Where the chunks run (a Dask cluster); default ``workers`` local processes.
     kernel : {'auto', 'numpy', 'numba'}, optional
         The post-estimate work in numpy or compiled (:mod:`.kernel`; ``compute.kernel``):
-        the same numbers, only the time differs. Default 'auto'.
+        the same numbers, only the time differs. Default 'auto'. :data:`.kernel.PENDING`
+        (``mcal run``: ``auto`` chose numba and left its load here) loads it beside a first
+        worker's blocks where a local pool is about to start, before the run otherwise.
 
     Returns
     -------
