@@ -159,8 +159,9 @@ def task_sizes(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool) 
     a run whose tasks are at least twice :data:`MIN_TASK_BLOCKS` blocks. There each task is
     what is left over ``2·workers``, down to :data:`MIN_TASK_BLOCKS` blocks (guided
     scheduling), so that the workers end within a small task of each other: with equal tasks
-    a worker a few per cent slower than the other kept it waiting 0.2-0.6 s at the end of a
-    1.6·10⁷-sample run (tasks of ~1 s; docs/performance.md). The numbers do not depend on it.
+    a worker a few per cent slower than the other kept it waiting 0.1-0.55 s at the end of
+    a 1.6·10⁷-sample run (tasks of ~1 s; docs/performance.md). The numbers do not depend on
+    it.
 
     Parameters
     ----------
@@ -295,7 +296,7 @@ def _head_start(ex, model, n, seed, stream, rest, workers, per_chunk, err_stats)
     that has no pool yet; None when the run is too short for it.
 
     One worker starts on the first chunks in numpy, in tasks of :data:`HEAD_TASK_BLOCKS`
-    blocks (at most a quarter of the run), while this process loads the kernel (0.4-0.5 s);
+    blocks (at most a quarter of the run), while this process loads the kernel (0.4-0.7 s);
     the pool forked after it runs the chunks the first worker did not claim with the kernel
     (:meth:`mcal.compute.LocalExecutor.imap_head_start`). The same numbers: every block is
     drawn from its own stream and merged in block order, and both kernels give the same bits.
@@ -318,10 +319,9 @@ def _worker_results(
     progress, done,
 ):  # fmt: skip
     """The results of the chunks ``rest`` on the executor's workers (tasks sized for
-    ``workers`` of them), in order, and whether the
-    caller reports the progress from each result's samples (the head start,
-    :func:`_head_start`, when the kernel is :data:`.kernel.PENDING`); else the executor
-    reports it by tasks.
+    ``workers`` of them), in order, and whether the caller reports the progress from each
+    result's samples: it does for the head start (:func:`_head_start`, when the kernel is
+    :data:`.kernel.PENDING`); otherwise the executor reports it task by task.
     """
     if kernel == _kernel.PENDING and isinstance(ex, LocalExecutor) and ex.can_head_start():
         head = _head_start(ex, model, n, seed, stream, rest, workers, per_chunk, err_stats)
