@@ -147,8 +147,9 @@ class LocalExecutor:
             # the pool is given its first tasks (and one is done) before the first worker's
             # results are read: they wait in its pipe meanwhile
             ahead = list(itertools.islice(later, 1))
-            results = itertools.chain(first.results(), _closing(first), ahead, later)
-            for k, value in enumerate(results, 1):
+            done = list(first.results())  # a quarter of the run at most
+            first.close()
+            for k, value in enumerate(itertools.chain(done, ahead, later), 1):
                 yield value
                 if progress is not None:
                     progress(k)
@@ -184,12 +185,6 @@ class LocalExecutor:
         if self._pool is not None:
             self._pool.abort()
             self._pool = None
-
-
-def _closing(first: HeadStart) -> Iterator:
-    """No items: closes ``first`` when its results have been read (in a chain of results)."""
-    first.close()
-    yield from ()
 
 
 class _Owned:

@@ -69,15 +69,23 @@ class WorkerError(RuntimeError):
     """A task that raised in a worker whose exception could not be sent back as it was."""
 
 
+def _start_worker(state: dict) -> None:
+    """What every worker does first: its signals (:func:`_ignore_interrupts`, then unblocked:
+    the parent blocks them around the fork, see :class:`WorkerPool`), the parent's options
+    (``state``, :func:`mcal.runtime.snapshot`) and one BLAS thread.
+    """
+    _ignore_interrupts()
+    _unblock_interrupts()
+    runtime.adopt(state)
+    _one_blas_thread()
+
+
 def _serve(conn, state: dict) -> None:
     """A worker's loop: receive ``(fn, item)``, send back ``(True, fn(item))`` or
     ``(False, exception)``; ``None`` or a closed pipe ends it. The worker takes on the
     parent's options (``state``, :func:`mcal.runtime.snapshot`) and is a process mcal owns.
     """
-    _ignore_interrupts()
-    _unblock_interrupts()  # blocked by the parent around the fork (see WorkerPool)
-    runtime.adopt(state)
-    _one_blas_thread()
+    _start_worker(state)
     # What the worker inherited (modules, the problem, mcal's and its libraries' objects: some
     # 200 000) is never garbage: out of the collector's way, a full collection scans only what
     # the tasks made. In eight acceptance PDFs, four full collections took 1.0-1.5 s over it
@@ -278,10 +286,7 @@ def _serve_head(conn, state: dict, fn: Callable, items: Sequence, claim) -> None
     worker sending each as it is made would wait at its second (an engine task's result is
     some 200 kB, a socket's buffer about as much).
     """
-    _ignore_interrupts()
-    _unblock_interrupts()
-    runtime.adopt(state)
-    _one_blas_thread()
+    _start_worker(state)
     lock, following, limit = claim
     replies = []
     while True:
@@ -368,21 +373,16 @@ class HeadStart:
     def close(self) -> None:
         """Wait for the worker's end (after :meth:`results`); stop it at once otherwise."""
         proc = self._pool._procs[0]
-        if self._stopped is None or proc.exitcode is None and not _ended(proc, 5):
+        if self._stopped is not None:
+            proc.join(5)
+        if proc.exitcode is None:
             self._pool.abort()
             return
-        self._pool.broken = True
         self._pool._close_pipes()
 
     def abort(self) -> None:
         """Stop the worker now."""
         self._pool.abort()
-
-
-def _ended(proc, timeout: float) -> bool:
-    """Whether ``proc`` ends within ``timeout`` seconds."""
-    proc.join(timeout)
-    return proc.exitcode is not None
 
 
 def pmap(

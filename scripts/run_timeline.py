@@ -97,7 +97,7 @@ def _summary(entries: list[dict], out: Path) -> dict:
             ends[t["pid"]] = max(ends.get(t["pid"], 0.0), t["end"])
     load = next((e for e in entries if e["what"] == "load"), None)
     head = [t for t in tasks if t["pid"] in head_pid]
-    main = [t for t in tasks if t["pid"] not in head_pid]
+    pool = [t for t in tasks if t["pid"] not in head_pid]
     summary = json.loads((out / "summary.json").read_text())
     return {
         "elapsed_s": summary["run_info"]["elapsed_s"],
@@ -105,12 +105,12 @@ def _summary(entries: list[dict], out: Path) -> dict:
         "head_claimed_tasks": None if stop is None else stop["claimed"],
         "head_blocks": sum(t["blocks"] for t in head),
         "head_busy_s": round(sum(t["end"] - t["start"] for t in head), 3),
-        "pool_tasks": len(main),
-        "pool_task_blocks": [t["blocks"] for t in sorted(main, key=lambda t: t["start"])],
+        "pool_tasks": len(pool),
+        "pool_task_blocks": [t["blocks"] for t in sorted(pool, key=lambda t: t["start"])],
         "first_pool_task_after_load_s": (
             None
-            if load is None or not main
-            else round(min(t["start"] for t in main) - load["end"], 3)
+            if load is None or not pool
+            else round(min(t["start"] for t in pool) - load["end"], 3)
         ),
         "tail_s": round(max(ends.values()) - min(ends.values()), 3) if len(ends) > 1 else 0.0,
     }

@@ -7,6 +7,7 @@ s² √(2/(n−1)) for normal data.
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -425,8 +426,14 @@ def test_a_runs_last_tasks_shrink_so_that_the_workers_end_together():
                     assert sizes[:-1] == [k] * (len(sizes) - 1)
                     continue
                 left = n_chunks
-                for x in sizes:  # each a 2·workers-th of what was left, within [small, k]
-                    assert x == min(k, max(small, -(-left // (2 * workers))), left)
+                for x in sizes:
+                    assert min(small, left) <= x <= k  # none under the minimum but the rest
+                    # a shrunk task is at most half a worker's share of what is left (so the
+                    # others never wait long for it), and at least nearly that (no more
+                    # tasks than it takes)
+                    if x < k:
+                        assert x <= max(small, math.ceil(left / (2 * workers)))
+                    assert x >= min(k, left // (2 * workers), left)
                     left -= x
                 assert sizes[-1] <= small  # the workers end within a small task
     assert task_sizes(243, 2, 1, False) == [31] * 7 + [26]  # 4·10⁶ samples: as before

@@ -20,7 +20,7 @@ from mcal.engine import kernel
 from mcal.engine.simulate import BLOCK, Noise, simulate
 
 from .test_engine import model
-from .test_kernel import _same_result, needs_numba
+from .test_kernel import _same_result, needs_numba, numba_installed_not_loaded
 
 pytestmark = pytest.mark.skipif(
     parallel.start_method() != "fork", reason="the head start needs forked workers"
@@ -172,11 +172,7 @@ def test_a_pending_kernel_that_does_not_load_runs_numpy_with_one_warning(monkeyp
         time.sleep(0.3)
         raise ImportError("Numba needs NumPy 2.3 or less")
 
-    monkeypatch.delenv("MCAL_KERNEL", raising=False)
-    monkeypatch.setattr(kernel, "_post", None)
-    monkeypatch.setattr(kernel, "_broken", False)
-    monkeypatch.setattr(kernel, "installed", lambda: True)
-    monkeypatch.setattr(kernel, "load", broken)
+    numba_installed_not_loaded(monkeypatch, broken)
     assert kernel.resolve("auto", kernel.MIN_BLOCKS * 2, 2, defer=True) == kernel.PENDING
     m = model(Noise(white=1e-5))
     n = 120 * BLOCK
@@ -192,11 +188,7 @@ def test_defer_leaves_only_autos_load_pending(monkeypatch):
     a loaded kernel is 'numba' at once; too short a run is numpy; an explicit kernel is as
     without defer; without defer 'auto' loads it there."""
     loads: list[int] = []
-    monkeypatch.delenv("MCAL_KERNEL", raising=False)
-    monkeypatch.setattr(kernel, "_post", None)
-    monkeypatch.setattr(kernel, "_broken", False)
-    monkeypatch.setattr(kernel, "installed", lambda: True)
-    monkeypatch.setattr(kernel, "load", lambda: loads.append(1))
+    numba_installed_not_loaded(monkeypatch, lambda: loads.append(1))
     enough = kernel.MIN_BLOCKS * 2
     assert kernel.resolve("auto", enough, 2, defer=True) == kernel.PENDING
     assert kernel.resolve(kernel.PENDING, 0) == kernel.PENDING  # still to load

@@ -235,6 +235,16 @@ def test_a_campaign_with_the_kernel_writes_the_numpy_summary(tmp_path):
     assert len(a["results"]) == 2 and "budget" in a["results"][0]["coefficients"]["k1_x"]
 
 
+def numba_installed_not_loaded(monkeypatch, load) -> None:
+    """This process as a fresh one where numba is installed and its kernel not yet loaded,
+    ``load`` standing for kernel.load (no MCAL_KERNEL, no earlier failure)."""
+    monkeypatch.delenv("MCAL_KERNEL", raising=False)
+    monkeypatch.setattr(kernel, "_post", None)
+    monkeypatch.setattr(kernel, "_broken", False)
+    monkeypatch.setattr(kernel, "installed", lambda: True)
+    monkeypatch.setattr(kernel, "load", load)
+
+
 def test_an_installed_numba_that_does_not_load_is_said_once_and_numpy_runs(monkeypatch):
     """numba importable but its kernel failing to load (a numpy it does not support, say):
     'auto' warns once and runs numpy (the same numbers); an explicit 'numba' is one line."""
@@ -242,11 +252,7 @@ def test_an_installed_numba_that_does_not_load_is_said_once_and_numpy_runs(monke
     def broken():
         raise ImportError("Numba needs NumPy 2.3 or less")
 
-    monkeypatch.delenv("MCAL_KERNEL", raising=False)
-    monkeypatch.setattr(kernel, "_post", None)
-    monkeypatch.setattr(kernel, "_broken", False)
-    monkeypatch.setattr(kernel, "installed", lambda: True)
-    monkeypatch.setattr(kernel, "load", broken)
+    numba_installed_not_loaded(monkeypatch, broken)
     with pytest.warns(UserWarning, match=r"numba's kernel does not load \(ImportError: Numba"):
         assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"
     assert kernel.resolve("auto", kernel.MIN_BLOCKS) == "numpy"  # no second attempt, no warning

@@ -159,7 +159,7 @@ def task_sizes(n_chunks: int, workers: int, per_chunk: int, keep_samples: bool) 
     a run whose tasks are at least twice :data:`MIN_TASK_BLOCKS` blocks. There each task is
     what is left over ``2·workers``, down to :data:`MIN_TASK_BLOCKS` blocks (guided
     scheduling), so that the workers end within a small task of each other: with equal tasks
-    a worker a few per cent slower than the other kept it waiting 0.1-0.55 s at the end of
+    a worker a few per cent slower than the other kept it waiting 0.09-0.55 s at the end of
     a 1.6·10⁷-sample run (tasks of ~1 s; docs/performance.md). The numbers do not depend on
     it.
 
