@@ -5,8 +5,9 @@ alternating, and the ratio of their ``run_info.elapsed_s``.
     .venv/bin/python scripts/cores.py [--samples 4e6] [--pairs 5] [--kernel auto]
 
 Prints one JSON object: each worker count's ``elapsed_s`` and wall-clock times of the whole
-command [s], the median of the pairs' ratios (one worker / two workers), and the time of the
-pilot that gives the decision rule's u (``mcal.workflow.pilot.acceptance``, in this
+command [s], the CPU time of the command and its workers (user + system [s]: one worker's run
+uses one core), the median of the pairs' ratios (one worker / two workers), and the time of
+the pilot that gives the decision rule's u (``mcal.workflow.pilot.acceptance``, in this
 process).
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -43,20 +45,24 @@ def fast_path_config(samples: float, workers: int = 1, kernel: str = "auto", out
     return cfg
 
 
-def run_once(cfg: dict, tmp: Path, root: Path = ROOT) -> tuple[float, float]:
+def run_once(cfg: dict, tmp: Path, root: Path = ROOT) -> tuple[float, float, float]:
     """``mcal run CONFIG --no-report`` of ``cfg`` (its ``output.dir`` set) from the checkout
     ``root``, whose package ``python -m mcal`` imports: (``run_info.elapsed_s``, the whole
-    command's wall clock) [s].
+    command's wall clock, its CPU time with its workers') [s].
     """
     out = cfg["output"]["dir"]
     path = tmp / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))
     cmd = [sys.executable, "-m", "mcal", "run", str(path), "--no-report", "-o", out]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True, cwd=root)
     wall = time.perf_counter() - t0
+    # the command's workers are its children, waited for: counted in its own usage
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     summary = json.loads((Path(out) / "summary.json").read_text())
-    return summary["run_info"]["elapsed_s"], wall
+    return summary["run_info"]["elapsed_s"], wall, cpu
 
 
 def main() -> None:
@@ -68,14 +74,16 @@ def main() -> None:
     args = ap.parse_args()
     elapsed: dict[int, list[float]] = {1: [], 2: []}
     wall: dict[int, list[float]] = {1: [], 2: []}
+    cpu: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.pairs):
             for w in (1, 2):
                 out = Path(tmp) / f"w{w}-{r}"
                 cfg = fast_path_config(args.samples, w, args.kernel, out)
-                e, t = run_once(cfg, Path(tmp))
+                e, t, c = run_once(cfg, Path(tmp))
                 elapsed[w].append(e)
                 wall[w].append(round(t, 2))
+                cpu[w].append(round(c, 2))
         campaign = load_config(cfg)
         t0 = time.perf_counter()
         acceptance(campaign)
@@ -88,6 +96,7 @@ def main() -> None:
                 "kernel": args.kernel,
                 "elapsed_s": {str(k): v for k, v in elapsed.items()},
                 "wall_s": {str(k): v for k, v in wall.items()},
+                "cpu_s": {str(k): v for k, v in cpu.items()},
                 "pilot_s": round(pilot_s, 3),
                 "median_ratio": round(statistics.median(ratios), 3),
                 "ratios": [round(x, 3) for x in ratios],

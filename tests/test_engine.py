@@ -566,6 +566,37 @@ def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back
     assert seen == [(1, [1] * len(before))] * 4, seen
 
 
+def test_a_one_process_run_keeps_its_blocks_to_one_blas_thread_and_the_caller_its_own(
+    monkeypatch,
+):
+    """`workers: 1` is one core: the blocks this process runs (the first chunk, which every
+    run has, and the rest of a one-worker run) see one BLAS thread, as a pool worker's do.
+    With OpenBLAS's default two, the one-worker `mcal run` of 1.6e7 samples took the same time
+    and spun on the other core (CPU 20.6 s against 11.5 s; docs/performance.md). The
+    caller's threads are as they were after the run."""
+    from threadpoolctl import threadpool_limits
+
+    import mcal.engine.simulate as sim
+
+    seen = []
+    run_chunks = sim._run_chunks
+
+    def recorded(*args, **kwargs):
+        seen.append(_blas_threads(None))
+        return run_chunks(*args, **kwargs)
+
+    monkeypatch.setattr(sim, "_run_chunks", recorded)
+    with threadpool_limits(limits=2, user_api="blas"):  # the caller: two threads
+        before = _blas_threads(None)
+        assert before and max(before) == 2
+        m = model(Noise(white=1e-5))
+        res = sim.simulate(m, 5 * BLOCK, seed=3, chunk=BLOCK, workers=1, kernel="numpy")
+        after = _blas_threads(None)
+    assert res.n == 5 * BLOCK and len(seen) == 5  # the first chunk and the four after it
+    assert seen == [[1] * len(before)] * 5
+    assert after == before
+
+
 def _threads_after_blas_work(_) -> tuple[int, list[int]]:
     import os
 

@@ -361,9 +361,14 @@ def _simulate(
     chunks = [(b0, min(b0 + per_chunk, n_blocks)) for b0 in range(0, n_blocks, per_chunk)]
     # The first chunk runs here: its samples set the quantile histogram's bins (the pilot)
     # and the preview; the rest run here or, split into tasks of whole chunks, on workers.
-    frames, first = _run_chunks(
-        model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink, True
-    )
+    # This process's blocks keep to one BLAS thread, as the workers' do: with OpenBLAS's
+    # default two, the one-worker `mcal run` of 1.6·10⁷ samples took the same time and spun
+    # on the other core (CPU 20.6 s against 11.5 s; docs/performance.md).
+    with one_blas_thread():
+        frames, first = _run_chunks(
+            model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink,
+            True,
+        )  # fmt: skip
     done = _samples_of(chunks[:1], n)
     if progress is not None:
         progress(done, n)
@@ -390,13 +395,14 @@ def _simulate(
                 progress(done, n)
     else:
         kernel = _kernel.settle() if kernel == _kernel.PENDING else kernel
-        for c in rest:
-            fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats,
-                                counts, sink, kernel=kernel)  # fmt: skip
-            frames.extend(fr)
-            done += _samples_of([c], n)
-            if progress is not None:
-                progress(done, n)
+        with one_blas_thread():
+            for c in rest:
+                fr, _ = _run_chunks(model, n, seed, stream, noise, [c], keep_samples, err_stats,
+                                    counts, sink, kernel=kernel)  # fmt: skip
+                frames.extend(fr)
+                done += _samples_of([c], n)
+                if progress is not None:
+                    progress(done, n)
     samples = pd.concat(frames, ignore_index=True) if keep_samples and sink is None else None
     assert first is not None  # n >= 1: the first chunk sets it
     return SimulationResult(
