@@ -3,13 +3,16 @@ user sees of the cores"): the demo config's fast-path engine run (``simulate`` i
 process, one worker, the numba kernel where installed, one BLAS thread as mcal's workers
 have) alone, then two identical runs in two processes started together, alternating, and the
 ratio of their times. A ratio r above 1 caps what two workers can give at 2/r before any
-fixed cost. Each round also times the run alone with OpenBLAS's default threads (what a
-one-worker ``mcal run`` has: the serial path does not limit them).
+fixed cost. Each round also runs :func:`core_speeds`: the same engine on each core at once,
+each process pinned to its core, in milliseconds per block. The two cores of this virtual
+machine are not always equally fast (one was seen at 11 ms a block beside the other's 8, its
+CPU time equal to its wall time: the host's doing); two workers can then give at most
+``(1/a + 1/b) / (1/min(a, b))`` of the faster core alone.
 
     .venv/bin/python scripts/contention.py [--samples 8e6] [--pairs 5]
 
 Prints one JSON object: each round's times [s], the median ratio (concurrent mean / alone)
-and the median of alone with one BLAS thread over alone with the default.
+and each round's per-core speeds [ms/block].
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
-import sys, time, yaml
-from threadpoolctl import threadpool_limits
+import os, sys, time, yaml
+if len(sys.argv) > 3:  # pinned to one core
+    os.sched_setaffinity(0, {int(sys.argv[3])})
 from mcal.config import load_config
 from mcal.config.resolve import engine_model
 from mcal.engine.kernel import resolve
@@ -35,23 +39,35 @@ cfg["noise"] = {"white": 0.01}
 model = engine_model(load_config(cfg))
 n = int(float(sys.argv[2]))
 kernel = resolve("auto", 10**6)
-with threadpool_limits(limits=int(sys.argv[3]) or None):
-    simulate(model, 2 * 16384, 0, kernel=kernel)  # warm up: the kernel loaded, pages touched
-    t0 = time.perf_counter()
-    simulate(model, n, 0, kernel=kernel)
-    print(time.perf_counter() - t0)
+simulate(model, 2 * 16384, 0, kernel=kernel)  # warm up: the kernel loaded, pages touched
+t0 = time.perf_counter()
+simulate(model, n, 0, kernel=kernel)  # its blocks on one BLAS thread (mcal.engine.simulate)
+print(time.perf_counter() - t0)
 """
 
+#: The engine's block [samples] (mcal.engine.simulate.BLOCK), for milliseconds per block.
+BLOCK = 16384
 
-def _run(n: float, copies: int, threads: int = 1) -> list[float]:
-    """``copies`` child processes started together, each with ``threads`` BLAS threads (0:
-    OpenBLAS's own default); each one's engine time [s].
+
+def _run(n: float, copies: int, pinned: bool = False) -> list[float]:
+    """``copies`` child processes started together (``pinned``: child k on core k); each
+    one's engine time [s].
     """
-    cmd = [sys.executable, "-c", CHILD, str(ROOT / "configs/demo.yaml"), str(n), str(threads)]
+    cmd = [sys.executable, "-c", CHILD, str(ROOT / "configs/demo.yaml"), str(n)]
     procs = [
-        subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=ROOT) for _ in range(copies)
+        subprocess.Popen(
+            cmd + ([str(k)] if pinned else []), stdout=subprocess.PIPE, text=True, cwd=ROOT
+        )
+        for k in range(copies)
     ]
     return [float(p.communicate()[0].strip()) for p in procs]
+
+
+def core_speeds(samples: float = 2**20) -> list[float]:
+    """Each core's speed with both busy: the engine run of ``samples`` in two processes at
+    once, one pinned to each core; milliseconds per block, core 0 first (Linux).
+    """
+    return [round(t / (samples / BLOCK) * 1e3, 2) for t in _run(samples, 2, pinned=True)]
 
 
 def main() -> None:
@@ -60,26 +76,23 @@ def main() -> None:
     ap.add_argument("--samples", type=float, default=8e6)
     ap.add_argument("--pairs", type=int, default=5)
     args = ap.parse_args()
-    alone, alone_blas, together, ratios, blas = [], [], [], [], []
+    alone, together, ratios, speeds = [], [], [], []
     for _ in range(args.pairs):
         a = _run(args.samples, 1)[0]
-        a0 = _run(args.samples, 1, threads=0)[0]
         b = _run(args.samples, 2)
         alone.append(round(a, 3))
-        alone_blas.append(round(a0, 3))
         together.append([round(x, 3) for x in b])
         ratios.append(statistics.mean(b) / a)
-        blas.append(a / a0)
+        speeds.append(core_speeds())
     print(
         json.dumps(
             {
                 "samples": int(args.samples),
                 "alone_s": alone,
-                "alone_default_blas_threads_s": alone_blas,
                 "concurrent_s": together,
                 "ratios": [round(r, 3) for r in ratios],
                 "median_ratio": round(statistics.median(ratios), 3),
-                "median_one_thread_over_default": round(statistics.median(blas), 3),
+                "core_ms_per_block": speeds,
             },
             indent=2,
         )
