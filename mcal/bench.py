@@ -459,18 +459,15 @@ def _engine_times(
 
     try:
         for _ in range(repeats):  # interleaved: every measurement sees the same machine state
-            # one process as a one-worker `mcal run` is: with its own BLAS threads, which the
-            # started pool holds to one while it lives (mcal.parallel.WorkerPool)
-            with pool.caller_blas():
-                t["engine"] = min(t["engine"], _best(engine(model), 1))
-                t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
-                t["full"] = min(t["full"], _best(engine(full), 1))
-                t["full_rng"] = min(
-                    t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1)
-                )
-                if k != "numpy":
-                    t["numpy"] = min(t["numpy"], _best(engine(model, "numpy"), 1))
-                    t["full_numpy"] = min(t["full_numpy"], _best(engine(full, "numpy"), 1))
+            # one process, as a one-worker `mcal run` is (its blocks on one BLAS thread,
+            # mcal.engine.simulate)
+            t["engine"] = min(t["engine"], _best(engine(model), 1))
+            t["rng"] = min(t["rng"], _best(lambda: rng_bound(samples), 1))
+            t["full"] = min(t["full"], _best(engine(full), 1))
+            t["full_rng"] = min(t["full_rng"], _best(lambda: rng_bound(samples, positions=P), 1))
+            if k != "numpy":
+                t["numpy"] = min(t["numpy"], _best(engine(model, "numpy"), 1))
+                t["full_numpy"] = min(t["full_numpy"], _best(engine(full, "numpy"), 1))
             if workers > 1:
                 for key, m in (("parallel", model), ("full_parallel", full)):
                     t[key] = min(t[key], _best(engine(m, executor=pool), 1))

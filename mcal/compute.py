@@ -163,17 +163,6 @@ class LocalExecutor:
             if pool is not None and not self.keep:
                 pool.close()
 
-    @contextlib.contextmanager
-    def caller_blas(self) -> Iterator[None]:
-        """The calling process's own BLAS threads for the block while the kept pool lives
-        (:meth:`mcal.parallel.WorkerPool.caller_blas`); nothing to do without one.
-        """
-        if self._pool is None:
-            yield
-            return
-        with self._pool.caller_blas():
-            yield
-
     def close(self) -> None:
         """Stop the kept pool, if any (its workers are idle between the run's calls)."""
         if self._pool is not None:

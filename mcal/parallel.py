@@ -244,20 +244,6 @@ class WorkerPool:
                 p.join()
         self._close_pipes()
 
-    @contextlib.contextmanager
-    def caller_blas(self) -> Iterator[None]:
-        """The calling process's BLAS threads as they were before the pool, for a block of its own
-        work (``mcal bench`` times the one-worker engine beside a started pool); held to one
-        thread again after. The workers keep their one thread.
-        """
-        _restore_blas(self._blas)
-        self._blas = []
-        try:
-            yield
-        finally:
-            if not self.broken:
-                self._blas = _limit_blas()
-
     def abort(self) -> None:
         """Stop every worker now (SIGKILL: nothing they share can be left locked)."""
         self.broken = True

@@ -541,8 +541,7 @@ def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back
     instead of 0.035 s; scripts/first_blocks.py). The parent holds its BLAS to one thread while
     the pool lives, the worker inherits it and sets nothing: after tasks that limit BLAS
     as the engine's does and multiply matrices, the worker is one thread. The caller's BLAS is
-    at one thread while the pool lives (its own for a block of WorkerPool.caller_blas) and as
-    it was after."""
+    at one thread while the pool lives and as it was after."""
     from threadpoolctl import threadpool_limits
 
     from mcal.parallel import WorkerPool
@@ -554,14 +553,11 @@ def test_a_forked_worker_starts_no_blas_threads_and_the_caller_gets_its_own_back
         try:
             during = _blas_threads(None)
             seen = list(pool.imap(_threads_after_blas_work, range(2)))
-            with pool.caller_blas():  # the caller's own work beside the pool (mcal bench)
-                own = _blas_threads(None)
             again = _blas_threads(None)
             seen += list(pool.imap(_threads_after_blas_work, range(2)))
         finally:
             pool.close()
         assert during == [1] * len(before) and again == during
-        assert own == before
         assert _blas_threads(None) == before
     assert seen == [(1, [1] * len(before))] * 4, seen
 
