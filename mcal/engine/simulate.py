@@ -87,7 +87,8 @@ def simulate(
     workers : int
         Processes for the chunks after the first (default 1: this process). The numbers are
         bit-identical for any number of workers: every block has its own stream, and the
-        per-block statistics are merged in block order.
+        per-block statistics are merged in block order. The blocks this process runs keep to
+        one BLAS thread, as the workers' do (the caller's threads are given back after).
     sink : callable(frame), optional
         With ``keep_samples``, takes each chunk's per-sample frame in block order as it is
         made (streamed to disk) instead of keeping them: ``samples`` is then None.
