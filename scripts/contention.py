@@ -24,6 +24,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from mcal.engine.simulate import BLOCK
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
@@ -44,9 +46,6 @@ t0 = time.perf_counter()
 simulate(model, n, 0, kernel=kernel)  # its blocks on one BLAS thread (mcal.engine.simulate)
 print(time.perf_counter() - t0)
 """
-
-#: The engine's block [samples] (mcal.engine.simulate.BLOCK), for milliseconds per block.
-BLOCK = 16384
 
 
 def _run(n: float, copies: int, pinned: bool = False) -> list[float]:

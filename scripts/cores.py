@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import yaml
+from contention import core_speeds
 
 from mcal.config import load_config
 from mcal.workflow.pilot import acceptance
@@ -80,8 +81,6 @@ def main() -> None:
     ap.add_argument("--kernel", default="auto", choices=("auto", "numpy", "numba"))
     ap.add_argument("--probe", action="store_true", help="each core's speed around each pair")
     args = ap.parse_args()
-    if args.probe:
-        from contention import core_speeds
     probes: list[list[float]] = []
     elapsed: dict[int, list[float]] = {1: [], 2: []}
     wall: dict[int, list[float]] = {1: [], 2: []}

@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 _LOG = ""
+_PARENT = 0  # the command's process (_child)
 _ORIGINAL: dict = {}
 
 
@@ -69,7 +70,10 @@ def _timed_task(item):
 
 
 def _timed_chunks(*args, **kwargs):
-    # the engine's blocks in this process (the serial path's; a pool worker's are its tasks)
+    # the engine's blocks in the command's own process (the serial path's); a pool worker's
+    # are timed as its tasks, and its chunks pass untimed
+    if os.getpid() != _PARENT:
+        return _ORIGINAL["chunks"](*args, **kwargs)
     t = time.perf_counter()
     result = _ORIGINAL["chunks"](*args, **kwargs)
     blocks = sum(b - a for a, b in args[5])
@@ -96,14 +100,14 @@ def _child(config: str, out: str, log: str) -> None:
     """``mcal run`` here, with the kernel's load, the head start's stop and the worker tasks
     timed into ``log`` (one JSON line each; the workers append theirs).
     """
-    global _LOG
+    global _LOG, _PARENT
     from mcal import parallel
     from mcal.cli import main
     from mcal.engine import kernel
     from mcal.engine import simulate as sim
     from mcal.workflow import campaign
 
-    _LOG = log
+    _LOG, _PARENT = log, os.getpid()
     _ORIGINAL.update(load=kernel.load, task=sim._worker_task, simulate=campaign.simulate)
     _ORIGINAL["chunks"] = sim._run_chunks
     kernel.load, sim._worker_task = _timed_load, _timed_task
@@ -142,18 +146,14 @@ def _summary(entries: list[dict], out: Path, workers: int) -> dict:
         s[0] += t["end"] - t["start"]
         s[1] += t["blocks"]
     # this process's own chunks after the first: a one-worker run's blocks
+    # the command's own chunks after the first, in the run: a one-worker run's blocks
     own = [
-        c
-        for c in entries
-        if c["what"] == "chunk" and c["pid"] == run["pid"] and c["start"] >= run["start"]
+        c for c in entries if c["what"] == "chunk" and not c["first"] and c["start"] >= run["start"]
     ]
-    own = [c for c in own if not c["first"]]
     if own:
-        busy += sum(c["end"] - c["start"] for c in own)
-        speeds[run["pid"]] = [
-            sum(c["end"] - c["start"] for c in own),
-            sum(c["blocks"] for c in own),
-        ]
+        own_s = sum(c["end"] - c["start"] for c in own)
+        busy += own_s
+        speeds[run["pid"]] = [own_s, sum(c["blocks"] for c in own)]
     return {
         "workers": workers,
         "elapsed_s": summary["run_info"]["elapsed_s"],

@@ -363,8 +363,8 @@ def _simulate(
     # The first chunk runs here: its samples set the quantile histogram's bins (the pilot)
     # and the preview; the rest run here or, split into tasks of whole chunks, on workers.
     # This process's blocks keep to one BLAS thread, as the workers' do: with OpenBLAS's
-    # default two, the one-worker `mcal run` of 1.6·10⁷ samples took the same time and spun
-    # on the other core (CPU 20.6 s against 11.5 s; docs/performance.md).
+    # default (a thread per core), the one-worker `mcal run` of 1.6·10⁷ samples took the same
+    # time and spun on the other core (CPU 20.6 s against 11.5 s; docs/performance.md).
     with one_blas_thread():
         frames, first = _run_chunks(
             model, n, seed, stream, noise, chunks[:1], keep_samples, err_stats, counts, sink,
